@@ -1,0 +1,379 @@
+//! Time stepping of one swimmer: RK2 midpoint (default) or RK4 substeps of the coupled pose and
+//! shape ODE, RL steps with the action held, and the null action.
+//!
+//! The state is `y = (x, y, heading, theta)`. Its rate is `(U, V, Omega)` from the Stokes solve
+//! and the hinge rates. The shape's evolution does not depend on the fluid, so an RL step first
+//! integrates the shape alone (no solves) and checks the bounds, link crossing and, where set,
+//! the smallest vertex distance at every substep; if any fails the swimmer does not move that
+//! step (the null action). Ring angles are pulled back onto the closure manifold after every
+//! substep, so the polygon stays closed to round-off however long the run.
+
+use crate::error::{Result, check_finite, check_len, invalid};
+use crate::stokes::solver::SolveInput;
+use crate::stokes::{AmbientFlow, Solver};
+use crate::swimmer::{JointBounds, Pose, Swimmer, Topology};
+use serde::{Deserialize, Serialize};
+
+/// The Runge-Kutta scheme of a substep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Integrator {
+    /// Explicit midpoint rule (the authors' choice), two solves per substep.
+    #[default]
+    Rk2,
+    /// Classical fourth-order Runge-Kutta, four solves per substep.
+    Rk4,
+}
+
+/// Durations and scheme of the time stepping (units of `1 / Omega_hat`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeConfig {
+    /// Substep length; default 0.02 (chain) or 0.01 (ring).
+    #[serde(default)]
+    pub substep: Option<f64>,
+    /// Length of one RL step (action held); default 0.2.
+    #[serde(default = "default_rl_step")]
+    pub rl_step: f64,
+    /// `rk2` (default) or `rk4`.
+    #[serde(default)]
+    pub integrator: Integrator,
+}
+
+fn default_rl_step() -> f64 {
+    0.2
+}
+
+impl Default for TimeConfig {
+    fn default() -> Self {
+        Self { substep: None, rl_step: default_rl_step(), integrator: Integrator::Rk2 }
+    }
+}
+
+impl TimeConfig {
+    /// The substep for a topology, with the paper's default.
+    pub fn substep_for(&self, topology: Topology) -> f64 {
+        self.substep.unwrap_or(match topology {
+            Topology::Chain => 0.02,
+            Topology::Ring => 0.01,
+        })
+    }
+
+    /// Checks the durations.
+    pub fn validate(&self, topology: Topology) -> Result<()> {
+        let dt = self.substep_for(topology);
+        if !(dt.is_finite() && dt > 0.0 && dt <= 10.0) {
+            return Err(invalid("time.substep", dt, "must lie in (0, 10]"));
+        }
+        if !(self.rl_step.is_finite() && self.rl_step >= dt) {
+            return Err(invalid("time.rl_step", self.rl_step, format!("must be finite and at least the substep {dt}")));
+        }
+        Ok(())
+    }
+}
+
+/// The swimmer's state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct State {
+    /// Lab-frame pose.
+    pub pose: Pose,
+    /// Shape angles.
+    pub theta: Vec<f64>,
+    /// Time (units of `1 / Omega_hat`).
+    pub time: f64,
+}
+
+/// What the null-action rule checks besides the joint bounds and link crossing.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NullRule {
+    /// Refuse shapes whose non-adjacent vertices come closer than this (the authors' ring code
+    /// uses `0.6 / N`, in units of L); off when absent.
+    #[serde(default)]
+    pub min_vertex_distance: Option<f64>,
+}
+
+/// What an RL step reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepReport {
+    /// The action was refused and the swimmer did not move.
+    pub null: bool,
+    /// Number of Stokes solves done.
+    pub solves: usize,
+    /// Vertex pressures averaged over the substeps (first stage of each), when recorded.
+    pub mean_pressure: Vec<f64>,
+}
+
+/// Advances one swimmer in time.
+pub struct Stepper {
+    solver: Solver,
+    time: TimeConfig,
+    bounds: JointBounds,
+    null_rule: NullRule,
+    omega_hat: f64,
+    flow: Option<Box<dyn AmbientFlow>>,
+    record_pressure: bool,
+    // Work buffers: RK stages of the full state and the hinge rates.
+    k: [Vec<f64>; 4],
+    y: Vec<f64>,
+    tmp: Vec<f64>,
+    rates: Vec<f64>,
+    pressure: Vec<f64>,
+}
+
+/// Hinge rates as a function of time and shape.
+pub trait RateLaw {
+    /// Writes the rates at time `t` for shape `theta` into `out`.
+    fn rates(&self, t: f64, theta: &[f64], out: &mut [f64]);
+}
+
+impl<F: Fn(f64, &[f64], &mut [f64])> RateLaw for F {
+    fn rates(&self, t: f64, theta: &[f64], out: &mut [f64]) {
+        self(t, theta, out)
+    }
+}
+
+impl Stepper {
+    /// A stepper around `solver` with the given time settings, bounds and `Omega_hat`.
+    pub fn new(solver: Solver, time: TimeConfig, bounds: JointBounds, omega_hat: f64) -> Result<Self> {
+        let topology = solver.swimmer().topology();
+        time.validate(topology)?;
+        if !(omega_hat.is_finite() && omega_hat > 0.0) {
+            return Err(invalid("omega_hat", omega_hat, "must be a positive finite number"));
+        }
+        let n = solver.swimmer().hinges();
+        let dim = 3 + n;
+        let vertices = solver.swimmer().vertices_count();
+        Ok(Self {
+            solver,
+            time,
+            bounds,
+            null_rule: NullRule::default(),
+            omega_hat,
+            flow: None,
+            record_pressure: false,
+            k: [vec![0.0; dim], vec![0.0; dim], vec![0.0; dim], vec![0.0; dim]],
+            y: vec![0.0; dim],
+            tmp: vec![0.0; dim],
+            rates: vec![0.0; n],
+            pressure: vec![0.0; vertices],
+        })
+    }
+
+    /// Sets the null-action rule.
+    pub fn with_null_rule(mut self, rule: NullRule) -> Self {
+        self.null_rule = rule;
+        self
+    }
+
+    /// Sets an ambient flow.
+    pub fn with_flow(mut self, flow: Box<dyn AmbientFlow>) -> Self {
+        self.flow = Some(flow);
+        self
+    }
+
+    /// Whether RL steps average the vertex pressures (costs one pressure evaluation per substep).
+    pub fn record_pressure(mut self, on: bool) -> Self {
+        self.record_pressure = on;
+        self
+    }
+
+    /// The swimmer.
+    pub fn swimmer(&self) -> &Swimmer {
+        self.solver.swimmer()
+    }
+
+    /// The solver.
+    pub fn solver_mut(&mut self) -> &mut Solver {
+        &mut self.solver
+    }
+
+    /// The joint bounds.
+    pub fn bounds(&self) -> JointBounds {
+        self.bounds
+    }
+
+    /// Substep length in use.
+    pub fn substep(&self) -> f64 {
+        self.time.substep_for(self.swimmer().topology())
+    }
+
+    /// `Omega_hat`.
+    pub fn omega_hat(&self) -> f64 {
+        self.omega_hat
+    }
+
+    /// Checks a state against the swimmer (lengths, finiteness, closure, bounds, crossing).
+    pub fn validate_state(&self, state: &State) -> Result<()> {
+        check_finite("pose", &[state.pose.x, state.pose.y, state.pose.heading, state.time])?;
+        self.swimmer().validate_shape(&state.theta, &self.bounds)
+    }
+
+    /// One RL step of length `rl_step` with the action `a` (in `[-1, 1]^N`, clipped) held:
+    /// chain rates `Omega_hat a`; ring rates from the closure projection of `Omega_hat a`.
+    pub fn rl_step(&mut self, state: &mut State, action: &[f64]) -> Result<StepReport> {
+        let n = self.swimmer().hinges();
+        check_len("action", action, n)?;
+        check_finite("action", action)?;
+        let scaled: Vec<f64> = action.iter().map(|a| a.clamp(-1.0, 1.0) * self.omega_hat).collect();
+        let swimmer = *self.swimmer();
+        let omega_hat = self.omega_hat;
+        let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
+            swimmer.admissible_rates(theta, &scaled, omega_hat, out);
+        };
+        let duration = self.time.rl_step;
+        if !self.shape_path_admissible(state, duration, &law) {
+            let mut mean_pressure = Vec::new();
+            if self.record_pressure {
+                // The swimmer rests: its pressure is that of zero rates (non-zero only in a flow).
+                let zero = vec![0.0; n];
+                let input = SolveInput {
+                    pose: state.pose,
+                    theta: &state.theta,
+                    rates: &zero,
+                    flow: self.flow.as_deref(),
+                    time: state.time,
+                };
+                self.solver.solve_motion(&input)?;
+                self.solver.vertex_pressures(&mut self.pressure);
+                mean_pressure = self.pressure.clone();
+            }
+            state.time += duration;
+            return Ok(StepReport { null: true, solves: usize::from(self.record_pressure), mean_pressure });
+        }
+        self.advance(state, duration, &law)
+    }
+
+    /// Integrates the shape alone over `duration` and checks the null-action rule at every
+    /// substep; `state` is left unchanged.
+    pub fn shape_path_admissible(&mut self, state: &State, duration: f64, law: &dyn RateLaw) -> bool {
+        let mut probe = state.clone();
+        let (steps, dt) = self.substeps(duration);
+        for s in 0..steps {
+            self.rk_step(&mut probe, dt, law, false, s == 0).expect("shape-only steps do not solve");
+            if !self.shape_admissible(&probe.theta) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Whether a shape satisfies the bounds, has no crossing links and keeps its vertices apart.
+    pub fn shape_admissible(&self, theta: &[f64]) -> bool {
+        let sw = self.swimmer();
+        if theta.iter().any(|&t| !self.bounds.contains(t)) || sw.crossing(theta).is_some() {
+            return false;
+        }
+        match self.null_rule.min_vertex_distance {
+            Some(d) => sw.min_vertex_distance(theta) >= d * sw.length(),
+            None => true,
+        }
+    }
+
+    /// Integrates pose and shape over `duration` with the rate law (no null-action check).
+    pub fn advance(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) -> Result<StepReport> {
+        let (steps, dt) = self.substeps(duration);
+        let mut solves = 0;
+        let mut mean_pressure = vec![0.0; if self.record_pressure { self.pressure.len() } else { 0 }];
+        for s in 0..steps {
+            solves += self.rk_step(state, dt, law, true, s == 0)?;
+            if self.record_pressure {
+                for (m, p) in mean_pressure.iter_mut().zip(&self.pressure) {
+                    *m += p / steps as f64;
+                }
+            }
+        }
+        Ok(StepReport { null: false, solves, mean_pressure })
+    }
+
+    fn substeps(&self, duration: f64) -> (usize, f64) {
+        let dt = self.substep();
+        let steps = (duration / dt).round().max(1.0) as usize;
+        (steps, duration / steps as f64)
+    }
+
+    /// Evaluates `dy/dt` at `(t, y)` into `out`; returns the number of solves.
+    fn rate(
+        &mut self,
+        t: f64,
+        y: &[f64],
+        out: &mut [f64],
+        law: &dyn RateLaw,
+        hydro: bool,
+        first: bool,
+    ) -> Result<usize> {
+        let theta = &y[3..];
+        law.rates(t, theta, &mut self.rates);
+        out[3..].copy_from_slice(&self.rates);
+        if !hydro {
+            out[..3].iter_mut().for_each(|v| *v = 0.0);
+            return Ok(0);
+        }
+        let input = SolveInput {
+            pose: Pose { x: y[0], y: y[1], heading: y[2] },
+            theta,
+            rates: &self.rates,
+            flow: self.flow.as_deref(),
+            time: t,
+        };
+        let m = self.solver.solve_motion(&input)?;
+        if first && self.record_pressure {
+            self.solver.vertex_pressures(&mut self.pressure);
+        }
+        out[0] = m.velocity[0];
+        out[1] = m.velocity[1];
+        out[2] = m.rotation_rate;
+        Ok(1)
+    }
+
+    /// One Runge-Kutta substep; returns the number of solves.
+    fn rk_step(&mut self, state: &mut State, dt: f64, law: &dyn RateLaw, hydro: bool, _first: bool) -> Result<usize> {
+        let t = state.time;
+        self.y[0] = state.pose.x;
+        self.y[1] = state.pose.y;
+        self.y[2] = state.pose.heading;
+        self.y[3..].copy_from_slice(&state.theta);
+        let y = std::mem::take(&mut self.y);
+        let mut tmp = std::mem::take(&mut self.tmp);
+        let mut k = std::mem::take(&mut self.k);
+        let mut solves = 0;
+        let axpy = |out: &mut [f64], y: &[f64], h: f64, k: &[f64]| {
+            for ((o, a), b) in out.iter_mut().zip(y).zip(k) {
+                *o = a + h * b;
+            }
+        };
+        let result = (|| -> Result<Vec<f64>> {
+            let mut next = y.clone();
+            match self.time.integrator {
+                Integrator::Rk2 => {
+                    solves += self.rate(t, &y, &mut k[0], law, hydro, true)?;
+                    axpy(&mut tmp, &y, 0.5 * dt, &k[0]);
+                    solves += self.rate(t + 0.5 * dt, &tmp, &mut k[1], law, hydro, false)?;
+                    axpy(&mut next, &y, dt, &k[1]);
+                }
+                Integrator::Rk4 => {
+                    solves += self.rate(t, &y, &mut k[0], law, hydro, true)?;
+                    axpy(&mut tmp, &y, 0.5 * dt, &k[0]);
+                    solves += self.rate(t + 0.5 * dt, &tmp, &mut k[1], law, hydro, false)?;
+                    axpy(&mut tmp, &y, 0.5 * dt, &k[1]);
+                    solves += self.rate(t + 0.5 * dt, &tmp, &mut k[2], law, hydro, false)?;
+                    axpy(&mut tmp, &y, dt, &k[2]);
+                    solves += self.rate(t + dt, &tmp, &mut k[3], law, hydro, false)?;
+                    for i in 0..next.len() {
+                        next[i] = y[i] + dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+                    }
+                }
+            }
+            Ok(next)
+        })();
+        self.y = y;
+        self.tmp = tmp;
+        self.k = k;
+        let next = result?;
+        state.pose = Pose { x: next[0], y: next[1], heading: next[2] };
+        state.theta.copy_from_slice(&next[3..]);
+        self.solver.swimmer().project_closed(&mut state.theta);
+        state.time = t + dt;
+        Ok(solves)
+    }
+}

@@ -1,0 +1,18 @@
+//! chemoswim: articulated microswimmers (chain and ring) in Stokes flow, simulated with 3D
+//! regularized Stokeslets, learning to swim and to do chemotaxis with hierarchical PPO.
+//!
+//! Layers, each looking only down: [`stokes`] (kernels, discretization, solve) and
+//! [`swimmer`] (geometry), then [`dynamics`] (time stepping), then the command-line tools.
+#![warn(missing_docs)]
+
+pub mod bench;
+pub mod config;
+pub mod dynamics;
+pub mod error;
+pub mod gait;
+pub mod simulate;
+pub mod stokes;
+pub mod swimmer;
+
+pub use error::{Error, Result};
+pub use swimmer::{Pose, Swimmer, Topology};

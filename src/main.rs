@@ -1,0 +1,298 @@
+//! The `chemoswim` command line: thin wrappers that parse arguments and call the library.
+
+use anyhow::{Context, Result, bail};
+use chemoswim::bench::{self, BenchConfig};
+use chemoswim::config::SimulateConfig;
+use chemoswim::simulate;
+use chemoswim::stokes::solver::SolveInput;
+use chemoswim::stokes::{DiscretizationConfig, Method, Solver};
+use chemoswim::swimmer::{BoundKind, Pose, Swimmer, Topology};
+use clap::{Parser, Subcommand, ValueEnum};
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "chemoswim", version, about = "Articulated microswimmers in Stokes flow (3D regularized Stokeslets)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Format {
+    Json,
+    Text,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SwimmerArg {
+    Chain,
+    Ring,
+}
+
+impl From<SwimmerArg> for Topology {
+    fn from(s: SwimmerArg) -> Self {
+        match s {
+            SwimmerArg::Chain => Topology::Chain,
+            SwimmerArg::Ring => Topology::Ring,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DiscArg {
+    Nn,
+    Plain,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BoundArg {
+    Symmetric,
+    Asymmetric,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Instantaneous rigid motion, pressures and residuals of one configuration.
+    Kinematics {
+        /// Swimmer topology.
+        #[arg(long, value_enum)]
+        swimmer: SwimmerArg,
+        /// Number of hinges N (ring: number of vertices).
+        #[arg(long)]
+        hinges: usize,
+        /// Shape angles, comma separated (default: straight chain / regular ring).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        theta: Option<Vec<f64>>,
+        /// Hinge rates, comma separated (default: zero).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        rates: Option<Vec<f64>>,
+        /// Direction of link 1 in the lab (radians).
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        heading: f64,
+        /// Discretization method.
+        #[arg(long, value_enum, default_value = "nn")]
+        discretization: DiscArg,
+        /// Force-point intervals per link.
+        #[arg(long)]
+        force_per_link: Option<usize>,
+        /// Quadrature intervals per link (nn).
+        #[arg(long)]
+        quadrature_per_link: Option<usize>,
+        /// Regularization eps in units of L.
+        #[arg(long, default_value_t = 0.0025)]
+        epsilon: f64,
+        /// Joint bound the angles are checked against.
+        #[arg(long, value_enum, default_value = "symmetric")]
+        bound: BoundArg,
+        /// alpha of the asymmetric bound.
+        #[arg(long, default_value_t = 0.5)]
+        alpha: f64,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "json")]
+        format: Format,
+    },
+    /// Runs a prescribed gait and writes the trajectory (CSV) and a summary (JSON).
+    Simulate {
+        /// TOML config; without it a built-in travelling wave on the N = 9 chain.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output folder (overrides the config's `output`).
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// Output format of the printed summary.
+        #[arg(long, value_enum, default_value = "json")]
+        format: Format,
+    },
+    /// Times RL steps of a batch of swimmers on the CPU.
+    Bench {
+        /// Swimmer topology.
+        #[arg(long, value_enum, default_value = "chain")]
+        swimmer: SwimmerArg,
+        /// Number of hinges (default 9 for the chain, 20 for the ring).
+        #[arg(long)]
+        hinges: Option<usize>,
+        /// Swimmers in the batch.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
+        /// Worker threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// RL steps per repeat.
+        #[arg(long, default_value_t = 50)]
+        steps: usize,
+        /// Timed repeats (median reported).
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "text")]
+        format: Format,
+    },
+}
+
+fn main() {
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Kinematics {
+            swimmer,
+            hinges,
+            theta,
+            rates,
+            heading,
+            discretization,
+            force_per_link,
+            quadrature_per_link,
+            epsilon,
+            bound,
+            alpha,
+            format,
+        } => {
+            let sw = Swimmer::new(swimmer.into(), hinges, 1.0)?;
+            let bound = match bound {
+                BoundArg::Symmetric => BoundKind::Symmetric { theta_hat: None },
+                BoundArg::Asymmetric => BoundKind::Asymmetric { alpha, theta_hat: None },
+            };
+            let bounds = sw.bounds(bound)?;
+            let theta = theta.unwrap_or_else(|| sw.rest_shape());
+            let rates = rates.unwrap_or_else(|| vec![0.0; hinges]);
+            sw.validate_shape(&theta, &bounds).context("--theta")?;
+            if !heading.is_finite() {
+                bail!("--heading must be finite, got {heading}");
+            }
+            let method = match discretization {
+                DiscArg::Nn => Method::Nn,
+                DiscArg::Plain => Method::Plain,
+            };
+            let dc = DiscretizationConfig { method, force_per_link, quadrature_per_link, epsilon };
+            let mut solver = Solver::new(sw, &dc, 1.0)?;
+            let input = SolveInput {
+                pose: Pose { x: 0.0, y: 0.0, heading },
+                theta: &theta,
+                rates: &rates,
+                flow: None,
+                time: 0.0,
+            };
+            solver.check_input(&input).context("--rates")?;
+            let sol = solver.solve(&input)?;
+            let p = &sol.pressure;
+            let (rear, front) = match sw.topology() {
+                Topology::Chain => (p[0], p[p.len() - 1]),
+                Topology::Ring => (p[0], p[p.len() / 2]),
+            };
+            let d = solver.discretization();
+            let out = json!({
+                "swimmer": sw.topology().name(),
+                "hinges": hinges,
+                "discretization": {
+                    "method": match method { Method::Nn => "nn", Method::Plain => "plain" },
+                    "force_per_link": d.force_per_link,
+                    "quadrature_per_link": d.quadrature_per_link,
+                    "epsilon": epsilon,
+                    "force_points": d.force.len(),
+                    "quadrature_points": d.quad.len(),
+                },
+                "rear_tip_velocity": sol.motion.velocity,
+                "rotation_rate": sol.motion.rotation_rate,
+                "centroid_velocity": sol.centroid_velocity,
+                "pressure": { "front_tip": front, "rear_tip": rear, "points": p },
+                "force_residual": sol.force_residual,
+                "torque_residual": sol.torque_residual,
+            });
+            match format {
+                Format::Json => println!("{}", serde_json::to_string_pretty(&out)?),
+                Format::Text => {
+                    println!("swimmer            {} N = {}", sw.topology().name(), hinges);
+                    println!("vertex-0 velocity  ({:+.6e}, {:+.6e})", sol.motion.velocity[0], sol.motion.velocity[1]);
+                    println!("rotation rate      {:+.6e}", sol.motion.rotation_rate);
+                    println!(
+                        "centroid velocity  ({:+.6e}, {:+.6e})",
+                        sol.centroid_velocity[0], sol.centroid_velocity[1]
+                    );
+                    println!("pressure front/rear {:+.6e} / {:+.6e}", front, rear);
+                    println!("residuals force/torque {:.2e} / {:.2e}", sol.force_residual, sol.torque_residual);
+                }
+            }
+        }
+        Command::Simulate { config, output, format } => {
+            let mut cfg = match &config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+                    SimulateConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+                }
+                None => SimulateConfig::builtin(),
+            };
+            if let Some(o) = output {
+                cfg.output = Some(o.display().to_string());
+            }
+            let (samples, summary) = simulate::run(&cfg)?;
+            let dir = PathBuf::from(cfg.output.clone().unwrap_or_else(|| "runs/simulate".into()));
+            simulate::write_outputs(&dir, &samples, &summary)
+                .with_context(|| format!("writing to {}", dir.display()))?;
+            match format {
+                Format::Json => println!("{}", serde_json::to_string_pretty(&summary)?),
+                Format::Text => {
+                    println!(
+                        "{} N = {}: {} periods, mean speed {:.5} Omega_hat L, {:.5} L per period, rotation {:+.2e}",
+                        summary.swimmer,
+                        summary.hinges,
+                        summary.periods.unwrap_or(0),
+                        summary.mean_speed,
+                        summary.displacement_per_period.unwrap_or(f64::NAN),
+                        summary.mean_rotation_rate
+                    );
+                }
+            }
+            eprintln!(
+                "wrote {}/trajectory.csv and summary.json ({} solves in {:.2} s)",
+                dir.display(),
+                summary.solves,
+                summary.wall_seconds
+            );
+        }
+        Command::Bench { swimmer, hinges, batch, threads, steps, repeats, format } => {
+            let topology: Topology = swimmer.into();
+            let n = hinges.unwrap_or(match topology {
+                Topology::Chain => 9,
+                Topology::Ring => 20,
+            });
+            let sw = Swimmer::new(topology, n, 1.0)?;
+            let cfg = BenchConfig {
+                swimmer: sw,
+                batch,
+                threads,
+                steps,
+                repeats,
+                discretization: DiscretizationConfig::default(),
+            };
+            let r = bench::run(&cfg)?;
+            match format {
+                Format::Json => println!("{}", serde_json::to_string_pretty(&r)?),
+                Format::Text => {
+                    println!(
+                        "{:<8} {:>4} {:>6} {:>7} {:>8} {:>16} {:>14} {:>12} {:>6}",
+                        "swimmer", "N", "batch", "threads", "steps", "rl_steps/s", "solves/s", "ms/step/thr", "null"
+                    );
+                    println!(
+                        "{:<8} {:>4} {:>6} {:>7} {:>8} {:>16.1} {:>14.1} {:>12.4} {:>6.3}",
+                        r.swimmer,
+                        r.hinges,
+                        r.batch,
+                        r.threads,
+                        r.steps,
+                        r.rl_steps_per_second,
+                        r.solves_per_second,
+                        r.ms_per_rl_step_per_thread,
+                        r.null_fraction
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
+}

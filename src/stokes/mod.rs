@@ -1,0 +1,11 @@
+//! Stokes flow around a planar swimmer: regularized Stokeslet kernels, the discretization of
+//! the body and the force- and torque-free solve.
+
+pub mod discretization;
+pub mod flow;
+pub mod kernel;
+pub mod solver;
+
+pub use discretization::{Discretization, DiscretizationConfig, Method};
+pub use flow::AmbientFlow;
+pub use solver::{Solution, SolveMode, Solver};

@@ -1,0 +1,397 @@
+//! The force- and torque-free solve: given a swimmer's pose, shape, hinge rates and an ambient
+//! flow, find its rigid motion and the regularized forces along its body.
+//!
+//! # Formulation
+//! Everything is assembled in the body frame (vertex 0 at the origin, link 1 along x), where
+//! the system depends on the shape only; results are rotated to the lab frame. This makes the
+//! solve exactly frame invariant. Unknowns: the in-plane force densities `g_j` at the `M`
+//! force points and the rigid motion `(U, V, Omega)` of link 1's frame (velocity of vertex 0
+//! and rotation rate). Equations, `2M + 3` of them:
+//!
+//! - no slip at each force point `x_i`:
+//!   `sum_q S(x_i - X_q) w_q g_{n(q)} / mu - (U - Omega y_i, V + Omega x_i) = u_def(x_i) - u_inf(x_i)`;
+//! - zero total force `sum_q w_q g_{n(q)} = 0` and zero torque about vertex 0
+//!   `sum_q w_q X_q x g_{n(q)} = 0`,
+//!
+//! where `u_def` is the velocity of a body point from the hinge rates alone (link 1 fixed).
+//! Pressure at a body point is the pressure kernel summed over the quadrature forces (the
+//! self term vanishes).
+
+use super::discretization::{Discretization, DiscretizationConfig};
+use super::flow::AmbientFlow;
+use super::kernel::{plane_pressure_row, plane_velocity_block, pressure_3d, velocity_3d};
+use crate::error::{Error, Result, check_finite, check_len};
+use crate::swimmer::{Pose, Swimmer};
+
+/// How the dense system is solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SolveMode {
+    /// Partial-pivoting LU from `faer` (the fast path).
+    #[default]
+    Fast,
+    /// Partial-pivoting LU from `nalgebra` on a freshly built matrix (the reference).
+    Reference,
+}
+
+/// What a solve needs: pose, shape, hinge rates, optionally an ambient flow and the time.
+#[derive(Clone, Copy)]
+pub struct SolveInput<'a> {
+    /// Lab-frame pose.
+    pub pose: Pose,
+    /// Shape angles, length `N`.
+    pub theta: &'a [f64],
+    /// Hinge rates `d theta / dt`, length `N`.
+    pub rates: &'a [f64],
+    /// Ambient flow, if any.
+    pub flow: Option<&'a dyn AmbientFlow>,
+    /// Time at which the flow is evaluated.
+    pub time: f64,
+}
+
+/// Rigid motion of link 1's frame in the lab: velocity of vertex 0 and rotation rate.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RigidMotion {
+    /// Velocity of vertex 0 (chain: rear tip).
+    pub velocity: [f64; 2],
+    /// Rotation rate of link 1 (counter-clockwise).
+    pub rotation_rate: f64,
+}
+
+/// Everything one solve returns (lab frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    /// Rigid motion (velocity of vertex 0, rotation rate of link 1).
+    pub motion: RigidMotion,
+    /// Velocity of the centroid of the links.
+    pub centroid_velocity: [f64; 2],
+    /// Pressure at the vertices: chain from the rear tip over the hinges to the front tip
+    /// (`N + 2` values), ring at vertices `0..N`.
+    pub pressure: Vec<f64>,
+    /// `|sum of forces|` (units of `mu Omega_hat L^2`).
+    pub force_residual: f64,
+    /// `|sum of torques|` about vertex 0 (units of `mu Omega_hat L^3`).
+    pub torque_residual: f64,
+    /// Quadrature points in the lab frame.
+    pub quad_points: Vec<[f64; 2]>,
+    /// Regularized point force carried by each quadrature point (lab frame).
+    pub quad_forces: Vec<[f64; 2]>,
+    /// Regularization length used.
+    pub eps: f64,
+    /// Viscosity used.
+    pub mu: f64,
+}
+
+impl Solution {
+    /// Fluid velocity at any 3D point (the swimmer lies in `z = 0`).
+    pub fn velocity_at(&self, x: [f64; 3]) -> [f64; 3] {
+        let mut u = [0.0; 3];
+        for (p, f) in self.quad_points.iter().zip(&self.quad_forces) {
+            let v = velocity_3d([f[0], f[1], 0.0], [x[0] - p[0], x[1] - p[1], x[2]], self.eps, self.mu);
+            u[0] += v[0];
+            u[1] += v[1];
+            u[2] += v[2];
+        }
+        u
+    }
+
+    /// Pressure at any 3D point.
+    pub fn pressure_at(&self, x: [f64; 3]) -> f64 {
+        self.quad_points
+            .iter()
+            .zip(&self.quad_forces)
+            .map(|(p, f)| pressure_3d([f[0], f[1], 0.0], [x[0] - p[0], x[1] - p[1], x[2]], self.eps))
+            .sum()
+    }
+}
+
+/// The solver of one swimmer: its discretization plus reusable work buffers.
+pub struct Solver {
+    swimmer: Swimmer,
+    disc: Discretization,
+    mu: f64,
+    mode: SolveMode,
+    // Body-frame geometry of the current solve.
+    dir: Vec<[f64; 2]>,
+    start: Vec<[f64; 2]>,
+    psi: Vec<f64>,
+    vstart: Vec<[f64; 2]>,
+    xf: Vec<[f64; 2]>,
+    xq: Vec<[f64; 2]>,
+    // The bordered system, row-major, and its right-hand side / solution.
+    k: Vec<f64>,
+    rhs: Vec<f64>,
+    quad_force: Vec<[f64; 2]>,
+    lu: Option<faer::linalg::solvers::PartialPivLu<f64>>,
+}
+
+impl Solver {
+    /// A solver for `swimmer` with the given discretization and viscosity.
+    pub fn new(swimmer: Swimmer, config: &DiscretizationConfig, mu: f64) -> Result<Self> {
+        if !(mu.is_finite() && mu > 0.0) {
+            return Err(crate::error::invalid("mu", mu, "must be a positive finite number"));
+        }
+        let disc = Discretization::new(&swimmer, config)?;
+        let links = swimmer.links();
+        let (m, nq) = (disc.force.len(), disc.quad.len());
+        let n = 2 * m + 3;
+        Ok(Self {
+            swimmer,
+            mu,
+            mode: SolveMode::Fast,
+            dir: vec![[0.0; 2]; links],
+            start: vec![[0.0; 2]; links + 1],
+            psi: vec![0.0; links],
+            vstart: vec![[0.0; 2]; links + 1],
+            xf: vec![[0.0; 2]; m],
+            xq: vec![[0.0; 2]; nq],
+            k: vec![0.0; n * n],
+            rhs: vec![0.0; n],
+            quad_force: vec![[0.0; 2]; nq],
+            lu: None,
+            disc,
+        })
+    }
+
+    /// Chooses the dense solver.
+    pub fn with_mode(mut self, mode: SolveMode) -> Self {
+        self.mode = mode;
+        self
+    }
+
+    /// The swimmer.
+    pub fn swimmer(&self) -> &Swimmer {
+        &self.swimmer
+    }
+
+    /// The discretization.
+    pub fn discretization(&self) -> &Discretization {
+        &self.disc
+    }
+
+    /// Size of the bordered system, `2M + 3`.
+    pub fn system_size(&self) -> usize {
+        2 * self.disc.force.len() + 3
+    }
+
+    /// Checks the input's lengths and values (not bounds: the solve is defined for any shape).
+    pub fn check_input(&self, input: &SolveInput) -> Result<()> {
+        let n = self.swimmer.hinges();
+        check_len("rates", input.rates, n)?;
+        check_finite("rates", input.rates)?;
+        self.swimmer.check_shape(input.theta)?;
+        check_finite("pose", &[input.pose.x, input.pose.y, input.pose.heading])?;
+        Ok(())
+    }
+
+    /// Full solve with everything [`Solution`] holds.
+    pub fn solve(&mut self, input: &SolveInput) -> Result<Solution> {
+        self.check_input(input)?;
+        let motion = self.solve_motion(input)?;
+        let mut pressure = vec![0.0; self.disc.vertex_points.len()];
+        self.vertex_pressures(&mut pressure);
+        let (c, s) = (input.pose.heading.cos(), input.pose.heading.sin());
+        let to_lab = |v: [f64; 2]| [c * v[0] - s * v[1], s * v[0] + c * v[1]];
+        let cb = self.centroid_velocity_body();
+        let (fr, tr) = self.residuals();
+        let quad_points = self.xq.iter().map(|&p| {
+            let r = to_lab(p);
+            [r[0] + input.pose.x, r[1] + input.pose.y]
+        });
+        Ok(Solution {
+            motion,
+            centroid_velocity: to_lab(cb),
+            pressure,
+            force_residual: fr,
+            torque_residual: tr,
+            quad_points: quad_points.collect(),
+            quad_forces: self.quad_force.iter().map(|&f| to_lab(f)).collect(),
+            eps: self.disc.eps,
+            mu: self.mu,
+        })
+    }
+
+    /// The hot path: assembles and solves, returns the lab-frame rigid motion. Inputs are not
+    /// checked; call [`Self::check_input`] first where they come from outside.
+    pub fn solve_motion(&mut self, input: &SolveInput) -> Result<RigidMotion> {
+        self.place(input.theta, input.rates);
+        self.assemble(input);
+        self.factor_and_solve()?;
+        let m = self.disc.force.len();
+        let (u, v, om) = (self.rhs[2 * m], self.rhs[2 * m + 1], self.rhs[2 * m + 2]);
+        if !(u.is_finite() && v.is_finite() && om.is_finite()) {
+            return Err(Error::SolveFailed("the solution is not finite".into()));
+        }
+        self.spread_forces();
+        let (c, s) = (input.pose.heading.cos(), input.pose.heading.sin());
+        Ok(RigidMotion { velocity: [c * u - s * v, s * u + c * v], rotation_rate: om })
+    }
+
+    /// Places links and points in the body frame and computes the deformation velocities.
+    fn place(&mut self, theta: &[f64], rates: &[f64]) {
+        let l = self.swimmer.link_length();
+        let links = self.swimmer.links();
+        let (mut phi, mut psi) = (0.0f64, 0.0);
+        self.start[0] = [0.0; 2];
+        self.vstart[0] = [0.0; 2];
+        for k in 0..links {
+            let (s, c) = phi.sin_cos();
+            self.dir[k] = [c, s];
+            self.psi[k] = psi;
+            self.start[k + 1] = [self.start[k][0] + l * c, self.start[k][1] + l * s];
+            self.vstart[k + 1] = [self.vstart[k][0] - l * psi * s, self.vstart[k][1] + l * psi * c];
+            if k < theta.len() {
+                phi += theta[k];
+                psi += rates[k];
+            }
+        }
+        for (x, p) in self.xf.iter_mut().zip(&self.disc.force) {
+            let (st, d) = (self.start[p.link], self.dir[p.link]);
+            *x = [st[0] + p.s * d[0], st[1] + p.s * d[1]];
+        }
+        for (x, p) in self.xq.iter_mut().zip(&self.disc.quad) {
+            let (st, d) = (self.start[p.link], self.dir[p.link]);
+            *x = [st[0] + p.s * d[0], st[1] + p.s * d[1]];
+        }
+    }
+
+    /// Deformation velocity (body frame) of the body point `(link, s)`.
+    fn deformation_velocity(&self, link: usize, s: f64) -> [f64; 2] {
+        let (v, d, w) = (self.vstart[link], self.dir[link], self.psi[link]);
+        [v[0] - s * w * d[1], v[1] + s * w * d[0]]
+    }
+
+    /// Builds the bordered system in `self.k` and the right-hand side in `self.rhs`.
+    fn assemble(&mut self, input: &SolveInput) {
+        let m = self.disc.force.len();
+        let n = 2 * m + 3;
+        let e2 = self.disc.eps * self.disc.eps;
+        let inv_mu = 1.0 / self.mu;
+        self.k.iter_mut().for_each(|v| *v = 0.0);
+        let disc = &self.disc;
+        for i in 0..m {
+            let xi = self.xf[i];
+            let (row_x, rest) = self.k[2 * i * n..].split_at_mut(n);
+            let row_y = &mut rest[..n];
+            for (q, xq) in self.xq.iter().enumerate() {
+                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - xq[0], xi[1] - xq[1], e2);
+                for &(j, w) in &disc.owners[disc.owner_start[q]..disc.owner_start[q + 1]] {
+                    let w = w * inv_mu;
+                    row_x[2 * j] += sxx * w;
+                    row_x[2 * j + 1] += sxy * w;
+                    row_y[2 * j] += sxy * w;
+                    row_y[2 * j + 1] += syy * w;
+                }
+            }
+            row_x[2 * m] = -1.0;
+            row_x[2 * m + 2] = xi[1];
+            row_y[2 * m + 1] = -1.0;
+            row_y[2 * m + 2] = -xi[0];
+        }
+        // Force and torque balance rows.
+        for (q, xq) in self.xq.iter().enumerate() {
+            for &(j, w) in &disc.owners[disc.owner_start[q]..disc.owner_start[q + 1]] {
+                self.k[2 * m * n + 2 * j] += w;
+                self.k[(2 * m + 1) * n + 2 * j + 1] += w;
+                self.k[(2 * m + 2) * n + 2 * j] -= w * xq[1];
+                self.k[(2 * m + 2) * n + 2 * j + 1] += w * xq[0];
+            }
+        }
+        // Right-hand side: deformation velocity minus the ambient flow, in the body frame.
+        let (c, s) = (input.pose.heading.cos(), input.pose.heading.sin());
+        for i in 0..m {
+            let p = self.disc.force[i];
+            let mut u = self.deformation_velocity(p.link, p.s);
+            if let Some(flow) = input.flow {
+                let x = self.xf[i];
+                let lab = [input.pose.x + c * x[0] - s * x[1], input.pose.y + s * x[0] + c * x[1]];
+                let f = flow.velocity(lab, input.time);
+                u[0] -= c * f[0] + s * f[1];
+                u[1] -= -s * f[0] + c * f[1];
+            }
+            self.rhs[2 * i] = u[0];
+            self.rhs[2 * i + 1] = u[1];
+        }
+        self.rhs[2 * m] = 0.0;
+        self.rhs[2 * m + 1] = 0.0;
+        self.rhs[2 * m + 2] = 0.0;
+    }
+
+    /// Solves `k x = rhs` in place of `rhs`.
+    fn factor_and_solve(&mut self) -> Result<()> {
+        let n = self.rhs.len();
+        match self.mode {
+            SolveMode::Reference => {
+                let a = nalgebra::DMatrix::from_row_slice(n, n, &self.k);
+                let b = nalgebra::DVector::from_column_slice(&self.rhs);
+                let x =
+                    a.lu().solve(&b).ok_or_else(|| Error::SolveFailed("the Stokeslet matrix is singular".into()))?;
+                self.rhs.copy_from_slice(x.as_slice());
+            }
+            SolveMode::Fast => {
+                use faer::linalg::solvers::SolveCore;
+                let k = &self.k;
+                let a = faer::MatRef::from_row_major_slice(k, n, n);
+                let lu = a.partial_piv_lu();
+                let mut b = faer::MatMut::from_column_major_slice_mut(&mut self.rhs, n, 1);
+                lu.solve_in_place_with_conj(faer::Conj::No, b.as_mut());
+                self.lu = Some(lu);
+            }
+        }
+        Ok(())
+    }
+
+    /// Distributes the solved densities onto the quadrature points (body frame).
+    fn spread_forces(&mut self) {
+        let disc = &self.disc;
+        for (q, f) in self.quad_force.iter_mut().enumerate() {
+            let mut acc = [0.0; 2];
+            for &(j, w) in &disc.owners[disc.owner_start[q]..disc.owner_start[q + 1]] {
+                acc[0] += w * self.rhs[2 * j];
+                acc[1] += w * self.rhs[2 * j + 1];
+            }
+            *f = acc;
+        }
+    }
+
+    /// Pressures at the vertices after a solve.
+    pub fn vertex_pressures(&self, out: &mut [f64]) {
+        let e2 = self.disc.eps * self.disc.eps;
+        for (o, &i) in out.iter_mut().zip(&self.disc.vertex_points) {
+            let xi = self.xf[i];
+            let mut p = 0.0;
+            for (xq, f) in self.xq.iter().zip(&self.quad_force) {
+                let (px, py) = plane_pressure_row(xi[0] - xq[0], xi[1] - xq[1], e2);
+                p += px * f[0] + py * f[1];
+            }
+            *o = p;
+        }
+    }
+
+    /// Centroid velocity in the body frame after a solve.
+    fn centroid_velocity_body(&self) -> [f64; 2] {
+        let m = self.disc.force.len();
+        let (u, v, om) = (self.rhs[2 * m], self.rhs[2 * m + 1], self.rhs[2 * m + 2]);
+        let l = self.swimmer.link_length();
+        let links = self.swimmer.links();
+        let mut acc = [0.0; 2];
+        for k in 0..links {
+            let d = self.dir[k];
+            let mid = [self.start[k][0] + 0.5 * l * d[0], self.start[k][1] + 0.5 * l * d[1]];
+            let vd = self.deformation_velocity(k, 0.5 * l);
+            acc[0] += u - om * mid[1] + vd[0];
+            acc[1] += v + om * mid[0] + vd[1];
+        }
+        [acc[0] / links as f64, acc[1] / links as f64]
+    }
+
+    /// Force and torque residuals (norms) after a solve.
+    fn residuals(&self) -> (f64, f64) {
+        let (mut fx, mut fy, mut t) = (0.0, 0.0, 0.0);
+        for (x, f) in self.xq.iter().zip(&self.quad_force) {
+            fx += f[0];
+            fy += f[1];
+            t += x[0] * f[1] - x[1] * f[0];
+        }
+        ((fx * fx + fy * fy).sqrt(), t.abs())
+    }
+}

@@ -1,0 +1,469 @@
+//! Swimmer geometry: chain and ring topologies, shape angles, poses, joint bounds, link
+//! crossing and the ring's closure constraint.
+//!
+//! # Conventions (used everywhere in chemoswim)
+//! - Links are numbered from the rear tip: link 1 (index 0 in code) is the rear link.
+//! - `theta[i]` (0-based) is the angle of link `i + 2` relative to link `i + 1`, i.e. the
+//!   paper's `theta_{i+1}`, counter-clockwise positive. It sits at vertex `i + 1`, where
+//!   vertex 0 is the chain's rear tip (the ring's vertex 0) and, for the chain, vertex
+//!   `N + 1` is the front tip. For the ring, `theta[N - 1]` is the angle of link 1 relative
+//!   to link N and sits at vertex 0.
+//! - The pose is the position of vertex 0 plus the direction of link 1 (the "heading").
+//! - Chain: `N` hinges, `N + 1` equal links of length `L / (N + 1)`; straight at `theta = 0`.
+//! - Ring: `N` links of length `L / N` forming a closed counter-clockwise polygon; the
+//!   shape variables are the turning angles, which sum to `2 pi`; regular at
+//!   `theta_i = 2 pi / N`.
+
+use crate::error::{Error, Result, check_finite, check_len, invalid};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// Chain (open, sperm-like) or ring (closed, neutrophil-like).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Topology {
+    /// Open chain of `N + 1` links.
+    Chain,
+    /// Closed polygon of `N` links.
+    Ring,
+}
+
+impl Topology {
+    /// The lowercase name used in configs and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Topology::Chain => "chain",
+            Topology::Ring => "ring",
+        }
+    }
+}
+
+/// Position of vertex 0 and direction of link 1 in the lab frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    /// x of vertex 0.
+    pub x: f64,
+    /// y of vertex 0.
+    pub y: f64,
+    /// Direction of link 1, radians counter-clockwise from the x axis.
+    pub heading: f64,
+}
+
+/// Lower and upper bound of every joint angle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct JointBounds {
+    /// Smallest admissible angle.
+    pub lower: f64,
+    /// Largest admissible angle.
+    pub upper: f64,
+}
+
+impl JointBounds {
+    /// Whether `theta` lies within the bounds (inclusive, with a round-off margin).
+    pub fn contains(&self, theta: f64) -> bool {
+        theta >= self.lower - 1e-12 && theta <= self.upper + 1e-12
+    }
+}
+
+/// How the joint bound of a swimmer is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum BoundKind {
+    /// `|theta - rest| <= theta_hat` (the default; theta_hat from the topology when absent).
+    Symmetric {
+        /// Half-width; defaults to `2 pi / (N + 1)` (chain) or `pi / 3` (ring).
+        #[serde(default)]
+        theta_hat: Option<f64>,
+    },
+    /// `theta - rest` in `[-alpha theta_hat, theta_hat]` (chain reorientation).
+    Asymmetric {
+        /// Fraction of the bound on the negative side (paper: 0.5).
+        alpha: f64,
+        /// Half-width on the positive side; topology default when absent.
+        #[serde(default)]
+        theta_hat: Option<f64>,
+    },
+}
+
+impl Default for BoundKind {
+    fn default() -> Self {
+        BoundKind::Symmetric { theta_hat: None }
+    }
+}
+
+/// A swimmer's body plan: topology, number of hinges, contour length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Swimmer {
+    topology: Topology,
+    hinges: usize,
+    length: f64,
+}
+
+impl Swimmer {
+    /// A swimmer with `hinges >= 3` and contour length `length > 0`.
+    pub fn new(topology: Topology, hinges: usize, length: f64) -> Result<Self> {
+        if hinges < 3 {
+            return Err(Error::TooFewHinges { topology: topology.name(), got: hinges });
+        }
+        if !(length.is_finite() && length > 0.0) {
+            return Err(invalid("length", length, "must be a positive finite number"));
+        }
+        Ok(Self { topology, hinges, length })
+    }
+
+    /// Chain with `hinges` hinges and unit contour length.
+    pub fn chain(hinges: usize) -> Result<Self> {
+        Self::new(Topology::Chain, hinges, 1.0)
+    }
+
+    /// Ring with `hinges` vertices (= links) and unit contour length.
+    pub fn ring(hinges: usize) -> Result<Self> {
+        Self::new(Topology::Ring, hinges, 1.0)
+    }
+
+    /// Chain or ring.
+    pub fn topology(&self) -> Topology {
+        self.topology
+    }
+
+    /// Number of hinges `N` (= number of shape angles).
+    pub fn hinges(&self) -> usize {
+        self.hinges
+    }
+
+    /// Contour length `L`.
+    pub fn length(&self) -> f64 {
+        self.length
+    }
+
+    /// Number of links: `N + 1` (chain) or `N` (ring).
+    pub fn links(&self) -> usize {
+        match self.topology {
+            Topology::Chain => self.hinges + 1,
+            Topology::Ring => self.hinges,
+        }
+    }
+
+    /// Number of vertices: `N + 2` (chain: rear tip, hinges, front tip) or `N` (ring).
+    pub fn vertices_count(&self) -> usize {
+        match self.topology {
+            Topology::Chain => self.hinges + 2,
+            Topology::Ring => self.hinges,
+        }
+    }
+
+    /// Length of one link.
+    pub fn link_length(&self) -> f64 {
+        self.length / self.links() as f64
+    }
+
+    /// The angle of the rest shape: 0 (straight chain) or `2 pi / N` (regular ring).
+    pub fn rest_angle(&self) -> f64 {
+        match self.topology {
+            Topology::Chain => 0.0,
+            Topology::Ring => 2.0 * PI / self.hinges as f64,
+        }
+    }
+
+    /// The rest shape: straight chain or regular polygon.
+    pub fn rest_shape(&self) -> Vec<f64> {
+        vec![self.rest_angle(); self.hinges]
+    }
+
+    /// The default half-width of the joint bound: `2 pi / (N + 1)` or `pi / 3`.
+    pub fn default_theta_hat(&self) -> f64 {
+        match self.topology {
+            Topology::Chain => 2.0 * PI / (self.hinges + 1) as f64,
+            Topology::Ring => PI / 3.0,
+        }
+    }
+
+    /// The joint bounds for a bound kind, centred on the rest angle.
+    pub fn bounds(&self, kind: BoundKind) -> Result<JointBounds> {
+        let (alpha, hat) = match kind {
+            BoundKind::Symmetric { theta_hat } => (1.0, theta_hat),
+            BoundKind::Asymmetric { alpha, theta_hat } => (alpha, theta_hat),
+        };
+        let hat = hat.unwrap_or_else(|| self.default_theta_hat());
+        if !(hat.is_finite() && hat > 0.0 && hat < PI) {
+            return Err(invalid("bound.theta_hat", hat, "must lie in (0, pi)"));
+        }
+        if !(alpha.is_finite() && (0.0..=1.0).contains(&alpha)) {
+            return Err(invalid("bound.alpha", alpha, "must lie in [0, 1]"));
+        }
+        let rest = self.rest_angle();
+        Ok(JointBounds { lower: rest - alpha * hat, upper: rest + hat })
+    }
+
+    /// Link directions in the body frame (link 1 along x): `phi[k] = sum_{j<k} theta[j]`.
+    pub fn body_directions(&self, theta: &[f64], phi: &mut [f64]) {
+        let mut acc = 0.0;
+        for (k, p) in phi.iter_mut().enumerate().take(self.links()) {
+            *p = acc;
+            if k < theta.len() {
+                acc += theta[k];
+            }
+        }
+    }
+
+    /// Vertex positions in the lab frame: chain `N + 2` points from the rear tip to the
+    /// front tip, ring `N` points from vertex 0.
+    pub fn vertices(&self, pose: Pose, theta: &[f64]) -> Vec<[f64; 2]> {
+        let l = self.link_length();
+        let mut out = Vec::with_capacity(self.vertices_count());
+        let (mut x, mut y, mut dir) = (pose.x, pose.y, pose.heading);
+        out.push([x, y]);
+        for k in 0..self.vertices_count() - 1 {
+            x += l * dir.cos();
+            y += l * dir.sin();
+            out.push([x, y]);
+            if let Some(t) = theta.get(k) {
+                dir += t;
+            }
+        }
+        out
+    }
+
+    /// Centroid of the links (mean of the link midpoints) in the lab frame.
+    pub fn centroid(&self, pose: Pose, theta: &[f64]) -> [f64; 2] {
+        let v = self.vertices(pose, theta);
+        let n = self.links();
+        let mut c = [0.0, 0.0];
+        for k in 0..n {
+            let a = v[k];
+            let b = v[(k + 1) % v.len()];
+            c[0] += 0.5 * (a[0] + b[0]);
+            c[1] += 0.5 * (a[1] + b[1]);
+        }
+        [c[0] / n as f64, c[1] / n as f64]
+    }
+
+    /// Checks length, finiteness and (ring) closure of a shape, without bounds.
+    pub fn check_shape(&self, theta: &[f64]) -> Result<()> {
+        check_len("theta", theta, self.hinges)?;
+        check_finite("theta", theta)?;
+        if self.topology == Topology::Ring {
+            let g = self.closure_residual(theta);
+            let gap = (g[0] * g[0] + g[1] * g[1]).sqrt() / self.length;
+            let tolerance = 1e-8;
+            if gap > tolerance || g[2].abs() > tolerance {
+                return Err(Error::RingNotClosed { gap, sum_error: g[2], tolerance });
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks a shape fully: [`Self::check_shape`], the bounds and link crossing.
+    pub fn validate_shape(&self, theta: &[f64], bounds: &JointBounds) -> Result<()> {
+        self.check_shape(theta)?;
+        if let Some(index) = theta.iter().position(|&t| !bounds.contains(t)) {
+            return Err(Error::AngleOutOfBound {
+                index,
+                value: theta[index],
+                lower: bounds.lower,
+                upper: bounds.upper,
+            });
+        }
+        if let Some((a, b)) = self.crossing(theta) {
+            return Err(Error::LinksCross { a: a + 1, b: b + 1 });
+        }
+        Ok(())
+    }
+
+    /// The first pair of links (0-based) that cross or touch, if any. Adjacent links count
+    /// as crossing only when folded back onto each other.
+    pub fn crossing(&self, theta: &[f64]) -> Option<(usize, usize)> {
+        let v = self.vertices(Pose::default(), theta);
+        let n = self.links();
+        let seg = |k: usize| (v[k], v[(k + 1) % v.len()]);
+        // Adjacent links fold onto each other at a turning angle of +-pi.
+        if let Some(i) = theta.iter().position(|t| t.abs() > PI - 1e-9) {
+            return Some((i, (i + 1) % n));
+        }
+        for a in 0..n {
+            for b in a + 2..n {
+                if self.topology == Topology::Ring && a == 0 && b == n - 1 {
+                    continue; // adjacent through vertex 0
+                }
+                let (p1, p2) = seg(a);
+                let (q1, q2) = seg(b);
+                if segments_intersect(p1, p2, q1, q2) {
+                    return Some((a, b));
+                }
+            }
+        }
+        None
+    }
+
+    /// The smallest distance between two non-adjacent vertices (the authors' ring code
+    /// refuses shapes where it falls below `0.6 / N`).
+    pub fn min_vertex_distance(&self, theta: &[f64]) -> f64 {
+        let v = self.vertices(Pose::default(), theta);
+        let n = v.len();
+        let mut best = f64::INFINITY;
+        for i in 0..n {
+            for j in i + 2..n {
+                if self.topology == Topology::Ring && i == 0 && j == n - 1 {
+                    continue;
+                }
+                let d = ((v[i][0] - v[j][0]).powi(2) + (v[i][1] - v[j][1]).powi(2)).sqrt();
+                best = best.min(d);
+            }
+        }
+        best
+    }
+
+    /// Ring closure residual `(gap_x, gap_y, sum(theta) - 2 pi)`; zero for a closed ring.
+    /// For the chain this is meaningless and returns zeros.
+    pub fn closure_residual(&self, theta: &[f64]) -> [f64; 3] {
+        if self.topology == Topology::Chain {
+            return [0.0; 3];
+        }
+        let l = self.link_length();
+        let (mut gx, mut gy, mut dir) = (0.0, 0.0, 0.0f64);
+        for t in theta {
+            gx += l * dir.cos();
+            gy += l * dir.sin();
+            dir += t;
+        }
+        [gx, gy, dir - 2.0 * PI]
+    }
+
+    /// Jacobian of [`Self::closure_residual`] with respect to the angles, three rows of
+    /// length `N` stored row by row: `d gap / d theta_j = l sum_{k > j} (-sin phi_k, cos phi_k)`.
+    pub fn closure_jacobian(&self, theta: &[f64], jac: &mut [f64]) {
+        let n = self.hinges;
+        let l = self.link_length();
+        let mut phi = vec![0.0; n];
+        self.body_directions(theta, &mut phi);
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for j in (0..n).rev() {
+            jac[j] = -l * sx;
+            jac[n + j] = l * sy;
+            jac[2 * n + j] = 1.0;
+            // After row j is written, add link j's direction for the rows j - 1 and below.
+            sx += phi[j].sin();
+            sy += phi[j].cos();
+        }
+    }
+
+    /// Maps a raw rate vector `a` (already scaled by `Omega_hat`) to admissible hinge rates.
+    ///
+    /// Chain: unchanged. Ring: the minimal-norm projection onto the rates that keep the
+    /// polygon closed, `Omega = (I - J^+ J) a` with `J` the closure Jacobian (the gap rows
+    /// and the row of ones, as in the authors' code), then rescaled so that
+    /// `max |Omega_i| <= omega_hat` when it exceeds it.
+    pub fn admissible_rates(&self, theta: &[f64], a: &[f64], omega_hat: f64, out: &mut [f64]) {
+        out.copy_from_slice(a);
+        if self.topology == Topology::Chain {
+            return;
+        }
+        let n = self.hinges;
+        let mut jac = vec![0.0; 3 * n];
+        self.closure_jacobian(theta, &mut jac);
+        let lambda = solve_normal(&jac, n, a);
+        for (j, o) in out.iter_mut().enumerate() {
+            *o -= jac[j] * lambda[0] + jac[n + j] * lambda[1] + jac[2 * n + j] * lambda[2];
+        }
+        let max = out.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if max > omega_hat {
+            let s = omega_hat / max;
+            out.iter_mut().for_each(|v| *v *= s);
+        }
+    }
+
+    /// Pulls ring angles back onto the closure manifold by minimal-norm Gauss-Newton steps
+    /// (removes the integrator's drift). Returns the final residual norm. No-op for chains.
+    pub fn project_closed(&self, theta: &mut [f64]) -> f64 {
+        if self.topology == Topology::Chain {
+            return 0.0;
+        }
+        let n = self.hinges;
+        let mut jac = vec![0.0; 3 * n];
+        let mut norm = f64::INFINITY;
+        for _ in 0..8 {
+            let g = self.closure_residual(theta);
+            norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+            if norm < 1e-15 * self.length {
+                break;
+            }
+            self.closure_jacobian(theta, &mut jac);
+            // delta = -J^T (J J^T)^-1 g
+            let lambda = solve_3x3(&gram(&jac, n), g);
+            for j in 0..n {
+                theta[j] -= jac[j] * lambda[0] + jac[n + j] * lambda[1] + jac[2 * n + j] * lambda[2];
+            }
+        }
+        norm
+    }
+
+    /// A random-free helper for tests and examples: a closed ring shape obtained by projecting
+    /// `rest + delta` onto the closure manifold.
+    pub fn closed_shape_near(&self, delta: &[f64]) -> Result<Vec<f64>> {
+        check_len("delta", delta, self.hinges)?;
+        let mut theta: Vec<f64> = delta.iter().map(|d| self.rest_angle() + d).collect();
+        self.project_closed(&mut theta);
+        Ok(theta)
+    }
+}
+
+/// `J J^T` for a 3 x n matrix stored row by row.
+fn gram(jac: &[f64], n: usize) -> [[f64; 3]; 3] {
+    let mut g = [[0.0; 3]; 3];
+    for r in 0..3 {
+        for c in 0..3 {
+            g[r][c] = (0..n).map(|j| jac[r * n + j] * jac[c * n + j]).sum();
+        }
+    }
+    g
+}
+
+/// `(J J^T)^-1 J a`.
+fn solve_normal(jac: &[f64], n: usize, a: &[f64]) -> [f64; 3] {
+    let mut rhs = [0.0; 3];
+    for (r, v) in rhs.iter_mut().enumerate() {
+        *v = (0..n).map(|j| jac[r * n + j] * a[j]).sum();
+    }
+    solve_3x3(&gram(jac, n), rhs)
+}
+
+/// Solves a symmetric positive-definite 3x3 system by Cramer's rule.
+fn solve_3x3(m: &[[f64; 3]; 3], b: [f64; 3]) -> [f64; 3] {
+    let det = |a: &[[f64; 3]; 3]| {
+        a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+    };
+    let d = det(m);
+    let mut x = [0.0; 3];
+    for (c, xc) in x.iter_mut().enumerate() {
+        let mut mc = *m;
+        for r in 0..3 {
+            mc[r][c] = b[r];
+        }
+        *xc = det(&mc) / d;
+    }
+    x
+}
+
+/// Whether the closed segments `p1 p2` and `q1 q2` intersect.
+fn segments_intersect(p1: [f64; 2], p2: [f64; 2], q1: [f64; 2], q2: [f64; 2]) -> bool {
+    let orient = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+    let on = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| {
+        c[0] >= a[0].min(b[0]) - 1e-15
+            && c[0] <= a[0].max(b[0]) + 1e-15
+            && c[1] >= a[1].min(b[1]) - 1e-15
+            && c[1] <= a[1].max(b[1]) + 1e-15
+    };
+    let tol = 1e-14;
+    let d1 = orient(q1, q2, p1);
+    let d2 = orient(q1, q2, p2);
+    let d3 = orient(p1, p2, q1);
+    let d4 = orient(p1, p2, q2);
+    if ((d1 > tol && d2 < -tol) || (d1 < -tol && d2 > tol)) && ((d3 > tol && d4 < -tol) || (d3 < -tol && d4 > tol)) {
+        return true;
+    }
+    (d1.abs() <= tol && on(q1, q2, p1))
+        || (d2.abs() <= tol && on(q1, q2, p2))
+        || (d3.abs() <= tol && on(p1, p2, q1))
+        || (d4.abs() <= tol && on(p1, p2, q2))
+}

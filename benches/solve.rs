@@ -1,1 +1,60 @@
-fn main() {}
+//! Criterion benches of the Stokes core: one solve and one RL step (20 solves for the chain,
+//! 40 for the ring), paper discretization, one thread.
+
+use chemoswim::dynamics::{State, Stepper, TimeConfig};
+use chemoswim::stokes::solver::SolveInput;
+use chemoswim::stokes::{DiscretizationConfig, Solver};
+use chemoswim::swimmer::{BoundKind, Pose, Swimmer};
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+
+fn cases() -> Vec<(&'static str, Swimmer)> {
+    vec![("chain N=9", Swimmer::chain(9).unwrap()), ("ring N=20", Swimmer::ring(20).unwrap())]
+}
+
+fn bench_solve(c: &mut Criterion) {
+    for (name, sw) in cases() {
+        let mut solver = Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap();
+        let theta =
+            sw.closed_shape_near(&(0..sw.hinges()).map(|i| 0.3 * (i as f64).sin()).collect::<Vec<_>>()).unwrap();
+        let theta = if sw.topology() == chemoswim::Topology::Chain {
+            (0..sw.hinges()).map(|i| 0.3 * (i as f64).sin()).collect()
+        } else {
+            theta
+        };
+        let raw: Vec<f64> = (0..sw.hinges()).map(|i| (i as f64).cos()).collect();
+        let mut rates = vec![0.0; sw.hinges()];
+        sw.admissible_rates(&theta, &raw, 1.0, &mut rates);
+        c.bench_function(&format!("solve {name}"), |b| {
+            b.iter(|| {
+                let input = SolveInput { pose: Pose::default(), theta: &theta, rates: &rates, flow: None, time: 0.0 };
+                black_box(solver.solve_motion(black_box(&input)).unwrap())
+            })
+        });
+    }
+}
+
+fn bench_rl_step(c: &mut Criterion) {
+    for (name, sw) in cases() {
+        let bounds = sw.bounds(BoundKind::default()).unwrap();
+        let solver = Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap();
+        let mut stepper = Stepper::new(solver, TimeConfig::default(), bounds, 1.0).unwrap().record_pressure(true);
+        let n = sw.hinges();
+        c.bench_function(&format!("rl_step {name}"), |b| {
+            let mut state = State { pose: Pose::default(), theta: sw.rest_shape(), time: 0.0 };
+            let mut k = 0usize;
+            b.iter(|| {
+                // Alternate the sign so that the shape oscillates inside its bounds.
+                let sign = if (k / 2).is_multiple_of(2) { 1.0 } else { -1.0 };
+                k += 1;
+                let a: Vec<f64> = (0..n).map(|i| sign * 0.8 * (i as f64 * 0.7).cos()).collect();
+                let r = stepper.rl_step(&mut state, &a).unwrap();
+                assert!(!r.null);
+                black_box(r)
+            })
+        });
+    }
+}
+
+criterion_group!(benches, bench_solve, bench_rl_step);
+criterion_main!(benches);

@@ -249,13 +249,23 @@ impl Stepper {
     pub fn shape_path_admissible(&mut self, state: &State, duration: f64, law: &dyn RateLaw) -> bool {
         let mut probe = state.clone();
         let (steps, dt) = self.substeps(duration);
-        for s in 0..steps {
-            self.rk_step(&mut probe, dt, law, false, s == 0).expect("shape-only steps do not solve");
+        for _ in 0..steps {
+            // Shape-only substeps never solve, so they cannot fail.
+            let _ = self.rk_step(&mut probe, dt, law, false, false);
             if !self.shape_admissible(&probe.theta) {
                 return false;
             }
         }
         true
+    }
+
+    /// Integrates the shape alone over `duration` (the pose does not move; no solves).
+    pub fn advance_shape(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) {
+        let (steps, dt) = self.substeps(duration);
+        for _ in 0..steps {
+            // Shape-only substeps never solve, so they cannot fail.
+            let _ = self.rk_step(state, dt, law, false, false);
+        }
     }
 
     /// Whether a shape satisfies the bounds, has no crossing links and keeps its vertices apart.

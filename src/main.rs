@@ -80,13 +80,13 @@ enum Command {
         #[arg(long)]
         quadrature_per_link: Option<usize>,
         /// Regularization eps in units of L.
-        #[arg(long, default_value_t = 0.0025)]
+        #[arg(long, default_value_t = 0.0025, allow_hyphen_values = true)]
         epsilon: f64,
         /// Joint bound the angles are checked against.
         #[arg(long, value_enum, default_value = "symmetric")]
         bound: BoundArg,
         /// alpha of the asymmetric bound.
-        #[arg(long, default_value_t = 0.5)]
+        #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
         alpha: f64,
         /// Output format.
         #[arg(long, value_enum, default_value = "json")]

@@ -1,0 +1,159 @@
+//! The command-line contract: output fields, exact symmetry, refinement, and clear refusals.
+
+use std::process::Command;
+
+fn run(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_chemoswim")).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+}
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let (ok, out, err) = run(args);
+    assert!(ok, "{args:?} failed: {err}");
+    serde_json::from_str(&out).unwrap()
+}
+
+fn refused(args: &[&str], needle: &str) {
+    let (ok, _, err) = run(args);
+    assert!(!ok, "{args:?} should fail");
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    assert!(err.contains(needle), "{args:?}: message {err:?} should mention {needle:?}");
+}
+
+const MIDDLE: [&str; 8] =
+    ["kinematics", "--swimmer", "chain", "--hinges", "9", "--theta", "0,0,0,0,0,0,0,0,0", "--rates"];
+
+#[test]
+fn kinematics_mirror_symmetry_is_exact() {
+    let mut args = MIDDLE.to_vec();
+    args.extend(["0,0,0,0,1,0,0,0,0", "--format", "json"]);
+    let v = json(&args);
+    let w = v["rotation_rate"].as_f64().unwrap();
+    assert!((w + 0.5).abs() < 1e-13, "{w}");
+    let u = v["rear_tip_velocity"].as_array().unwrap();
+    assert!(u[0].as_f64().unwrap().abs() < 1e-14 && u[1].as_f64().unwrap().abs() > 1e-3);
+    assert!(v["force_residual"].as_f64().unwrap() < 1e-10);
+    assert!(v["torque_residual"].as_f64().unwrap() < 1e-10);
+    let p = &v["pressure"];
+    assert_eq!(p["points"].as_array().unwrap().len(), 11);
+    assert!(p["front_tip"].as_f64().is_some() && p["rear_tip"].as_f64().is_some());
+    assert!(v["centroid_velocity"].as_array().unwrap().len() == 2);
+}
+
+#[test]
+fn kinematics_converges_under_refinement() {
+    let theta = "0.3,-0.2,0.5,0.1,-0.4,0.2,0.3,-0.1,0.2";
+    let rates = "0.5,-1,0.3,0.8,-0.2,0.1,-0.6,0.4,0.9";
+    let w = |f: &str, q: &str| {
+        let v = json(&[
+            "kinematics",
+            "--swimmer",
+            "chain",
+            "--hinges",
+            "9",
+            "--theta",
+            theta,
+            "--rates",
+            rates,
+            "--force-per-link",
+            f,
+            "--quadrature-per-link",
+            q,
+            "--format",
+            "json",
+        ]);
+        v["rotation_rate"].as_f64().unwrap()
+    };
+    let (a, b, c) = (w("4", "8"), w("16", "64"), w("32", "128"));
+    assert!((b - c).abs() < (a - c).abs(), "{a} {b} {c}");
+    assert!((b - c).abs() < 0.02 * c.abs(), "{b} vs {c}");
+}
+
+#[test]
+fn ring_kinematics_and_closure_refusal() {
+    let v = json(&["kinematics", "--swimmer", "ring", "--hinges", "6", "--format", "json"]);
+    assert_eq!(v["pressure"]["points"].as_array().unwrap().len(), 6);
+    let open = "1.0,1.0,1.0,1.0,1.0,1.0";
+    refused(&["kinematics", "--swimmer", "ring", "--hinges", "6", "--theta", open], "do not close");
+}
+
+#[test]
+fn bad_input_is_refused_with_a_clear_message() {
+    refused(&["kinematics", "--swimmer", "chain", "--hinges", "2"], "at least 3 hinges");
+    refused(&["kinematics", "--swimmer", "chain", "--hinges", "3", "--theta", "0,0"], "expected 3 values, got 2");
+    refused(&["kinematics", "--swimmer", "chain", "--hinges", "3", "--theta", "0,2.0,0"], "theta[1] = 2");
+    refused(
+        &["kinematics", "--swimmer", "chain", "--hinges", "3", "--theta", "0,NaN,0"],
+        "theta[1] is not a finite number",
+    );
+    refused(&["kinematics", "--swimmer", "chain", "--hinges", "3", "--rates", "0,inf,0"], "rates[1] is not a finite");
+    refused(&["kinematics", "--swimmer", "chain", "--hinges", "3", "--bogus", "1"], "--bogus");
+    refused(&["kinematics", "--swimmer", "chain", "--hinges", "3", "--epsilon", "-1"], "epsilon");
+    // A chain of 5 hinges folded into a closed square crosses itself once bounds allow it.
+    refused(
+        &["kinematics", "--swimmer", "chain", "--hinges", "5", "--theta", "1.6,1.6,1.6,1.6,0", "--bound", "symmetric"],
+        "outside its bound",
+    );
+    refused(&["bench", "--batch", "0"], "batch");
+}
+
+#[test]
+fn crossing_links_are_refused() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-cross-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("cross.toml");
+    // theta_hat = 3.0 allows a shape that folds the chain over itself.
+    std::fs::write(
+        &cfg,
+        "duration = 1.0\n[swimmer]\ntopology = \"chain\"\nhinges = 5\nbound = { kind = \"symmetric\", theta_hat = 3.0 }\n[gait]\nkind = \"square\"\namplitude = 2.5\nperiod = 20.0\n",
+    )
+    .unwrap();
+    refused(&["simulate", "--config", cfg.to_str().unwrap(), "--output", dir.to_str().unwrap()], "links");
+}
+
+#[test]
+fn simulate_default_writes_trajectory_and_summary() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-sim-{}", std::process::id()));
+    let v = json(&["simulate", "--output", dir.to_str().unwrap(), "--format", "json"]);
+    let speed = v["mean_speed"].as_f64().unwrap();
+    assert!(speed > 0.005 && speed < 0.05, "travelling-wave speed {speed}");
+    assert_eq!(v["periods"].as_u64(), Some(10));
+    let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    assert!(csv.starts_with("t,x,y,heading,theta_1,"));
+    assert!(csv.lines().count() > 100);
+    assert!(dir.join("summary.json").exists());
+}
+
+#[test]
+fn config_errors_name_the_key() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-cfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let unknown = dir.join("unknown.toml");
+    std::fs::write(&unknown, "duration = 1.0\nspeed = 3\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n[gait]\nkind = \"square\"\namplitude = 0.3\nperiod = 8.0\n").unwrap();
+    refused(&["simulate", "--config", unknown.to_str().unwrap()], "speed");
+    let fast = dir.join("fast.toml");
+    std::fs::write(&fast, "duration = 1.0\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n[gait]\nkind = \"square\"\namplitude = 0.5\nperiod = 1.0\n").unwrap();
+    refused(&["simulate", "--config", fast.to_str().unwrap()], "exceeds omega_hat");
+    let nan = dir.join("nan.toml");
+    std::fs::write(&nan, "duration = nan\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n[gait]\nkind = \"square\"\namplitude = 0.5\nperiod = 8.0\n").unwrap();
+    refused(&["simulate", "--config", nan.to_str().unwrap()], "duration");
+}
+
+#[test]
+fn shipped_configs_run() {
+    for cfg in ["configs/simulate-ring-wave.toml", "configs/simulate-chain-purcell.toml"] {
+        let dir = std::env::temp_dir().join(format!("chemoswim-shipped-{}-{}", std::process::id(), cfg.len()));
+        let path = format!("{}/{cfg}", env!("CARGO_MANIFEST_DIR"));
+        let v = json(&["simulate", "--config", &path, "--output", dir.to_str().unwrap(), "--format", "json"]);
+        let moves = v["mean_speed"].as_f64().unwrap() > 1e-4 || v["mean_rotation_rate"].as_f64().unwrap().abs() > 1e-3;
+        assert!(moves, "{cfg}: {v}");
+    }
+}
+
+#[test]
+fn bench_prints_its_rates() {
+    let v =
+        json(&["bench", "--swimmer", "ring", "--hinges", "6", "--steps", "2", "--repeats", "2", "--format", "json"]);
+    assert!(v["rl_steps_per_second"].as_f64().unwrap() > 0.0);
+    assert!(v["solves_per_second"].as_f64().unwrap() > 0.0);
+}

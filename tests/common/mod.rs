@@ -1,0 +1,45 @@
+//! Helpers shared by the integration tests: random valid configurations.
+#![allow(dead_code)]
+
+use chemoswim::stokes::solver::SolveInput;
+use chemoswim::swimmer::{BoundKind, Pose, Swimmer, Topology};
+use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+pub fn rng(seed: u64) -> StdRng {
+    StdRng::seed_from_u64(seed)
+}
+
+/// A random admissible shape within the symmetric bound, no crossing links.
+pub fn random_shape(sw: &Swimmer, rng: &mut StdRng, fraction: f64) -> Vec<f64> {
+    let b = sw.bounds(BoundKind::default()).unwrap();
+    loop {
+        let half = 0.5 * (b.upper - b.lower) * fraction;
+        let delta: Vec<f64> = (0..sw.hinges()).map(|_| rng.random_range(-half..half)).collect();
+        let theta = match sw.topology() {
+            Topology::Chain => delta,
+            Topology::Ring => sw.closed_shape_near(&delta).unwrap(),
+        };
+        if sw.validate_shape(&theta, &b).is_ok() {
+            return theta;
+        }
+    }
+}
+
+pub fn random_rates(sw: &Swimmer, theta: &[f64], rng: &mut StdRng) -> Vec<f64> {
+    let a: Vec<f64> = (0..sw.hinges()).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let mut out = vec![0.0; a.len()];
+    sw.admissible_rates(theta, &a, 1.0, &mut out);
+    out
+}
+
+pub fn random_pose(rng: &mut StdRng) -> Pose {
+    Pose { x: rng.random_range(-3.0..3.0), y: rng.random_range(-3.0..3.0), heading: rng.random_range(-3.1..3.1) }
+}
+
+pub fn input<'a>(pose: Pose, theta: &'a [f64], rates: &'a [f64]) -> SolveInput<'a> {
+    SolveInput { pose, theta, rates, flow: None, time: 0.0 }
+}
+
+pub fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1e-300)
+}

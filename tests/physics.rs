@@ -1,0 +1,363 @@
+//! Physics of the Stokes core against analytic results, symmetries and invariants.
+
+mod common;
+use chemoswim::dynamics::{Integrator, State, Stepper, TimeConfig};
+use chemoswim::gait::Gait;
+use chemoswim::stokes::flow::FlowConfig;
+use chemoswim::stokes::kernel::{plane_pressure_row, plane_velocity_block, pressure_3d, velocity_3d};
+use chemoswim::stokes::solver::SolveInput;
+use chemoswim::stokes::{DiscretizationConfig, Method, SolveMode, Solver};
+use chemoswim::swimmer::{BoundKind, Pose, Swimmer};
+use common::*;
+use std::f64::consts::PI;
+
+fn solver(sw: Swimmer) -> Solver {
+    Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap()
+}
+
+#[test]
+fn single_blob_velocity_at_its_centre() {
+    let (eps, mu) = (0.0025, 1.7);
+    let f = [0.3, -1.2, 0.7];
+    let u = velocity_3d(f, [0.0; 3], eps, mu);
+    for d in 0..3 {
+        let expected = f[d] / (4.0 * PI * mu * eps);
+        assert!(rel(u[d], expected) < 1e-12, "u[{d}] = {} vs {expected}", u[d]);
+    }
+}
+
+#[test]
+fn far_field_tends_to_the_singular_stokeslet() {
+    let eps = 0.01;
+    let f = [1.0, 0.5, -0.25];
+    let mut last = f64::INFINITY;
+    for &r in &[0.1, 1.0, 10.0] {
+        let x = [r * 0.6, r * 0.0, r * 0.8];
+        let u = velocity_3d(f, x, eps, 1.0);
+        let fx = f[0] * x[0] + f[1] * x[1] + f[2] * x[2];
+        let s: Vec<f64> = (0..3).map(|d| (f[d] / r + fx * x[d] / r.powi(3)) / (8.0 * PI)).collect();
+        let err =
+            (0..3).map(|d| (u[d] - s[d]).abs()).fold(0.0, f64::max) / s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        // The regularization error falls like (eps / r)^2.
+        assert!(err < 3.0 * (eps / r).powi(2), "r = {r}: error {err}");
+        assert!(err < last / 50.0);
+        last = err;
+        // Pressure tends to the singular pressure (f.x) / (4 pi r^3).
+        let p = pressure_3d(f, x, eps);
+        assert!(rel(p, fx / (4.0 * PI * r.powi(3))) < 5.0 * (eps / r).powi(2));
+    }
+}
+
+#[test]
+fn in_plane_blocks_equal_the_3d_kernel() {
+    let mut r = rng(1);
+    for _ in 0..100 {
+        let x = random_pose(&mut r);
+        let (dx, dy, eps) = (x.x * 0.1, x.y * 0.1, 0.003);
+        let (sxx, sxy, syy) = plane_velocity_block(dx, dy, eps * eps);
+        let ux = velocity_3d([1.0, 0.0, 0.0], [dx, dy, 0.0], eps, 1.0);
+        let uy = velocity_3d([0.0, 1.0, 0.0], [dx, dy, 0.0], eps, 1.0);
+        let uz = velocity_3d([0.0, 0.0, 1.0], [dx, dy, 0.0], eps, 1.0);
+        for (a, b) in [(sxx, ux[0]), (sxy, ux[1]), (sxy, uy[0]), (syy, uy[1])] {
+            assert!((a - b).abs() <= 1e-13 * b.abs().max(1.0));
+        }
+        // No coupling between the plane and z: the reduction to 2 unknowns is exact.
+        assert_eq!(ux[2], 0.0);
+        assert_eq!(uy[2], 0.0);
+        assert_eq!(uz[0], 0.0);
+        assert_eq!(uz[1], 0.0);
+        let (px, py) = plane_pressure_row(dx, dy, eps * eps);
+        assert!((px - pressure_3d([1.0, 0.0, 0.0], [dx, dy, 0.0], eps)).abs() < 1e-12 * px.abs().max(1.0));
+        assert!((py - pressure_3d([0.0, 1.0, 0.0], [dx, dy, 0.0], eps)).abs() < 1e-12 * py.abs().max(1.0));
+    }
+}
+
+/// Drag on a sphere of radius a built from regularized Stokeslets on a Fibonacci lattice,
+/// eps = 0.35 h with h the mean spacing, against Stokes' law 6 pi mu a U.
+fn sphere_drag(n: usize) -> f64 {
+    let a = 1.0;
+    let pts: Vec<[f64; 3]> = (0..n)
+        .map(|i| {
+            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let ph = PI * (3.0 - 5f64.sqrt()) * i as f64;
+            [a * r * ph.cos(), a * r * ph.sin(), a * z]
+        })
+        .collect();
+    let eps = 0.35 * (4.0 * PI * a * a / n as f64).sqrt();
+    let m = 3 * n;
+    let mut k = nalgebra::DMatrix::<f64>::zeros(m, m);
+    for i in 0..n {
+        for j in 0..n {
+            let x = [pts[i][0] - pts[j][0], pts[i][1] - pts[j][1], pts[i][2] - pts[j][2]];
+            for d in 0..3 {
+                let mut f = [0.0; 3];
+                f[d] = 1.0;
+                let u = velocity_3d(f, x, eps, 1.0);
+                for e in 0..3 {
+                    k[(3 * i + e, 3 * j + d)] = u[e];
+                }
+            }
+        }
+    }
+    let mut b = nalgebra::DVector::<f64>::zeros(m);
+    for i in 0..n {
+        b[3 * i] = 1.0;
+    }
+    let f = k.lu().solve(&b).unwrap();
+    (0..n).map(|i| f[3 * i]).sum::<f64>() / (6.0 * PI * a)
+}
+
+#[test]
+fn sphere_of_blobs_obeys_stokes_law() {
+    let errors: Vec<f64> = [200, 800].iter().map(|&n| (sphere_drag(n) - 1.0).abs()).collect();
+    assert!(errors[1] < 0.01, "800 blobs: drag off by {:.4}", errors[1]);
+    assert!(errors[1] < errors[0], "refinement must help: {errors:?}");
+}
+
+#[test]
+fn force_and_torque_balance_and_fast_matches_reference() {
+    let mut r = rng(2);
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap(), Swimmer::chain(3).unwrap()] {
+        let mut fast = solver(sw);
+        let mut reference = solver(sw).with_mode(SolveMode::Reference);
+        for _ in 0..20 {
+            let theta = random_shape(&sw, &mut r, 0.9);
+            let rates = random_rates(&sw, &theta, &mut r);
+            let pose = random_pose(&mut r);
+            let a = fast.solve(&input(pose, &theta, &rates)).unwrap();
+            let b = reference.solve(&input(pose, &theta, &rates)).unwrap();
+            assert!(a.force_residual < 1e-10 && a.torque_residual < 1e-10, "{a:?}");
+            assert!(b.force_residual < 1e-10 && b.torque_residual < 1e-10);
+            let scale = a.motion.velocity[0].abs().max(a.motion.velocity[1].abs()).max(a.motion.rotation_rate.abs());
+            let d = (a.motion.velocity[0] - b.motion.velocity[0])
+                .abs()
+                .max((a.motion.velocity[1] - b.motion.velocity[1]).abs())
+                .max((a.motion.rotation_rate - b.motion.rotation_rate).abs());
+            assert!(d < 1e-10 * scale.max(1.0), "fast vs reference differ by {d}");
+            for (p, q) in a.pressure.iter().zip(&b.pressure) {
+                assert!((p - q).abs() < 1e-9 * p.abs().max(1.0));
+            }
+        }
+    }
+}
+
+#[test]
+fn frame_invariance_with_a_uniform_flow() {
+    let mut r = rng(3);
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(12).unwrap()] {
+        let mut s = solver(sw);
+        for _ in 0..10 {
+            let theta = random_shape(&sw, &mut r, 0.8);
+            let rates = random_rates(&sw, &theta, &mut r);
+            let flow = FlowConfig::Uniform { ux: 0.3, uy: -0.1 };
+            let base = Pose { x: 0.0, y: 0.0, heading: 0.0 };
+            let a = s
+                .solve(&SolveInput { pose: base, theta: &theta, rates: &rates, flow: Some(&flow), time: 0.0 })
+                .unwrap();
+            let moved = random_pose(&mut r);
+            let (c, sn) = (moved.heading.cos(), moved.heading.sin());
+            let rot = |v: [f64; 2]| [c * v[0] - sn * v[1], sn * v[0] + c * v[1]];
+            let f2 = rot([0.3, -0.1]);
+            let flow2 = FlowConfig::Uniform { ux: f2[0], uy: f2[1] };
+            let b = s
+                .solve(&SolveInput { pose: moved, theta: &theta, rates: &rates, flow: Some(&flow2), time: 0.0 })
+                .unwrap();
+            let ra = rot(a.motion.velocity);
+            assert!((ra[0] - b.motion.velocity[0]).abs() < 1e-10 && (ra[1] - b.motion.velocity[1]).abs() < 1e-10);
+            assert!((a.motion.rotation_rate - b.motion.rotation_rate).abs() < 1e-10);
+            let rc = rot(a.centroid_velocity);
+            assert!((rc[0] - b.centroid_velocity[0]).abs() < 1e-10 && (rc[1] - b.centroid_velocity[1]).abs() < 1e-10);
+            for (p, q) in a.pressure.iter().zip(&b.pressure) {
+                assert!((p - q).abs() < 1e-10 * p.abs().max(1.0));
+            }
+        }
+    }
+}
+
+#[test]
+fn rigid_swimmer_is_carried_by_a_uniform_flow() {
+    let sw = Swimmer::chain(5).unwrap();
+    let mut s = solver(sw);
+    let theta = vec![0.2, -0.3, 0.1, 0.4, -0.2];
+    let zero = vec![0.0; 5];
+    let flow = FlowConfig::Uniform { ux: 0.7, uy: -0.4 };
+    let sol = s
+        .solve(&SolveInput { pose: Pose::default(), theta: &theta, rates: &zero, flow: Some(&flow), time: 0.0 })
+        .unwrap();
+    assert!((sol.motion.velocity[0] - 0.7).abs() < 1e-10 && (sol.motion.velocity[1] + 0.4).abs() < 1e-10);
+    assert!(sol.motion.rotation_rate.abs() < 1e-10);
+    assert!(sol.quad_forces.iter().all(|f| f[0].abs() < 1e-9 && f[1].abs() < 1e-9));
+}
+
+#[test]
+fn mirror_symmetry_of_the_straight_chain() {
+    for n in [3, 9, 15] {
+        let sw = Swimmer::chain(n).unwrap();
+        let mut s = solver(sw);
+        let theta = vec![0.0; n];
+        let mut rates = vec![0.0; n];
+        rates[n / 2] = 0.8;
+        let sol = s.solve(&input(Pose::default(), &theta, &rates)).unwrap();
+        assert!((sol.motion.rotation_rate + 0.4).abs() < 1e-13, "N = {n}: {}", sol.motion.rotation_rate);
+        // The rear tip moves perpendicular to the chain.
+        assert!(sol.motion.velocity[0].abs() < 1e-14, "N = {n}: {:?}", sol.motion.velocity);
+        assert!(sol.motion.velocity[1].abs() > 1e-3);
+        // Mirror images of the tips see the same pressure.
+        assert!((sol.pressure[0] - sol.pressure[n + 1]).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn reflection_about_the_axis_mirrors_the_motion() {
+    // Reflecting y -> -y maps angles and rates to their negatives; velocities reflect, the
+    // rotation rate changes sign and the pressure (a true scalar) stays.
+    let mut r = rng(4);
+    let sw = Swimmer::chain(9).unwrap();
+    let mut s = solver(sw);
+    for _ in 0..5 {
+        let theta = random_shape(&sw, &mut r, 0.8);
+        let rates = random_rates(&sw, &theta, &mut r);
+        let a = s.solve(&input(Pose::default(), &theta, &rates)).unwrap();
+        let mt: Vec<f64> = theta.iter().map(|t| -t).collect();
+        let mr: Vec<f64> = rates.iter().map(|t| -t).collect();
+        let b = s.solve(&input(Pose::default(), &mt, &mr)).unwrap();
+        assert!((a.motion.velocity[0] - b.motion.velocity[0]).abs() < 1e-12);
+        assert!((a.motion.velocity[1] + b.motion.velocity[1]).abs() < 1e-12);
+        assert!((a.motion.rotation_rate + b.motion.rotation_rate).abs() < 1e-12);
+        for (p, q) in a.pressure.iter().zip(&b.pressure) {
+            assert!((p - q).abs() < 1e-10 * p.abs().max(1.0));
+        }
+    }
+}
+
+fn stepper(sw: Swimmer, time: TimeConfig) -> Stepper {
+    let bounds = sw.bounds(BoundKind::default()).unwrap();
+    Stepper::new(solver(sw), time, bounds, 1.0).unwrap()
+}
+
+fn run_gait(sw: Swimmer, gait: &Gait, duration: f64, time: TimeConfig) -> State {
+    let g = gait.resolve(sw, 1.0).unwrap();
+    let mut st = stepper(sw, time);
+    let mut state = State { pose: Pose::default(), theta: g.initial_shape(), time: 0.0 };
+    st.advance(&mut state, duration, &g).unwrap();
+    state
+}
+
+#[test]
+fn reciprocal_stroke_gives_no_net_displacement() {
+    let sw = Swimmer::chain(9).unwrap();
+    let profile: Vec<f64> = (0..9).map(|i| (0.7 * i as f64).cos()).collect();
+    let gait = Gait::Reciprocal { amplitude: 0.5, period: 4.0, profile: Some(profile) };
+    let time = TimeConfig { substep: Some(0.01), rl_step: 0.2, integrator: Integrator::Rk4 };
+    let end = run_gait(sw, &gait, 4.0, time);
+    let half = run_gait(sw, &gait, 1.0, time);
+    let moved = (half.pose.x.powi(2) + half.pose.y.powi(2)).sqrt();
+    assert!(moved > 1e-3, "the stroke must move the swimmer in between: {moved}");
+    let net = (end.pose.x.powi(2) + end.pose.y.powi(2)).sqrt();
+    assert!(net < 1e-8, "net displacement {net:e} L");
+    assert!(end.pose.heading.abs() < 1e-8);
+}
+
+#[test]
+fn rk2_converges_at_second_order() {
+    let sw = Swimmer::chain(5).unwrap();
+    let gait = Gait::TravellingWave { amplitude: 0.4, omega: 2.0, wavenumber: 1.0 };
+    let t_end = 2.0;
+    let tc = |dt: f64, integrator| TimeConfig { substep: Some(dt), rl_step: 0.2, integrator };
+    let reference = run_gait(sw, &gait, t_end, tc(0.01, Integrator::Rk4));
+    let err = |dt: f64| {
+        let s = run_gait(sw, &gait, t_end, tc(dt, Integrator::Rk2));
+        ((s.pose.x - reference.pose.x).powi(2) + (s.pose.y - reference.pose.y).powi(2)).sqrt()
+            + (s.pose.heading - reference.pose.heading).abs()
+    };
+    let (e1, e2, e3) = (err(0.2), err(0.1), err(0.05));
+    let (o1, o2) = ((e1 / e2).log2(), (e2 / e3).log2());
+    assert!(
+        (o1 - 2.0).abs() < 0.3 && (o2 - 2.0).abs() < 0.3,
+        "orders {o1:.3}, {o2:.3} (errors {e1:e}, {e2:e}, {e3:e})"
+    );
+}
+
+#[test]
+fn ring_stays_closed_and_within_its_rate_bound() {
+    let sw = Swimmer::ring(20).unwrap();
+    let mut st = stepper(sw, TimeConfig::default());
+    let mut r = rng(5);
+    let mut state = State { pose: Pose::default(), theta: sw.rest_shape(), time: 0.0 };
+    let mut worst_gap: f64 = 0.0;
+    let mut worst_rate: f64 = 0.0;
+    let mut rates = vec![0.0; 20];
+    for _ in 0..10_000 {
+        let a: Vec<f64> = (0..20).map(|_| rand::RngExt::random_range(&mut r, -1.0..1.0)).collect();
+        sw.admissible_rates(&state.theta, &a, 1.0, &mut rates);
+        worst_rate = worst_rate.max(rates.iter().fold(0.0, |m: f64, v| m.max(v.abs())));
+        let law = |_t: f64, th: &[f64], out: &mut [f64]| sw.admissible_rates(th, &a, 1.0, out);
+        if st.shape_path_admissible(&state, 0.2, &law) {
+            st.advance_shape(&mut state, 0.2, &law);
+        }
+        let g = sw.closure_residual(&state.theta);
+        worst_gap = worst_gap.max(g.iter().fold(0.0, |m: f64, v| m.max(v.abs())));
+    }
+    assert!(worst_gap < 1e-10, "closure drift {worst_gap:e}");
+    assert!(worst_rate <= 1.0 + 1e-12);
+    // The shape moved far from the regular polygon, so the test was not trivial.
+    let dev = state.theta.iter().map(|t| (t - sw.rest_angle()).abs()).fold(0.0, f64::max);
+    assert!(dev > 0.1, "{dev}");
+}
+
+#[test]
+fn ring_projection_keeps_closure_to_first_order() {
+    let sw = Swimmer::ring(20).unwrap();
+    let mut r = rng(6);
+    let theta = random_shape(&sw, &mut r, 0.7);
+    let rates = random_rates(&sw, &theta, &mut r);
+    let h = 1e-6;
+    let moved: Vec<f64> = theta.iter().zip(&rates).map(|(t, w)| t + h * w).collect();
+    let g = sw.closure_residual(&moved);
+    assert!(g.iter().all(|v| v.abs() < 1e-10), "{g:?}");
+}
+
+#[test]
+fn velocities_converge_under_refinement() {
+    let sw = Swimmer::chain(9).unwrap();
+    let theta: Vec<f64> = (0..9).map(|i| 0.4 * (0.9 * i as f64).sin()).collect();
+    let rates: Vec<f64> = (0..9).map(|i| (0.9 * i as f64).cos()).collect();
+    let levels = [(4, 8), (8, 16), (16, 64), (32, 128)];
+    let v: Vec<[f64; 3]> = levels
+        .iter()
+        .map(|&(f, q)| {
+            let dc = DiscretizationConfig {
+                method: Method::Nn,
+                force_per_link: Some(f),
+                quadrature_per_link: Some(q),
+                epsilon: 0.0025,
+            };
+            let mut s = Solver::new(sw, &dc, 1.0).unwrap();
+            let m = s.solve(&input(Pose::default(), &theta, &rates)).unwrap().motion;
+            [m.velocity[0], m.velocity[1], m.rotation_rate]
+        })
+        .collect();
+    let diff = |a: [f64; 3], b: [f64; 3]| (0..3).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max);
+    let d: Vec<f64> = (0..3).map(|i| diff(v[i], v[i + 1])).collect();
+    let scale = v[3].iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(d[1] < d[0] && d[2] < d[1], "successive differences must shrink: {d:?}");
+    assert!(d[2] < 0.05 * scale, "finest change {:.3e} vs scale {scale:.3e}", d[2]);
+}
+
+#[test]
+fn plain_and_nearest_neighbour_agree_when_refined() {
+    let sw = Swimmer::chain(5).unwrap();
+    let theta = vec![0.3, -0.2, 0.5, 0.1, -0.4];
+    let rates = vec![0.5, -1.0, 0.3, 0.8, -0.2];
+    let solve = |method, f, q| {
+        let dc =
+            DiscretizationConfig { method, force_per_link: Some(f), quadrature_per_link: Some(q), epsilon: 0.0025 };
+        Solver::new(sw, &dc, 1.0).unwrap().solve(&input(Pose::default(), &theta, &rates)).unwrap().motion
+    };
+    let nn = solve(Method::Nn, 16, 64);
+    // Plain needs spacing comparable to eps; 1/6 / 64 = 0.0026 ~ eps.
+    let plain = solve(Method::Plain, 64, 64);
+    let d = (nn.rotation_rate - plain.rotation_rate).abs() / nn.rotation_rate.abs();
+    assert!(d < 0.05, "rotation rates nn {} vs plain {}", nn.rotation_rate, plain.rotation_rate);
+}

@@ -91,6 +91,11 @@ pub struct Discretization {
     /// `(force index, weight carried)` pairs, grouped by quadrature point: quadrature point
     /// `q` carries `sum (weight * g_force)` of its owners' densities.
     pub owners: Vec<(usize, f64)>,
+    /// For force point `j`, the range `member_start[j]..member_start[j + 1]` of `members`.
+    pub member_start: Vec<usize>,
+    /// `(quadrature index, weight carried)` pairs, grouped by force point (the transpose of
+    /// `owners`).
+    pub members: Vec<(usize, f64)>,
     /// Indices of the force points at the vertices: chain rear tip, hinges, front tip;
     /// ring vertices 0..N.
     pub vertex_points: Vec<usize>,
@@ -152,6 +157,19 @@ impl Discretization {
             owners.extend(near.into_iter().map(|j| (j, share)));
         }
         owner_start.push(owners.len());
+        let mut member_start = Vec::with_capacity(force.len() + 1);
+        let mut members = Vec::with_capacity(owners.len());
+        for j in 0..force.len() {
+            member_start.push(members.len());
+            for q in 0..nq {
+                for &(o, w) in &owners[owner_start[q]..owner_start[q + 1]] {
+                    if o == j {
+                        members.push((q, w));
+                    }
+                }
+            }
+        }
+        member_start.push(members.len());
         let vertex_points = (0..swimmer.vertices_count()).map(|v| v * kf).collect();
         Ok(Self {
             method: config.method,
@@ -163,13 +181,15 @@ impl Discretization {
             quad_weight,
             owner_start,
             owners,
+            member_start,
+            members,
             vertex_points,
         })
     }
 
     /// The weight carried by force point `j` in total (its share of the quadrature).
     pub fn force_weight(&self, j: usize) -> f64 {
-        self.owners.iter().filter(|o| o.0 == j).map(|o| o.1).sum()
+        self.members[self.member_start[j]..self.member_start[j + 1]].iter().map(|m| m.1).sum()
     }
 }
 

@@ -121,6 +121,7 @@ pub struct Solver {
     k: Vec<f64>,
     rhs: Vec<f64>,
     quad_force: Vec<[f64; 2]>,
+    kernel_row: Vec<f64>,
     lu: Option<faer::linalg::solvers::PartialPivLu<f64>>,
 }
 
@@ -147,6 +148,7 @@ impl Solver {
             k: vec![0.0; n * n],
             rhs: vec![0.0; n],
             quad_force: vec![[0.0; 2]; nq],
+            kernel_row: vec![0.0; 3 * nq],
             lu: None,
             disc,
         })
@@ -268,19 +270,32 @@ impl Solver {
         let inv_mu = 1.0 / self.mu;
         self.k.iter_mut().for_each(|v| *v = 0.0);
         let disc = &self.disc;
+        let nq = self.xq.len();
+        // Kernel values of one collocation row over all quadrature points first (a loop the
+        // compiler vectorizes), then summed into the force points' columns.
+        let (kxx, rest) = self.kernel_row.split_at_mut(nq);
+        let (kxy, kyy) = rest.split_at_mut(nq);
         for i in 0..m {
             let xi = self.xf[i];
+            for q in 0..nq {
+                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - self.xq[q][0], xi[1] - self.xq[q][1], e2);
+                kxx[q] = sxx * inv_mu;
+                kxy[q] = sxy * inv_mu;
+                kyy[q] = syy * inv_mu;
+            }
             let (row_x, rest) = self.k[2 * i * n..].split_at_mut(n);
             let row_y = &mut rest[..n];
-            for (q, xq) in self.xq.iter().enumerate() {
-                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - xq[0], xi[1] - xq[1], e2);
-                for &(j, w) in &disc.owners[disc.owner_start[q]..disc.owner_start[q + 1]] {
-                    let w = w * inv_mu;
-                    row_x[2 * j] += sxx * w;
-                    row_x[2 * j + 1] += sxy * w;
-                    row_y[2 * j] += sxy * w;
-                    row_y[2 * j + 1] += syy * w;
+            for j in 0..m {
+                let (mut axx, mut axy, mut ayy) = (0.0, 0.0, 0.0);
+                for &(q, w) in &disc.members[disc.member_start[j]..disc.member_start[j + 1]] {
+                    axx += kxx[q] * w;
+                    axy += kxy[q] * w;
+                    ayy += kyy[q] * w;
                 }
+                row_x[2 * j] = axx;
+                row_x[2 * j + 1] = axy;
+                row_y[2 * j] = axy;
+                row_y[2 * j + 1] = ayy;
             }
             row_x[2 * m] = -1.0;
             row_x[2 * m + 2] = xi[1];

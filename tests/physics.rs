@@ -361,3 +361,28 @@ fn plain_and_nearest_neighbour_agree_when_refined() {
     let d = (nn.rotation_rate - plain.rotation_rate).abs() / nn.rotation_rate.abs();
     assert!(d < 0.05, "rotation rates nn {} vs plain {}", nn.rotation_rate, plain.rotation_rate);
 }
+
+#[test]
+fn flow_field_satisfies_no_slip_at_the_vertices() {
+    // Vertices are collocation points: the Stokeslet sum there equals the body velocity.
+    let mut r = rng(7);
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
+        let mut s = solver(sw);
+        let theta = random_shape(&sw, &mut r, 0.8);
+        let rates = random_rates(&sw, &theta, &mut r);
+        let pose = random_pose(&mut r);
+        let sol = s.solve(&input(pose, &theta, &rates)).unwrap();
+        let u = sol.velocity_at([pose.x, pose.y, 0.0]);
+        let scale = sol.motion.velocity[0].hypot(sol.motion.velocity[1]);
+        assert!((u[0] - sol.motion.velocity[0]).abs() < 1e-10 * scale.max(1.0), "{u:?} vs {:?}", sol.motion);
+        assert!((u[1] - sol.motion.velocity[1]).abs() < 1e-10 * scale.max(1.0));
+        assert_eq!(u[2], 0.0);
+        // The field decays away from the swimmer (force-free: faster than 1/r).
+        let far = sol.velocity_at([pose.x + 50.0, pose.y, 0.0]);
+        assert!(far[0].hypot(far[1]) < 1e-3 * scale);
+        // Pressure evaluated at a vertex equals the reported vertex pressure.
+        assert!(
+            (sol.pressure_at([pose.x, pose.y, 0.0]) - sol.pressure[0]).abs() < 1e-9 * sol.pressure[0].abs().max(1.0)
+        );
+    }
+}

@@ -117,6 +117,9 @@ pub struct Solver {
     vstart: Vec<[f64; 2]>,
     xf: Vec<[f64; 2]>,
     xq: Vec<[f64; 2]>,
+    // The quadrature points again as separate x and y arrays, for the vectorized kernel rows.
+    qx: Vec<f64>,
+    qy: Vec<f64>,
     // The bordered system, row-major, and its right-hand side / solution.
     k: Vec<f64>,
     rhs: Vec<f64>,
@@ -145,6 +148,8 @@ impl Solver {
             vstart: vec![[0.0; 2]; links + 1],
             xf: vec![[0.0; 2]; m],
             xq: vec![[0.0; 2]; nq],
+            qx: vec![0.0; nq],
+            qy: vec![0.0; nq],
             k: vec![0.0; n * n],
             rhs: vec![0.0; n],
             quad_force: vec![[0.0; 2]; nq],
@@ -212,6 +217,15 @@ impl Solver {
         })
     }
 
+    /// Assembles the bordered system for `input` and returns it, row-major `n x n` with its
+    /// right-hand side (`n = 2M + 3`, unknowns ordered `g_0x, g_0y, .., U, V, Omega`, body
+    /// frame). For diagnostics and for checking other implementations of the assembly.
+    pub fn assembled_system(&mut self, input: &SolveInput) -> (&[f64], &[f64]) {
+        self.place(input.theta, input.rates);
+        self.assemble(input);
+        (&self.k, &self.rhs)
+    }
+
     /// The hot path: assembles and solves, returns the lab-frame rigid motion. Inputs are not
     /// checked; call [`Self::check_input`] first where they come from outside.
     pub fn solve_motion(&mut self, input: &SolveInput) -> Result<RigidMotion> {
@@ -250,9 +264,11 @@ impl Solver {
             let (st, d) = (self.start[p.link], self.dir[p.link]);
             *x = [st[0] + p.s * d[0], st[1] + p.s * d[1]];
         }
-        for (x, p) in self.xq.iter_mut().zip(&self.disc.quad) {
+        for (q, p) in self.disc.quad.iter().enumerate() {
             let (st, d) = (self.start[p.link], self.dir[p.link]);
-            *x = [st[0] + p.s * d[0], st[1] + p.s * d[1]];
+            self.xq[q] = [st[0] + p.s * d[0], st[1] + p.s * d[1]];
+            self.qx[q] = self.xq[q][0];
+            self.qy[q] = self.xq[q][1];
         }
     }
 
@@ -268,7 +284,8 @@ impl Solver {
         let n = 2 * m + 3;
         let e2 = self.disc.eps * self.disc.eps;
         let inv_mu = 1.0 / self.mu;
-        self.k.iter_mut().for_each(|v| *v = 0.0);
+        // Velocity rows are overwritten below; only the balance rows accumulate.
+        self.k[2 * m * n..].iter_mut().for_each(|v| *v = 0.0);
         let disc = &self.disc;
         let nq = self.xq.len();
         // Kernel values of one collocation row over all quadrature points first (a loop the
@@ -277,11 +294,13 @@ impl Solver {
         let (kxy, kyy) = rest.split_at_mut(nq);
         for i in 0..m {
             let xi = self.xf[i];
-            for q in 0..nq {
-                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - self.xq[q][0], xi[1] - self.xq[q][1], e2);
-                kxx[q] = sxx * inv_mu;
-                kxy[q] = sxy * inv_mu;
-                kyy[q] = syy * inv_mu;
+            for ((((&qx, &qy), kxx), kxy), kyy) in
+                self.qx.iter().zip(&self.qy).zip(kxx.iter_mut()).zip(kxy.iter_mut()).zip(kyy.iter_mut())
+            {
+                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - qx, xi[1] - qy, e2);
+                *kxx = sxx * inv_mu;
+                *kxy = sxy * inv_mu;
+                *kyy = syy * inv_mu;
             }
             let (row_x, rest) = self.k[2 * i * n..].split_at_mut(n);
             let row_y = &mut rest[..n];
@@ -297,10 +316,8 @@ impl Solver {
                 row_y[2 * j] = axy;
                 row_y[2 * j + 1] = ayy;
             }
-            row_x[2 * m] = -1.0;
-            row_x[2 * m + 2] = xi[1];
-            row_y[2 * m + 1] = -1.0;
-            row_y[2 * m + 2] = -xi[0];
+            row_x[2 * m..].copy_from_slice(&[-1.0, 0.0, xi[1]]);
+            row_y[2 * m..].copy_from_slice(&[0.0, -1.0, -xi[0]]);
         }
         // Force and torque balance rows.
         for (q, xq) in self.xq.iter().enumerate() {

@@ -104,6 +104,64 @@ impl Solution {
     }
 }
 
+/// The no-slip rows of the bordered system and what filling them needs.
+struct VelocityRows<'a> {
+    k: &'a mut [f64],
+    xf: &'a [[f64; 2]],
+    qx: &'a [f64],
+    qy: &'a [f64],
+    e2: f64,
+    inv_mu: f64,
+    kxx: &'a mut [f64],
+    kxy: &'a mut [f64],
+    kyy: &'a mut [f64],
+    member_start: &'a [usize],
+    members: &'a [(usize, f64)],
+}
+
+impl VelocityRows<'_> {
+    /// Kernel values of one collocation row over all quadrature points first (a loop the
+    /// compiler vectorizes), then summed into the force points' columns.
+    fn fill(self) {
+        let m = self.xf.len();
+        let n = 2 * m + 3;
+        let (e2, inv_mu) = (self.e2, self.inv_mu);
+        for (i, xi) in self.xf.iter().enumerate() {
+            for ((((&qx, &qy), kxx), kxy), kyy) in
+                self.qx.iter().zip(self.qy).zip(self.kxx.iter_mut()).zip(self.kxy.iter_mut()).zip(self.kyy.iter_mut())
+            {
+                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - qx, xi[1] - qy, e2);
+                *kxx = sxx * inv_mu;
+                *kxy = sxy * inv_mu;
+                *kyy = syy * inv_mu;
+            }
+            let (row_x, rest) = self.k[2 * i * n..].split_at_mut(n);
+            let row_y = &mut rest[..n];
+            for j in 0..m {
+                let (mut axx, mut axy, mut ayy) = (0.0, 0.0, 0.0);
+                for &(q, w) in &self.members[self.member_start[j]..self.member_start[j + 1]] {
+                    axx += self.kxx[q] * w;
+                    axy += self.kxy[q] * w;
+                    ayy += self.kyy[q] * w;
+                }
+                row_x[2 * j] = axx;
+                row_x[2 * j + 1] = axy;
+                row_y[2 * j] = axy;
+                row_y[2 * j + 1] = ayy;
+            }
+            row_x[2 * m..].copy_from_slice(&[-1.0, 0.0, xi[1]]);
+            row_y[2 * m..].copy_from_slice(&[0.0, -1.0, -xi[0]]);
+        }
+    }
+}
+
+/// Scratch the in-place LU and its solve need for an `n x n` system.
+fn lu_scratch(n: usize) -> faer::dyn_stack::StackReq {
+    use faer::linalg::lu::partial_pivoting::{factor, solve};
+    factor::lu_in_place_scratch::<usize, f64>(n, n, faer::Par::Seq, Default::default())
+        .or(solve::solve_transpose_in_place_scratch::<usize, f64>(n, 1, faer::Par::Seq))
+}
+
 /// The solver of one swimmer: its discretization plus reusable work buffers.
 pub struct Solver {
     swimmer: Swimmer,
@@ -125,7 +183,10 @@ pub struct Solver {
     rhs: Vec<f64>,
     quad_force: Vec<[f64; 2]>,
     kernel_row: Vec<f64>,
-    lu: Option<faer::linalg::solvers::PartialPivLu<f64>>,
+    // The fast path's LU: row permutation and scratch, reused between solves.
+    perm: Vec<usize>,
+    perm_inv: Vec<usize>,
+    scratch: faer::dyn_stack::MemBuffer,
 }
 
 impl Solver {
@@ -154,7 +215,9 @@ impl Solver {
             rhs: vec![0.0; n],
             quad_force: vec![[0.0; 2]; nq],
             kernel_row: vec![0.0; 3 * nq],
-            lu: None,
+            perm: vec![0; n],
+            perm_inv: vec![0; n],
+            scratch: faer::dyn_stack::MemBuffer::new(lu_scratch(n)),
             disc,
         })
     }
@@ -288,37 +351,23 @@ impl Solver {
         self.k[2 * m * n..].iter_mut().for_each(|v| *v = 0.0);
         let disc = &self.disc;
         let nq = self.xq.len();
-        // Kernel values of one collocation row over all quadrature points first (a loop the
-        // compiler vectorizes), then summed into the force points' columns.
         let (kxx, rest) = self.kernel_row.split_at_mut(nq);
         let (kxy, kyy) = rest.split_at_mut(nq);
-        for i in 0..m {
-            let xi = self.xf[i];
-            for ((((&qx, &qy), kxx), kxy), kyy) in
-                self.qx.iter().zip(&self.qy).zip(kxx.iter_mut()).zip(kxy.iter_mut()).zip(kyy.iter_mut())
-            {
-                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - qx, xi[1] - qy, e2);
-                *kxx = sxx * inv_mu;
-                *kxy = sxy * inv_mu;
-                *kyy = syy * inv_mu;
-            }
-            let (row_x, rest) = self.k[2 * i * n..].split_at_mut(n);
-            let row_y = &mut rest[..n];
-            for j in 0..m {
-                let (mut axx, mut axy, mut ayy) = (0.0, 0.0, 0.0);
-                for &(q, w) in &disc.members[disc.member_start[j]..disc.member_start[j + 1]] {
-                    axx += kxx[q] * w;
-                    axy += kxy[q] * w;
-                    ayy += kyy[q] * w;
-                }
-                row_x[2 * j] = axx;
-                row_x[2 * j + 1] = axy;
-                row_y[2 * j] = axy;
-                row_y[2 * j + 1] = ayy;
-            }
-            row_x[2 * m..].copy_from_slice(&[-1.0, 0.0, xi[1]]);
-            row_y[2 * m..].copy_from_slice(&[0.0, -1.0, -xi[0]]);
-        }
+        let rows = VelocityRows {
+            k: &mut self.k,
+            xf: &self.xf,
+            qx: &self.qx,
+            qy: &self.qy,
+            e2,
+            inv_mu,
+            kxx,
+            kxy,
+            kyy,
+            member_start: &disc.member_start,
+            members: &disc.members,
+        };
+        rows.fill();
+        let disc = &self.disc;
         // Force and torque balance rows.
         for (q, xq) in self.xq.iter().enumerate() {
             for &(j, w) in &disc.owners[disc.owner_start[q]..disc.owner_start[q + 1]] {
@@ -360,13 +409,26 @@ impl Solver {
                 self.rhs.copy_from_slice(x.as_slice());
             }
             SolveMode::Fast => {
-                use faer::linalg::solvers::SolveCore;
-                let k = &self.k;
-                let a = faer::MatRef::from_row_major_slice(k, n, n);
-                let lu = a.partial_piv_lu();
-                let mut b = faer::MatMut::from_column_major_slice_mut(&mut self.rhs, n, 1);
-                lu.solve_in_place_with_conj(faer::Conj::No, b.as_mut());
-                self.lu = Some(lu);
+                use faer::linalg::lu::partial_pivoting::{factor, solve};
+                // The row-major buffer read as column-major is K^T; factor it in place and
+                // solve K x = b as the transposed system, so nothing is copied.
+                let kt = faer::MatMut::from_column_major_slice_mut(&mut self.k, n, n);
+                let stack = faer::dyn_stack::MemStack::new(&mut self.scratch);
+                let (_, perm) = factor::lu_in_place(
+                    kt,
+                    &mut self.perm,
+                    &mut self.perm_inv,
+                    faer::Par::Seq,
+                    stack,
+                    Default::default(),
+                );
+                let lu = faer::MatRef::from_column_major_slice(&self.k, n, n);
+                let pivot_min = (0..n).map(|i| lu[(i, i)].abs()).fold(f64::INFINITY, f64::min);
+                if !(pivot_min > 0.0 && pivot_min.is_finite()) {
+                    return Err(Error::SolveFailed(format!("the Stokeslet matrix is singular (pivot {pivot_min:e})")));
+                }
+                let rhs = faer::MatMut::from_column_major_slice_mut(&mut self.rhs, n, 1);
+                solve::solve_transpose_in_place(lu, lu, perm, rhs, faer::Par::Seq, stack);
             }
         }
         Ok(())

@@ -157,3 +157,25 @@ fn bench_prints_its_rates() {
     assert!(v["rl_steps_per_second"].as_f64().unwrap() > 0.0);
     assert!(v["solves_per_second"].as_f64().unwrap() > 0.0);
 }
+
+#[test]
+fn csv_rates_drive_the_swimmer_and_bad_rows_are_named() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-csv-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // Square stroke of a 3-hinge chain written as a rate table: the same motion as `square`.
+    let table = dir.join("rates.csv");
+    std::fs::write(&table, "t,r1,r2,r3\n0,0.5,0,0\n2,0,0,0.5\n4,-0.5,0,0\n6,0,0,-0.5\n").unwrap();
+    let cfg = dir.join("csv.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "duration = 8.0\n[swimmer]\ntopology = \"chain\"\nhinges = 3\n[gait]\nkind = \"csv\"\npath = \"{}\"\n",
+            table.display()
+        ),
+    )
+    .unwrap();
+    let v = json(&["simulate", "--config", cfg.to_str().unwrap(), "--output", dir.to_str().unwrap()]);
+    assert!(v["mean_speed"].as_f64().unwrap() > 1e-4, "{v}");
+    std::fs::write(&table, "t,r1,r2,r3\n0,0.5,0,0\n1,0.1,zz,0\n").unwrap();
+    refused(&["simulate", "--config", cfg.to_str().unwrap()], "rates.csv:3");
+}

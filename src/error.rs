@@ -80,7 +80,7 @@ pub enum Error {
     SolveFailed(String),
 }
 
-/// Result with the library's [`Error`].
+/// Result with the library's [`enum@Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// Checks that every value of `values` is finite.

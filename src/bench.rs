@@ -1,20 +1,31 @@
-//! `chemoswim bench`: times RL steps of a batch of swimmers on the CPU.
+//! `chemoswim bench`: times RL steps of a batch of swimmers on a backend and reports rates.
 
-use crate::dynamics::{State, Stepper, TimeConfig};
+use crate::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
 use crate::error::{Result, invalid};
-use crate::stokes::{DiscretizationConfig, Solver};
-use crate::swimmer::{BoundKind, Pose, Swimmer};
+use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
+use crate::stokes::DiscretizationConfig;
+use crate::swimmer::Swimmer;
 use serde::Serialize;
+use std::sync::Arc;
 use std::time::Instant;
 
+/// Which backend to time.
+#[derive(Clone)]
+pub enum BenchBackend {
+    /// The CPU backend with this solver.
+    Cpu(SolveChoice),
+    /// The GPU backend on this device.
+    Gpu(Arc<GpuContext>, GpuSolve),
+}
+
 /// What to time.
-#[derive(Debug, Clone, Copy)]
+#[derive(Clone)]
 pub struct BenchConfig {
     /// The swimmer.
     pub swimmer: Swimmer,
     /// Swimmers in the batch.
     pub batch: usize,
-    /// Worker threads.
+    /// Worker threads (CPU backend).
     pub threads: usize,
     /// RL steps per repeat.
     pub steps: usize,
@@ -22,18 +33,24 @@ pub struct BenchConfig {
     pub repeats: usize,
     /// Discretization.
     pub discretization: DiscretizationConfig,
+    /// Backend.
+    pub backend: BenchBackend,
 }
 
-/// The measured rates.
+/// The measured rates (medians over the repeats).
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchResult {
+    /// `cpu` or `gpu`.
+    pub backend: String,
+    /// The adapter (GPU) or `-`.
+    pub adapter: String,
     /// Chain or ring.
     pub swimmer: String,
     /// Hinges.
     pub hinges: usize,
     /// Batch size.
     pub batch: usize,
-    /// Threads.
+    /// Threads (CPU backend).
     pub threads: usize,
     /// RL steps per repeat.
     pub steps: usize,
@@ -41,19 +58,30 @@ pub struct BenchResult {
     pub repeats: usize,
     /// Median wall time of one repeat.
     pub median_seconds: f64,
+    /// Swimmer substeps per second (whole batch).
+    pub substeps_per_second: f64,
     /// Swimmer RL steps per second (whole batch).
     pub rl_steps_per_second: f64,
-    /// Stokes solves per second (whole batch).
+    /// Stokes solves per second (whole batch, two per substep).
     pub solves_per_second: f64,
-    /// Milliseconds per RL step of one swimmer on one thread.
+    /// Mean GMRES iterations per solve (0 for direct solves).
+    pub mean_iterations: f64,
+    /// Milliseconds per RL step of one swimmer on one thread (CPU) or per batch step (GPU).
     pub ms_per_rl_step_per_thread: f64,
     /// Fraction of RL steps that were null actions.
     pub null_fraction: f64,
 }
 
-/// The action of the timed swimmers: a travelling wave of the rates, held for each RL step.
-fn action(t: f64, i: usize, n: usize) -> f64 {
-    0.8 * (1.6 * t - 2.0 * std::f64::consts::PI * i as f64 / n as f64).cos()
+/// The action of the timed swimmers: a travelling wave of the rates, held for each RL step,
+/// phase-shifted from swimmer to swimmer.
+fn actions(step: usize, batch: usize, n: usize) -> Vec<f64> {
+    let t = 0.2 * step as f64;
+    (0..batch * n)
+        .map(|k| {
+            let (b, i) = (k / n, k % n);
+            0.8 * (1.6 * t - 2.0 * std::f64::consts::PI * i as f64 / n as f64 + 0.1 * b as f64).cos()
+        })
+        .collect()
 }
 
 /// Runs the benchmark.
@@ -69,66 +97,85 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     }
     let sw = cfg.swimmer;
     let n = sw.hinges();
-    let bounds = sw.bounds(BoundKind::default())?;
-    let mut steppers = Vec::with_capacity(cfg.batch);
-    for _ in 0..cfg.batch {
-        let solver = Solver::new(sw, &cfg.discretization, 1.0)?;
-        steppers.push(Stepper::new(solver, TimeConfig::default(), bounds, 1.0)?.record_pressure(true));
-    }
-    let mut states: Vec<State> =
-        (0..cfg.batch).map(|_| State { pose: Pose::default(), theta: sw.rest_shape(), time: 0.0 }).collect();
+    let mut bc = BatchConfig::new(sw);
+    bc.discretization = cfg.discretization;
+    let state = BatchState::rest(&sw, cfg.batch);
+    let (mut backend, kind, adapter): (Box<dyn Backend>, &str, String) = match &cfg.backend {
+        BenchBackend::Cpu(solve) => {
+            bc.solve = *solve;
+            (Box::new(CpuBackend::new(bc, cfg.threads, &state)?), "cpu", "-".into())
+        }
+        BenchBackend::Gpu(ctx, solve) => {
+            let g = GpuBackend::new(ctx.clone(), bc, *solve, &state)?;
+            let name = g.adapter().to_string();
+            (Box::new(g), "gpu", name)
+        }
+    };
+    // One untimed step: pipelines, caches and warm starts.
+    backend.step(&actions(0, cfg.batch, n))?;
     let mut times = Vec::with_capacity(cfg.repeats);
-    let (mut solves, mut nulls, mut total) = (0usize, 0usize, 0usize);
-    let chunk = cfg.batch.div_ceil(cfg.threads);
+    let (mut substeps, mut iterations, mut nulls, mut total) = (0usize, 0u64, 0usize, 0usize);
+    let mut step = 1;
     for _ in 0..cfg.repeats.max(1) {
         let start = Instant::now();
-        let results: Vec<Result<(usize, usize)>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = steppers
-                .chunks_mut(chunk)
-                .zip(states.chunks_mut(chunk))
-                .map(|(st, ss)| {
-                    scope.spawn(move || -> Result<(usize, usize)> {
-                        let (mut solves, mut nulls) = (0, 0);
-                        let mut a = vec![0.0; n];
-                        for _ in 0..cfg.steps {
-                            for (stepper, state) in st.iter_mut().zip(ss.iter_mut()) {
-                                for (i, ai) in a.iter_mut().enumerate() {
-                                    *ai = action(state.time, i, n);
-                                }
-                                let r = stepper.rl_step(state, &a)?;
-                                solves += r.solves;
-                                nulls += usize::from(r.null);
-                            }
-                        }
-                        Ok((solves, nulls))
-                    })
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().expect("bench worker panicked")).collect()
-        });
-        times.push(start.elapsed().as_secs_f64());
-        for r in results {
-            let (s, nl) = r?;
-            solves += s;
-            nulls += nl;
+        for _ in 0..cfg.steps {
+            let out = backend.step(&actions(step, cfg.batch, n))?;
+            step += 1;
+            substeps += out.substeps;
+            iterations += out.iterations.iter().map(|&i| u64::from(i)).sum::<u64>();
+            nulls += out.null.iter().filter(|&&x| x).count();
+            total += cfg.batch;
         }
-        total += cfg.batch * cfg.steps;
+        times.push(start.elapsed().as_secs_f64());
     }
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
-    let per_repeat_solves = solves as f64 / times.len() as f64;
+    let repeats = times.len();
+    let per_repeat_substeps = substeps as f64 / repeats as f64;
     let steps = (cfg.batch * cfg.steps) as f64;
+    let solves = 2.0 * substeps as f64;
+    let threads = if kind == "cpu" { cfg.threads.min(cfg.batch) } else { 1 };
     Ok(BenchResult {
+        backend: kind.into(),
+        adapter,
         swimmer: sw.topology().name().into(),
         hinges: n,
         batch: cfg.batch,
-        threads: cfg.threads,
+        threads: if kind == "cpu" { cfg.threads } else { 0 },
         steps: cfg.steps,
-        repeats: times.len(),
+        repeats,
         median_seconds: median,
+        substeps_per_second: per_repeat_substeps / median,
         rl_steps_per_second: steps / median,
-        solves_per_second: per_repeat_solves / median,
-        ms_per_rl_step_per_thread: 1e3 * median * cfg.threads.min(cfg.batch) as f64 / steps,
+        solves_per_second: 2.0 * per_repeat_substeps / median,
+        mean_iterations: if solves > 0.0 { iterations as f64 / solves } else { 0.0 },
+        ms_per_rl_step_per_thread: 1e3 * median * threads as f64 / steps,
         null_fraction: nulls as f64 / total as f64,
     })
+}
+
+/// The table header of [`format_row`].
+pub fn table_header() -> String {
+    format!(
+        "{:<4} {:<34} {:<6} {:>3} {:>6} {:>7} {:>14} {:>12} {:>9} {:>6}",
+        "back", "adapter", "swim", "N", "B", "threads", "substeps/s", "rl_steps/s", "mean_it", "null"
+    )
+}
+
+/// One row of the bench table.
+pub fn format_row(r: &BenchResult) -> String {
+    let adapter: String = r.adapter.chars().take(34).collect();
+    format!(
+        "{:<4} {:<34} {:<6} {:>3} {:>6} {:>7} {:>14.1} {:>12.1} {:>9.2} {:>6.3}",
+        r.backend,
+        adapter,
+        r.swimmer,
+        r.hinges,
+        r.batch,
+        r.threads,
+        r.substeps_per_second,
+        r.rl_steps_per_second,
+        r.mean_iterations,
+        r.null_fraction
+    )
 }

@@ -102,6 +102,10 @@ pub struct StepReport {
     pub solves: usize,
     /// Vertex pressures averaged over the substeps (first stage of each), when recorded.
     pub mean_pressure: Vec<f64>,
+    /// Iterations of the iterative solves (0 for direct solves).
+    pub iterations: usize,
+    /// Largest relative residual of the iterative solves (0 for direct solves).
+    pub max_residual: f64,
 }
 
 /// Advances one swimmer in time.
@@ -119,6 +123,8 @@ pub struct Stepper {
     tmp: Vec<f64>,
     rates: Vec<f64>,
     pressure: Vec<f64>,
+    // Iterations and largest residual of the iterative solves since the last report.
+    iterations: (usize, f64),
 }
 
 /// Hinge rates as a function of time and shape.
@@ -157,6 +163,7 @@ impl Stepper {
             tmp: vec![0.0; dim],
             rates: vec![0.0; n],
             pressure: vec![0.0; vertices],
+            iterations: (0, 0.0),
         })
     }
 
@@ -239,7 +246,14 @@ impl Stepper {
                 mean_pressure = self.pressure.clone();
             }
             state.time += duration;
-            return Ok(StepReport { null: true, solves: usize::from(self.record_pressure), mean_pressure });
+            let (iterations, max_residual) = self.take_iterations();
+            return Ok(StepReport {
+                null: true,
+                solves: usize::from(self.record_pressure),
+                mean_pressure,
+                iterations,
+                max_residual,
+            });
         }
         self.advance(state, duration, &law)
     }
@@ -293,7 +307,13 @@ impl Stepper {
                 }
             }
         }
-        Ok(StepReport { null: false, solves, mean_pressure })
+        let (iterations, max_residual) = self.take_iterations();
+        Ok(StepReport { null: false, solves, mean_pressure, iterations, max_residual })
+    }
+
+    /// Returns and clears the iteration counters of the iterative solves.
+    fn take_iterations(&mut self) -> (usize, f64) {
+        std::mem::take(&mut self.iterations)
     }
 
     fn substeps(&self, duration: f64) -> (usize, f64) {
@@ -327,6 +347,10 @@ impl Stepper {
             time: t,
         };
         let m = self.solver.solve_motion(&input)?;
+        if let Some(r) = self.solver.last_gmres() {
+            self.iterations.0 += r.iterations;
+            self.iterations.1 = self.iterations.1.max(r.residual);
+        }
         if first && self.record_pressure {
             self.solver.vertex_pressures(&mut self.pressure);
         }

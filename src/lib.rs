@@ -5,11 +5,13 @@
 //! [`swimmer`] (geometry), then [`dynamics`] (time stepping), then the command-line tools.
 #![warn(missing_docs)]
 
+pub mod batch;
 pub mod bench;
 pub mod config;
 pub mod dynamics;
 pub mod error;
 pub mod gait;
+pub mod gpu;
 pub mod simulate;
 pub mod stokes;
 pub mod swimmer;

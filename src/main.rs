@@ -1,15 +1,19 @@
 //! The `chemoswim` command line: thin wrappers that parse arguments and call the library.
 
 use anyhow::{Context, Result, bail};
-use chemoswim::bench::{self, BenchConfig};
+use chemoswim::batch::SolveChoice;
+use chemoswim::bench::{self, BenchBackend, BenchConfig};
 use chemoswim::config::SimulateConfig;
+use chemoswim::gpu::{GpuContext, GpuSolve};
 use chemoswim::simulate;
+use chemoswim::stokes::krylov::GmresConfig;
 use chemoswim::stokes::solver::SolveInput;
 use chemoswim::stokes::{DiscretizationConfig, Method, Solver};
 use chemoswim::swimmer::{BoundKind, Pose, Swimmer, Topology};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(name = "chemoswim", version, about = "Articulated microswimmers in Stokes flow (3D regularized Stokeslets)")]
@@ -100,6 +104,10 @@ enum Command {
         /// Output folder (overrides the config's `output`).
         #[arg(long)]
         output: Option<PathBuf>,
+        /// Backend: prescribed gaits (rates varying within an RL step) run on the CPU; `gpu`
+        /// is refused, `auto` says it uses the CPU.
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendArg,
         /// Output format of the printed summary.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
@@ -124,10 +132,51 @@ enum Command {
         /// Timed repeats (median reported).
         #[arg(long, default_value_t = 5)]
         repeats: usize,
-        /// Output format.
+        /// Backend: auto takes the GPU when an adapter exists.
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendArg,
+        /// Sweep B over 1, 16, 256, 4096, 16384 (GPU) or threads over 1, 2 (CPU).
+        #[arg(long)]
+        sweep: bool,
+        /// CPU backend: time the iterative (GMRES) solve instead of the direct one.
+        #[arg(long)]
+        iterative: bool,
+        /// Output format (json: one object per line).
         #[arg(long, value_enum, default_value = "text")]
         format: Format,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BackendArg {
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+/// Resolves `--backend`: `Some(device)` for the GPU, `None` for the CPU. `auto` says which
+/// adapter it took; `gpu` without an adapter is an error.
+fn choose_backend(arg: BackendArg) -> Result<Option<Arc<GpuContext>>> {
+    match arg {
+        BackendArg::Cpu => Ok(None),
+        BackendArg::Gpu => match GpuContext::new()? {
+            Some(ctx) => {
+                eprintln!("backend: gpu ({})", ctx.adapter);
+                Ok(Some(ctx))
+            }
+            None => bail!("--backend gpu: no GPU adapter found (install a Vulkan driver, e.g. mesa-vulkan-drivers)"),
+        },
+        BackendArg::Auto => match GpuContext::new()? {
+            Some(ctx) => {
+                eprintln!("backend: auto took gpu ({})", ctx.adapter);
+                Ok(Some(ctx))
+            }
+            None => {
+                eprintln!("backend: auto found no GPU adapter, using cpu");
+                Ok(None)
+            }
+        },
+    }
 }
 
 fn main() {
@@ -219,7 +268,14 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        Command::Simulate { config, output, format } => {
+        Command::Simulate { config, output, backend, format } => {
+            match backend {
+                BackendArg::Cpu => {}
+                BackendArg::Auto => eprintln!("backend: auto uses cpu (prescribed gaits are integrated on the CPU)"),
+                BackendArg::Gpu => bail!(
+                    "--backend gpu: `simulate` integrates prescribed gaits, whose rates vary within an RL step, on the CPU only; the GPU backend runs RL steps (see `bench --backend gpu`)"
+                ),
+            }
             let mut cfg = match &config {
                 Some(path) => {
                     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -255,41 +311,60 @@ fn run(cli: Cli) -> Result<()> {
                 summary.wall_seconds
             );
         }
-        Command::Bench { swimmer, hinges, batch, threads, steps, repeats, format } => {
+        Command::Bench { swimmer, hinges, batch, threads, steps, repeats, backend, sweep, iterative, format } => {
             let topology: Topology = swimmer.into();
             let n = hinges.unwrap_or(match topology {
                 Topology::Chain => 9,
                 Topology::Ring => 20,
             });
             let sw = Swimmer::new(topology, n, 1.0)?;
-            let cfg = BenchConfig {
+            let cpu_solve = if iterative {
+                SolveChoice::Gmres(GmresConfig { tolerance: 1e-10, ..GmresConfig::default() })
+            } else {
+                SolveChoice::Direct
+            };
+            let gpu = choose_backend(backend)?;
+            let base = BenchConfig {
                 swimmer: sw,
                 batch,
                 threads,
                 steps,
                 repeats,
                 discretization: DiscretizationConfig::default(),
+                backend: match &gpu {
+                    Some(ctx) => BenchBackend::Gpu(ctx.clone(), GpuSolve::default()),
+                    None => BenchBackend::Cpu(cpu_solve),
+                },
             };
-            let r = bench::run(&cfg)?;
-            match format {
-                Format::Json => println!("{}", serde_json::to_string_pretty(&r)?),
-                Format::Text => {
-                    println!(
-                        "{:<8} {:>4} {:>6} {:>7} {:>8} {:>16} {:>14} {:>12} {:>6}",
-                        "swimmer", "N", "batch", "threads", "steps", "rl_steps/s", "solves/s", "ms/step/thr", "null"
-                    );
-                    println!(
-                        "{:<8} {:>4} {:>6} {:>7} {:>8} {:>16.1} {:>14.1} {:>12.4} {:>6.3}",
-                        r.swimmer,
-                        r.hinges,
-                        r.batch,
-                        r.threads,
-                        r.steps,
-                        r.rl_steps_per_second,
-                        r.solves_per_second,
-                        r.ms_per_rl_step_per_thread,
-                        r.null_fraction
-                    );
+            let runs: Vec<BenchConfig> = if sweep {
+                match &gpu {
+                    Some(_) => {
+                        [1, 16, 256, 4096, 16384].iter().map(|&b| BenchConfig { batch: b, ..base.clone() }).collect()
+                    }
+                    None => [1, 2]
+                        .iter()
+                        .map(|&t| BenchConfig { threads: t, batch: batch.max(16), ..base.clone() })
+                        .collect(),
+                }
+            } else {
+                vec![base]
+            };
+            if matches!(format, Format::Text) {
+                println!("{}", bench::table_header());
+            }
+            for cfg in runs {
+                let r = match bench::run(&cfg) {
+                    Ok(r) => r,
+                    // A sweep goes on past a batch that does not fit the device.
+                    Err(e) if sweep => {
+                        eprintln!("B = {}: not measured: {e}", cfg.batch);
+                        continue;
+                    }
+                    Err(e) => return Err(e.into()),
+                };
+                match format {
+                    Format::Json => println!("{}", serde_json::to_string(&r)?),
+                    Format::Text => println!("{}", bench::format_row(&r)),
                 }
             }
         }

@@ -4,6 +4,7 @@
 pub mod discretization;
 pub mod flow;
 pub mod kernel;
+pub mod krylov;
 pub mod solver;
 
 pub use discretization::{Discretization, DiscretizationConfig, Method};

@@ -20,17 +20,22 @@
 use super::discretization::{Discretization, DiscretizationConfig};
 use super::flow::AmbientFlow;
 use super::kernel::{plane_pressure_row, plane_velocity_block, pressure_3d, velocity_3d};
+use super::krylov::{GmresConfig, GmresReport, gmres};
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::swimmer::{Pose, Swimmer};
 
 /// How the dense system is solved.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum SolveMode {
     /// Partial-pivoting LU from `faer` (the fast path).
     #[default]
     Fast,
     /// Partial-pivoting LU from `nalgebra` on a freshly built matrix (the reference).
     Reference,
+    /// Jacobi-preconditioned restarted GMRES warm-started from the previous solve: the
+    /// algorithm of the GPU backend, in f64, so that iteration counts and residuals compare.
+    /// A solve that misses the tolerance is an error naming the residual.
+    Gmres(GmresConfig),
 }
 
 /// What a solve needs: pose, shape, hinge rates, optionally an ambient flow and the time.
@@ -186,6 +191,9 @@ pub struct Solver {
     // The fast path's LU: row permutation and scratch, reused between solves.
     perm: Vec<usize>,
     perm_inv: Vec<usize>,
+    // The iterative path's previous solution (its warm start) and last report.
+    previous: Vec<f64>,
+    last_report: Option<GmresReport>,
     scratch: faer::dyn_stack::MemBuffer,
 }
 
@@ -217,6 +225,8 @@ impl Solver {
             kernel_row: vec![0.0; 3 * nq],
             perm: vec![0; n],
             perm_inv: vec![0; n],
+            previous: vec![0.0; n],
+            last_report: None,
             scratch: faer::dyn_stack::MemBuffer::new(lu_scratch(n)),
             disc,
         })
@@ -231,6 +241,11 @@ impl Solver {
     /// The swimmer.
     pub fn swimmer(&self) -> &Swimmer {
         &self.swimmer
+    }
+
+    /// The iteration count and residual of the last iterative solve, if any.
+    pub fn last_gmres(&self) -> Option<GmresReport> {
+        self.last_report
     }
 
     /// The discretization.
@@ -407,6 +422,17 @@ impl Solver {
                 let x =
                     a.lu().solve(&b).ok_or_else(|| Error::SolveFailed("the Stokeslet matrix is singular".into()))?;
                 self.rhs.copy_from_slice(x.as_slice());
+            }
+            SolveMode::Gmres(cfg) => {
+                let report = gmres(&self.k, &self.rhs, &mut self.previous, &cfg);
+                self.last_report = Some(report);
+                if !report.converged || !report.residual.is_finite() {
+                    return Err(Error::SolveFailed(format!(
+                        "GMRES reached relative residual {:.3e} after {} iterations (tolerance {:.1e})",
+                        report.residual, report.iterations, cfg.tolerance
+                    )));
+                }
+                self.rhs.copy_from_slice(&self.previous);
             }
             SolveMode::Fast => {
                 use faer::linalg::lu::partial_pivoting::{factor, solve};

@@ -1,0 +1,249 @@
+// Shared by every kernel (prepended on load): parameters, buffer layout, helpers.
+// All per-swimmer arrays are flat; the offsets below are the one definition of the layout
+// (mirrored by src/gpu/layout.rs).
+
+struct Params {
+    batch: u32, hinges: u32, links: u32, ring: u32,
+    nf: u32, nq: u32, n: u32, vertices: u32,
+    restart: u32, stage: u32, substeps: u32, nm: u32,
+    no: u32, min_dist_on: u32, pad0: u32, pad1: u32,
+    link_length: f32, eps2: f32, inv_mu: f32, dt: f32,
+    omega_hat: f32, tol: f32, lower: f32, upper: f32,
+    min_dist: f32, length: f32, pad2: f32, pad3: f32,
+};
+
+@group(0) @binding(0) var<uniform> P: Params;
+// Per swimmer, f32: y0 | ytmp | k1 | ystart | rates | flow(4) | pressure(V) |
+// residual of the last solve | largest residual of the step. y = (x, y, heading, theta).
+@group(0) @binding(1) var<storage, read_write> sw: array<f32>;
+// Per swimmer, u32: null, iterations, failed, spare.
+@group(0) @binding(2) var<storage, read_write> swu: array<u32>;
+// Per swimmer geometry: links (8 each) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf).
+@group(0) @binding(3) var<storage, read_write> geo: array<f32>;
+// Per swimmer n x n matrix, row-major.
+@group(0) @binding(4) var<storage, read_write> mat: array<f32>;
+// Per swimmer rhs (n) | x (n) | Krylov basis ((restart + 1) n).
+@group(0) @binding(5) var<storage, read_write> vecs: array<f32>;
+// Discretization, u32: force_link | quad_link | member_start | member_q | owner_start | owner_j | vertex_point.
+@group(0) @binding(6) var<storage, read> tab_u: array<u32>;
+// Discretization, f32: force_s | quad_s | member_w | owner_w.
+@group(0) @binding(7) var<storage, read> tab_f: array<f32>;
+// Per swimmer scaled action (Omega_hat a), N values.
+@group(0) @binding(8) var<storage, read> act: array<f32>;
+
+const PI: f32 = 3.14159265358979;
+const INV_8PI: f32 = 0.0397887357729738;
+const WG: u32 = 64u;
+
+fn state_len() -> u32 { return 3u + P.hinges; }
+fn sw_stride() -> u32 { return 4u * state_len() + P.hinges + 4u + P.vertices + 2u; }
+fn off_y0(b: u32) -> u32 { return b * sw_stride(); }
+fn off_ytmp(b: u32) -> u32 { return b * sw_stride() + state_len(); }
+fn off_k1(b: u32) -> u32 { return b * sw_stride() + 2u * state_len(); }
+fn off_ystart(b: u32) -> u32 { return b * sw_stride() + 3u * state_len(); }
+fn off_rates(b: u32) -> u32 { return b * sw_stride() + 4u * state_len(); }
+fn off_flow(b: u32) -> u32 { return off_rates(b) + P.hinges; }
+fn off_pressure(b: u32) -> u32 { return off_flow(b) + 4u; }
+fn off_residual(b: u32) -> u32 { return off_pressure(b) + P.vertices; }
+fn off_residual_max(b: u32) -> u32 { return off_residual(b) + 1u; }
+
+// Swimmer index of a workgroup: batches beyond 65535 are dispatched in rows of 65535.
+fn swimmer_of(wid: vec3<u32>) -> u32 { return wid.x + wid.y * 65535u; }
+
+fn geo_stride() -> u32 { return 8u * P.links + 4u * P.nf + 4u * P.nq; }
+fn off_links(b: u32) -> u32 { return b * geo_stride(); }
+fn off_xf(b: u32) -> u32 { return off_links(b) + 8u * P.links; }
+fn off_xq(b: u32) -> u32 { return off_xf(b) + 2u * P.nf; }
+fn off_fq(b: u32) -> u32 { return off_xq(b) + 2u * P.nq; }
+fn off_vdef(b: u32) -> u32 { return off_fq(b) + 2u * P.nq; }
+
+fn off_mat(b: u32) -> u32 { return b * P.n * P.n; }
+fn vec_stride() -> u32 { return (P.restart + 3u) * P.n; }
+fn off_rhs(b: u32) -> u32 { return b * vec_stride(); }
+fn off_x(b: u32) -> u32 { return off_rhs(b) + P.n; }
+fn off_v(b: u32, j: u32) -> u32 { return off_rhs(b) + (2u + j) * P.n; }
+
+fn t_force_link() -> u32 { return 0u; }
+fn t_quad_link() -> u32 { return P.nf; }
+fn t_member_start() -> u32 { return P.nf + P.nq; }
+fn t_member_q() -> u32 { return 2u * P.nf + P.nq + 1u; }
+fn t_owner_start() -> u32 { return t_member_q() + P.nm; }
+fn t_owner_j() -> u32 { return t_owner_start() + P.nq + 1u; }
+fn t_vertex_point() -> u32 { return t_owner_j() + P.no; }
+fn tf_force_s() -> u32 { return 0u; }
+fn tf_quad_s() -> u32 { return P.nf; }
+fn tf_member_w() -> u32 { return P.nf + P.nq; }
+fn tf_owner_w() -> u32 { return P.nf + P.nq + P.nm; }
+
+// In-plane regularized Stokeslet block (S_xx, S_xy, S_yy), including 1 / (8 pi).
+fn stokeslet(d: vec2<f32>) -> vec3<f32> {
+    let r2 = dot(d, d);
+    let q = r2 + P.eps2;
+    let inv = INV_8PI / (q * sqrt(q));
+    let a = (r2 + 2.0 * P.eps2) * inv;
+    return vec3<f32>(a + d.x * d.x * inv, d.x * d.y * inv, a + d.y * d.y * inv);
+}
+
+// In-plane pressure row (P_x, P_y).
+fn pressure_row(d: vec2<f32>) -> vec2<f32> {
+    let r2 = dot(d, d);
+    let q = r2 + P.eps2;
+    let c = (2.0 * r2 + 5.0 * P.eps2) * INV_8PI / (q * q * sqrt(q));
+    return d * c;
+}
+
+// ---- Swimmer kinematics on one invocation (shape path, rates, closure) ----
+const MAXH: u32 = 64u;
+
+// Ring closure Jacobian rows: d gap / d theta_j = l sum_{k > j} (-sin phi_k, cos phi_k).
+fn ring_jacobian(th: ptr<function, array<f32, MAXH>>, j0: ptr<function, array<f32, MAXH>>, j1: ptr<function, array<f32, MAXH>>) {
+    let n = P.hinges;
+    var phi: array<f32, MAXH>;
+    var acc = 0.0;
+    for (var k = 0u; k < n; k++) {
+        phi[k] = acc;
+        acc += (*th)[k];
+    }
+    var sx = 0.0;
+    var sy = 0.0;
+    for (var jj = 0u; jj < n; jj++) {
+        let j = n - 1u - jj;
+        (*j0)[j] = -P.link_length * sx;
+        (*j1)[j] = P.link_length * sy;
+        sx += sin(phi[j]);
+        sy += cos(phi[j]);
+    }
+}
+
+fn det3(a: mat3x3<f32>) -> f32 { return determinant(a); }
+
+// lambda = (J J^T)^-1 r for the 3-row Jacobian (j0, j1, ones).
+fn normal_solve(j0: ptr<function, array<f32, MAXH>>, j1: ptr<function, array<f32, MAXH>>, r: vec3<f32>) -> vec3<f32> {
+    let n = P.hinges;
+    var g00 = 0.0; var g01 = 0.0; var g02 = 0.0; var g11 = 0.0; var g12 = 0.0;
+    for (var j = 0u; j < n; j++) {
+        g00 += (*j0)[j] * (*j0)[j];
+        g01 += (*j0)[j] * (*j1)[j];
+        g02 += (*j0)[j];
+        g11 += (*j1)[j] * (*j1)[j];
+        g12 += (*j1)[j];
+    }
+    let g = mat3x3<f32>(vec3<f32>(g00, g01, g02), vec3<f32>(g01, g11, g12), vec3<f32>(g02, g12, f32(n)));
+    return inverse3(g) * r;
+}
+
+fn inverse3(m: mat3x3<f32>) -> mat3x3<f32> {
+    let a = m[0]; let b = m[1]; let c = m[2];
+    let r0 = cross(b, c); let r1 = cross(c, a); let r2 = cross(a, b);
+    let d = dot(a, r0);
+    return transpose(mat3x3<f32>(r0, r1, r2)) * (1.0 / d);
+}
+
+// Admissible hinge rates for the scaled action `a`: chain unchanged; ring projected onto the
+// closure-preserving rates and rescaled to max |rate| <= omega_hat.
+fn admissible_rates(th: ptr<function, array<f32, MAXH>>, a: ptr<function, array<f32, MAXH>>, out: ptr<function, array<f32, MAXH>>) {
+    let n = P.hinges;
+    for (var j = 0u; j < n; j++) { (*out)[j] = (*a)[j]; }
+    if (P.ring == 0u) { return; }
+    var j0: array<f32, MAXH>;
+    var j1: array<f32, MAXH>;
+    ring_jacobian(th, &j0, &j1);
+    var r = vec3<f32>(0.0);
+    for (var j = 0u; j < n; j++) { r += vec3<f32>(j0[j], j1[j], 1.0) * (*a)[j]; }
+    let lam = normal_solve(&j0, &j1, r);
+    var mx = 0.0;
+    for (var j = 0u; j < n; j++) {
+        let v = (*a)[j] - (j0[j] * lam.x + j1[j] * lam.y + lam.z);
+        (*out)[j] = v;
+        mx = max(mx, abs(v));
+    }
+    if (mx > P.omega_hat) {
+        let s = P.omega_hat / mx;
+        for (var j = 0u; j < n; j++) { (*out)[j] *= s; }
+    }
+}
+
+fn closure_residual(th: ptr<function, array<f32, MAXH>>) -> vec3<f32> {
+    var g = vec2<f32>(0.0);
+    var dir = 0.0;
+    for (var k = 0u; k < P.hinges; k++) {
+        g += P.link_length * vec2<f32>(cos(dir), sin(dir));
+        dir += (*th)[k];
+    }
+    return vec3<f32>(g, dir - 2.0 * PI);
+}
+
+// Pulls ring angles back onto the closure manifold (minimal-norm Gauss-Newton steps).
+fn project_closed(th: ptr<function, array<f32, MAXH>>) {
+    if (P.ring == 0u) { return; }
+    var j0: array<f32, MAXH>;
+    var j1: array<f32, MAXH>;
+    for (var it = 0u; it < 3u; it++) {
+        let g = closure_residual(th);
+        if (length(g) < 1e-7 * P.length) { break; }
+        ring_jacobian(th, &j0, &j1);
+        let lam = normal_solve(&j0, &j1, g);
+        for (var j = 0u; j < P.hinges; j++) {
+            (*th)[j] -= j0[j] * lam.x + j1[j] * lam.y + lam.z;
+        }
+    }
+}
+
+// Vertex k of the shape in the body frame (vertex 0 at the origin, link 1 along x).
+fn vertices(th: ptr<function, array<f32, MAXH>>, v: ptr<function, array<vec2<f32>, 72>>) -> u32 {
+    let count = select(P.hinges + 2u, P.hinges, P.ring == 1u);
+    var p = vec2<f32>(0.0);
+    var dir = 0.0;
+    (*v)[0] = p;
+    for (var k = 0u; k + 1u < count; k++) {
+        p += P.link_length * vec2<f32>(cos(dir), sin(dir));
+        (*v)[k + 1u] = p;
+        if (k < P.hinges) { dir += (*th)[k]; }
+    }
+    return count;
+}
+
+fn orient(a: vec2<f32>, b: vec2<f32>, c: vec2<f32>) -> f32 {
+    return (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
+}
+
+fn segments_cross(p1: vec2<f32>, p2: vec2<f32>, q1: vec2<f32>, q2: vec2<f32>) -> bool {
+    let d1 = orient(q1, q2, p1);
+    let d2 = orient(q1, q2, p2);
+    let d3 = orient(p1, p2, q1);
+    let d4 = orient(p1, p2, q2);
+    return (d1 * d2 <= 0.0) && (d3 * d4 <= 0.0);
+}
+
+// The null-action test of a shape: bounds, link crossing, optional smallest vertex distance.
+fn shape_admissible(th: ptr<function, array<f32, MAXH>>) -> bool {
+    for (var j = 0u; j < P.hinges; j++) {
+        if ((*th)[j] < P.lower || (*th)[j] > P.upper || abs((*th)[j]) > PI - 1e-6) { return false; }
+    }
+    var v: array<vec2<f32>, 72>;
+    let count = vertices(th, &v);
+    let links = P.links;
+    for (var a = 0u; a < links; a++) {
+        for (var b = a + 2u; b < links; b++) {
+            if (P.ring == 1u && a == 0u && b == links - 1u) { continue; }
+            if (segments_cross(v[a], v[(a + 1u) % count], v[b], v[(b + 1u) % count])) { return false; }
+        }
+    }
+    if (P.min_dist_on == 1u) {
+        for (var i = 0u; i < count; i++) {
+            for (var j = i + 2u; j < count; j++) {
+                if (P.ring == 1u && i == 0u && j == count - 1u) { continue; }
+                if (distance(v[i], v[j]) < P.min_dist * P.length) { return false; }
+            }
+        }
+    }
+    return true;
+}
+
+fn load_theta(off: u32, th: ptr<function, array<f32, MAXH>>) {
+    for (var j = 0u; j < P.hinges; j++) { (*th)[j] = sw[off + 3u + j]; }
+}
+
+fn load_action(b: u32, a: ptr<function, array<f32, MAXH>>) {
+    for (var j = 0u; j < P.hinges; j++) { (*a)[j] = act[b * P.hinges + j]; }
+}

@@ -1,0 +1,70 @@
+// Per swimmer (one workgroup each), at the end of an RK stage: spreads the solved densities
+// onto the quadrature points, accumulates the vertex pressures (first stage), turns the body
+// frame rigid motion into the lab-frame rate of the state, and takes the RK2 stage:
+// stage 0 writes k1 and the midpoint state, stage 1 advances y0 (unless the step is null or
+// the swimmer failed) and pulls ring angles back onto the closure manifold.
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
+    let b = swimmer_of(wid);
+    if (b >= P.batch) { return; }
+    let xo = off_x(b);
+    for (var q = tid; q < P.nq; q += WG) {
+        var f = vec2<f32>(0.0);
+        for (var o = tab_u[t_owner_start() + q]; o < tab_u[t_owner_start() + q + 1u]; o++) {
+            let j = tab_u[t_owner_j() + o];
+            f += tab_f[tf_owner_w() + o] * vec2<f32>(vecs[xo + 2u * j], vecs[xo + 2u * j + 1u]);
+        }
+        geo[off_fq(b) + 2u * q] = f.x;
+        geo[off_fq(b) + 2u * q + 1u] = f.y;
+    }
+    storageBarrier();
+    if (P.stage == 0u) {
+        for (var v = tid; v < P.vertices; v += WG) {
+            let i = tab_u[t_vertex_point() + v];
+            let xi = vec2<f32>(geo[off_xf(b) + 2u * i], geo[off_xf(b) + 2u * i + 1u]);
+            var p = 0.0;
+            for (var q = 0u; q < P.nq; q++) {
+                let d = xi - vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
+                p += dot(pressure_row(d), vec2<f32>(geo[off_fq(b) + 2u * q], geo[off_fq(b) + 2u * q + 1u]));
+            }
+            sw[off_pressure(b) + v] += p / f32(P.substeps);
+        }
+    }
+    if (tid != 0u) { return; }
+    let nf = P.nf;
+    let ys = select(off_ytmp(b), off_y0(b), P.stage == 0u);
+    let body = vec3<f32>(vecs[xo + 2u * nf], vecs[xo + 2u * nf + 1u], vecs[xo + 2u * nf + 2u]);
+    let c = cos(sw[ys + 2u]);
+    let s = sin(sw[ys + 2u]);
+    let res = sw[off_residual(b)];
+    sw[off_residual_max(b)] = max(sw[off_residual_max(b)], res);
+    let bad = !(abs(body.x) < 1e30 && abs(body.y) < 1e30 && abs(body.z) < 1e30) || !(res <= 10.0 * P.tol);
+    if (bad && swu[4u * b + 2u] == 0u) {
+        swu[4u * b + 2u] = 1u;
+        // Back to the state at the start of the step; the swimmer stays there.
+        for (var k = 0u; k < state_len(); k++) { sw[off_y0(b) + k] = sw[off_ystart(b) + k]; }
+    }
+    if (swu[4u * b + 2u] == 1u) {
+        for (var k = 0u; k < state_len(); k++) { sw[off_ytmp(b) + k] = sw[off_y0(b) + k]; }
+        return;
+    }
+    var dy: array<f32, 67>;
+    dy[0] = c * body.x - s * body.y;
+    dy[1] = s * body.x + c * body.y;
+    dy[2] = body.z;
+    for (var j = 0u; j < P.hinges; j++) { dy[3u + j] = sw[off_rates(b) + j]; }
+    let len = state_len();
+    if (P.stage == 0u) {
+        for (var k = 0u; k < len; k++) {
+            sw[off_k1(b) + k] = dy[k];
+            sw[off_ytmp(b) + k] = sw[off_y0(b) + k] + 0.5 * P.dt * dy[k];
+        }
+    } else if (swu[4u * b] == 0u) {
+        for (var k = 0u; k < len; k++) { sw[off_y0(b) + k] += P.dt * dy[k]; }
+        var th: array<f32, MAXH>;
+        load_theta(off_y0(b), &th);
+        project_closed(&th);
+        for (var j = 0u; j < P.hinges; j++) { sw[off_y0(b) + 3u + j] = th[j]; }
+    }
+}

@@ -1,0 +1,145 @@
+// Per swimmer (one workgroup each): one restart cycle of right-Jacobi-preconditioned GMRES on
+// K x = rhs, warm-started from the x already there (the previous solve's). A cycle that finds
+// the residual already below tolerance returns at once, so the host can dispatch a fixed
+// number of cycles per solve. Loop counts per invocation stay far below lavapipe's 65,535.
+
+const MAXN: u32 = 512u;
+const MAXM: u32 = 32u;
+
+var<workgroup> red: array<f32, 64>;
+var<workgroup> w: array<f32, MAXN>;
+var<workgroup> dinv: array<f32, MAXN>;
+var<workgroup> h: array<f32, 1056>;
+var<workgroup> g: array<f32, 33>;
+var<workgroup> cs: array<f32, 32>;
+var<workgroup> sn: array<f32, 32>;
+var<workgroup> yv: array<f32, 32>;
+var<workgroup> stop_flag: u32;
+
+fn reduce_sum(tid: u32, v: f32) -> f32 {
+    red[tid] = v;
+    workgroupBarrier();
+    for (var s = 32u; s > 0u; s >>= 1u) {
+        if (tid < s) { red[tid] += red[tid + s]; }
+        workgroupBarrier();
+    }
+    let r = red[0];
+    workgroupBarrier();
+    return r;
+}
+
+// Writes r = rhs - K x into basis vector 0 and returns (|r|^2, |rhs|^2) summed over the group.
+fn residual(b: u32, tid: u32) -> vec2<f32> {
+    let n = P.n;
+    let km = off_mat(b);
+    var pr = 0.0;
+    var pb = 0.0;
+    for (var i = tid; i < n; i += WG) {
+        var s = vecs[off_rhs(b) + i];
+        pb += s * s;
+        for (var k = 0u; k < n; k++) { s -= mat[km + i * n + k] * vecs[off_x(b) + k]; }
+        vecs[off_v(b, 0u) + i] = s;
+        pr += s * s;
+    }
+    return vec2<f32>(reduce_sum(tid, pr), reduce_sum(tid, pb));
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
+    let b = swimmer_of(wid);
+    if (b >= P.batch) { return; }
+    let n = P.n;
+    let m = P.restart;
+    let km = off_mat(b);
+    for (var i = tid; i < n; i += WG) {
+        let d = mat[km + i * n + i];
+        dinv[i] = select(1.0, 1.0 / d, abs(d) > 1e-30);
+    }
+    workgroupBarrier();
+    let r0 = residual(b, tid);
+    var beta = sqrt(r0.x);
+    let bnorm = max(sqrt(r0.y), 1e-30);
+    // A zero right-hand side (a null step without flow) has the solution zero, whatever the
+    // warm start was.
+    if (sqrt(r0.y) < 1e-30) {
+        for (var i = tid; i < n; i += WG) { vecs[off_x(b) + i] = 0.0; }
+        beta = 0.0;
+    }
+    if (tid == 0u) {
+        stop_flag = select(0u, 1u, beta <= P.tol * bnorm);
+        sw[off_residual(b)] = beta / bnorm;
+    }
+    if (workgroupUniformLoad(&stop_flag) == 1u) { return; }
+    for (var i = tid; i < n; i += WG) { vecs[off_v(b, 0u) + i] /= beta; }
+    if (tid < 33u) { g[tid] = 0.0; }
+    workgroupBarrier();
+    if (tid == 0u) { g[0] = beta; }
+    storageBarrier();
+    var done = 0u;
+    for (var j = 0u; j < m; j++) {
+        // w = K D^-1 v_j
+        for (var i = tid; i < n; i += WG) {
+            var s = 0.0;
+            for (var k = 0u; k < n; k++) { s += mat[km + i * n + k] * dinv[k] * vecs[off_v(b, j) + k]; }
+            w[i] = s;
+        }
+        workgroupBarrier();
+        // Modified Gram-Schmidt against the basis so far.
+        for (var i2 = 0u; i2 <= j; i2++) {
+            var p = 0.0;
+            for (var e = tid; e < n; e += WG) { p += w[e] * vecs[off_v(b, i2) + e]; }
+            let hij = reduce_sum(tid, p);
+            for (var e = tid; e < n; e += WG) { w[e] -= hij * vecs[off_v(b, i2) + e]; }
+            if (tid == 0u) { h[i2 * m + j] = hij; }
+            workgroupBarrier();
+        }
+        var p2 = 0.0;
+        for (var e = tid; e < n; e += WG) { p2 += w[e] * w[e]; }
+        let hn = sqrt(reduce_sum(tid, p2));
+        if (hn > 0.0) {
+            for (var e = tid; e < n; e += WG) { vecs[off_v(b, j + 1u) + e] = w[e] / hn; }
+        }
+        if (tid == 0u) {
+            h[(j + 1u) * m + j] = hn;
+            for (var i3 = 0u; i3 < j; i3++) {
+                let a = h[i3 * m + j];
+                let c = h[(i3 + 1u) * m + j];
+                h[i3 * m + j] = cs[i3] * a + sn[i3] * c;
+                h[(i3 + 1u) * m + j] = -sn[i3] * a + cs[i3] * c;
+            }
+            let a = h[j * m + j];
+            let c = h[(j + 1u) * m + j];
+            let d = sqrt(a * a + c * c);
+            if (d > 0.0) { cs[j] = a / d; sn[j] = c / d; } else { cs[j] = 1.0; sn[j] = 0.0; }
+            h[j * m + j] = d;
+            h[(j + 1u) * m + j] = 0.0;
+            g[j + 1u] = -sn[j] * g[j];
+            g[j] = cs[j] * g[j];
+            stop_flag = select(0u, 1u, abs(g[j + 1u]) <= P.tol * bnorm || hn == 0.0);
+        }
+        storageBarrier();
+        done = j + 1u;
+        if (workgroupUniformLoad(&stop_flag) == 1u) { break; }
+    }
+    // Back substitution for the cycle's coefficients, then x += D^-1 V y.
+    if (tid == 0u) {
+        for (var ii = 0u; ii < done; ii++) {
+            let i = done - 1u - ii;
+            var s = g[i];
+            for (var l = i + 1u; l < done; l++) { s -= h[i * m + l] * yv[l]; }
+            yv[i] = s / h[i * m + i];
+        }
+    }
+    workgroupBarrier();
+    for (var e = tid; e < n; e += WG) {
+        var s = 0.0;
+        for (var i = 0u; i < done; i++) { s += yv[i] * vecs[off_v(b, i) + e]; }
+        vecs[off_x(b) + e] += dinv[e] * s;
+    }
+    storageBarrier();
+    let r1 = residual(b, tid);
+    if (tid == 0u) {
+        swu[4u * b + 1u] += done;
+        sw[off_residual(b)] = sqrt(r1.x) / bnorm;
+    }
+}

@@ -1,0 +1,44 @@
+// Per swimmer (one invocation each), at the start of an RK stage: the hinge rates of the
+// stage state (zero for a null step) and the body-frame link geometry: direction, start,
+// accumulated rate psi and deformation velocity of the start of every link.
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let b = gid.x;
+    if (b >= P.batch) { return; }
+    let y = select(off_ytmp(b), off_y0(b), P.stage == 0u);
+    var th: array<f32, MAXH>;
+    var a: array<f32, MAXH>;
+    var r: array<f32, MAXH>;
+    load_theta(y, &th);
+    load_action(b, &a);
+    if (swu[4u * b] == 1u || swu[4u * b + 2u] == 1u) {
+        for (var j = 0u; j < P.hinges; j++) { r[j] = 0.0; }
+    } else {
+        admissible_rates(&th, &a, &r);
+    }
+    for (var j = 0u; j < P.hinges; j++) { sw[off_rates(b) + j] = r[j]; }
+    let l = P.link_length;
+    var start = vec2<f32>(0.0);
+    var vstart = vec2<f32>(0.0);
+    var phi = 0.0;
+    var psi = 0.0;
+    for (var k = 0u; k < P.links; k++) {
+        let d = vec2<f32>(cos(phi), sin(phi));
+        let o = off_links(b) + 8u * k;
+        geo[o] = d.x;
+        geo[o + 1u] = d.y;
+        geo[o + 2u] = start.x;
+        geo[o + 3u] = start.y;
+        geo[o + 4u] = psi;
+        geo[o + 5u] = vstart.x;
+        geo[o + 6u] = vstart.y;
+        geo[o + 7u] = 0.0;
+        start += l * d;
+        vstart += l * psi * vec2<f32>(-d.y, d.x);
+        if (k < P.hinges) {
+            phi += th[k];
+            psi += r[k];
+        }
+    }
+}

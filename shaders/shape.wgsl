@@ -1,0 +1,31 @@
+// The null-action check of one RL step, one invocation per swimmer: integrates the shape
+// alone over the step with the same RK2 and rate law as the hydrodynamics, checks every
+// substep, writes the null flag and resets the step's accumulators.
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let b = gid.x;
+    if (b >= P.batch) { return; }
+    var th: array<f32, MAXH>;
+    var a: array<f32, MAXH>;
+    var r: array<f32, MAXH>;
+    var mid: array<f32, MAXH>;
+    load_theta(off_y0(b), &th);
+    load_action(b, &a);
+    var ok = true;
+    for (var s = 0u; s < P.substeps; s++) {
+        admissible_rates(&th, &a, &r);
+        for (var j = 0u; j < P.hinges; j++) { mid[j] = th[j] + 0.5 * P.dt * r[j]; }
+        admissible_rates(&mid, &a, &r);
+        for (var j = 0u; j < P.hinges; j++) { th[j] += P.dt * r[j]; }
+        project_closed(&th);
+        if (!shape_admissible(&th)) { ok = false; break; }
+    }
+    swu[4u * b] = select(1u, 0u, ok);
+    swu[4u * b + 1u] = 0u;
+    swu[4u * b + 2u] = 0u;
+    for (var v = 0u; v < P.vertices; v++) { sw[off_pressure(b) + v] = 0.0; }
+    sw[off_residual(b)] = 0.0;
+    sw[off_residual_max(b)] = 0.0;
+    for (var k = 0u; k < state_len(); k++) { sw[off_ystart(b) + k] = sw[off_y0(b) + k]; }
+}

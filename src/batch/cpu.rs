@@ -1,0 +1,146 @@
+//! The CPU backend: the f64 reference, one [`Stepper`] per swimmer, swimmers spread over a
+//! rayon pool of a set number of threads.
+
+use super::{Backend, BatchConfig, BatchState, Failure, SolveChoice, StepOutput, check_actions};
+use crate::dynamics::{State, Stepper};
+use crate::error::{Error, Result, invalid};
+use crate::stokes::{SolveMode, Solver};
+use crate::swimmer::Pose;
+use rayon::prelude::*;
+
+/// One swimmer's stepper and state.
+struct Lane {
+    stepper: Stepper,
+    state: State,
+}
+
+/// The CPU batch backend.
+pub struct CpuBackend {
+    cfg: BatchConfig,
+    pool: rayon::ThreadPool,
+    threads: usize,
+    lanes: Vec<Lane>,
+    flows: Vec<Option<crate::stokes::flow::FlowConfig>>,
+    time: f64,
+}
+
+impl CpuBackend {
+    /// A backend for `cfg` on `threads` threads holding `state`.
+    pub fn new(cfg: BatchConfig, threads: usize, state: &BatchState) -> Result<Self> {
+        if threads == 0 || threads > 1024 {
+            return Err(invalid("threads", threads, "must lie in 1..=1024"));
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| invalid("threads", threads, e.to_string()))?;
+        let mut backend = Self { cfg, pool, threads, lanes: Vec::new(), flows: Vec::new(), time: 0.0 };
+        backend.load(state)?;
+        Ok(backend)
+    }
+
+    fn lane(cfg: &BatchConfig, flow: Option<crate::stokes::flow::FlowConfig>) -> Result<Stepper> {
+        let mode = match cfg.solve {
+            SolveChoice::Direct => SolveMode::Fast,
+            SolveChoice::Gmres(g) => SolveMode::Gmres(g),
+        };
+        let solver = Solver::new(cfg.swimmer, &cfg.discretization, cfg.mu)?.with_mode(mode);
+        let mut stepper = Stepper::new(solver, cfg.time, cfg.bounds()?, cfg.omega_hat)?
+            .with_null_rule(cfg.null_rule)
+            .record_pressure(true);
+        if let Some(f) = flow {
+            stepper = stepper.with_flow(Box::new(f));
+        }
+        Ok(stepper)
+    }
+}
+
+impl Backend for CpuBackend {
+    fn describe(&self) -> String {
+        format!("cpu ({} thread{})", self.threads, if self.threads == 1 { "" } else { "s" })
+    }
+
+    fn load(&mut self, state: &BatchState) -> Result<()> {
+        state.validate(&self.cfg)?;
+        let n = self.cfg.swimmer.hinges();
+        let mut lanes = Vec::with_capacity(state.len());
+        for i in 0..state.len() {
+            let p = &state.pose[3 * i..3 * i + 3];
+            lanes.push(Lane {
+                stepper: Self::lane(&self.cfg, state.flow[i])?,
+                state: State {
+                    pose: Pose { x: p[0], y: p[1], heading: p[2] },
+                    theta: state.theta[n * i..n * (i + 1)].to_vec(),
+                    time: state.time,
+                },
+            });
+        }
+        self.lanes = lanes;
+        self.flows = state.flow.clone();
+        self.time = state.time;
+        Ok(())
+    }
+
+    fn state(&self) -> Result<BatchState> {
+        let mut out = BatchState {
+            pose: Vec::with_capacity(3 * self.lanes.len()),
+            theta: Vec::with_capacity(self.cfg.swimmer.hinges() * self.lanes.len()),
+            flow: Vec::new(),
+            time: self.time,
+        };
+        for l in &self.lanes {
+            out.pose.extend([l.state.pose.x, l.state.pose.y, l.state.pose.heading]);
+            out.theta.extend_from_slice(&l.state.theta);
+        }
+        out.flow = self.flows.clone();
+        Ok(out)
+    }
+
+    fn step(&mut self, actions: &[f64]) -> Result<StepOutput> {
+        let n = self.cfg.swimmer.hinges();
+        let b = self.lanes.len();
+        check_actions(actions, b, n)?;
+        let results: Vec<std::result::Result<crate::dynamics::StepReport, Error>> = self.pool.install(|| {
+            self.lanes
+                .par_iter_mut()
+                .zip(actions.par_chunks(n))
+                .map(|(lane, a)| {
+                    let before = lane.state.clone();
+                    let r = lane.stepper.rl_step(&mut lane.state, a);
+                    if r.is_err() {
+                        lane.state = before;
+                    }
+                    r
+                })
+                .collect()
+        });
+        let vertices = self.cfg.swimmer.vertices_count();
+        let mut out = StepOutput {
+            null: vec![false; b],
+            mean_pressure: vec![0.0; b * vertices],
+            iterations: vec![0; b],
+            max_residual: vec![0.0; b],
+            failures: Vec::new(),
+            substeps: 0,
+        };
+        let substeps =
+            (self.cfg.time.rl_step / self.cfg.time.substep_for(self.cfg.swimmer.topology())).round() as usize;
+        for (i, r) in results.into_iter().enumerate() {
+            match r {
+                Ok(rep) => {
+                    out.null[i] = rep.null;
+                    out.mean_pressure[i * vertices..(i + 1) * vertices].copy_from_slice(&rep.mean_pressure);
+                    out.iterations[i] = rep.iterations as u32;
+                    out.max_residual[i] = rep.max_residual;
+                    out.substeps += substeps;
+                }
+                Err(e) => out.failures.push(Failure { index: i, residual: f64::NAN, reason: e.to_string() }),
+            }
+        }
+        self.time += self.cfg.time.rl_step;
+        for l in &mut self.lanes {
+            l.state.time = self.time;
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,171 @@
+//! A batch of B swimmers of one body plan advanced together by one RL step at a time, behind
+//! one [`Backend`] trait with a CPU (f64, rayon) and a GPU (wgpu, f32) implementation.
+//!
+//! State is stored as flat arrays: `pose[3 b .. 3 b + 3] = (x, y, heading)` and
+//! `theta[N b .. N b + N]`. Actions are in `[-1, 1]^N` per swimmer, `[B x N]` row by row.
+
+pub mod cpu;
+
+pub use cpu::CpuBackend;
+
+use crate::dynamics::{NullRule, TimeConfig};
+use crate::error::{Error, Result, check_len, invalid};
+use crate::stokes::DiscretizationConfig;
+use crate::stokes::flow::FlowConfig;
+use crate::stokes::krylov::GmresConfig;
+use crate::swimmer::{BoundKind, JointBounds, Swimmer};
+
+/// How every swimmer's Stokes system is solved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SolveChoice {
+    /// Dense LU (the oracle; CPU only).
+    Direct,
+    /// Jacobi-preconditioned restarted GMRES, warm-started from the previous solve.
+    Gmres(GmresConfig),
+}
+
+/// What all swimmers of a batch share.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchConfig {
+    /// Body plan (one topology and N for the whole batch).
+    pub swimmer: Swimmer,
+    /// Joint bound.
+    pub bound: BoundKind,
+    /// Discretization.
+    pub discretization: DiscretizationConfig,
+    /// Time stepping.
+    pub time: TimeConfig,
+    /// Null-action rule.
+    pub null_rule: NullRule,
+    /// Maximum hinge rate.
+    pub omega_hat: f64,
+    /// Viscosity.
+    pub mu: f64,
+    /// The solver.
+    pub solve: SolveChoice,
+}
+
+impl BatchConfig {
+    /// The paper's defaults for a swimmer, direct solves.
+    pub fn new(swimmer: Swimmer) -> Self {
+        Self {
+            swimmer,
+            bound: BoundKind::default(),
+            discretization: DiscretizationConfig::default(),
+            time: TimeConfig::default(),
+            null_rule: NullRule::default(),
+            omega_hat: 1.0,
+            mu: 1.0,
+            solve: SolveChoice::Direct,
+        }
+    }
+
+    /// The joint bounds.
+    pub fn bounds(&self) -> Result<JointBounds> {
+        self.swimmer.bounds(self.bound)
+    }
+}
+
+/// The state of every swimmer of a batch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BatchState {
+    /// `(x, y, heading)` per swimmer, `[B x 3]`.
+    pub pose: Vec<f64>,
+    /// Shape angles, `[B x N]`.
+    pub theta: Vec<f64>,
+    /// Ambient flow per swimmer.
+    pub flow: Vec<Option<FlowConfig>>,
+    /// Time (shared).
+    pub time: f64,
+}
+
+impl BatchState {
+    /// `batch` swimmers at the origin in the rest shape, heading along x, no flow.
+    pub fn rest(swimmer: &Swimmer, batch: usize) -> Self {
+        let rest = swimmer.rest_shape();
+        Self {
+            pose: vec![0.0; 3 * batch],
+            theta: (0..batch).flat_map(|_| rest.iter().copied()).collect(),
+            flow: vec![None; batch],
+            time: 0.0,
+        }
+    }
+
+    /// Number of swimmers.
+    pub fn len(&self) -> usize {
+        self.flow.len()
+    }
+
+    /// Whether the batch is empty.
+    pub fn is_empty(&self) -> bool {
+        self.flow.is_empty()
+    }
+
+    /// Checks sizes and that every swimmer's state is valid.
+    pub fn validate(&self, cfg: &BatchConfig) -> Result<()> {
+        let b = self.len();
+        let n = cfg.swimmer.hinges();
+        if b == 0 {
+            return Err(invalid("batch", 0, "must hold at least one swimmer"));
+        }
+        check_len("pose", &self.pose, 3 * b)?;
+        check_len("theta", &self.theta, n * b)?;
+        let bounds = cfg.bounds()?;
+        for i in 0..b {
+            crate::error::check_finite("pose", &self.pose[3 * i..3 * i + 3])?;
+            cfg.swimmer
+                .validate_shape(&self.theta[n * i..n * (i + 1)], &bounds)
+                .map_err(|e| invalid(&format!("swimmer {i}"), "state", e.to_string()))?;
+        }
+        Ok(())
+    }
+}
+
+/// A swimmer the backend flagged: its solve missed the tolerance or produced a non-number.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Failure {
+    /// Index in the batch.
+    pub index: usize,
+    /// Largest relative residual seen (NaN when the solution was not finite).
+    pub residual: f64,
+    /// What went wrong.
+    pub reason: String,
+}
+
+/// What one RL step of the batch returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutput {
+    /// Per swimmer: the action was refused and the swimmer did not move.
+    pub null: Vec<bool>,
+    /// Vertex pressures averaged over the substeps, `[B x vertices]`.
+    pub mean_pressure: Vec<f64>,
+    /// Iterations of the iterative solves per swimmer (0 for direct solves).
+    pub iterations: Vec<u32>,
+    /// Largest relative residual per swimmer (0 for direct solves).
+    pub max_residual: Vec<f64>,
+    /// Swimmers that failed this step; their state was left as it was before the step.
+    pub failures: Vec<Failure>,
+    /// Swimmer substeps simulated (for rates).
+    pub substeps: usize,
+}
+
+/// Advances a batch by RL steps.
+pub trait Backend {
+    /// `cpu (T threads)` or `gpu (adapter name)`.
+    fn describe(&self) -> String;
+    /// Loads a state into the backend (uploads it for the GPU).
+    fn load(&mut self, state: &BatchState) -> Result<()>;
+    /// The current state (downloads it for the GPU).
+    fn state(&self) -> Result<BatchState>;
+    /// One RL step with `actions [B x N]` held; the backend keeps the new state.
+    fn step(&mut self, actions: &[f64]) -> Result<StepOutput>;
+}
+
+/// Checks an action array against the batch.
+pub(crate) fn check_actions(actions: &[f64], batch: usize, n: usize) -> Result<()> {
+    check_len("actions", actions, batch * n)?;
+    if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
+        return Err(Error::NonFinite { what: "actions", index: i, value: actions[i] });
+    }
+    Ok(())
+}

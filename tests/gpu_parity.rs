@@ -1,0 +1,226 @@
+//! GPU (WGSL, f32) against the CPU f64 reference: kernel by kernel and end to end.
+//! On a machine without any adapter these tests print a skip line; under CI=true a missing
+//! adapter is a failure (the software Vulkan driver must be installed).
+
+mod common;
+use chemoswim::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
+use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuContext, GpuSolve};
+use chemoswim::stokes::krylov::GmresConfig;
+use chemoswim::stokes::{DiscretizationConfig, Solver};
+use chemoswim::swimmer::{Pose, Swimmer};
+use common::*;
+use rand::RngExt;
+use std::sync::Arc;
+
+fn gpu() -> Option<Arc<GpuContext>> {
+    match GpuContext::new().expect("GPU device request") {
+        Some(ctx) => {
+            eprintln!("GPU adapter: {}", ctx.adapter);
+            Some(ctx)
+        }
+        None if std::env::var("CI").is_ok_and(|v| v == "true") => {
+            panic!("CI=true but no GPU adapter: install mesa-vulkan-drivers libvulkan1")
+        }
+        None => {
+            eprintln!("skip: no GPU adapter on this machine");
+            None
+        }
+    }
+}
+
+fn random_batch(sw: &Swimmer, b: usize, seed: u64) -> BatchState {
+    let mut r = rng(seed);
+    let mut state = BatchState::rest(sw, b);
+    for i in 0..b {
+        let th = random_shape(sw, &mut r, 0.7);
+        state.theta[i * sw.hinges()..(i + 1) * sw.hinges()].copy_from_slice(&th);
+        let p = random_pose(&mut r);
+        state.pose[3 * i..3 * i + 3].copy_from_slice(&[p.x, p.y, p.heading]);
+    }
+    state
+}
+
+fn random_actions(r: &mut rand::rngs::StdRng, len: usize) -> Vec<f64> {
+    (0..len).map(|_| r.random_range(-1.0..1.0)).collect()
+}
+
+/// Placement, kernel sums (the assembled matrix), the iterative solve (matrix-vector products
+/// inside GMRES) and the vertex pressures of the first solve of a step, swimmer by swimmer.
+fn kernel_parity(sw: Swimmer) {
+    let Some(ctx) = gpu() else { return };
+    let b = 8;
+    let state = random_batch(&sw, b, 11);
+    let cfg = BatchConfig::new(sw);
+    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4 };
+    let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
+    let mut r = rng(12);
+    let actions = random_actions(&mut r, b * sw.hinges());
+    g.first_solve(&actions).unwrap();
+    let l = g.layout();
+    let mat = g.read_buffer(DebugBuffer::Matrix).unwrap();
+    let vecs = g.read_buffer(DebugBuffer::Vectors).unwrap();
+    let swb = g.read_buffer(DebugBuffer::Swimmers).unwrap();
+    let n = l.n;
+    let flags = g.flags().unwrap();
+    let mut cpu = Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap();
+    let mut stepper = chemoswim::dynamics::Stepper::new(
+        Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap(),
+        cfg.time,
+        cfg.bounds().unwrap(),
+        1.0,
+    )
+    .unwrap();
+    let nh = sw.hinges();
+    let mut nulls = 0;
+    for i in 0..b {
+        let theta = &state.theta[i * nh..(i + 1) * nh];
+        let pose = Pose { x: state.pose[3 * i], y: state.pose[3 * i + 1], heading: state.pose[3 * i + 2] };
+        let raw: Vec<f64> = actions[i * nh..(i + 1) * nh].to_vec();
+        let mut rates = vec![0.0; nh];
+        sw.admissible_rates(theta, &raw, 1.0, &mut rates);
+        // The shape kernel's null-action decision against the CPU's.
+        let st = chemoswim::dynamics::State { pose, theta: theta.to_vec(), time: 0.0 };
+        let law = |_t: f64, th: &[f64], out: &mut [f64]| sw.admissible_rates(th, &raw, 1.0, out);
+        let null = !stepper.shape_path_admissible(&st, 0.2, &law);
+        assert_eq!(flags[4 * i] == 1, null, "swimmer {i}: null decision");
+        if null {
+            rates.iter_mut().for_each(|r| *r = 0.0);
+            nulls += 1;
+        }
+        let input = input(pose, theta, &rates);
+        let (k, rhs) = cpu.assembled_system(&input);
+        let (k, rhs) = (k.to_vec(), rhs.to_vec());
+        let gk = &mat[i * n * n..(i + 1) * n * n];
+        let kmax = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let kerr = k.iter().zip(gk).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max) / kmax;
+        // f32 kernel sums: relative to the largest entry.
+        assert!(kerr < 2e-6, "swimmer {i}: matrix differs by {kerr:e} (relative)");
+        // Point placement: the rigid-rotation column holds (y_i, -x_i) of every force point.
+        let m = (n - 3) / 2;
+        for p in 0..m {
+            let (cy, cx) = (k[2 * p * n + n - 1], -k[(2 * p + 1) * n + n - 1]);
+            let (gy, gx) = (gk[2 * p * n + n - 1], -gk[(2 * p + 1) * n + n - 1]);
+            assert!((cx - f64::from(gx)).abs() < 1e-6 && (cy - f64::from(gy)).abs() < 1e-6, "point {p}");
+        }
+        let grhs = &vecs[i * l.vec_stride()..i * l.vec_stride() + n];
+        let rmax = rhs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let rerr = rhs.iter().zip(grhs).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max);
+        // The rhs carries the f32 rates (the ring projection) summed along the body, where
+        // they cancel (the ring's rates sum to zero): 5e-5 of the largest entry.
+        assert!(rerr < 5e-5 * rmax.max(1e-3), "swimmer {i}: rhs differs by {rerr:e} (largest entry {rmax:e})");
+        // The solve: GMRES in f32 against the CPU's f64 direct solution.
+        let sol = cpu.solve(&input).unwrap();
+        let gx = &vecs[i * l.vec_stride() + l.x()..i * l.vec_stride() + l.x() + n];
+        let (cu, cw) = (sol.motion.velocity, sol.motion.rotation_rate);
+        // Body-frame rigid motion from the GPU solution.
+        let (c, s) = (pose.heading.cos(), pose.heading.sin());
+        let (bu, bv) = (f64::from(gx[n - 3]), f64::from(gx[n - 2]));
+        let lab = [c * bu - s * bv, s * bu + c * bv];
+        let scale = cu[0].hypot(cu[1]).max(cw.abs()).max(1e-3);
+        let merr = (lab[0] - cu[0]).abs().max((lab[1] - cu[1]).abs()).max((f64::from(gx[n - 1]) - cw).abs());
+        assert!(merr < 1e-4 * scale, "swimmer {i}: rigid motion differs by {merr:e} (scale {scale:e})");
+        // Pressure: stage 0 of the first substep accumulates p / substeps.
+        let substeps = 0.2 / cfg.time.substep_for(sw.topology());
+        let pmax = sol.pressure.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (vtx, p) in sol.pressure.iter().enumerate() {
+            let gp = f64::from(swb[i * l.sw_stride() + l.pressure() + vtx]) * substeps;
+            assert!((gp - p).abs() < 1e-3 * pmax.max(1e-3), "swimmer {i} vertex {vtx}: pressure {gp} vs {p}");
+        }
+    }
+    assert!(nulls < b, "every step was null: the test would compare nothing");
+}
+
+#[test]
+fn kernels_match_the_cpu_chain() {
+    kernel_parity(Swimmer::chain(9).unwrap());
+}
+
+#[test]
+fn kernels_match_the_cpu_ring() {
+    kernel_parity(Swimmer::ring(20).unwrap());
+}
+
+/// 200 RL steps of 64 random swimmers under random actions on both backends.
+fn end_to_end(sw: Swimmer, steps: usize) {
+    let Some(ctx) = gpu() else { return };
+    let b = 64;
+    let state = random_batch(&sw, b, 21);
+    let mut cfg = BatchConfig::new(sw);
+    cfg.solve = SolveChoice::Direct;
+    let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap();
+    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap();
+    let mut r = rng(22);
+    let nh = sw.hinges();
+    let mut flipped = vec![false; b];
+    let mut iterations = 0u64;
+    for step in 0..steps {
+        let actions = random_actions(&mut r, b * nh);
+        let oc = cpu.step(&actions).unwrap();
+        let og = g.step(&actions).unwrap();
+        assert!(og.failures.is_empty(), "step {step}: GPU failures {:?}", og.failures);
+        iterations += og.iterations.iter().map(|&i| u64::from(i)).sum::<u64>();
+        for ((f, c), g) in flipped.iter_mut().zip(&oc.null).zip(&og.null) {
+            *f |= c != g;
+        }
+    }
+    let (sc, sg) = (cpu.state().unwrap(), g.state().unwrap());
+    let mut worst_pos: f64 = 0.0;
+    let mut worst_theta: f64 = 0.0;
+    for i in (0..b).filter(|&i| !flipped[i]) {
+        for k in 0..2 {
+            worst_pos = worst_pos.max((sc.pose[3 * i + k] - sg.pose[3 * i + k]).abs());
+        }
+        worst_pos = worst_pos.max((sc.pose[3 * i + 2] - sg.pose[3 * i + 2]).abs());
+        for j in 0..nh {
+            worst_theta = worst_theta.max((sc.theta[i * nh + j] - sg.theta[i * nh + j]).abs());
+        }
+    }
+    let flips = flipped.iter().filter(|&&f| f).count();
+    eprintln!(
+        "{:?} N={}: {steps} steps x {b} swimmers, worst |d pose| {worst_pos:.2e}, worst |d theta| {worst_theta:.2e}, \
+         null-decision flips {flips}, mean GMRES iterations per swimmer-step {:.1}",
+        sw.topology(),
+        nh,
+        iterations as f64 / (steps * b) as f64
+    );
+    // A null decision taken within f32 round-off of a bound may differ; at most 2 of 64.
+    assert!(flips <= 2, "{flips} swimmers took different null decisions");
+    // f32 GMRES to a relative residual of 1e-6 against f64 LU: after 200 steps the measured
+    // gap is 1.2e-5 (chain) and 2.8e-5 (ring) in pose, 2.5e-6 / 6.4e-6 rad in angles.
+    assert!(worst_pos < 5e-4, "trajectories differ by {worst_pos:e} L / rad");
+    assert!(worst_theta < 1e-4, "angles differ by {worst_theta:e} rad");
+}
+
+#[test]
+fn two_hundred_steps_agree_chain() {
+    end_to_end(Swimmer::chain(9).unwrap(), 200);
+}
+
+#[test]
+fn two_hundred_steps_agree_ring() {
+    end_to_end(Swimmer::ring(20).unwrap(), 200);
+}
+
+#[test]
+fn cpu_gmres_counts_compare() {
+    // The CPU fallback's iterative path: same algorithm in f64, close to the direct solve.
+    let sw = Swimmer::chain(9).unwrap();
+    let state = random_batch(&sw, 4, 31);
+    let mut cfg = BatchConfig::new(sw);
+    let mut direct = CpuBackend::new(cfg, 1, &state).unwrap();
+    cfg.solve = SolveChoice::Gmres(GmresConfig { restart: 30, max_iterations: 300, tolerance: 1e-11 });
+    let mut iterative = CpuBackend::new(cfg, 1, &state).unwrap();
+    let mut r = rng(32);
+    for _ in 0..5 {
+        let a = random_actions(&mut r, 4 * 9);
+        let od = direct.step(&a).unwrap();
+        let oi = iterative.step(&a).unwrap();
+        assert_eq!(od.null, oi.null);
+        // A null step without flow has a zero right-hand side and needs no iteration.
+        assert!(oi.iterations.iter().zip(&oi.null).all(|(&i, &null)| null || i > 0), "{:?}", oi.iterations);
+        assert!(oi.max_residual.iter().all(|&res| res < 1e-11));
+    }
+    let (a, b) = (direct.state().unwrap(), iterative.state().unwrap());
+    let d = a.pose.iter().zip(&b.pose).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(d < 1e-9, "{d}");
+}

@@ -73,13 +73,16 @@ pub struct BenchResult {
 }
 
 /// The action of the timed swimmers: a travelling wave of the rates, held for each RL step,
-/// phase-shifted from swimmer to swimmer.
-fn actions(step: usize, batch: usize, n: usize) -> Vec<f64> {
+/// phase-shifted from swimmer to swimmer. The ring gets two wavelengths around its body: one
+/// wavelength lies in the span of the closure constraints of the regular polygon, so its
+/// projection would vanish and nothing would move.
+fn actions(step: usize, batch: usize, n: usize, waves: f64) -> Vec<f64> {
     let t = 0.2 * step as f64;
+    let amplitude = if waves > 1.0 { 0.5 } else { 0.8 };
     (0..batch * n)
         .map(|k| {
             let (b, i) = (k / n, k % n);
-            0.8 * (1.6 * t - 2.0 * std::f64::consts::PI * i as f64 / n as f64 + 0.1 * b as f64).cos()
+            amplitude * (1.6 * t - waves * 2.0 * std::f64::consts::PI * i as f64 / n as f64 + 0.1 * b as f64).cos()
         })
         .collect()
 }
@@ -99,7 +102,15 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     let n = sw.hinges();
     let mut bc = BatchConfig::new(sw);
     bc.discretization = cfg.discretization;
-    let state = BatchState::rest(&sw, cfg.batch);
+    let waves = if sw.topology() == crate::swimmer::Topology::Ring { 2.0 } else { 1.0 };
+    let mut state = BatchState::rest(&sw, cfg.batch);
+    if sw.topology() == crate::swimmer::Topology::Chain {
+        // Start on the wave the actions drive, theta_i = 0.5 sin(phase), inside the bound.
+        for (k, th) in state.theta.iter_mut().enumerate() {
+            let (b, i) = (k / n, k % n);
+            *th = 0.5 * (0.1 * b as f64 - 2.0 * std::f64::consts::PI * i as f64 / n as f64).sin();
+        }
+    }
     let (mut backend, kind, adapter): (Box<dyn Backend>, &str, String) = match &cfg.backend {
         BenchBackend::Cpu(solve) => {
             bc.solve = *solve;
@@ -112,14 +123,14 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
         }
     };
     // One untimed step: pipelines, caches and warm starts.
-    backend.step(&actions(0, cfg.batch, n))?;
+    backend.step(&actions(0, cfg.batch, n, waves))?;
     let mut times = Vec::with_capacity(cfg.repeats);
     let (mut substeps, mut iterations, mut nulls, mut total) = (0usize, 0u64, 0usize, 0usize);
     let mut step = 1;
     for _ in 0..cfg.repeats.max(1) {
         let start = Instant::now();
         for _ in 0..cfg.steps {
-            let out = backend.step(&actions(step, cfg.batch, n))?;
+            let out = backend.step(&actions(step, cfg.batch, n, waves))?;
             step += 1;
             substeps += out.substeps;
             iterations += out.iterations.iter().map(|&i| u64::from(i)).sum::<u64>();

@@ -39,9 +39,10 @@ CI=true timeout 300 "$PARITY" --test-threads 1 --nocapture > "$OUT/parity.txt" 2
 echo "parity exit code $?" >> "$OUT/parity.txt"
 
 {
-  timeout 240 "$BIN" bench --backend gpu --swimmer chain --hinges 9 --sweep --steps 5 --repeats 5
-  timeout 120 "$BIN" bench --backend gpu --swimmer ring --hinges 20 --batch 4096 --steps 5 --repeats 5 | tail -1
-  timeout 120 "$BIN" bench --backend cpu --swimmer chain --hinges 9 --batch 64 --threads "$(nproc)" --steps 5 --repeats 5 | tail -1
+  timeout 150 "$BIN" bench --backend gpu --swimmer chain --hinges 9 --sweep --steps 5 --repeats 5
+  timeout 150 "$BIN" bench --backend gpu --matrix-free --swimmer chain --hinges 9 --sweep --steps 5 --repeats 5 | tail -n +2
+  timeout 60 "$BIN" bench --backend gpu --swimmer ring --hinges 20 --batch 4096 --steps 5 --repeats 5 | tail -1
+  timeout 60 "$BIN" bench --backend cpu --swimmer chain --hinges 9 --batch 64 --threads "$(nproc)" --steps 5 --repeats 5 | tail -1
 } > "$OUT/bench.txt" 2>&1
 cat "$OUT/machine.txt" "$OUT/bench.txt"
 tail -3 "$OUT/parity.txt"

@@ -54,27 +54,39 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let km = off_mat(b);
     for (var i = tid; i < nf; i += WG) {
         let xi = vec2<f32>(geo[off_xf(b) + 2u * i], geo[off_xf(b) + 2u * i + 1u]);
-        let rx = km + (2u * i) * n;
-        let ry = rx + n;
-        for (var j = 0u; j < nf; j++) {
+        if (P.matrix_free == 1u) {
+            // Only the diagonal is kept: the self block of force point i.
             var acc = vec3<f32>(0.0);
-            for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
+            for (var m = tab_u[t_member_start() + i]; m < tab_u[t_member_start() + i + 1u]; m++) {
                 let q = tab_u[t_member_q() + m];
                 let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
                 acc += stokeslet(xi - xq) * tab_f[tf_member_w() + m];
             }
-            acc *= P.inv_mu;
-            mat[rx + 2u * j] = acc.x;
-            mat[rx + 2u * j + 1u] = acc.y;
-            mat[ry + 2u * j] = acc.y;
-            mat[ry + 2u * j + 1u] = acc.z;
+            mat[km + 3u * n + 2u * i] = acc.x * P.inv_mu;
+            mat[km + 3u * n + 2u * i + 1u] = acc.z * P.inv_mu;
+        } else {
+            let rx = km + (2u * i) * n;
+            let ry = rx + n;
+            for (var j = 0u; j < nf; j++) {
+                var acc = vec3<f32>(0.0);
+                for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
+                    let q = tab_u[t_member_q() + m];
+                    let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
+                    acc += stokeslet(xi - xq) * tab_f[tf_member_w() + m];
+                }
+                acc *= P.inv_mu;
+                mat[rx + 2u * j] = acc.x;
+                mat[rx + 2u * j + 1u] = acc.y;
+                mat[ry + 2u * j] = acc.y;
+                mat[ry + 2u * j + 1u] = acc.z;
+            }
+            mat[rx + 2u * nf] = -1.0;
+            mat[rx + 2u * nf + 1u] = 0.0;
+            mat[rx + 2u * nf + 2u] = xi.y;
+            mat[ry + 2u * nf] = 0.0;
+            mat[ry + 2u * nf + 1u] = -1.0;
+            mat[ry + 2u * nf + 2u] = -xi.x;
         }
-        mat[rx + 2u * nf] = -1.0;
-        mat[rx + 2u * nf + 1u] = 0.0;
-        mat[rx + 2u * nf + 2u] = xi.y;
-        mat[ry + 2u * nf] = 0.0;
-        mat[ry + 2u * nf + 1u] = -1.0;
-        mat[ry + 2u * nf + 2u] = -xi.x;
         // Right-hand side: deformation velocity minus the ambient flow, both in the body frame.
         let lab = pos + vec2<f32>(c * xi.x - sn * xi.y, sn * xi.x + c * xi.y);
         let f = ambient(b, lab);
@@ -84,7 +96,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         vecs[off_rhs(b) + 2u * i + 1u] = v.y;
     }
     // Force and torque balance rows.
-    let r0 = km + (2u * nf) * n;
+    let r0 = off_balance(b);
     for (var j = tid; j < nf; j += WG) {
         var w = 0.0;
         var t = vec2<f32>(0.0);
@@ -103,6 +115,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
     if (tid < 9u) {
         mat[r0 + (tid / 3u) * n + 2u * nf + tid % 3u] = 0.0;
+    }
+    if (P.matrix_free == 1u && tid < 3u) {
+        mat[km + 3u * n + 2u * nf + tid] = 0.0;
     }
     if (tid < 3u) {
         vecs[off_rhs(b) + 2u * nf + tid] = 0.0;

@@ -6,7 +6,7 @@ struct Params {
     batch: u32, hinges: u32, links: u32, ring: u32,
     nf: u32, nq: u32, n: u32, vertices: u32,
     restart: u32, stage: u32, substeps: u32, nm: u32,
-    no: u32, min_dist_on: u32, pad0: u32, pad1: u32,
+    no: u32, min_dist_on: u32, matrix_free: u32, pad1: u32,
     link_length: f32, eps2: f32, inv_mu: f32, dt: f32,
     omega_hat: f32, tol: f32, lower: f32, upper: f32,
     min_dist: f32, length: f32, pad2: f32, pad3: f32,
@@ -20,7 +20,8 @@ struct Params {
 @group(0) @binding(2) var<storage, read_write> swu: array<u32>;
 // Per swimmer geometry: links (8 each) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf).
 @group(0) @binding(3) var<storage, read_write> geo: array<f32>;
-// Per swimmer n x n matrix, row-major.
+// Per swimmer: the n x n matrix, row-major; matrix-free, only the 3 balance rows and the
+// diagonal (4 n values), the no-slip rows being recomputed in every product.
 @group(0) @binding(4) var<storage, read_write> mat: array<f32>;
 // Per swimmer rhs (n) | x (n) | Krylov basis ((restart + 1) n).
 @group(0) @binding(5) var<storage, read_write> vecs: array<f32>;
@@ -57,7 +58,14 @@ fn off_xq(b: u32) -> u32 { return off_xf(b) + 2u * P.nf; }
 fn off_fq(b: u32) -> u32 { return off_xq(b) + 2u * P.nq; }
 fn off_vdef(b: u32) -> u32 { return off_fq(b) + 2u * P.nq; }
 
-fn off_mat(b: u32) -> u32 { return b * P.n * P.n; }
+fn mat_stride() -> u32 { return select(P.n * P.n, 4u * P.n, P.matrix_free == 1u); }
+fn off_mat(b: u32) -> u32 { return b * mat_stride(); }
+// First balance row (zero force in x); the other two follow, n apart.
+fn off_balance(b: u32) -> u32 { return off_mat(b) + select(2u * P.nf * P.n, 0u, P.matrix_free == 1u); }
+fn diagonal(b: u32, i: u32) -> f32 {
+    if (P.matrix_free == 1u) { return mat[off_mat(b) + 3u * P.n + i]; }
+    return mat[off_mat(b) + i * P.n + i];
+}
 fn vec_stride() -> u32 { return (P.restart + 3u) * P.n; }
 fn off_rhs(b: u32) -> u32 { return b * vec_stride(); }
 fn off_x(b: u32) -> u32 { return off_rhs(b) + P.n; }

@@ -28,16 +28,62 @@ fn reduce_sum(tid: u32, v: f32) -> f32 {
     return r;
 }
 
+// Entry k of the vector at `src`, times the preconditioner when `pre`.
+fn z(src: u32, k: u32, pre: bool) -> f32 {
+    return vecs[src + k] * select(1.0, dinv[k], pre);
+}
+
+// w = K z for the vector z at `src` (preconditioned when `pre`): a stored row-major product,
+// or matrix-free, recomputing the no-slip rows point by point from the quadrature points.
+fn apply(b: u32, tid: u32, src: u32, pre: bool) {
+    let n = P.n;
+    let nf = P.nf;
+    if (P.matrix_free == 0u) {
+        let km = off_mat(b);
+        for (var i = tid; i < n; i += WG) {
+            var s = 0.0;
+            for (var k = 0u; k < n; k++) { s += mat[km + i * n + k] * z(src, k, pre); }
+            w[i] = s;
+        }
+    } else {
+        let rigid = vec3<f32>(z(src, 2u * nf, pre), z(src, 2u * nf + 1u, pre), z(src, 2u * nf + 2u, pre));
+        for (var p = tid; p < nf; p += WG) {
+            let xp = vec2<f32>(geo[off_xf(b) + 2u * p], geo[off_xf(b) + 2u * p + 1u]);
+            var u = vec2<f32>(0.0);
+            for (var j = 0u; j < nf; j++) {
+                let g = vec2<f32>(z(src, 2u * j, pre), z(src, 2u * j + 1u, pre));
+                var acc = vec3<f32>(0.0);
+                for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
+                    let q = tab_u[t_member_q() + m];
+                    let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
+                    acc += stokeslet(xp - xq) * tab_f[tf_member_w() + m];
+                }
+                u += vec2<f32>(acc.x * g.x + acc.y * g.y, acc.y * g.x + acc.z * g.y);
+            }
+            u *= P.inv_mu;
+            w[2u * p] = u.x - rigid.x + xp.y * rigid.z;
+            w[2u * p + 1u] = u.y - rigid.y - xp.x * rigid.z;
+        }
+        let bo = off_balance(b);
+        for (var r = tid; r < 3u; r += WG) {
+            var s = 0.0;
+            for (var k = 0u; k < n; k++) { s += mat[bo + r * n + k] * z(src, k, pre); }
+            w[2u * nf + r] = s;
+        }
+    }
+    workgroupBarrier();
+}
+
 // Writes r = rhs - K x into basis vector 0 and returns (|r|^2, |rhs|^2) summed over the group.
 fn residual(b: u32, tid: u32) -> vec2<f32> {
     let n = P.n;
-    let km = off_mat(b);
+    apply(b, tid, off_x(b), false);
     var pr = 0.0;
     var pb = 0.0;
     for (var i = tid; i < n; i += WG) {
-        var s = vecs[off_rhs(b) + i];
-        pb += s * s;
-        for (var k = 0u; k < n; k++) { s -= mat[km + i * n + k] * vecs[off_x(b) + k]; }
+        let bi = vecs[off_rhs(b) + i];
+        pb += bi * bi;
+        let s = bi - w[i];
         vecs[off_v(b, 0u) + i] = s;
         pr += s * s;
     }
@@ -50,9 +96,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if (b >= P.batch) { return; }
     let n = P.n;
     let m = P.restart;
-    let km = off_mat(b);
     for (var i = tid; i < n; i += WG) {
-        let d = mat[km + i * n + i];
+        let d = diagonal(b, i);
         dinv[i] = select(1.0, 1.0 / d, abs(d) > 1e-30);
     }
     workgroupBarrier();
@@ -78,12 +123,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     var done = 0u;
     for (var j = 0u; j < m; j++) {
         // w = K D^-1 v_j
-        for (var i = tid; i < n; i += WG) {
-            var s = 0.0;
-            for (var k = 0u; k < n; k++) { s += mat[km + i * n + k] * dinv[k] * vecs[off_v(b, j) + k]; }
-            w[i] = s;
-        }
-        workgroupBarrier();
+        apply(b, tid, off_v(b, j), true);
         // Modified Gram-Schmidt against the basis so far.
         for (var i2 = 0u; i2 <= j; i2++) {
             var p = 0.0;

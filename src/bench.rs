@@ -44,6 +44,8 @@ pub struct BenchResult {
     pub backend: String,
     /// The adapter (GPU) or `-`.
     pub adapter: String,
+    /// `lu`, `gmres` (CPU) or `gmres-stored`, `gmres-matrix-free` (GPU).
+    pub solver: String,
     /// Chain or ring.
     pub swimmer: String,
     /// Hinges.
@@ -111,6 +113,12 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
             *th = 0.5 * (0.1 * b as f64 - 2.0 * std::f64::consts::PI * i as f64 / n as f64).sin();
         }
     }
+    let solver = match &cfg.backend {
+        BenchBackend::Cpu(SolveChoice::Direct) => "lu",
+        BenchBackend::Cpu(SolveChoice::Gmres(_)) => "gmres",
+        BenchBackend::Gpu(_, s) if s.matrix_free => "gmres-matrix-free",
+        BenchBackend::Gpu(..) => "gmres-stored",
+    };
     let (mut backend, kind, adapter): (Box<dyn Backend>, &str, String) = match &cfg.backend {
         BenchBackend::Cpu(solve) => {
             bc.solve = *solve;
@@ -149,6 +157,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     Ok(BenchResult {
         backend: kind.into(),
         adapter,
+        solver: solver.into(),
         swimmer: sw.topology().name().into(),
         hinges: n,
         batch: cfg.batch,
@@ -168,8 +177,8 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
 /// The table header of [`format_row`].
 pub fn table_header() -> String {
     format!(
-        "{:<4} {:<34} {:<6} {:>3} {:>6} {:>7} {:>14} {:>12} {:>9} {:>6}",
-        "back", "adapter", "swim", "N", "B", "threads", "substeps/s", "rl_steps/s", "mean_it", "null"
+        "{:<4} {:<34} {:<17} {:<6} {:>3} {:>6} {:>7} {:>14} {:>12} {:>9} {:>6}",
+        "back", "adapter", "solver", "swim", "N", "B", "threads", "substeps/s", "rl_steps/s", "mean_it", "null"
     )
 }
 
@@ -177,9 +186,10 @@ pub fn table_header() -> String {
 pub fn format_row(r: &BenchResult) -> String {
     let adapter: String = r.adapter.chars().take(34).collect();
     format!(
-        "{:<4} {:<34} {:<6} {:>3} {:>6} {:>7} {:>14.1} {:>12.1} {:>9.2} {:>6.3}",
+        "{:<4} {:<34} {:<17} {:<6} {:>3} {:>6} {:>7} {:>14.1} {:>12.1} {:>9.2} {:>6.3}",
         r.backend,
         adapter,
+        r.solver,
         r.swimmer,
         r.hinges,
         r.batch,

@@ -141,6 +141,9 @@ enum Command {
         /// CPU backend: time the iterative (GMRES) solve instead of the direct one.
         #[arg(long)]
         iterative: bool,
+        /// GPU backend: recompute the no-slip rows in every product instead of storing them.
+        #[arg(long)]
+        matrix_free: bool,
         /// Output format (json: one object per line).
         #[arg(long, value_enum, default_value = "text")]
         format: Format,
@@ -311,7 +314,19 @@ fn run(cli: Cli) -> Result<()> {
                 summary.wall_seconds
             );
         }
-        Command::Bench { swimmer, hinges, batch, threads, steps, repeats, backend, sweep, iterative, format } => {
+        Command::Bench {
+            swimmer,
+            hinges,
+            batch,
+            threads,
+            steps,
+            repeats,
+            backend,
+            sweep,
+            iterative,
+            matrix_free,
+            format,
+        } => {
             let topology: Topology = swimmer.into();
             let n = hinges.unwrap_or(match topology {
                 Topology::Chain => 9,
@@ -332,7 +347,7 @@ fn run(cli: Cli) -> Result<()> {
                 repeats,
                 discretization: DiscretizationConfig::default(),
                 backend: match &gpu {
-                    Some(ctx) => BenchBackend::Gpu(ctx.clone(), GpuSolve::default()),
+                    Some(ctx) => BenchBackend::Gpu(ctx.clone(), GpuSolve { matrix_free, ..GpuSolve::default() }),
                     None => BenchBackend::Cpu(cpu_solve),
                 },
             };

@@ -46,12 +46,12 @@ fn random_actions(r: &mut rand::rngs::StdRng, len: usize) -> Vec<f64> {
 
 /// Placement, kernel sums (the assembled matrix), the iterative solve (matrix-vector products
 /// inside GMRES) and the vertex pressures of the first solve of a step, swimmer by swimmer.
-fn kernel_parity(sw: Swimmer) {
+fn kernel_parity(sw: Swimmer, matrix_free: bool) {
     let Some(ctx) = gpu() else { return };
     let b = 8;
     let state = random_batch(&sw, b, 11);
     let cfg = BatchConfig::new(sw);
-    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4 };
+    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free };
     let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
     let mut r = rng(12);
     let actions = random_actions(&mut r, b * sw.hinges());
@@ -90,24 +90,39 @@ fn kernel_parity(sw: Swimmer) {
         let input = input(pose, theta, &rates);
         let (k, rhs) = cpu.assembled_system(&input);
         let (k, rhs) = (k.to_vec(), rhs.to_vec());
-        let gk = &mat[i * n * n..(i + 1) * n * n];
-        let kmax = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let kerr = k.iter().zip(gk).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max) / kmax;
-        // f32 kernel sums: relative to the largest entry.
-        assert!(kerr < 2e-6, "swimmer {i}: matrix differs by {kerr:e} (relative)");
-        // Point placement: the rigid-rotation column holds (y_i, -x_i) of every force point.
-        let m = (n - 3) / 2;
-        for p in 0..m {
-            let (cy, cx) = (k[2 * p * n + n - 1], -k[(2 * p + 1) * n + n - 1]);
-            let (gy, gx) = (gk[2 * p * n + n - 1], -gk[(2 * p + 1) * n + n - 1]);
-            assert!((cx - f64::from(gx)).abs() < 1e-6 && (cy - f64::from(gy)).abs() < 1e-6, "point {p}");
-        }
         let grhs = &vecs[i * l.vec_stride()..i * l.vec_stride() + n];
         let rmax = rhs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let rerr = rhs.iter().zip(grhs).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max);
         // The rhs carries the f32 rates (the ring projection) summed along the body, where
         // they cancel (the ring's rates sum to zero): 5e-5 of the largest entry.
         assert!(rerr < 5e-5 * rmax.max(1e-3), "swimmer {i}: rhs differs by {rerr:e} (largest entry {rmax:e})");
+        if matrix_free {
+            // Only the balance rows and the diagonal are stored.
+            let gm = &mat[i * 4 * n..(i + 1) * 4 * n];
+            for r in 0..3 {
+                for c in 0..n {
+                    let (a, g) = (k[(n - 3 + r) * n + c], f64::from(gm[r * n + c]));
+                    assert!((a - g).abs() < 1e-6 * a.abs().max(1e-2), "balance row {r} column {c}: {g} vs {a}");
+                }
+            }
+            for d in 0..n {
+                let (a, g) = (k[d * n + d], f64::from(gm[3 * n + d]));
+                assert!((a - g).abs() < 1e-5 * a.abs().max(1e-2), "diagonal {d}: {g} vs {a}");
+            }
+        } else {
+            let gk = &mat[i * n * n..(i + 1) * n * n];
+            let kmax = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let kerr = k.iter().zip(gk).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max) / kmax;
+            // f32 kernel sums: relative to the largest entry.
+            assert!(kerr < 2e-6, "swimmer {i}: matrix differs by {kerr:e} (relative)");
+            // Point placement: the rigid-rotation column holds (y_i, -x_i) of every force point.
+            let m = (n - 3) / 2;
+            for p in 0..m {
+                let (cy, cx) = (k[2 * p * n + n - 1], -k[(2 * p + 1) * n + n - 1]);
+                let (gy, gx) = (gk[2 * p * n + n - 1], -gk[(2 * p + 1) * n + n - 1]);
+                assert!((cx - f64::from(gx)).abs() < 1e-6 && (cy - f64::from(gy)).abs() < 1e-6, "point {p}");
+            }
+        }
         // The solve: GMRES in f32 against the CPU's f64 direct solution.
         let sol = cpu.solve(&input).unwrap();
         let gx = &vecs[i * l.vec_stride() + l.x()..i * l.vec_stride() + l.x() + n];
@@ -132,23 +147,29 @@ fn kernel_parity(sw: Swimmer) {
 
 #[test]
 fn kernels_match_the_cpu_chain() {
-    kernel_parity(Swimmer::chain(9).unwrap());
+    kernel_parity(Swimmer::chain(9).unwrap(), false);
 }
 
 #[test]
 fn kernels_match_the_cpu_ring() {
-    kernel_parity(Swimmer::ring(20).unwrap());
+    kernel_parity(Swimmer::ring(20).unwrap(), false);
+}
+
+#[test]
+fn matrix_free_kernels_match_the_cpu() {
+    kernel_parity(Swimmer::chain(9).unwrap(), true);
+    kernel_parity(Swimmer::ring(20).unwrap(), true);
 }
 
 /// 200 RL steps of 64 random swimmers under random actions on both backends.
-fn end_to_end(sw: Swimmer, steps: usize) {
+fn end_to_end(sw: Swimmer, steps: usize, matrix_free: bool) {
     let Some(ctx) = gpu() else { return };
     let b = 64;
     let state = random_batch(&sw, b, 21);
     let mut cfg = BatchConfig::new(sw);
     cfg.solve = SolveChoice::Direct;
     let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap();
-    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap();
+    let mut g = GpuBackend::new(ctx, cfg, GpuSolve { matrix_free, ..GpuSolve::default() }, &state).unwrap();
     let mut r = rng(22);
     let nh = sw.hinges();
     let mut flipped = vec![false; b];
@@ -193,12 +214,17 @@ fn end_to_end(sw: Swimmer, steps: usize) {
 
 #[test]
 fn two_hundred_steps_agree_chain() {
-    end_to_end(Swimmer::chain(9).unwrap(), 200);
+    end_to_end(Swimmer::chain(9).unwrap(), 200, false);
 }
 
 #[test]
 fn two_hundred_steps_agree_ring() {
-    end_to_end(Swimmer::ring(20).unwrap(), 200);
+    end_to_end(Swimmer::ring(20).unwrap(), 200, false);
+}
+
+#[test]
+fn matrix_free_steps_agree() {
+    end_to_end(Swimmer::chain(9).unwrap(), 20, true);
 }
 
 #[test]

@@ -23,7 +23,7 @@ pub struct Params {
     pub nm: u32,
     pub no: u32,
     pub min_dist_on: u32,
-    pub pad0: u32,
+    pub matrix_free: u32,
     pub pad1: u32,
     pub link_length: f32,
     pub eps2: f32,
@@ -58,6 +58,8 @@ pub struct Layout {
     pub n: usize,
     /// GMRES restart length.
     pub restart: usize,
+    /// Whether the no-slip rows are recomputed in every product instead of stored.
+    pub matrix_free: bool,
 }
 
 impl Layout {
@@ -100,6 +102,11 @@ impl Layout {
     /// Quadrature points in `geo`.
     pub fn xq(&self) -> usize {
         self.xf() + 2 * self.nf
+    }
+    /// f32 per swimmer in `mat`: the whole system, or (matrix-free) the balance rows and the
+    /// diagonal.
+    pub fn mat_stride(&self) -> usize {
+        if self.matrix_free { 4 * self.n } else { self.n * self.n }
     }
     /// f32 per swimmer in `vecs`.
     pub fn vec_stride(&self) -> usize {

@@ -79,11 +79,14 @@ pub struct GpuSolve {
     pub restart: usize,
     /// Restart cycles dispatched per solve.
     pub cycles: usize,
+    /// Recompute the no-slip rows in every matrix-vector product instead of storing the
+    /// system: 7x the arithmetic, but 4n instead of n^2 values per swimmer.
+    pub matrix_free: bool,
 }
 
 impl Default for GpuSolve {
     fn default() -> Self {
-        Self { tolerance: 1e-6, restart: 20, cycles: 3 }
+        Self { tolerance: 1e-6, restart: 20, cycles: 3, matrix_free: false }
     }
 }
 
@@ -161,14 +164,15 @@ impl GpuBackend {
             nq,
             n,
             restart: solve.restart,
+            matrix_free: solve.matrix_free,
         };
         let batch = state.len();
         let device = &ctx.device;
         let bytes = |floats: usize| (floats * batch * 4) as u64;
         let max_binding = ctx.limits.max_storage_buffer_binding_size.min(ctx.limits.max_buffer_size);
-        let biggest = bytes(n * n).max(bytes(layout.vec_stride()));
-        if biggest > max_binding {
-            let fit = max_binding as usize / (4 * (n * n).max(layout.vec_stride()));
+        let widest = layout.mat_stride().max(layout.vec_stride()).max(layout.geo_stride());
+        if bytes(widest) > max_binding {
+            let fit = max_binding as usize / (4 * widest);
             return Err(invalid(
                 "batch",
                 batch,
@@ -197,7 +201,7 @@ impl GpuBackend {
             nm: disc.members.len() as u32,
             no: disc.owners.len() as u32,
             min_dist_on: u32::from(cfg.null_rule.min_vertex_distance.is_some()),
-            pad0: 0,
+            matrix_free: u32::from(solve.matrix_free),
             pad1: 0,
             link_length: sw.link_length() as f32,
             eps2: (disc.eps * disc.eps) as f32,
@@ -256,7 +260,7 @@ impl GpuBackend {
             sw: storage(device, "sw", bytes(layout.sw_stride()), src),
             swu: storage(device, "swu", (16 * batch) as u64, src),
             geo: storage(device, "geo", bytes(layout.geo_stride()), src),
-            mat: storage(device, "mat", bytes(n * n), src),
+            mat: storage(device, "mat", bytes(layout.mat_stride()), src),
             vecs: storage(device, "vecs", bytes(layout.vec_stride()), src),
             act: storage(device, "act", bytes(sw.hinges()), wgpu::BufferUsages::empty()),
             read_sw: read("read_sw", bytes(layout.sw_stride())),
@@ -392,7 +396,7 @@ impl GpuBackend {
     pub fn read_buffer(&self, which: DebugBuffer) -> Result<Vec<f32>> {
         let (buffer, size) = match which {
             DebugBuffer::Geometry => (&self.buffers.geo, self.layout.geo_stride()),
-            DebugBuffer::Matrix => (&self.buffers.mat, self.layout.n * self.layout.n),
+            DebugBuffer::Matrix => (&self.buffers.mat, self.layout.mat_stride()),
             DebugBuffer::Vectors => (&self.buffers.vecs, self.layout.vec_stride()),
             DebugBuffer::Swimmers => (&self.buffers.sw, self.layout.sw_stride()),
         };

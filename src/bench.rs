@@ -78,9 +78,8 @@ pub struct BenchResult {
 /// phase-shifted from swimmer to swimmer. The ring gets two wavelengths around its body: one
 /// wavelength lies in the span of the closure constraints of the regular polygon, so its
 /// projection would vanish and nothing would move.
-fn actions(step: usize, batch: usize, n: usize, waves: f64) -> Vec<f64> {
+fn actions(step: usize, batch: usize, n: usize, waves: f64, amplitude: f64) -> Vec<f64> {
     let t = 0.2 * step as f64;
-    let amplitude = if waves > 1.0 { 0.5 } else { 0.8 };
     (0..batch * n)
         .map(|k| {
             let (b, i) = (k / n, k % n);
@@ -104,13 +103,18 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     let n = sw.hinges();
     let mut bc = BatchConfig::new(sw);
     bc.discretization = cfg.discretization;
-    let waves = if sw.topology() == crate::swimmer::Topology::Ring { 2.0 } else { 1.0 };
+    let ring = sw.topology() == crate::swimmer::Topology::Ring;
+    let waves = if ring { 2.0 } else { 1.0 };
+    // The chain's angles follow A sin(1.6 t - phase) with A = 0.8 theta_hat (at most 0.5),
+    // driven by rates 1.6 A cos(..); the ring's projected wave stays well inside its bound.
+    let wave = 0.8 * sw.default_theta_hat().min(0.625);
+    let amplitude = if ring { 0.5 } else { 1.6 * wave };
     let mut state = BatchState::rest(&sw, cfg.batch);
-    if sw.topology() == crate::swimmer::Topology::Chain {
-        // Start on the wave the actions drive, theta_i = 0.5 sin(phase), inside the bound.
+    if !ring {
+        // Start on the wave the actions drive.
         for (k, th) in state.theta.iter_mut().enumerate() {
             let (b, i) = (k / n, k % n);
-            *th = 0.5 * (0.1 * b as f64 - 2.0 * std::f64::consts::PI * i as f64 / n as f64).sin();
+            *th = wave * (0.1 * b as f64 - 2.0 * std::f64::consts::PI * i as f64 / n as f64).sin();
         }
     }
     let solver = match &cfg.backend {
@@ -131,14 +135,14 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
         }
     };
     // One untimed step: pipelines, caches and warm starts.
-    backend.step(&actions(0, cfg.batch, n, waves))?;
+    backend.step(&actions(0, cfg.batch, n, waves, amplitude))?;
     let mut times = Vec::with_capacity(cfg.repeats);
     let (mut substeps, mut iterations, mut nulls, mut total) = (0usize, 0u64, 0usize, 0usize);
     let mut step = 1;
     for _ in 0..cfg.repeats.max(1) {
         let start = Instant::now();
         for _ in 0..cfg.steps {
-            let out = backend.step(&actions(step, cfg.batch, n, waves))?;
+            let out = backend.step(&actions(step, cfg.batch, n, waves, amplitude))?;
             step += 1;
             substeps += out.substeps;
             iterations += out.iterations.iter().map(|&i| u64::from(i)).sum::<u64>();

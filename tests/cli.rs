@@ -95,6 +95,8 @@ fn bad_input_is_refused_with_a_clear_message() {
         "outside its bound",
     );
     refused(&["bench", "--batch", "0"], "batch");
+    refused(&["simulate", "--backend", "gpu"], "CPU only");
+    refused(&["bench", "--backend", "quantum"], "quantum");
 }
 
 #[test]

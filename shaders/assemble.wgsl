@@ -56,25 +56,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let xi = vec2<f32>(geo[off_xf(b) + 2u * i], geo[off_xf(b) + 2u * i + 1u]);
         if (P.matrix_free == 1u) {
             // Only the diagonal is kept: the self block of force point i.
-            var acc = vec3<f32>(0.0);
-            for (var m = tab_u[t_member_start() + i]; m < tab_u[t_member_start() + i + 1u]; m++) {
-                let q = tab_u[t_member_q() + m];
-                let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
-                acc += stokeslet(xi - xq) * tab_f[tf_member_w() + m];
-            }
+            let acc = carried_block(b, xi, i);
             mat[km + 3u * n + 2u * i] = acc.x * P.inv_mu;
             mat[km + 3u * n + 2u * i + 1u] = acc.z * P.inv_mu;
         } else {
             let rx = km + (2u * i) * n;
             let ry = rx + n;
             for (var j = 0u; j < nf; j++) {
-                var acc = vec3<f32>(0.0);
-                for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
-                    let q = tab_u[t_member_q() + m];
-                    let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
-                    acc += stokeslet(xi - xq) * tab_f[tf_member_w() + m];
-                }
-                acc *= P.inv_mu;
+                let acc = carried_block(b, xi, j) * P.inv_mu;
                 mat[rx + 2u * j] = acc.x;
                 mat[rx + 2u * j + 1u] = acc.y;
                 mat[ry + 2u * j] = acc.y;

@@ -92,6 +92,18 @@ fn stokeslet(d: vec2<f32>) -> vec3<f32> {
     return vec3<f32>(a + d.x * d.x * inv, d.x * d.y * inv, a + d.y * d.y * inv);
 }
 
+// Sum of w_q S(x - X_q) over the quadrature points that carry force point j's density (the
+// 2x2 block of column j at evaluation point x, without 1 / mu).
+fn carried_block(b: u32, x: vec2<f32>, j: u32) -> vec3<f32> {
+    var acc = vec3<f32>(0.0);
+    for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
+        let q = tab_u[t_member_q() + m];
+        let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
+        acc += stokeslet(x - xq) * tab_f[tf_member_w() + m];
+    }
+    return acc;
+}
+
 // In-plane pressure row (P_x, P_y).
 fn pressure_row(d: vec2<f32>) -> vec2<f32> {
     let r2 = dot(d, d);

@@ -52,12 +52,7 @@ fn apply(b: u32, tid: u32, src: u32, pre: bool) {
             var u = vec2<f32>(0.0);
             for (var j = 0u; j < nf; j++) {
                 let g = vec2<f32>(z(src, 2u * j, pre), z(src, 2u * j + 1u, pre));
-                var acc = vec3<f32>(0.0);
-                for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
-                    let q = tab_u[t_member_q() + m];
-                    let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
-                    acc += stokeslet(xp - xq) * tab_f[tf_member_w() + m];
-                }
+                let acc = carried_block(b, xp, j);
                 u += vec2<f32>(acc.x * g.x + acc.y * g.y, acc.y * g.x + acc.z * g.y);
             }
             u *= P.inv_mu;

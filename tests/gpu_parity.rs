@@ -250,3 +250,22 @@ fn cpu_gmres_counts_compare() {
     let d = a.pose.iter().zip(&b.pose).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
     assert!(d < 1e-9, "{d}");
 }
+
+#[test]
+fn unconverged_gpu_solves_are_flagged_and_leave_the_state() {
+    let Some(ctx) = gpu() else { return };
+    let sw = Swimmer::chain(9).unwrap();
+    let state = random_batch(&sw, 4, 41);
+    // f32 cannot reach 1e-12 in one short cycle: every swimmer must be flagged, not moved.
+    let solve = GpuSolve { tolerance: 1e-12, restart: 4, cycles: 1, matrix_free: false };
+    let mut g = GpuBackend::new(ctx, BatchConfig::new(sw), solve, &state).unwrap();
+    let actions = vec![0.3; 4 * 9];
+    let out = g.step(&actions).unwrap();
+    let flagged: Vec<usize> = out.failures.iter().map(|f| f.index).collect();
+    assert_eq!(flagged, vec![0, 1, 2, 3], "{:?}", out.failures);
+    assert!(out.failures.iter().all(|f| f.residual > 1e-12 && f.reason.contains("residual")));
+    let after = g.state().unwrap();
+    for (a, b) in after.pose.iter().zip(&state.pose) {
+        assert!((a - b).abs() < 1e-6, "a failed swimmer moved: {a} vs {b}");
+    }
+}

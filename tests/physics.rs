@@ -386,3 +386,46 @@ fn flow_field_satisfies_no_slip_at_the_vertices() {
         );
     }
 }
+
+/// Centroid of a rigid (non-deforming) chain released in cellular vortices against a fluid
+/// tracer started at the same point, after the same time, relative to the cell size.
+fn vortex_tracking_error(cell: f64) -> f64 {
+    let sw = Swimmer::chain(3).unwrap();
+    let flow = FlowConfig::Vortices { speed: 1.0, cell };
+    let bounds = sw.bounds(BoundKind::default()).unwrap();
+    let time = TimeConfig { substep: Some(0.01 * cell), rl_step: 0.2 * cell, integrator: Integrator::Rk4 };
+    let mut st = Stepper::new(solver(sw), time, bounds, 1.0).unwrap().with_flow(Box::new(flow));
+    let theta = vec![0.0; 3];
+    // Start off the cell's centre and separatrices, heading at an angle.
+    let start = [0.3 * cell, 0.2 * cell];
+    let mut state = State { pose: Pose { x: start[0], y: start[1], heading: 0.4 }, theta: theta.clone(), time: 0.0 };
+    let c0 = sw.centroid(state.pose, &theta);
+    let duration = 2.0 * cell;
+    let still = |_t: f64, _th: &[f64], out: &mut [f64]| out.iter_mut().for_each(|v| *v = 0.0);
+    st.advance(&mut state, duration, &still).unwrap();
+    let c1 = sw.centroid(state.pose, &state.theta);
+    // The tracer: RK4 on the flow itself from the initial centroid.
+    let u = |x: [f64; 2]| chemoswim::stokes::AmbientFlow::velocity(&flow, x, 0.0);
+    let (mut x, h) = (c0, 1e-3 * cell);
+    for _ in 0..(duration / h).round() as usize {
+        let k1 = u(x);
+        let k2 = u([x[0] + 0.5 * h * k1[0], x[1] + 0.5 * h * k1[1]]);
+        let k3 = u([x[0] + 0.5 * h * k2[0], x[1] + 0.5 * h * k2[1]]);
+        let k4 = u([x[0] + h * k3[0], x[1] + h * k3[1]]);
+        x[0] += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]);
+        x[1] += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]);
+    }
+    let moved = ((c1[0] - c0[0]).powi(2) + (c1[1] - c0[1]).powi(2)).sqrt();
+    assert!(moved > 0.1 * cell, "the swimmer must be carried across its cell: {moved}");
+    ((c1[0] - x[0]).powi(2) + (c1[1] - x[1]).powi(2)).sqrt() / cell
+}
+
+#[test]
+fn small_rigid_swimmer_follows_the_vortex_streamlines() {
+    // Swimmer length L = 1 against cells of 4 L and 8 L: the finite-size error falls like (L/l)^2.
+    let (e4, e8) = (vortex_tracking_error(4.0), vortex_tracking_error(8.0));
+    let order = (e4 / e8).log2();
+    eprintln!("vortex tracking: error/cell {e4:.3e} (l = 4 L), {e8:.3e} (l = 8 L), order {order:.2}");
+    assert!(e8 < 1e-2, "tracking error {e8:e} of a cell");
+    assert!((order - 2.0).abs() < 0.35, "error ratio gives order {order:.3} ({e4:e}, {e8:e})");
+}

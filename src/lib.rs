@@ -10,6 +10,7 @@ pub mod bench;
 pub mod config;
 pub mod dynamics;
 pub mod error;
+pub mod field;
 pub mod gait;
 pub mod gpu;
 pub mod simulate;

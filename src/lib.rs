@@ -9,6 +9,7 @@ pub mod batch;
 pub mod bench;
 pub mod config;
 pub mod dynamics;
+pub mod env;
 pub mod error;
 pub mod field;
 pub mod gait;

@@ -1,0 +1,352 @@
+//! Vectorized never-reset environments over a batch backend: sensors, the pressure reward of
+//! the primitive skills, chemical fields, per-swimmer info. The task is continuing: swimmers are
+//! never put back; a segment boundary (truncation) is only marked for bootstrapping.
+
+use crate::batch::{Backend, BatchState};
+use crate::error::{Result, check_len, invalid};
+use crate::field::{ChemicalField, PointSources};
+use crate::swimmer::{Pose, Swimmer, Topology};
+use serde::{Deserialize, Serialize};
+
+/// What a swimmer senses; observations concatenate the named sensors in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Sensor {
+    /// The joint angles (offsets from the rest shape).
+    Angles,
+    /// Pressure (mean over the last step): chain tips (rear, front), ring vertices.
+    Pressure,
+    /// Concentration at the hinges (chain) or vertices (ring).
+    Concentration,
+}
+
+/// How the ring's front and rear halves are chosen for its pressure reward.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum RingHalves {
+    /// The paper: N/2 vertices each (front k..k+N/2-1, rear the rest).
+    #[default]
+    Paper,
+    /// The authors' code: two halves of N/2 - 1 vertices leaving out the two side vertices
+    /// k and k + N/2 (for N = 20, two 9-vertex halves).
+    Code,
+}
+
+/// The pressure reward `r1 = lambda (p_front - p_rear) / (mu Omega_hat)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RewardConfig {
+    /// `lambda` (authors' code: 10).
+    #[serde(default = "ten")]
+    pub lambda: f64,
+    /// Chain: reward swimming towards the rear tip instead of the front tip.
+    #[serde(default)]
+    pub backward: bool,
+    /// Ring: the polarity `k`, the first vertex of the front half.
+    #[serde(default)]
+    pub polarity: usize,
+    /// Ring: which halves.
+    #[serde(default)]
+    pub halves: RingHalves,
+    /// Reward of a null step; default -1 (chain) or 0 (ring), as in the authors' code.
+    #[serde(default)]
+    pub null_reward: Option<f64>,
+}
+
+fn ten() -> f64 {
+    10.0
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self { lambda: 10.0, backward: false, polarity: 0, halves: RingHalves::Paper, null_reward: None }
+    }
+}
+
+/// Environment settings beyond the batch backend's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvConfig {
+    /// Observation sensors in order (default: angles).
+    #[serde(default = "angles")]
+    pub sensors: Vec<Sensor>,
+    /// The reward.
+    #[serde(default)]
+    pub reward: RewardConfig,
+    /// Chemical sources (for the concentration sensor and the distance to the target, which is
+    /// the first source).
+    #[serde(default)]
+    pub field: Option<PointSources>,
+    /// Mark a segment boundary every this many steps (none when absent).
+    #[serde(default)]
+    pub segment: Option<usize>,
+    /// Viscosity and maximum rate used to scale the reward.
+    #[serde(default = "unit")]
+    pub mu: f64,
+    /// Maximum hinge rate.
+    #[serde(default = "unit")]
+    pub omega_hat: f64,
+}
+
+fn angles() -> Vec<Sensor> {
+    vec![Sensor::Angles]
+}
+
+fn unit() -> f64 {
+    1.0
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self { sensors: angles(), reward: RewardConfig::default(), field: None, segment: None, mu: 1.0, omega_hat: 1.0 }
+    }
+}
+
+/// What the environment reports per swimmer each step.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SwimmerInfo {
+    /// Centroid of the links.
+    pub centroid: [f64; 2],
+    /// Centroid displacement over the step divided by its duration.
+    pub centroid_velocity: [f64; 2],
+    /// Direction of link 1.
+    pub heading: f64,
+    /// Change of heading over the step divided by its duration.
+    pub rotation_rate: f64,
+    /// `p_front - p_rear` of the reward.
+    pub pressure_difference: f64,
+    /// Distance from the centroid to the target (the first source), if any.
+    pub distance_to_target: Option<f64>,
+    /// The action was null.
+    pub null: bool,
+    /// The swimmer failed (now or before) and is frozen.
+    pub frozen: bool,
+}
+
+/// One step of the vectorized environment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvStep {
+    /// Observations `[B x obs_dim]` after the step (zeros for frozen swimmers).
+    pub observations: Vec<f32>,
+    /// Rewards `[B]` (0 for frozen swimmers).
+    pub rewards: Vec<f32>,
+    /// Segment boundary (truncation, never termination).
+    pub truncated: bool,
+    /// Per-swimmer info.
+    pub info: Vec<SwimmerInfo>,
+    /// Swimmers frozen so far.
+    pub frozen_count: usize,
+}
+
+/// B never-reset swimmers behind a batch backend.
+pub struct VecEnv {
+    backend: Box<dyn Backend>,
+    swimmer: Swimmer,
+    cfg: EnvConfig,
+    rl_step: f64,
+    state: BatchState,
+    pressure: Vec<f64>,
+    frozen: Vec<bool>,
+    steps: u64,
+}
+
+impl VecEnv {
+    /// An environment over `backend` (which already holds the initial state).
+    pub fn new(backend: Box<dyn Backend>, swimmer: Swimmer, rl_step: f64, cfg: EnvConfig) -> Result<Self> {
+        if cfg.sensors.is_empty() {
+            return Err(invalid("sensors", "[]", "name at least one sensor"));
+        }
+        if cfg.sensors.contains(&Sensor::Concentration) && cfg.field.is_none() {
+            return Err(invalid("sensors", "concentration", "needs a [field] with sources"));
+        }
+        if let Some(f) = &cfg.field {
+            f.validate()?;
+        }
+        if cfg.segment == Some(0) {
+            return Err(invalid("segment", 0, "must be at least 1"));
+        }
+        if swimmer.topology() == Topology::Ring && cfg.reward.polarity >= swimmer.hinges() {
+            return Err(invalid(
+                "reward.polarity",
+                cfg.reward.polarity,
+                format!("must be below N = {}", swimmer.hinges()),
+            ));
+        }
+        if !(cfg.reward.lambda.is_finite() && cfg.mu > 0.0 && cfg.omega_hat > 0.0) {
+            return Err(invalid(
+                "reward",
+                cfg.reward.lambda,
+                "lambda, mu and omega_hat must be finite, mu and omega_hat positive",
+            ));
+        }
+        let state = backend.state()?;
+        let b = state.len();
+        Ok(Self {
+            backend,
+            swimmer,
+            cfg,
+            rl_step,
+            pressure: vec![0.0; b * swimmer.vertices_count()],
+            frozen: vec![false; b],
+            state,
+            steps: 0,
+        })
+    }
+
+    /// Swimmers in the batch.
+    pub fn len(&self) -> usize {
+        self.frozen.len()
+    }
+
+    /// Whether the batch is empty.
+    pub fn is_empty(&self) -> bool {
+        self.frozen.is_empty()
+    }
+
+    /// Length of one observation.
+    pub fn observation_len(&self) -> usize {
+        let n = self.swimmer.hinges();
+        self.cfg
+            .sensors
+            .iter()
+            .map(|s| match (s, self.swimmer.topology()) {
+                (Sensor::Angles, _) | (Sensor::Concentration, _) => n,
+                (Sensor::Pressure, Topology::Chain) => 2,
+                (Sensor::Pressure, Topology::Ring) => n,
+            })
+            .sum()
+    }
+
+    /// The current observations `[B x obs_dim]`.
+    pub fn observations(&self) -> Vec<f32> {
+        let n = self.swimmer.hinges();
+        let v = self.swimmer.vertices_count();
+        let rest = self.swimmer.rest_angle();
+        let mut out = Vec::with_capacity(self.len() * self.observation_len());
+        for i in 0..self.len() {
+            let theta = &self.state.theta[i * n..(i + 1) * n];
+            let p = &self.pressure[i * v..(i + 1) * v];
+            let start = out.len();
+            for s in &self.cfg.sensors {
+                match (s, self.swimmer.topology()) {
+                    (Sensor::Angles, _) => out.extend(theta.iter().map(|t| (t - rest) as f32)),
+                    (Sensor::Pressure, Topology::Chain) => out.extend([p[0] as f32, p[v - 1] as f32]),
+                    (Sensor::Pressure, Topology::Ring) => out.extend(p.iter().map(|&x| x as f32)),
+                    (Sensor::Concentration, _) => out.extend(self.hinge_concentrations(i).iter().map(|&c| c as f32)),
+                }
+            }
+            if self.frozen[i] {
+                out[start..].iter_mut().for_each(|x| *x = 0.0);
+            }
+        }
+        out
+    }
+
+    fn pose(&self, i: usize) -> Pose {
+        let p = &self.state.pose[3 * i..3 * i + 3];
+        Pose { x: p[0], y: p[1], heading: p[2] }
+    }
+
+    /// Concentrations at the hinges (chain: vertices 1..=N) or vertices (ring) of swimmer `i`.
+    pub fn hinge_concentrations(&self, i: usize) -> Vec<f64> {
+        let Some(field) = &self.cfg.field else { return vec![0.0; self.swimmer.hinges()] };
+        let n = self.swimmer.hinges();
+        let verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
+        let points: &[[f64; 2]] = match self.swimmer.topology() {
+            Topology::Chain => &verts[1..=n],
+            Topology::Ring => &verts,
+        };
+        points.iter().map(|&x| field.concentration(x, self.state.time)).collect()
+    }
+
+    /// `p_front - p_rear` of the reward from the vertex pressures of one swimmer.
+    pub fn pressure_difference(&self, p: &[f64]) -> f64 {
+        let r = &self.cfg.reward;
+        match self.swimmer.topology() {
+            Topology::Chain => {
+                let (rear, front) = (p[0], p[p.len() - 1]);
+                if r.backward { rear - front } else { front - rear }
+            }
+            Topology::Ring => {
+                let n = p.len();
+                let half = n / 2;
+                let at = |j: usize| p[(r.polarity + j) % n];
+                let mean = |idx: &mut dyn Iterator<Item = usize>| {
+                    let v: Vec<f64> = idx.map(at).collect();
+                    v.iter().sum::<f64>() / v.len() as f64
+                };
+                match r.halves {
+                    RingHalves::Paper => mean(&mut (0..half)) - mean(&mut (half..n)),
+                    RingHalves::Code => mean(&mut (1..half)) - mean(&mut (half + 1..n)),
+                }
+            }
+        }
+    }
+
+    /// One step with `actions [B x N]` in `[-1, 1]` (clipped by the backend).
+    pub fn step(&mut self, actions: &[f64]) -> Result<EnvStep> {
+        let n = self.swimmer.hinges();
+        let b = self.len();
+        check_len("actions", actions, b * n)?;
+        // Frozen swimmers get a zero action; their results are not used.
+        let mut a = actions.to_vec();
+        for (i, f) in self.frozen.iter().enumerate() {
+            if *f {
+                a[i * n..(i + 1) * n].iter_mut().for_each(|x| *x = 0.0);
+            }
+        }
+        let before: Vec<([f64; 2], f64)> = (0..b)
+            .map(|i| {
+                (self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n]), self.state.pose[3 * i + 2])
+            })
+            .collect();
+        let out = self.backend.step(&a)?;
+        for f in &out.failures {
+            self.frozen[f.index] = true;
+        }
+        self.state = self.backend.state()?;
+        self.pressure = out.mean_pressure;
+        self.steps += 1;
+        let v = self.swimmer.vertices_count();
+        let null_reward = self.cfg.reward.null_reward.unwrap_or(match self.swimmer.topology() {
+            Topology::Chain => -1.0,
+            Topology::Ring => 0.0,
+        });
+        let scale = self.cfg.reward.lambda / (self.cfg.mu * self.cfg.omega_hat);
+        let target = self.cfg.field.as_ref().and_then(|f| f.sources.first()).map(|s| s.path.position(self.state.time));
+        let mut rewards = Vec::with_capacity(b);
+        let mut info = Vec::with_capacity(b);
+        for i in 0..b {
+            let dp = self.pressure_difference(&self.pressure[i * v..(i + 1) * v]);
+            let c = self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
+            let (c0, h0) = before[i];
+            let frozen = self.frozen[i];
+            let null = out.null[i];
+            rewards.push(if frozen {
+                0.0
+            } else if null {
+                null_reward as f32
+            } else {
+                (scale * dp) as f32
+            });
+            info.push(SwimmerInfo {
+                centroid: c,
+                centroid_velocity: [(c[0] - c0[0]) / self.rl_step, (c[1] - c0[1]) / self.rl_step],
+                heading: self.state.pose[3 * i + 2],
+                rotation_rate: (self.state.pose[3 * i + 2] - h0) / self.rl_step,
+                pressure_difference: dp,
+                distance_to_target: target.map(|t| ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2)).sqrt()),
+                null,
+                frozen,
+            });
+        }
+        let truncated = self.cfg.segment.is_some_and(|s| self.steps.is_multiple_of(s as u64));
+        Ok(EnvStep {
+            observations: self.observations(),
+            rewards,
+            truncated,
+            info,
+            frozen_count: self.frozen.iter().filter(|&&f| f).count(),
+        })
+    }
+}

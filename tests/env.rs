@@ -1,0 +1,131 @@
+//! The vectorized environment: reward sign, null reward, sensors, determinism, ring halves.
+
+use chemoswim::batch::{BatchConfig, BatchState, CpuBackend};
+use chemoswim::env::{EnvConfig, RingHalves, Sensor, VecEnv};
+use chemoswim::field::{ChemicalField, PointSource, PointSources, SourcePath};
+use chemoswim::swimmer::{Pose, Swimmer};
+use std::f64::consts::PI;
+
+fn env(sw: Swimmer, b: usize, cfg: EnvConfig, state: Option<BatchState>) -> VecEnv {
+    let state = state.unwrap_or_else(|| BatchState::rest(&sw, b));
+    let backend = CpuBackend::new(BatchConfig::new(sw), 1, &state).unwrap();
+    VecEnv::new(Box::new(backend), sw, 0.2, cfg).unwrap()
+}
+
+/// Mean reward and mean centroid velocity along the initial rear-to-front axis under a wave
+/// of held actions travelling in direction `dir` (+1 towards the front tip, -1 to the rear).
+fn wave_run(dir: f64, backward_polarity: bool) -> (f64, f64) {
+    let sw = Swimmer::chain(9).unwrap();
+    let mut cfg = EnvConfig::default();
+    cfg.reward.backward = backward_polarity;
+    let mut state = BatchState::rest(&sw, 1);
+    let (a, w, k) = (0.5, 1.6, 2.0 * PI / 9.0);
+    for i in 0..9 {
+        state.theta[i] = a * (-dir * k * i as f64).sin();
+    }
+    let mut e = env(sw, 1, cfg, Some(state));
+    let (mut r, mut v) = (0.0, 0.0);
+    let steps = 160; // ~4 periods
+    for s in 0..steps {
+        let t = 0.2 * s as f64 + 0.1;
+        let act: Vec<f64> = (0..9).map(|i| a * w * (w * t - dir * k * i as f64).cos()).collect();
+        let out = e.step(&act).unwrap();
+        assert!(!out.info[0].null, "the wave stays inside the bound");
+        r += f64::from(out.rewards[0]) / steps as f64;
+        v += out.info[0].centroid_velocity[0] / steps as f64;
+    }
+    (r, v)
+}
+
+#[test]
+fn pressure_reward_follows_the_swimming_direction() {
+    let (r_fwd, v_fwd) = wave_run(-1.0, false);
+    let (r_bwd, v_bwd) = wave_run(1.0, false);
+    eprintln!("wave to the rear: r1 {r_fwd:+.4}, u {v_fwd:+.5}; wave to the front: r1 {r_bwd:+.4}, u {v_bwd:+.5}");
+    // A wave running to the rear tip pushes the chain forward (towards its front tip).
+    assert!(v_fwd > 1e-3 && v_bwd < -1e-3, "velocities {v_fwd} {v_bwd}");
+    assert!(r_fwd > 0.0, "forward swimming earns a positive reward with forward polarity: {r_fwd}");
+    assert!(r_bwd < 0.0, "backward swimming earns a negative reward: {r_bwd}");
+    let (r_flip, _) = wave_run(-1.0, true);
+    assert!((r_flip + r_fwd).abs() < 1e-6 * r_fwd.abs(), "backward polarity flips the reward: {r_flip} vs {r_fwd}");
+}
+
+#[test]
+fn null_steps_earn_the_null_reward_and_do_not_move() {
+    let sw = Swimmer::chain(5).unwrap();
+    let mut e = env(sw, 2, EnvConfig::default(), None);
+    // Full rate for 0.2 takes an angle to 0.2; five such steps pass the bound 2 pi / 6.
+    let mut last = None;
+    for _ in 0..6 {
+        let out = e.step(&[1.0; 10]).unwrap();
+        last = Some(out);
+    }
+    let out = last.unwrap();
+    assert!(out.info.iter().all(|i| i.null), "{:?}", out.info);
+    assert!(out.rewards.iter().all(|&r| r == -1.0));
+    assert!(out.info.iter().all(|i| i.centroid_velocity == [0.0, 0.0]));
+}
+
+#[test]
+fn concentration_sensor_reads_the_field_at_the_hinges() {
+    let sw = Swimmer::chain(9).unwrap();
+    let field =
+        PointSources { sources: vec![PointSource { strength: 1.0, path: SourcePath::Static { x: 4.0, y: 0.0 } }] };
+    let cfg = EnvConfig {
+        sensors: vec![Sensor::Angles, Sensor::Concentration],
+        field: Some(field.clone()),
+        ..Default::default()
+    };
+    let e = env(sw, 1, cfg, None);
+    assert_eq!(e.observation_len(), 18);
+    let obs = e.observations();
+    let verts = sw.vertices(Pose::default(), &[0.0; 9]);
+    for j in 0..9 {
+        let c = field.concentration(verts[j + 1], 0.0);
+        assert!((f64::from(obs[9 + j]) - c).abs() < 1e-6 * c, "hinge {j}");
+    }
+}
+
+#[test]
+fn environment_is_deterministic_on_the_cpu() {
+    let sw = Swimmer::ring(12).unwrap();
+    let cfg = EnvConfig { sensors: vec![Sensor::Angles, Sensor::Pressure], ..Default::default() };
+    let run = || {
+        let mut e = env(sw, 3, cfg.clone(), None);
+        let mut all = Vec::new();
+        for s in 0..5 {
+            let act: Vec<f64> = (0..36).map(|k| ((k * 7 + s * 3) as f64).sin()).collect();
+            let out = e.step(&act).unwrap();
+            all.extend(out.observations);
+            all.extend(out.rewards);
+        }
+        all
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn ring_halves_follow_the_paper_and_the_code() {
+    let sw = Swimmer::ring(20).unwrap();
+    let p: Vec<f64> = (0..20).map(|j| j as f64).collect();
+    let mut cfg = EnvConfig::default();
+    cfg.reward.polarity = 3;
+    let e = env(sw, 1, cfg.clone(), None);
+    // Paper: front = vertices 3..=12 (mean 7.5), rear = 13..=19, 0..=2 (mean 10.6).
+    let rear: f64 = [13, 14, 15, 16, 17, 18, 19, 0, 1, 2].iter().map(|&v| v as f64).sum::<f64>() / 10.0;
+    assert!((e.pressure_difference(&p) - (7.5 - rear)).abs() < 1e-12);
+    cfg.reward.halves = RingHalves::Code;
+    let e = env(sw, 1, cfg, None);
+    // Code: front 4..=12 (mean 8), rear 14..=19, 0..=2 (9 vertices), side vertices 3 and 13 left out.
+    let rear: f64 = [14, 15, 16, 17, 18, 19, 0, 1, 2].iter().map(|&v| v as f64).sum::<f64>() / 9.0;
+    assert!((e.pressure_difference(&p) - (8.0 - rear)).abs() < 1e-12);
+}
+
+#[test]
+fn segments_are_marked_never_reset() {
+    let sw = Swimmer::chain(3).unwrap();
+    let cfg = EnvConfig { segment: Some(2), ..Default::default() };
+    let mut e = env(sw, 1, cfg, None);
+    let marks: Vec<bool> = (0..4).map(|_| e.step(&[0.1, -0.1, 0.1]).unwrap().truncated).collect();
+    assert_eq!(marks, vec![false, true, false, true]);
+}

@@ -316,10 +316,9 @@ impl VecEnv {
         let target = self.cfg.field.as_ref().and_then(|f| f.sources.first()).map(|s| s.path.position(self.state.time));
         let mut rewards = Vec::with_capacity(b);
         let mut info = Vec::with_capacity(b);
-        for i in 0..b {
+        for (i, &(c0, h0)) in before.iter().enumerate() {
             let dp = self.pressure_difference(&self.pressure[i * v..(i + 1) * v]);
             let c = self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
-            let (c0, h0) = before[i];
             let frozen = self.frozen[i];
             let null = out.null[i];
             rewards.push(if frozen {

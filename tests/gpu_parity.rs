@@ -269,3 +269,19 @@ fn unconverged_gpu_solves_are_flagged_and_leave_the_state() {
         assert!((a - b).abs() < 1e-6, "a failed swimmer moved: {a} vs {b}");
     }
 }
+
+#[test]
+fn step_output_carries_the_new_state() {
+    let sw = Swimmer::ring(8).unwrap();
+    let state = random_batch(&sw, 2, 51);
+    let actions = vec![0.4; 16];
+    let mut cpu = CpuBackend::new(BatchConfig::new(sw), 1, &state).unwrap();
+    let out = cpu.step(&actions).unwrap();
+    let now = cpu.state().unwrap();
+    assert_eq!((out.pose, out.theta), (now.pose, now.theta));
+    let Some(ctx) = gpu() else { return };
+    let mut g = GpuBackend::new(ctx, BatchConfig::new(sw), GpuSolve::default(), &state).unwrap();
+    let out = g.step(&actions).unwrap();
+    let now = g.state().unwrap();
+    assert_eq!((out.pose, out.theta), (now.pose, now.theta));
+}

@@ -122,6 +122,8 @@ impl Backend for CpuBackend {
             max_residual: vec![0.0; b],
             failures: Vec::new(),
             substeps: 0,
+            pose: Vec::with_capacity(3 * b),
+            theta: Vec::with_capacity(n * b),
         };
         let substeps =
             (self.cfg.time.rl_step / self.cfg.time.substep_for(self.cfg.swimmer.topology())).round() as usize;
@@ -140,6 +142,8 @@ impl Backend for CpuBackend {
         self.time += self.cfg.time.rl_step;
         for l in &mut self.lanes {
             l.state.time = self.time;
+            out.pose.extend([l.state.pose.x, l.state.pose.y, l.state.pose.heading]);
+            out.theta.extend_from_slice(&l.state.theta);
         }
         Ok(out)
     }

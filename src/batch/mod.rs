@@ -147,6 +147,10 @@ pub struct StepOutput {
     pub failures: Vec<Failure>,
     /// Swimmer substeps simulated (for rates).
     pub substeps: usize,
+    /// Poses after the step, `[B x 3]`.
+    pub pose: Vec<f64>,
+    /// Angles after the step, `[B x N]`.
+    pub theta: Vec<f64>,
 }
 
 /// Advances a batch by RL steps.

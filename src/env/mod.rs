@@ -304,7 +304,10 @@ impl VecEnv {
         for f in &out.failures {
             self.frozen[f.index] = true;
         }
-        self.state = self.backend.state()?;
+        // The step's output carries the new state: no second read-back.
+        self.state.pose = out.pose;
+        self.state.theta = out.theta;
+        self.state.time += self.rl_step;
         self.pressure = out.mean_pressure;
         self.steps += 1;
         let v = self.swimmer.vertices_count();

@@ -559,9 +559,13 @@ impl Backend for GpuBackend {
             max_residual: vec![0.0; self.batch],
             failures: Vec::new(),
             substeps: 0,
+            pose: Vec::with_capacity(3 * self.batch),
+            theta: Vec::with_capacity(l.hinges * self.batch),
         };
         for b in 0..self.batch {
             let o = b * l.sw_stride();
+            out.pose.extend(sw[o..o + 3].iter().map(|&v| f64::from(v)));
+            out.theta.extend(sw[o + 3..o + 3 + l.hinges].iter().map(|&v| f64::from(v)));
             out.null[b] = swu[4 * b] == 1;
             out.iterations[b] = swu[4 * b + 1];
             let res = f64::from(sw[o + l.residual_max()]);

@@ -129,3 +129,37 @@ fn segments_are_marked_never_reset() {
     let marks: Vec<bool> = (0..4).map(|_| e.step(&[0.1, -0.1, 0.1]).unwrap().truncated).collect();
     assert_eq!(marks, vec![false, true, false, true]);
 }
+
+#[test]
+fn mirrored_actions_give_the_mirrored_trajectory() {
+    // Reflection y -> -y maps angles and actions to their negatives, poses to (x, -y, -heading);
+    // the pressure, a true scalar, and so the reward stay the same.
+    let sw = Swimmer::chain(9).unwrap();
+    let mut state = BatchState::rest(&sw, 2);
+    for i in 0..9 {
+        let t = 0.3 * (0.8 * i as f64).sin();
+        state.theta[i] = t;
+        state.theta[9 + i] = -t;
+    }
+    state.pose = vec![0.5, 0.7, 0.3, 0.5, -0.7, -0.3];
+    let cfg = EnvConfig { sensors: vec![Sensor::Angles, Sensor::Pressure], ..Default::default() };
+    let mut e = env(sw, 2, cfg, Some(state));
+    let mut last = None;
+    for s in 0..20 {
+        let a: Vec<f64> = (0..9).map(|i| ((3 * i + 5 * s) as f64).sin()).collect();
+        let both: Vec<f64> = a.iter().copied().chain(a.iter().map(|x| -x)).collect();
+        let out = e.step(&both).unwrap();
+        assert_eq!(out.info[0].null, out.info[1].null);
+        assert!((out.rewards[0] - out.rewards[1]).abs() <= 1e-5 * out.rewards[0].abs().max(1.0));
+        last = Some(out);
+    }
+    let out = last.unwrap();
+    let (p, q) = (&out.info[0], &out.info[1]);
+    assert!((p.centroid[0] - q.centroid[0]).abs() < 1e-12 && (p.centroid[1] + q.centroid[1]).abs() < 1e-12, "{p:?} {q:?}");
+    assert!((p.heading + q.heading).abs() < 1e-12);
+    let (o0, o1) = (&out.observations[..11], &out.observations[11..]);
+    for j in 0..9 {
+        assert!((o0[j] + o1[j]).abs() < 1e-6, "angle {j}");
+    }
+    assert!((o0[9] - o1[9]).abs() < 1e-5 * o0[9].abs().max(1e-3) && (o0[10] - o1[10]).abs() < 1e-5 * o0[10].abs().max(1e-3));
+}

@@ -40,6 +40,7 @@ impl Topology {
 
 /// Position of vertex 0 and direction of link 1 in the lab frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Pose {
     /// x of vertex 0.
     pub x: f64,

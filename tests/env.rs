@@ -155,11 +155,51 @@ fn mirrored_actions_give_the_mirrored_trajectory() {
     }
     let out = last.unwrap();
     let (p, q) = (&out.info[0], &out.info[1]);
-    assert!((p.centroid[0] - q.centroid[0]).abs() < 1e-12 && (p.centroid[1] + q.centroid[1]).abs() < 1e-12, "{p:?} {q:?}");
+    assert!(
+        (p.centroid[0] - q.centroid[0]).abs() < 1e-12 && (p.centroid[1] + q.centroid[1]).abs() < 1e-12,
+        "{p:?} {q:?}"
+    );
     assert!((p.heading + q.heading).abs() < 1e-12);
     let (o0, o1) = (&out.observations[..11], &out.observations[11..]);
     for j in 0..9 {
         assert!((o0[j] + o1[j]).abs() < 1e-6, "angle {j}");
     }
-    assert!((o0[9] - o1[9]).abs() < 1e-5 * o0[9].abs().max(1e-3) && (o0[10] - o1[10]).abs() < 1e-5 * o0[10].abs().max(1e-3));
+    assert!(
+        (o0[9] - o1[9]).abs() < 1e-5 * o0[9].abs().max(1e-3) && (o0[10] - o1[10]).abs() < 1e-5 * o0[10].abs().max(1e-3)
+    );
+}
+
+#[test]
+fn every_shipped_scenario_parses_builds_and_steps() {
+    use chemoswim::env::Scenario;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios");
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut s = Scenario::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(format!("{}.toml", s.name), path.file_name().unwrap().to_str().unwrap());
+        s.batch = 2; // keep the test short
+        let mut e = s.build_cpu(1).unwrap();
+        let n = s.swimmer.hinges;
+        let out = e.step(&vec![0.0; 2 * n]).unwrap();
+        assert!(out.info.iter().all(|i| i.distance_to_target.is_some_and(|d| d > 1.0)), "{}", s.name);
+        assert!(out.observations.iter().all(|o| o.is_finite()));
+        count += 1;
+    }
+    assert_eq!(count, 10, "the paper's scenarios of Figs. 3-5");
+}
+
+#[test]
+fn scenario_errors_name_the_key() {
+    use chemoswim::env::Scenario;
+    let base = "name = \"x\"\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n";
+    let e = Scenario::from_toml(&format!("{base}colour = 3\n")).unwrap_err();
+    assert!(e.contains("colour"), "{e}");
+    let e = Scenario::from_toml(&format!("batch = 0\n{base}")).unwrap_err();
+    assert!(e.contains("batch"), "{e}");
+    let e = Scenario::from_toml(&format!("{base}[env]\nsensors = [\"smell\"]\n")).unwrap_err();
+    assert!(e.contains("smell"), "{e}");
+    let e = Scenario::from_toml(&format!("{base}[env]\n[[env.field.sources]]\nstrength = 1.0\npath = {{ kind = \"circle\", center = [0.0, 0.0], radius = 0.0, omega = 1.0 }}\n")).unwrap_err();
+    assert!(e.contains("source.radius"), "{e}");
 }

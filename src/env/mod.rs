@@ -2,6 +2,10 @@
 //! the primitive skills, chemical fields, per-swimmer info. The task is continuing: swimmers are
 //! never put back; a segment boundary (truncation) is only marked for bootstrapping.
 
+pub mod scenario;
+
+pub use scenario::Scenario;
+
 use crate::batch::{Backend, BatchState};
 use crate::error::{Result, check_len, invalid};
 use crate::field::{ChemicalField, PointSources};

@@ -24,8 +24,24 @@ pub struct SwimmerConfig {
     pub bound: BoundKind,
 }
 
-fn one() -> f64 {
+/// Serde default of the unit settings (`length`, `omega_hat`, `mu`).
+pub(crate) fn one() -> f64 {
     1.0
+}
+
+/// The checks every run config shares: the swimmer and its bound, the time stepping, and
+/// positive finite `omega_hat` and `mu`. Returns the swimmer.
+pub(crate) fn validate_physics(swimmer: &SwimmerConfig, time: &TimeConfig, omega_hat: f64, mu: f64) -> Result<Swimmer> {
+    let sw = swimmer.build()?;
+    sw.bounds(swimmer.bound)?;
+    time.validate(sw.topology())?;
+    if !(omega_hat.is_finite() && omega_hat > 0.0) {
+        return Err(invalid("omega_hat", omega_hat, "must be a positive finite number"));
+    }
+    if !(mu.is_finite() && mu > 0.0) {
+        return Err(invalid("mu", mu, "must be a positive finite number"));
+    }
+    Ok(sw)
 }
 
 impl SwimmerConfig {
@@ -99,9 +115,7 @@ impl SimulateConfig {
 
     /// Checks the values that serde cannot.
     pub fn validate(&self) -> Result<()> {
-        let sw = self.swimmer.build()?;
-        sw.bounds(self.swimmer.bound)?;
-        self.time.validate(sw.topology())?;
+        let sw = validate_physics(&self.swimmer, &self.time, self.omega_hat, self.mu)?;
         if !(self.duration.is_finite() && self.duration > 0.0) {
             return Err(invalid("duration", self.duration, "must be a positive finite number"));
         }
@@ -109,12 +123,6 @@ impl SimulateConfig {
             && !(s.is_finite() && s > 0.0)
         {
             return Err(invalid("sample_every", s, "must be a positive finite number"));
-        }
-        if !(self.omega_hat.is_finite() && self.omega_hat > 0.0) {
-            return Err(invalid("omega_hat", self.omega_hat, "must be a positive finite number"));
-        }
-        if !(self.mu.is_finite() && self.mu > 0.0) {
-            return Err(invalid("mu", self.mu, "must be a positive finite number"));
         }
         self.gait.resolve(sw, self.omega_hat)?;
         Ok(())

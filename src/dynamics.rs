@@ -265,7 +265,7 @@ impl Stepper {
         let (steps, dt) = self.substeps(duration);
         for _ in 0..steps {
             // Shape-only substeps never solve, so they cannot fail.
-            let _ = self.rk_step(&mut probe, dt, law, false, false);
+            let _ = self.rk_step(&mut probe, dt, law, false);
             if !self.shape_admissible(&probe.theta) {
                 return false;
             }
@@ -278,7 +278,7 @@ impl Stepper {
         let (steps, dt) = self.substeps(duration);
         for _ in 0..steps {
             // Shape-only substeps never solve, so they cannot fail.
-            let _ = self.rk_step(state, dt, law, false, false);
+            let _ = self.rk_step(state, dt, law, false);
         }
     }
 
@@ -299,8 +299,8 @@ impl Stepper {
         let (steps, dt) = self.substeps(duration);
         let mut solves = 0;
         let mut mean_pressure = vec![0.0; if self.record_pressure { self.pressure.len() } else { 0 }];
-        for s in 0..steps {
-            solves += self.rk_step(state, dt, law, true, s == 0)?;
+        for _ in 0..steps {
+            solves += self.rk_step(state, dt, law, true)?;
             if self.record_pressure {
                 for (m, p) in mean_pressure.iter_mut().zip(&self.pressure) {
                     *m += p / steps as f64;
@@ -361,7 +361,7 @@ impl Stepper {
     }
 
     /// One Runge-Kutta substep; returns the number of solves.
-    fn rk_step(&mut self, state: &mut State, dt: f64, law: &dyn RateLaw, hydro: bool, _first: bool) -> Result<usize> {
+    fn rk_step(&mut self, state: &mut State, dt: f64, law: &dyn RateLaw, hydro: bool) -> Result<usize> {
         let t = state.time;
         self.y[0] = state.pose.x;
         self.y[1] = state.pose.y;

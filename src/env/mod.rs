@@ -7,6 +7,7 @@ pub mod scenario;
 pub use scenario::Scenario;
 
 use crate::batch::{Backend, BatchState};
+use crate::config::one;
 use crate::error::{Result, check_len, invalid};
 use crate::field::{ChemicalField, PointSources};
 use crate::swimmer::{Pose, Swimmer, Topology};
@@ -85,19 +86,15 @@ pub struct EnvConfig {
     #[serde(default)]
     pub segment: Option<usize>,
     /// Viscosity and maximum rate used to scale the reward.
-    #[serde(default = "unit")]
+    #[serde(default = "one")]
     pub mu: f64,
     /// Maximum hinge rate.
-    #[serde(default = "unit")]
+    #[serde(default = "one")]
     pub omega_hat: f64,
 }
 
 fn angles() -> Vec<Sensor> {
     vec![Sensor::Angles]
-}
-
-fn unit() -> f64 {
-    1.0
 }
 
 impl Default for EnvConfig {

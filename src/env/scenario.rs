@@ -3,17 +3,13 @@
 
 use super::{EnvConfig, VecEnv};
 use crate::batch::{BatchConfig, BatchState, CpuBackend, SolveChoice};
-use crate::config::SwimmerConfig;
+use crate::config::{SwimmerConfig, one, validate_physics};
 use crate::dynamics::{NullRule, TimeConfig};
 use crate::error::{Result, invalid};
 use crate::stokes::DiscretizationConfig;
 use crate::stokes::flow::FlowConfig;
 use crate::swimmer::Pose;
 use serde::{Deserialize, Serialize};
-
-fn one() -> f64 {
-    1.0
-}
 
 fn one_swimmer() -> usize {
     1
@@ -66,16 +62,11 @@ impl Scenario {
 
     /// Checks the values serde cannot.
     pub fn validate(&self) -> Result<()> {
-        let sw = self.swimmer.build()?;
-        sw.bounds(self.swimmer.bound)?;
-        self.time.validate(sw.topology())?;
+        validate_physics(&self.swimmer, &self.time, self.omega_hat, self.mu)?;
         if !(1..=1 << 20).contains(&self.batch) {
             return Err(invalid("batch", self.batch, "must lie in 1..=1048576"));
         }
         crate::error::check_finite("start", &[self.start.x, self.start.y, self.start.heading])?;
-        if !(self.omega_hat.is_finite() && self.omega_hat > 0.0 && self.mu.is_finite() && self.mu > 0.0) {
-            return Err(invalid("omega_hat / mu", format!("{} / {}", self.omega_hat, self.mu), "must be positive"));
-        }
         if let Some(FlowConfig::Vortices { speed, cell }) = self.flow
             && !(speed.is_finite() && cell.is_finite() && cell > 0.0)
         {

@@ -9,7 +9,7 @@
 
 pub mod layout;
 
-use crate::batch::{Backend, BatchConfig, BatchState, Failure, SolveChoice, StepOutput, check_actions};
+use crate::batch::{Backend, BatchConfig, BatchState, Failure, StepOutput, check_actions};
 use crate::error::{Error, Result, invalid};
 use crate::stokes::Discretization;
 use crate::stokes::flow::FlowConfig;
@@ -127,8 +127,8 @@ fn storage(device: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUs
 }
 
 impl GpuBackend {
-    /// A GPU simulator for `cfg` holding `state`. `cfg.solve` must be [`SolveChoice::Gmres`];
-    /// its tolerance and restart are used, with `solve.cycles` cycles per solve.
+    /// A GPU simulator for `cfg` holding `state`; the iterative solve is set by `solve`
+    /// (`cfg.solve` is the CPU's choice and is not used here).
     pub fn new(ctx: Arc<GpuContext>, cfg: BatchConfig, solve: GpuSolve, state: &BatchState) -> Result<Self> {
         let sw = cfg.swimmer;
         if sw.hinges() > MAX_HINGES {
@@ -336,14 +336,7 @@ impl GpuBackend {
             .collect();
         let mut backend = Self {
             ctx,
-            cfg: BatchConfig {
-                solve: SolveChoice::Gmres(crate::stokes::krylov::GmresConfig {
-                    restart: solve.restart,
-                    max_iterations: solve.restart * solve.cycles,
-                    tolerance: solve.tolerance,
-                }),
-                ..cfg
-            },
+            cfg,
             solve,
             layout,
             batch,

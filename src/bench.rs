@@ -1,6 +1,7 @@
 //! `chemoswim bench`: times RL steps of a batch of swimmers on a backend and reports rates.
 
 use crate::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
+use crate::env::{EnvBackend, Scenario};
 use crate::error::{Result, invalid};
 use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
 use crate::stokes::DiscretizationConfig;
@@ -40,6 +41,9 @@ pub struct BenchConfig {
 /// The measured rates (medians over the repeats).
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchResult {
+    /// What was timed: `sim` (the batch backend alone) or `env:<scenario>` (the environment:
+    /// backend step plus sensors, rewards and info).
+    pub layer: String,
     /// `cpu` or `gpu`.
     pub backend: String,
     /// The adapter (GPU) or `-`.
@@ -159,6 +163,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     let solves = 2.0 * substeps as f64;
     let threads = if kind == "cpu" { cfg.threads.min(cfg.batch) } else { 1 };
     Ok(BenchResult {
+        layer: "sim".into(),
         backend: kind.into(),
         adapter,
         solver: solver.into(),
@@ -178,11 +183,86 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     })
 }
 
+/// Times steps of the environment of `scenario` (its batch replaced by `batch`) on `backend`,
+/// driven by the same waves as [`run`], so that the two rates compare: the difference is the
+/// environment's own cost (sensors, concentrations, rewards, info).
+pub fn run_env(
+    scenario: &Scenario,
+    backend: &EnvBackend,
+    batch: usize,
+    steps: usize,
+    repeats: usize,
+) -> Result<BenchResult> {
+    if batch == 0 || steps == 0 {
+        return Err(invalid("batch and steps", format!("{batch}, {steps}"), "must be at least 1"));
+    }
+    let mut sc = scenario.clone();
+    sc.batch = batch;
+    let mut env = sc.build(backend)?;
+    let sw = *env.swimmer();
+    let n = sw.hinges();
+    let ring = sw.topology() == crate::swimmer::Topology::Ring;
+    let (waves, amplitude) = if ring { (2.0, 0.5) } else { (1.0, 1.6 * 0.8 * sw.default_theta_hat().min(0.625)) };
+    env.step(&actions(0, batch, n, waves, amplitude))?;
+    let (mut times, mut nulls, mut total) = (Vec::new(), 0usize, 0usize);
+    let mut step = 1;
+    for _ in 0..repeats.max(1) {
+        let start = Instant::now();
+        for _ in 0..steps {
+            let out = env.step(&actions(step, batch, n, waves, amplitude))?;
+            step += 1;
+            nulls += out.info.iter().filter(|i| i.null).count();
+            total += batch;
+        }
+        times.push(start.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    let (kind, adapter, solver, threads) = match backend {
+        EnvBackend::Cpu { threads } => ("cpu", "-".to_string(), "lu", *threads),
+        EnvBackend::Gpu(ctx, s) => {
+            ("gpu", ctx.adapter.clone(), if s.matrix_free { "gmres-matrix-free" } else { "gmres-stored" }, 0)
+        }
+    };
+    let rl = (batch * steps) as f64 / median;
+    let substeps = (sc.time.rl_step / sc.time.substep_for(sw.topology())).round();
+    Ok(BenchResult {
+        layer: format!("env:{}", sc.name),
+        backend: kind.into(),
+        adapter,
+        solver: solver.into(),
+        swimmer: sw.topology().name().into(),
+        hinges: n,
+        batch,
+        threads,
+        steps,
+        repeats: times.len(),
+        median_seconds: median,
+        substeps_per_second: rl * substeps * (1.0 - nulls as f64 / total as f64),
+        rl_steps_per_second: rl,
+        solves_per_second: 2.0 * rl * substeps * (1.0 - nulls as f64 / total as f64),
+        mean_iterations: 0.0,
+        ms_per_rl_step_per_thread: 1e3 * median * threads.max(1) as f64 / (batch * steps) as f64,
+        null_fraction: nulls as f64 / total as f64,
+    })
+}
+
 /// The table header of [`format_row`].
 pub fn table_header() -> String {
     format!(
-        "{:<4} {:<34} {:<17} {:<6} {:>3} {:>6} {:>7} {:>14} {:>12} {:>9} {:>6}",
-        "back", "adapter", "solver", "swim", "N", "B", "threads", "substeps/s", "rl_steps/s", "mean_it", "null"
+        "{:<26} {:<4} {:<34} {:<17} {:<6} {:>3} {:>6} {:>7} {:>14} {:>12} {:>9} {:>6}",
+        "layer",
+        "back",
+        "adapter",
+        "solver",
+        "swim",
+        "N",
+        "B",
+        "threads",
+        "substeps/s",
+        "rl_steps/s",
+        "mean_it",
+        "null"
     )
 }
 
@@ -190,7 +270,8 @@ pub fn table_header() -> String {
 pub fn format_row(r: &BenchResult) -> String {
     let adapter: String = r.adapter.chars().take(34).collect();
     format!(
-        "{:<4} {:<34} {:<17} {:<6} {:>3} {:>6} {:>7} {:>14.1} {:>12.1} {:>9.2} {:>6.3}",
+        "{:<26} {:<4} {:<34} {:<17} {:<6} {:>3} {:>6} {:>7} {:>14.1} {:>12.1} {:>9.2} {:>6.3}",
+        r.layer,
         r.backend,
         adapter,
         r.solver,

@@ -15,6 +15,11 @@ pub trait ChemicalField: Send + Sync {
     fn concentration(&self, x: [f64; 2], t: f64) -> f64;
     /// Gradient of the concentration at `x` at time `t`.
     fn gradient(&self, x: [f64; 2], t: f64) -> [f64; 2];
+    /// Where the swimmer should go at time `t` (for the distance in the step info), if the
+    /// field names a target.
+    fn target(&self, _t: f64) -> Option<[f64; 2]> {
+        None
+    }
 }
 
 /// Where a source is at time `t` (units of `1 / Omega_hat` and `L`).
@@ -207,5 +212,10 @@ impl ChemicalField for PointSources {
             g[1] += c * d[1];
         }
         g
+    }
+
+    /// The first source is the target.
+    fn target(&self, t: f64) -> Option<[f64; 2]> {
+        self.sources.first().map(|s| s.path.position(t))
     }
 }

@@ -2,7 +2,8 @@
 //! regularized Stokeslets, learning to swim and to do chemotaxis with hierarchical PPO.
 //!
 //! Layers, each looking only down: [`stokes`] (kernels, discretization, solve) and
-//! [`swimmer`] (geometry), then [`dynamics`] (time stepping), then the command-line tools.
+//! [`swimmer`] (geometry), then [`dynamics`] (time stepping), [`batch`] and [`gpu`] (many swimmers at once), [`env`](mod@env)
+//! (sensors and rewards), [`rl`] (PPO), then the command-line tools.
 #![warn(missing_docs)]
 
 pub mod batch;
@@ -14,6 +15,8 @@ pub mod error;
 pub mod field;
 pub mod gait;
 pub mod gpu;
+pub mod plot;
+pub mod rl;
 pub mod simulate;
 pub mod stokes;
 pub mod swimmer;

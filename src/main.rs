@@ -4,6 +4,7 @@ use anyhow::{Context, Result, bail};
 use chemoswim::batch::SolveChoice;
 use chemoswim::bench::{self, BenchBackend, BenchConfig};
 use chemoswim::config::SimulateConfig;
+use chemoswim::env::{EnvBackend, Scenario};
 use chemoswim::gpu::{GpuContext, GpuSolve};
 use chemoswim::simulate;
 use chemoswim::stokes::krylov::GmresConfig;
@@ -144,6 +145,10 @@ enum Command {
         /// GPU backend: recompute the no-slip rows in every product instead of storing them.
         #[arg(long)]
         matrix_free: bool,
+        /// Time environment steps of this scenario (sensors, rewards, info on top of the
+        /// simulator) instead of the bare simulator; its swimmer replaces --swimmer/--hinges.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
         /// Output format (json: one object per line).
         #[arg(long, value_enum, default_value = "text")]
         format: Format,
@@ -325,8 +330,16 @@ fn run(cli: Cli) -> Result<()> {
             sweep,
             iterative,
             matrix_free,
+            scenario,
             format,
         } => {
+            let scenario = match scenario {
+                Some(path) => {
+                    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+                    Some(Scenario::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
+                }
+                None => None,
+            };
             let topology: Topology = swimmer.into();
             let n = hinges.unwrap_or(match topology {
                 Topology::Chain => 9,
@@ -368,7 +381,17 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", bench::table_header());
             }
             for cfg in runs {
-                let r = match bench::run(&cfg) {
+                let measured = match &scenario {
+                    Some(sc) => {
+                        let backend = match &cfg.backend {
+                            BenchBackend::Gpu(ctx, solve) => EnvBackend::Gpu(ctx.clone(), *solve),
+                            BenchBackend::Cpu(_) => EnvBackend::Cpu { threads: cfg.threads },
+                        };
+                        bench::run_env(sc, &backend, cfg.batch, cfg.steps, cfg.repeats)
+                    }
+                    None => bench::run(&cfg),
+                };
+                let r = match measured {
                     Ok(r) => r,
                     // A sweep goes on past a batch that does not fit the device.
                     Err(e) if sweep => {

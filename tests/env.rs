@@ -183,11 +183,78 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         let mut e = s.build_cpu(1).unwrap();
         let n = s.swimmer.hinges;
         let out = e.step(&vec![0.0; 2 * n]).unwrap();
-        assert!(out.info.iter().all(|i| i.distance_to_target.is_some_and(|d| d > 1.0)), "{}", s.name);
+        if s.name.starts_with("skill-") {
+            assert!(s.env.field.is_none() && out.info.iter().all(|i| i.distance_to_target.is_none()));
+        } else {
+            assert!(out.info.iter().all(|i| i.distance_to_target.is_some_and(|d| d > 1.0)), "{}", s.name);
+        }
         assert!(out.observations.iter().all(|o| o.is_finite()));
         count += 1;
     }
-    assert_eq!(count, 10, "the paper's scenarios of Figs. 3-5");
+    assert_eq!(count, 13, "the paper's skills (Fig. 2) and scenarios of Figs. 3-5");
+}
+
+fn shipped(name: &str) -> chemoswim::env::Scenario {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/scenarios/{name}.toml"));
+    chemoswim::env::Scenario::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn start_jitter_is_seeded_per_swimmer() {
+    let mut s = shipped("static-source-chain");
+    s.jitter.position = 0.5;
+    s.jitter.heading = 1.0;
+    s.batch = 4;
+    let a: Vec<_> = (0..4).map(|i| s.start_pose(i)).collect();
+    // The same seed gives the same starts, whatever the batch size.
+    s.batch = 2;
+    assert_eq!(s.initial_state().unwrap().pose, a[..2].iter().flat_map(|p| [p.x, p.y, p.heading]).collect::<Vec<_>>());
+    for p in &a {
+        let r = (p.x * p.x + p.y * p.y).sqrt();
+        assert!(r <= 0.5 && p.heading.abs() <= 1.0, "{p:?}");
+    }
+    assert!(a[0] != a[1], "swimmers draw their own starts");
+    s.seed = 7;
+    assert!(s.start_pose(0) != a[0], "another seed, another start");
+}
+
+#[test]
+fn mixed_scenarios_keep_their_own_fields_and_refuse_a_different_swimmer() {
+    use chemoswim::env::{EnvBackend, Scenario};
+    let mut near = shipped("static-source-chain");
+    let mut far = shipped("disturbance-chain-0.6");
+    near.batch = 1;
+    far.batch = 2;
+    let (mut e, owner) = Scenario::build_mixed(&[near.clone(), far.clone()], &EnvBackend::Cpu { threads: 1 }).unwrap();
+    assert_eq!(owner, vec![0, 1, 1]);
+    e.step(&[0.0; 27]).unwrap();
+    let (c0, c1, c2) = (e.hinge_concentrations(0), e.hinge_concentrations(1), e.hinge_concentrations(2));
+    assert_eq!(c1, c2);
+    // The disturbing source adds to the concentration.
+    assert!(c0.iter().zip(&c1).all(|(a, b)| b > a), "{c0:?} {c1:?}");
+    let pts = e.hinge_points(0);
+    let want: f64 = pts.iter().map(|p| 1.0 / (4.0 * PI * ((p[0] - 4.0).powi(2) + p[1].powi(2)).sqrt())).sum();
+    assert!((c0.iter().sum::<f64>() - want).abs() < 1e-12);
+    let ring = shipped("static-source-ring");
+    let err = Scenario::build_mixed(&[near, ring], &EnvBackend::Cpu { threads: 1 }).err().unwrap().to_string();
+    assert!(err.contains("swimmer") && err.contains("static-source-ring"), "{err}");
+}
+
+#[test]
+fn concentration_gradients_match_finite_differences_at_the_hinges() {
+    let mut s = shipped("disturbance-ring-0.8");
+    s.batch = 1;
+    let e = s.build_cpu(1).unwrap();
+    let field = s.env.field.clone().unwrap();
+    for (p, g) in e.hinge_points(0).iter().zip(e.hinge_gradients(0)) {
+        let h = 1e-6;
+        let fd = |d: [f64; 2]| {
+            (field.concentration([p[0] + d[0], p[1] + d[1]], 0.0)
+                - field.concentration([p[0] - d[0], p[1] - d[1]], 0.0))
+                / (2.0 * h)
+        };
+        assert!((fd([h, 0.0]) - g[0]).abs() < 1e-6 && (fd([0.0, h]) - g[1]).abs() < 1e-6, "{g:?}");
+    }
 }
 
 #[test]
@@ -202,4 +269,27 @@ fn scenario_errors_name_the_key() {
     assert!(e.contains("smell"), "{e}");
     let e = Scenario::from_toml(&format!("{base}[env]\n[[env.field.sources]]\nstrength = 1.0\npath = {{ kind = \"circle\", center = [0.0, 0.0], radius = 0.0, omega = 1.0 }}\n")).unwrap_err();
     assert!(e.contains("source.radius"), "{e}");
+}
+
+#[test]
+fn a_restored_snapshot_continues_exactly() {
+    let mut s = shipped("moving-source-chain");
+    s.batch = 3;
+    s.jitter.heading = 1.0;
+    let mut e = s.build_cpu(2).unwrap();
+    let act = |k: usize| -> Vec<f64> { (0..27).map(|j| 0.4 * ((k * 7 + j) as f64).sin()).collect() };
+    for k in 0..5 {
+        e.step(&act(k)).unwrap();
+    }
+    let snap = e.snapshot();
+    let json = serde_json::to_string(&snap).unwrap();
+    let a: Vec<_> = (5..9).map(|k| e.step(&act(k)).unwrap()).collect();
+    let mut fresh = s.build_cpu(1).unwrap();
+    fresh.restore(&serde_json::from_str(&json).unwrap()).unwrap();
+    let b: Vec<_> = (5..9).map(|k| fresh.step(&act(k)).unwrap()).collect();
+    assert_eq!(a, b, "a snapshot through JSON resumes bit for bit");
+    let mut other = s.clone();
+    other.batch = 2;
+    let err = other.build_cpu(1).unwrap().restore(&snap).unwrap_err().to_string();
+    assert!(err.contains("checkpoint.env"), "{err}");
 }

@@ -285,3 +285,43 @@ fn step_output_carries_the_new_state() {
     let now = g.state().unwrap();
     assert_eq!((out.pose, out.theta), (now.pose, now.theta));
 }
+
+/// The environment on both backends: the shipped vortex (chain) and moving-source (ring)
+/// scenarios with jittered starts, 20 steps of random actions; observations (angles and
+/// hinge concentrations), rewards and centroids agree within the f32 tolerances above.
+#[test]
+fn environment_steps_agree_on_both_backends() {
+    use chemoswim::env::{EnvBackend, Scenario};
+    let Some(ctx) = gpu() else { return };
+    for name in ["vortex-chain", "moving-source-ring"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/scenarios/{name}.toml"));
+        let mut s = Scenario::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
+        s.batch = 6;
+        s.jitter.position = 0.5;
+        s.jitter.heading = 3.0;
+        let mut cpu = s.build(&EnvBackend::Cpu { threads: 2 }).unwrap();
+        let mut gpu = s.build(&EnvBackend::Gpu(ctx.clone(), GpuSolve::default())).unwrap();
+        let n = s.swimmer.hinges;
+        let mut r = rng(21);
+        let (mut worst_obs, mut worst_c, mut worst_r) = (0.0f32, 0.0f64, 0.0f32);
+        for _ in 0..20 {
+            // Small actions keep the chain inside its bound, so that null decisions match.
+            let a: Vec<f64> = random_actions(&mut r, 6 * n).iter().map(|x| 0.3 * x).collect();
+            let (oc, og) = (cpu.step(&a).unwrap(), gpu.step(&a).unwrap());
+            assert_eq!(og.frozen_count, 0, "{name}");
+            for (x, y) in oc.observations.iter().zip(&og.observations) {
+                worst_obs = worst_obs.max((x - y).abs() / x.abs().max(1.0));
+            }
+            for (x, y) in oc.rewards.iter().zip(&og.rewards) {
+                worst_r = worst_r.max((x - y).abs() / x.abs().max(1.0));
+            }
+            for (x, y) in oc.info.iter().zip(&og.info) {
+                worst_c = worst_c.max((x.centroid[0] - y.centroid[0]).abs().max((x.centroid[1] - y.centroid[1]).abs()));
+            }
+        }
+        eprintln!("{name}: worst observation {worst_obs:.2e}, reward {worst_r:.2e}, centroid {worst_c:.2e}");
+        assert!(worst_obs < 1e-4 && worst_c < 1e-4, "{name}: {worst_obs} {worst_c}");
+        // The reward is a pressure difference of f32 pressures (measured 7.6e-5 worst).
+        assert!(worst_r < 1e-3, "{name}: reward {worst_r}");
+    }
+}

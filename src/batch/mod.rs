@@ -67,7 +67,7 @@ impl BatchConfig {
 }
 
 /// The state of every swimmer of a batch.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BatchState {
     /// `(x, y, heading)` per swimmer, `[B x 3]`.
     pub pose: Vec<f64>,

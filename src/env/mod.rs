@@ -4,7 +4,7 @@
 
 pub mod scenario;
 
-pub use scenario::Scenario;
+pub use scenario::{EnvBackend, Scenario, StartJitter, swimmer_seed};
 
 use crate::batch::{Backend, BatchState};
 use crate::config::one;
@@ -12,6 +12,10 @@ use crate::error::{Result, check_len, invalid};
 use crate::field::{ChemicalField, PointSources};
 use crate::swimmer::{Pose, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// The field one swimmer senses (shared between swimmers of one scenario).
+pub type SharedField = Arc<dyn ChemicalField>;
 
 /// What a swimmer senses; observations concatenate the named sensors in order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -137,6 +141,21 @@ pub struct EnvStep {
     pub info: Vec<SwimmerInfo>,
     /// Swimmers frozen so far.
     pub frozen_count: usize,
+    /// The swimmers the backend flagged in this step (now frozen).
+    pub failures: Vec<crate::batch::Failure>,
+}
+
+/// Everything that a resumed run needs to continue the environment exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EnvSnapshot {
+    /// The swimmers.
+    pub state: BatchState,
+    /// Mean vertex pressures of the last step (the pressure sensor reads them).
+    pub pressure: Vec<f64>,
+    /// Frozen swimmers.
+    pub frozen: Vec<bool>,
+    /// Steps taken.
+    pub steps: u64,
 }
 
 /// B never-reset swimmers behind a batch backend.
@@ -148,6 +167,8 @@ pub struct VecEnv {
     state: BatchState,
     pressure: Vec<f64>,
     frozen: Vec<bool>,
+    /// The chemical field of each swimmer (`None`: it senses nothing).
+    fields: Vec<Option<SharedField>>,
     steps: u64,
 }
 
@@ -182,6 +203,7 @@ impl VecEnv {
         }
         let state = backend.state()?;
         let b = state.len();
+        let shared: Option<SharedField> = cfg.field.clone().map(|f| Arc::new(f) as SharedField);
         Ok(Self {
             backend,
             swimmer,
@@ -189,9 +211,99 @@ impl VecEnv {
             rl_step,
             pressure: vec![0.0; b * swimmer.vertices_count()],
             frozen: vec![false; b],
+            fields: vec![shared; b],
             state,
             steps: 0,
         })
+    }
+
+    /// Gives every swimmer its own field (mixed scenarios, or a field computed on a grid),
+    /// replacing the config's `[field]`.
+    pub fn set_fields(&mut self, fields: Vec<Option<SharedField>>) -> Result<()> {
+        if fields.len() != self.len() {
+            return Err(invalid("fields", fields.len(), format!("need one per swimmer ({})", self.len())));
+        }
+        if self.cfg.sensors.contains(&Sensor::Concentration)
+            && let Some(i) = fields.iter().position(Option::is_none)
+        {
+            return Err(invalid("fields", format!("swimmer {i}: none"), "the concentration sensor needs a field"));
+        }
+        self.fields = fields;
+        Ok(())
+    }
+
+    /// The state to save in a checkpoint.
+    pub fn snapshot(&self) -> EnvSnapshot {
+        EnvSnapshot {
+            state: self.state.clone(),
+            pressure: self.pressure.clone(),
+            frozen: self.frozen.clone(),
+            steps: self.steps,
+        }
+    }
+
+    /// Continues from a saved state (same batch size and swimmer).
+    pub fn restore(&mut self, snap: &EnvSnapshot) -> Result<()> {
+        let b = self.len();
+        if snap.frozen.len() != b || snap.pressure.len() != b * self.swimmer.vertices_count() {
+            return Err(invalid(
+                "checkpoint.env",
+                format!("{} swimmers", snap.frozen.len()),
+                format!("the environment has {b} swimmers of {} vertices", self.swimmer.vertices_count()),
+            ));
+        }
+        self.backend.load(&snap.state)?;
+        self.state = snap.state.clone();
+        self.pressure = snap.pressure.clone();
+        self.frozen = snap.frozen.clone();
+        self.steps = snap.steps;
+        Ok(())
+    }
+
+    /// Centroid of swimmer `i`.
+    pub fn centroid(&self, i: usize) -> [f64; 2] {
+        let n = self.swimmer.hinges();
+        self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n])
+    }
+
+    /// Duration of one step.
+    pub fn rl_step(&self) -> f64 {
+        self.rl_step
+    }
+
+    /// The environment's time (units of `1 / Omega_hat`).
+    pub fn time(&self) -> f64 {
+        self.state.time
+    }
+
+    /// The batch state after the last step.
+    pub fn state(&self) -> &BatchState {
+        &self.state
+    }
+
+    /// The swimmer geometry.
+    pub fn swimmer(&self) -> &Swimmer {
+        &self.swimmer
+    }
+
+    /// The environment settings.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Which swimmers are frozen (failed).
+    pub fn frozen(&self) -> &[bool] {
+        &self.frozen
+    }
+
+    /// The backend's one-line description.
+    pub fn describe(&self) -> String {
+        self.backend.describe()
     }
 
     /// Swimmers in the batch.
@@ -248,16 +360,41 @@ impl VecEnv {
         Pose { x: p[0], y: p[1], heading: p[2] }
     }
 
-    /// Concentrations at the hinges (chain: vertices 1..=N) or vertices (ring) of swimmer `i`.
+    /// The sensor points of swimmer `i`: hinges (chain: vertices 1..=N) or vertices (ring).
+    pub fn hinge_points(&self, i: usize) -> Vec<[f64; 2]> {
+        let n = self.swimmer.hinges();
+        let mut verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
+        match self.swimmer.topology() {
+            Topology::Chain => verts[1..=n].to_vec(),
+            Topology::Ring => {
+                verts.truncate(n);
+                verts
+            }
+        }
+    }
+
+    /// Concentrations at the sensor points of swimmer `i` (zeros without a field).
     pub fn hinge_concentrations(&self, i: usize) -> Vec<f64> {
-        let Some(field) = &self.cfg.field else { return vec![0.0; self.swimmer.hinges()] };
+        let Some(field) = &self.fields[i] else { return vec![0.0; self.swimmer.hinges()] };
+        self.hinge_points(i).iter().map(|&x| field.concentration(x, self.state.time)).collect()
+    }
+
+    /// Concentration gradients at the sensor points of swimmer `i` (zeros without a field).
+    pub fn hinge_gradients(&self, i: usize) -> Vec<[f64; 2]> {
+        let Some(field) = &self.fields[i] else { return vec![[0.0; 2]; self.swimmer.hinges()] };
+        self.hinge_points(i).iter().map(|&x| field.gradient(x, self.state.time)).collect()
+    }
+
+    /// Concentrations at the two chain tips (rear, front) or, for the ring, at its vertices.
+    pub fn tip_concentrations(&self, i: usize) -> Vec<f64> {
+        let Some(field) = &self.fields[i] else { return vec![0.0; 2] };
         let n = self.swimmer.hinges();
         let verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
-        let points: &[[f64; 2]] = match self.swimmer.topology() {
-            Topology::Chain => &verts[1..=n],
-            Topology::Ring => &verts,
+        let pts = match self.swimmer.topology() {
+            Topology::Chain => vec![verts[0], verts[verts.len() - 1]],
+            Topology::Ring => verts[..n].to_vec(),
         };
-        points.iter().map(|&x| field.concentration(x, self.state.time)).collect()
+        pts.iter().map(|&x| field.concentration(x, self.state.time)).collect()
     }
 
     /// `p_front - p_rear` of the reward from the vertex pressures of one swimmer.
@@ -305,6 +442,7 @@ impl VecEnv {
         for f in &out.failures {
             self.frozen[f.index] = true;
         }
+        let failures = out.failures;
         // The step's output carries the new state: no second read-back.
         self.state.pose = out.pose;
         self.state.theta = out.theta;
@@ -317,7 +455,6 @@ impl VecEnv {
             Topology::Ring => 0.0,
         });
         let scale = self.cfg.reward.lambda / (self.cfg.mu * self.cfg.omega_hat);
-        let target = self.cfg.field.as_ref().and_then(|f| f.sources.first()).map(|s| s.path.position(self.state.time));
         let mut rewards = Vec::with_capacity(b);
         let mut info = Vec::with_capacity(b);
         for (i, &(c0, h0)) in before.iter().enumerate() {
@@ -325,6 +462,7 @@ impl VecEnv {
             let c = self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
             let frozen = self.frozen[i];
             let null = out.null[i];
+            let target = self.fields[i].as_ref().and_then(|f| f.target(self.state.time));
             rewards.push(if frozen {
                 0.0
             } else if null {
@@ -350,6 +488,7 @@ impl VecEnv {
             truncated,
             info,
             frozen_count: self.frozen.iter().filter(|&&f| f).count(),
+            failures,
         })
     }
 }

@@ -1,15 +1,52 @@
 //! Scenario files: one TOML per paper scenario (swimmer, start, sources, flow, sensors,
 //! reward), validated with errors that name the key, and built into a [`VecEnv`].
 
-use super::{EnvConfig, VecEnv};
-use crate::batch::{BatchConfig, BatchState, CpuBackend, SolveChoice};
+use super::{EnvConfig, SharedField, VecEnv};
+use crate::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
 use crate::config::{SwimmerConfig, one, validate_physics};
 use crate::dynamics::{NullRule, TimeConfig};
 use crate::error::{Result, invalid};
+use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
 use crate::stokes::DiscretizationConfig;
 use crate::stokes::flow::FlowConfig;
 use crate::swimmer::Pose;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Random spread of the start, drawn per swimmer from its own seed.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartJitter {
+    /// The start point moves uniformly within a disc of this radius (units of L).
+    #[serde(default)]
+    pub position: f64,
+    /// The heading moves uniformly within `+- heading` (radians).
+    #[serde(default)]
+    pub heading: f64,
+}
+
+/// Where the environment's swimmers run.
+#[derive(Clone)]
+pub enum EnvBackend {
+    /// The CPU backend (f64) with this many threads.
+    Cpu {
+        /// Worker threads.
+        threads: usize,
+    },
+    /// The GPU backend (f32) on this device.
+    Gpu(Arc<GpuContext>, GpuSolve),
+}
+
+/// The seed of swimmer `index` of a batch seeded with `seed` (SplitMix64 of both), so that
+/// each swimmer's draws do not depend on the batch size or on the other swimmers.
+pub fn swimmer_seed(seed: u64, index: usize) -> u64 {
+    let mut z = seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x632B_E59B_D9B4_E019);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
 
 fn one_swimmer() -> usize {
     1
@@ -44,6 +81,12 @@ pub struct Scenario {
     /// Where every swimmer starts (rest shape).
     #[serde(default)]
     pub start: Pose,
+    /// Random spread of the start per swimmer.
+    #[serde(default)]
+    pub jitter: StartJitter,
+    /// Seed of the scenario; swimmer `i` draws from [`swimmer_seed`]`(seed, i)`.
+    #[serde(default)]
+    pub seed: u64,
     /// Ambient flow.
     #[serde(default)]
     pub flow: Option<FlowConfig>,
@@ -67,6 +110,12 @@ impl Scenario {
             return Err(invalid("batch", self.batch, "must lie in 1..=1048576"));
         }
         crate::error::check_finite("start", &[self.start.x, self.start.y, self.start.heading])?;
+        if !(self.jitter.position.is_finite() && self.jitter.position >= 0.0) {
+            return Err(invalid("jitter.position", self.jitter.position, "must be finite and not negative"));
+        }
+        if !(self.jitter.heading.is_finite() && (0.0..=std::f64::consts::PI).contains(&self.jitter.heading)) {
+            return Err(invalid("jitter.heading", self.jitter.heading, "must lie in [0, pi]"));
+        }
         if let Some(FlowConfig::Vortices { speed, cell }) = self.flow
             && !(speed.is_finite() && cell.is_finite() && cell > 0.0)
         {
@@ -93,12 +142,22 @@ impl Scenario {
         })
     }
 
-    /// Every swimmer at `start` in the rest shape, with the scenario's flow.
+    /// The start pose of swimmer `index`: `start` plus its jitter.
+    pub fn start_pose(&self, index: usize) -> Pose {
+        let mut rng = StdRng::seed_from_u64(swimmer_seed(self.seed, index));
+        let r = self.jitter.position * rng.random::<f64>().sqrt();
+        let a = std::f64::consts::TAU * rng.random::<f64>();
+        let h = self.jitter.heading * (2.0 * rng.random::<f64>() - 1.0);
+        Pose { x: self.start.x + r * a.cos(), y: self.start.y + r * a.sin(), heading: self.start.heading + h }
+    }
+
+    /// Every swimmer at its start pose in the rest shape, with the scenario's flow.
     pub fn initial_state(&self) -> Result<BatchState> {
         let sw = self.swimmer.build()?;
         let mut s = BatchState::rest(&sw, self.batch);
         for i in 0..self.batch {
-            s.pose[3 * i..3 * i + 3].copy_from_slice(&[self.start.x, self.start.y, self.start.heading]);
+            let p = self.start_pose(i);
+            s.pose[3 * i..3 * i + 3].copy_from_slice(&[p.x, p.y, p.heading]);
         }
         s.flow = vec![self.flow; self.batch];
         Ok(s)
@@ -106,10 +165,62 @@ impl Scenario {
 
     /// The environment on the CPU backend with `threads` threads.
     pub fn build_cpu(&self, threads: usize) -> Result<VecEnv> {
-        self.validate()?;
-        let cfg = self.batch_config()?;
-        let backend = CpuBackend::new(cfg, threads, &self.initial_state()?)?;
-        let env = EnvConfig { mu: self.mu, omega_hat: self.omega_hat, ..self.env.clone() };
-        VecEnv::new(Box::new(backend), cfg.swimmer, self.time.rl_step, env)
+        self.build(&EnvBackend::Cpu { threads })
+    }
+
+    /// The environment on `backend`.
+    pub fn build(&self, backend: &EnvBackend) -> Result<VecEnv> {
+        Ok(Self::build_mixed(std::slice::from_ref(self), backend)?.0)
+    }
+
+    /// One environment over the swimmers of several scenarios side by side (each keeps its
+    /// start, jitter, seed, flow and field); they must share the swimmer, discretization, time
+    /// stepping, null rule, scales, sensors and reward. Returns the scenario index of each
+    /// swimmer.
+    pub fn build_mixed(scenarios: &[Scenario], backend: &EnvBackend) -> Result<(VecEnv, Vec<usize>)> {
+        let Some(first) = scenarios.first() else {
+            return Err(invalid("scenarios", 0, "name at least one scenario"));
+        };
+        for s in scenarios {
+            s.validate()?;
+            let differs = [
+                ("swimmer", s.swimmer != first.swimmer),
+                ("discretization", s.discretization != first.discretization),
+                ("time", s.time != first.time),
+                ("null_rule", s.null_rule != first.null_rule),
+                ("omega_hat", s.omega_hat != first.omega_hat),
+                ("mu", s.mu != first.mu),
+                ("env.sensors", s.env.sensors != first.env.sensors),
+                ("env.reward", s.env.reward != first.env.reward),
+                ("env.segment", s.env.segment != first.env.segment),
+            ];
+            if let Some((key, _)) = differs.iter().find(|(_, d)| *d) {
+                return Err(invalid(
+                    key,
+                    &s.name,
+                    format!("differs from scenario {}: a mixed batch shares it", first.name),
+                ));
+            }
+        }
+        let cfg = first.batch_config()?;
+        let mut state = BatchState { pose: vec![], theta: vec![], flow: vec![], time: 0.0 };
+        let (mut fields, mut owner) = (Vec::new(), Vec::new());
+        for (k, s) in scenarios.iter().enumerate() {
+            let part = s.initial_state()?;
+            state.pose.extend(part.pose);
+            state.theta.extend(part.theta);
+            state.flow.extend(part.flow);
+            let field: Option<SharedField> = s.env.field.clone().map(|f| Arc::new(f) as SharedField);
+            fields.extend(std::iter::repeat_n(field, s.batch));
+            owner.extend(std::iter::repeat_n(k, s.batch));
+        }
+        let boxed: Box<dyn Backend> = match backend {
+            EnvBackend::Cpu { threads } => Box::new(CpuBackend::new(cfg, *threads, &state)?),
+            EnvBackend::Gpu(ctx, solve) => Box::new(GpuBackend::new(ctx.clone(), cfg, *solve, &state)?),
+        };
+        let env = EnvConfig { mu: first.mu, omega_hat: first.omega_hat, ..first.env.clone() };
+        let mut venv = VecEnv::new(boxed, cfg.swimmer, first.time.rl_step, env)?;
+        venv.set_fields(fields)?;
+        Ok((venv, owner))
     }
 }

@@ -7,3 +7,5 @@ pub mod config;
 pub mod env;
 pub mod gae;
 pub mod normalize;
+pub mod policy;
+pub mod ppo;

@@ -18,6 +18,7 @@ pub mod gpu;
 pub mod plot;
 pub mod rl;
 pub mod simulate;
+pub mod skill;
 pub mod stokes;
 pub mod swimmer;
 

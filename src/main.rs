@@ -6,6 +6,9 @@ use chemoswim::bench::{self, BenchBackend, BenchConfig};
 use chemoswim::config::SimulateConfig;
 use chemoswim::env::{EnvBackend, Scenario};
 use chemoswim::gpu::{GpuContext, GpuSolve};
+use chemoswim::plot::Panel;
+use chemoswim::rl::config::TrainConfig;
+use chemoswim::rl::train::{Metrics, Policy, RunOptions, read_metrics, train};
 use chemoswim::simulate;
 use chemoswim::stokes::krylov::GmresConfig;
 use chemoswim::stokes::solver::SolveInput;
@@ -15,6 +18,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Parser)]
 #[command(name = "chemoswim", version, about = "Articulated microswimmers in Stokes flow (3D regularized Stokeslets)")]
@@ -110,6 +114,57 @@ enum Command {
         #[arg(long, value_enum, default_value = "cpu")]
         backend: BackendArg,
         /// Output format of the printed summary.
+        #[arg(long, value_enum, default_value = "json")]
+        format: Format,
+    },
+    /// Trains a skill with PPO (without --config: the N = 9 chain's forward skill).
+    Train {
+        /// Training config (TOML); see configs/skills/.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Continue this run folder from its last checkpoint (its frozen config is used).
+        #[arg(long)]
+        resume: Option<PathBuf>,
+        /// Where run folders are created.
+        #[arg(long, default_value = "runs")]
+        runs: PathBuf,
+        /// Override the config's iterations.
+        #[arg(long)]
+        iterations: Option<usize>,
+        /// Override the run name.
+        #[arg(long)]
+        name: Option<PathBuf>,
+        /// Backend of the swimmers: cpu (f64, default) or gpu (f32).
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendArg,
+        /// Stop after this many iterations of this invocation (a checkpoint is written).
+        #[arg(long)]
+        stop_after: Option<usize>,
+    },
+    /// Draws a run's learning curves (pressure difference, rotation rate, centroid speed,
+    /// reward against iteration) to RUN_DIR/learning-curves.png and .svg.
+    Plot {
+        /// The run folder (runs/<name>).
+        run: PathBuf,
+    },
+    /// Evaluates a trained skill: deterministic policy from the straight start.
+    EvalSkill {
+        /// The policy folder (policies/<name> or runs/<name>/policy).
+        #[arg(long)]
+        policy: PathBuf,
+        /// Steps measured after the warm-up (whole strokes within them).
+        #[arg(long, default_value_t = 200)]
+        steps: usize,
+        /// Warm-up steps before measuring.
+        #[arg(long, default_value_t = 100)]
+        warmup: usize,
+        /// Write snapshots of one stroke with the flow (PNG and SVG) to this path stem.
+        #[arg(long)]
+        picture: Option<PathBuf>,
+        /// Write a GIF of two strokes to this file.
+        #[arg(long)]
+        gif: Option<PathBuf>,
+        /// Output format.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
     },
@@ -318,6 +373,111 @@ fn run(cli: Cli) -> Result<()> {
                 summary.solves,
                 summary.wall_seconds
             );
+        }
+        Command::Train { config, resume, runs, iterations, name, backend, stop_after } => {
+            let mut cfg = match &config {
+                Some(path) => TrainConfig::from_file(path).map_err(anyhow::Error::msg)?,
+                None => TrainConfig::builtin(),
+            };
+            if let Some(n) = iterations {
+                cfg.iterations = n;
+            }
+            if let Some(n) = name {
+                cfg.name = n.display().to_string();
+            }
+            let backend = match choose_backend(backend)? {
+                Some(ctx) => EnvBackend::Gpu(ctx, GpuSolve::default()),
+                None => EnvBackend::Cpu { threads: cfg.threads },
+            };
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || {
+                if flag.swap(true, Ordering::SeqCst) {
+                    eprintln!("second Ctrl-C: stopping at once (the last checkpoint stays)");
+                    std::process::exit(130);
+                }
+                eprintln!("Ctrl-C: finishing this iteration and writing a checkpoint (Ctrl-C again to stop at once)");
+            })
+            .context("installing the Ctrl-C handler")?;
+            let opts = RunOptions {
+                runs_dir: runs,
+                resume,
+                backend,
+                stop,
+                progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+                max_iterations: stop_after,
+            };
+            let summary = train(&cfg, &opts)?;
+            let last = summary.last.as_ref();
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&json!({
+                    "run": summary.dir,
+                    "iterations": summary.iterations,
+                    "env_steps": summary.env_steps,
+                    "interrupted": summary.interrupted,
+                    "mean_reward": last.map(|m| m.mean_reward),
+                    "centroid_speed": last.map(|m| m.centroid_speed),
+                    "rotation_rate": last.map(|m| m.rotation_rate),
+                    "policy": (summary.iterations == cfg.iterations).then(|| summary.dir.join("policy")),
+                }))?
+            );
+        }
+        Command::Plot { run } => {
+            let m = read_metrics(&run)?;
+            if m.is_empty() {
+                bail!("{}: metrics.jsonl holds no iterations yet", run.display());
+            }
+            let series = |f: &dyn Fn(&Metrics) -> f64| m.iter().map(|x| (x.iteration as f64, f(x))).collect::<Vec<_>>();
+            let panels = [
+                Panel { label: "p_front - p_rear", points: series(&|x| x.pressure_difference) },
+                Panel { label: "rotation rate", points: series(&|x| x.rotation_rate) },
+                Panel { label: "centroid speed / (Omega L)", points: series(&|x| x.centroid_speed) },
+                Panel { label: "mean reward", points: series(&|x| x.mean_reward) },
+            ];
+            let name = run.file_name().map_or("run".into(), |n| n.to_string_lossy().to_string());
+            let files = chemoswim::plot::curves(&run.join("learning-curves"), &name, "iteration", &panels)?;
+            for f in files {
+                println!("{}", f.display());
+            }
+        }
+        Command::EvalSkill { policy, steps, warmup, picture, gif, format } => {
+            let p = Policy::load(&policy)?;
+            let (report, rec) = chemoswim::skill::evaluate(&p, warmup, steps)?;
+            let name = p.meta.config.name.clone();
+            if let Some(stem) = picture {
+                let mut frames = chemoswim::skill::stroke_frames(&p, &rec, warmup, report.period_steps, 6)?;
+                let last = frames.len() - 1;
+                frames.iter_mut().take(last).for_each(|f| f.arrows.clear());
+                let title = format!("{name}: one stroke ({} steps), flow of the last snapshot", report.period_steps);
+                for f in chemoswim::plot::snapshots(&stem, &title, &frames)? {
+                    eprintln!("wrote {}", f.display());
+                }
+            }
+            if let Some(path) = gif {
+                let frames = chemoswim::skill::stroke_frames(
+                    &p,
+                    &rec,
+                    warmup,
+                    2 * report.period_steps,
+                    2 * report.period_steps,
+                )?;
+                chemoswim::plot::gif(&path, &name, &frames, 100)?;
+                eprintln!("wrote {}", path.display());
+            }
+            match format {
+                Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
+                Format::Text => println!(
+                    "{name}: speed {:.5} Omega_hat L (direction {:+.3} rad), rotation rate {:+.5}, mean reward {:+.4}, {} strokes of {} steps, null {:.3}",
+                    report.speed,
+                    report.direction,
+                    report.rotation_rate,
+                    report.mean_reward,
+                    report.strokes,
+                    report.period_steps,
+                    report.null_fraction
+                ),
+            }
         }
         Command::Bench {
             swimmer,

@@ -61,7 +61,14 @@ where
             .y_label_area_size(70)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
-        chart.configure_mesh().x_desc(xlabel).y_desc(p.label).label_style(("sans-serif", 13)).draw().map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(p.label)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
         chart.draw_series(LineSeries::new(p.points.iter().copied(), BLUE.stroke_width(2))).map_err(err)?;
     }
     root.present().map_err(err)
@@ -80,4 +87,118 @@ pub fn curves(stem: &Path, title: &str, xlabel: &str, panels: &[Panel]) -> Resul
     draw(BitMapBackend::new(&png, (w, h)).into_drawing_area(), title, xlabel, panels).map_err(|e| fail(&png, e))?;
     draw(SVGBackend::new(&svg, (w, h)).into_drawing_area(), title, xlabel, panels).map_err(|e| fail(&svg, e))?;
     Ok(vec![png, svg])
+}
+
+/// One picture of a swimmer: its body (vertex polyline) and optional flow arrows.
+pub struct Frame {
+    /// Vertices (chain: open polyline; ring: closed).
+    pub vertices: Vec<[f64; 2]>,
+    /// Whether the polyline closes (ring).
+    pub closed: bool,
+    /// Flow arrows: `(point, velocity)`.
+    pub arrows: Vec<([f64; 2], [f64; 2])>,
+}
+
+fn frame_bounds(frames: &[Frame], pad: f64) -> ((f64, f64), (f64, f64)) {
+    let pts = frames.iter().flat_map(|f| f.vertices.iter().chain(f.arrows.iter().map(|a| &a.0)));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for p in pts {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+    }
+    // Equal scales on both axes.
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    let half = 0.5 * (x1 - x0).max(y1 - y0) + pad;
+    ((cx - half * 1.5, cx + half * 1.5), (cy - half, cy + half))
+}
+
+fn draw_frames<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    frames: &[Frame],
+    bounds: ((f64, f64), (f64, f64)),
+    arrow_scale: f64,
+) -> std::result::Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(err)?;
+    let ((x0, x1), (y0, y1)) = bounds;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart.configure_mesh().x_desc("x / L").y_desc("y / L").label_style(("sans-serif", 12)).draw().map_err(err)?;
+    let n = frames.len().max(1);
+    for (k, f) in frames.iter().enumerate() {
+        // Older snapshots lighter.
+        let shade = 0.25 + 0.75 * (k + 1) as f64 / n as f64;
+        let colour = RGBColor((40.0 * shade) as u8, (90.0 * shade) as u8, (220.0 * shade) as u8).mix(shade);
+        let mut pts: Vec<(f64, f64)> = f.vertices.iter().map(|p| (p[0], p[1])).collect();
+        if f.closed && !pts.is_empty() {
+            pts.push(pts[0]);
+        }
+        chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(3))).map_err(err)?;
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, colour.filled()))).map_err(err)?;
+        if let Some(&(x, y)) = pts.last().filter(|_| !f.closed) {
+            // The front tip.
+            chart.draw_series([Circle::new((x, y), 5, RED.filled())]).map_err(err)?;
+        }
+        for &(p, u) in &f.arrows {
+            let q = (p[0] + arrow_scale * u[0], p[1] + arrow_scale * u[1]);
+            chart.draw_series(LineSeries::new([(p[0], p[1]), q], BLACK.mix(0.6))).map_err(err)?;
+            chart.draw_series([Circle::new(q, 1, BLACK.mix(0.6).filled())]).map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
+/// Overlaid snapshots (lighter = earlier) with the flow of the last one as arrows, to
+/// `<stem>.png` and `<stem>.svg`.
+pub fn snapshots(stem: &Path, title: &str, frames: &[Frame]) -> Result<Vec<PathBuf>> {
+    register_font();
+    let bounds = frame_bounds(frames, 0.15);
+    let scale = arrow_scale(frames, bounds);
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    {
+        let root = BitMapBackend::new(&png, (900, 640)).into_drawing_area();
+        draw_frames(&root, title, frames, bounds, scale).map_err(|e| invalid("plot", png.display(), e))?;
+        root.present().map_err(|e| invalid("plot", png.display(), e.to_string()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (900, 640)).into_drawing_area();
+        draw_frames(&root, title, frames, bounds, scale).map_err(|e| invalid("plot", svg.display(), e))?;
+        root.present().map_err(|e| invalid("plot", svg.display(), e.to_string()))?;
+    }
+    Ok(vec![png, svg])
+}
+
+fn arrow_scale(frames: &[Frame], bounds: ((f64, f64), (f64, f64))) -> f64 {
+    let max = frames.iter().flat_map(|f| f.arrows.iter()).map(|a| a.1[0].hypot(a.1[1])).fold(0.0, f64::max);
+    let span = bounds.1.1 - bounds.1.0;
+    if max > 0.0 { 0.06 * span / max } else { 0.0 }
+}
+
+/// An animated GIF, one frame per snapshot (all in the same axes).
+pub fn gif(path: &Path, title: &str, frames: &[Frame], delay_ms: u32) -> Result<()> {
+    register_font();
+    let bounds = frame_bounds(frames, 0.15);
+    let scale = arrow_scale(frames, bounds);
+    let root = BitMapBackend::gif(path, (600, 420), delay_ms)
+        .map_err(|e| invalid("plot", path.display(), e.to_string()))?
+        .into_drawing_area();
+    for f in frames {
+        let one = Frame { vertices: f.vertices.clone(), closed: f.closed, arrows: f.arrows.clone() };
+        draw_frames(&root, title, std::slice::from_ref(&one), bounds, scale)
+            .map_err(|e| invalid("plot", path.display(), e))?;
+        root.present().map_err(|e| invalid("plot", path.display(), e.to_string()))?;
+    }
+    Ok(())
 }

@@ -186,6 +186,19 @@ impl TrainConfig {
         Ok(c)
     }
 
+    /// The built-in default: the N = 9 chain's forward skill (configs/skills/chain-forward.toml
+    /// with its scenario), so `chemoswim train` runs from a fresh clone with no file.
+    pub fn builtin() -> Self {
+        let mut c: Self = toml::from_str(include_str!("../../configs/skills/chain-forward.toml"))
+            .expect("the shipped chain-forward config parses (tested)");
+        c.scenario_file = None;
+        c.scenario = Some(
+            Scenario::from_toml(include_str!("../../configs/scenarios/skill-chain-forward.toml"))
+                .expect("the shipped skill scenario parses (tested)"),
+        );
+        c
+    }
+
     /// The scenario (present after [`TrainConfig::from_toml`]).
     pub fn scenario(&self) -> Result<&Scenario> {
         self.scenario.as_ref().ok_or_else(|| invalid("scenario", "none", "give `scenario_file` or `[scenario]`"))

@@ -9,3 +9,4 @@ pub mod gae;
 pub mod normalize;
 pub mod policy;
 pub mod ppo;
+pub mod train;

@@ -1,0 +1,179 @@
+//! Evaluation of a trained skill: the deterministic policy from the straight (rest) start,
+//! its speed over whole strokes after a warm-up, its rotation rate and reward, and pictures of
+//! the stroke (snapshots with the flow as arrows, a GIF).
+
+use crate::error::{Result, invalid};
+use crate::plot::Frame;
+use crate::rl::env::RlEnv;
+use crate::rl::train::{Policy, build_env};
+use crate::stokes::Solver;
+use crate::stokes::solver::SolveInput;
+use crate::swimmer::{Pose, Topology};
+use serde::Serialize;
+
+/// What `eval-skill` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct SkillReport {
+    /// Net centroid speed over the measured whole strokes (units of `Omega_hat L`).
+    pub speed: f64,
+    /// Direction of the net motion (radians, counter-clockwise from x).
+    pub direction: f64,
+    /// Mean rotation rate of link 1 over the measured strokes (rad per `1 / Omega_hat`).
+    pub rotation_rate: f64,
+    /// Mean reward per step over the measured strokes.
+    pub mean_reward: f64,
+    /// Stroke period in RL steps (autocorrelation of the angles after the warm-up).
+    pub period_steps: usize,
+    /// Whole strokes measured.
+    pub strokes: usize,
+    /// Fraction of null steps in the measured window.
+    pub null_fraction: f64,
+    /// Warm-up steps.
+    pub warmup: usize,
+}
+
+/// A recorded run of one swimmer.
+pub struct Recording {
+    /// Pose after each step (index 0: the start).
+    pub poses: Vec<Pose>,
+    /// Angles after each step.
+    pub thetas: Vec<Vec<f64>>,
+    /// Actions of each step.
+    pub actions: Vec<Vec<f64>>,
+    /// Rewards of each step.
+    pub rewards: Vec<f64>,
+    /// Null flag of each step.
+    pub nulls: Vec<bool>,
+}
+
+/// Runs `policy` on one swimmer of its training scenario for `steps` steps from the rest start.
+pub fn record(policy: &Policy, steps: usize) -> Result<(Recording, crate::env::VecEnv)> {
+    let mut cfg = policy.meta.config.clone();
+    if let Some(s) = cfg.scenario.as_mut() {
+        s.batch = 1;
+        s.jitter = Default::default();
+    }
+    cfg.threads = 1;
+    let mut env = build_env(&cfg, &crate::env::EnvBackend::Cpu { threads: 1 })?;
+    let pose = |e: &crate::env::VecEnv| {
+        let p = &e.state().pose;
+        Pose { x: p[0], y: p[1], heading: p[2] }
+    };
+    let mut rec = Recording {
+        poses: vec![pose(&env)],
+        thetas: vec![env.state().theta.clone()],
+        actions: vec![],
+        rewards: vec![],
+        nulls: vec![],
+    };
+    for _ in 0..steps {
+        let a = policy.act(&RlEnv::observe(&env), 1);
+        let out =
+            crate::env::VecEnv::step(&mut env, &a.iter().map(|&x| f64::from(x).clamp(-1.0, 1.0)).collect::<Vec<_>>())?;
+        if let Some(f) = out.failures.first() {
+            return Err(invalid("eval", "swimmer 0", format!("the solve failed: {}", f.reason)));
+        }
+        rec.poses.push(pose(&env));
+        rec.thetas.push(env.state().theta.clone());
+        rec.actions.push(a.iter().map(|&x| f64::from(x).clamp(-1.0, 1.0)).collect());
+        rec.rewards.push(f64::from(out.rewards[0]));
+        rec.nulls.push(out.info[0].null);
+    }
+    Ok((rec, env))
+}
+
+/// The stroke period in steps: the lag in `[4, len / 3]` with the largest autocorrelation of
+/// the angles (all hinges) over `thetas`.
+pub fn stroke_period(thetas: &[Vec<f64>]) -> usize {
+    let n = thetas.len();
+    if n < 12 {
+        return 1;
+    }
+    let dim = thetas[0].len();
+    let mean: Vec<f64> = (0..dim).map(|j| thetas.iter().map(|t| t[j]).sum::<f64>() / n as f64).collect();
+    let corr = |lag: usize| -> f64 {
+        let mut s = 0.0;
+        for k in 0..n - lag {
+            for j in 0..dim {
+                s += (thetas[k][j] - mean[j]) * (thetas[k + lag][j] - mean[j]);
+            }
+        }
+        s / (n - lag) as f64
+    };
+    // The first local maximum after the correlation has gone negative (the first full period),
+    // else the overall best lag.
+    let lags: Vec<(usize, f64)> = (1..=n / 3).map(|l| (l, corr(l))).collect();
+    let mut seen_negative = false;
+    for w in lags.windows(3) {
+        if w[0].1 < 0.0 {
+            seen_negative = true;
+        }
+        if seen_negative && w[1].1 > w[0].1 && w[1].1 >= w[2].1 && w[1].1 > 0.0 && w[1].0 >= 4 {
+            return w[1].0;
+        }
+    }
+    lags.iter().filter(|l| l.0 >= 4).max_by(|a, b| a.1.total_cmp(&b.1)).map_or(1, |l| l.0)
+}
+
+/// Evaluates a skill: `warmup` steps, then whole strokes within the next `steps` steps.
+pub fn evaluate(policy: &Policy, warmup: usize, steps: usize) -> Result<(SkillReport, Recording)> {
+    if steps < 12 {
+        return Err(invalid("--steps", steps, "must be at least 12"));
+    }
+    let (rec, env) = record(policy, warmup + steps)?;
+    let period = stroke_period(&rec.thetas[warmup..]);
+    let strokes = (steps / period).max(1);
+    let (a, b) = (warmup, warmup + strokes * period.min(steps));
+    let sw = *env.swimmer();
+    let c = |k: usize| sw.centroid(rec.poses[k], &rec.thetas[k]);
+    let (c0, c1) = (c(a), c(b));
+    let dt = env.rl_step() * (b - a) as f64;
+    let win = b - a;
+    Ok((
+        SkillReport {
+            speed: (c1[0] - c0[0]).hypot(c1[1] - c0[1]) / dt,
+            direction: (c1[1] - c0[1]).atan2(c1[0] - c0[0]),
+            rotation_rate: (rec.poses[b].heading - rec.poses[a].heading) / dt,
+            mean_reward: rec.rewards[a..b].iter().sum::<f64>() / win as f64,
+            period_steps: period,
+            strokes,
+            null_fraction: rec.nulls[a..b].iter().filter(|&&x| x).count() as f64 / win as f64,
+            warmup,
+        },
+        rec,
+    ))
+}
+
+/// Snapshots of one stroke from step `from` (`count` of them), the flow of each as arrows on a
+/// grid around the body.
+pub fn stroke_frames(policy: &Policy, rec: &Recording, from: usize, period: usize, count: usize) -> Result<Vec<Frame>> {
+    let cfg = &policy.meta.config;
+    let sc = cfg.scenario()?;
+    let sw = sc.swimmer.build()?;
+    let mut solver = Solver::new(sw, &sc.discretization, sc.mu)?;
+    let mut frames = Vec::new();
+    for k in 0..count.max(1) {
+        let step = (from + k * period / count.max(1)).min(rec.actions.len() - 1);
+        let (pose, theta) = (rec.poses[step], &rec.thetas[step]);
+        let a: Vec<f64> = rec.actions[step].iter().map(|x| sc.omega_hat * x).collect();
+        let mut rates = vec![0.0; a.len()];
+        sw.admissible_rates(theta, &a, sc.omega_hat, &mut rates);
+        let verts = sw.vertices(pose, theta);
+        let sol = solver.solve(&SolveInput { pose, theta, rates: &rates, flow: None, time: 0.0 })?;
+        let cen = sw.centroid(pose, theta);
+        let mut arrows = Vec::new();
+        let h = 0.12 * sw.length();
+        for i in -5i32..=5 {
+            for j in -4i32..=4 {
+                let p = [cen[0] + h * f64::from(i), cen[1] + h * f64::from(j)];
+                let near = verts.iter().any(|v| (v[0] - p[0]).hypot(v[1] - p[1]) < 0.04 * sw.length());
+                if !near {
+                    let u = sol.velocity_at([p[0], p[1], 0.0]);
+                    arrows.push((p, [u[0], u[1]]));
+                }
+            }
+        }
+        frames.push(Frame { vertices: verts, closed: sw.topology() == Topology::Ring, arrows });
+    }
+    Ok(frames)
+}

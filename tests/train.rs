@@ -1,0 +1,167 @@
+//! Training runs on disk: exact resume, kill -9 at any moment, refused configs.
+
+use chemoswim::env::EnvBackend;
+use chemoswim::rl::config::TrainConfig;
+use chemoswim::rl::train::{Metrics, Policy, RunOptions, read_metrics, train};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+const SMALL: &str = r#"
+name = "small"
+iterations = 4
+seed = 3
+threads = 1
+checkpoint_every = 2
+[scenario]
+name = "small-chain"
+batch = 2
+[scenario.swimmer]
+topology = "chain"
+hinges = 5
+[ppo]
+rollout_steps = 6
+minibatch = 6
+epochs = 2
+[net]
+hidden = [16, 16]
+"#;
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("chemoswim-train-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn opts(runs: &Path, resume: Option<PathBuf>, max: Option<usize>) -> RunOptions {
+    RunOptions {
+        runs_dir: runs.to_path_buf(),
+        resume,
+        backend: EnvBackend::Cpu { threads: 1 },
+        stop: Arc::new(AtomicBool::new(false)),
+        progress: false,
+        max_iterations: max,
+    }
+}
+
+/// The metrics without the wall-clock fields.
+fn strip(m: &[Metrics]) -> Vec<Metrics> {
+    m.iter().map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, ..x.clone() }).collect()
+}
+
+#[test]
+fn a_resumed_run_matches_the_uninterrupted_one() {
+    let cfg = TrainConfig::from_toml(SMALL, Path::new(".")).unwrap();
+    let a = tmp("straight");
+    let whole = train(&cfg, &opts(&a, None, None)).unwrap();
+    assert_eq!(whole.iterations, 4);
+    let b = tmp("resumed");
+    let part = train(&cfg, &opts(&b, None, Some(3))).unwrap();
+    assert_eq!(part.iterations, 3);
+    // A second start with the same name is refused; --resume continues from iteration 3.
+    let err = train(&cfg, &opts(&b, None, None)).unwrap_err().to_string();
+    assert!(err.contains("--resume"), "{err}");
+    let rest = train(&cfg, &opts(&b, Some(b.join("small")), None)).unwrap();
+    assert_eq!(rest.iterations, 4);
+    let (ma, mb) = (read_metrics(&a.join("small")).unwrap(), read_metrics(&b.join("small")).unwrap());
+    assert_eq!(strip(&ma), strip(&mb), "same metrics, iteration by iteration");
+    let (pa, pb) = (Policy::load(&a.join("small/policy")).unwrap(), Policy::load(&b.join("small/policy")).unwrap());
+    let obs: Vec<f32> = (0..10).map(|k| 0.1 * k as f32 - 0.4).collect();
+    assert_eq!(pa.act(&obs, 2), pb.act(&obs, 2), "the same final policy");
+    std::fs::remove_dir_all(a).unwrap();
+    std::fs::remove_dir_all(b).unwrap();
+}
+
+#[test]
+fn a_killed_run_resumes_without_corrupted_files() {
+    let dir = tmp("kill");
+    let cfg_path = dir.join("small.toml");
+    std::fs::write(
+        &cfg_path,
+        SMALL.replace("iterations = 4", "iterations = 400").replace("checkpoint_every = 2", "checkpoint_every = 1"),
+    )
+    .unwrap();
+    let bin = env!("CARGO_BIN_EXE_chemoswim");
+    let runs = dir.join("runs");
+    let mut child = Command::new(bin)
+        .args(["train", "--config"])
+        .arg(&cfg_path)
+        .arg("--runs")
+        .arg(&runs)
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it somewhere in the middle of writing checkpoints (SIGKILL: no handler runs).
+    let metrics = runs.join("small/metrics.jsonl");
+    let t0 = std::time::Instant::now();
+    while read_metrics(&runs.join("small")).map_or(0, |m| m.len()) < 5 && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let at_kill = read_metrics(&runs.join("small")).unwrap().len();
+    assert!((5..400).contains(&at_kill), "killed mid-run: {at_kill} iterations were done");
+    assert!(!runs.join("small/policy").exists());
+    assert!(metrics.exists());
+    let out = Command::new(bin).args(["train", "--resume"]).arg(runs.join("small")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let m = read_metrics(&runs.join("small")).unwrap();
+    let its: Vec<usize> = m.iter().map(|x| x.iteration).collect();
+    assert_eq!(its, (1..=400).collect::<Vec<_>>(), "every iteration once, in order");
+    Policy::load(&runs.join("small/policy")).unwrap();
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn bad_training_configs_are_refused_before_anything_runs() {
+    let e = TrainConfig::from_toml(&SMALL.replace("[ppo]", "[ppo]\nlearning_rate = 1.0"), Path::new(".")).unwrap_err();
+    assert!(e.contains("learning_rate"), "{e}");
+    let e = TrainConfig::from_toml(&SMALL.replace("epochs = 2", "epochs = 0"), Path::new(".")).unwrap_err();
+    assert!(e.contains("ppo.epochs"), "{e}");
+    let e = TrainConfig::from_toml(&SMALL.replace("[ppo]", "[ppo]\nclip = -0.1"), Path::new(".")).unwrap_err();
+    assert!(e.contains("ppo.clip"), "{e}");
+    let e = TrainConfig::from_toml(&SMALL.replace("hinges = 5", "hinges = 2"), Path::new(".")).unwrap_err();
+    assert!(e.contains('3'), "{e}");
+    // The CLI refuses before creating the run folder.
+    let dir = tmp("refuse");
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, SMALL.replace("[net]", "[net]\ndepth = 3")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_chemoswim"))
+        .args(["train", "--config"])
+        .arg(&path)
+        .arg("--runs")
+        .arg(dir.join("runs"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("depth"));
+    assert!(!dir.join("runs/small").exists());
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_checkpoint_from_another_format_is_refused() {
+    let cfg = TrainConfig::from_toml(SMALL, Path::new(".")).unwrap();
+    let d = tmp("format");
+    train(&cfg, &opts(&d, None, Some(2))).unwrap();
+    let ck = d.join("small/checkpoints/iter-0000002/state.json");
+    let text = std::fs::read_to_string(&ck).unwrap().replacen("\"format\":1", "\"format\":99", 1);
+    std::fs::write(&ck, text).unwrap();
+    let err = train(&cfg, &opts(&d, Some(d.join("small")), None)).unwrap_err().to_string();
+    assert!(err.contains("another version") && err.contains("format"), "{err}");
+    std::fs::remove_dir_all(d).unwrap();
+}
+
+#[test]
+fn the_shipped_skill_configs_parse() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/skills");
+    for name in ["chain-forward", "chain-left-forward", "ring-forward"] {
+        let c = TrainConfig::from_file(&dir.join(format!("{name}.toml"))).unwrap();
+        assert_eq!(c.name, name);
+    }
+    assert_eq!(TrainConfig::builtin().name, "chain-forward");
+    TrainConfig::builtin().validate().unwrap();
+}

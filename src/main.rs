@@ -468,9 +468,10 @@ fn run(cli: Cli) -> Result<()> {
             match format {
                 Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
                 Format::Text => println!(
-                    "{name}: speed {:.5} Omega_hat L (direction {:+.3} rad), rotation rate {:+.5}, mean reward {:+.4}, {} strokes of {} steps, null {:.3}",
+                    "{name}: speed {:.5} Omega_hat L (direction {:+.3} rad), path speed {:.5}, rotation rate {:+.5}, mean reward {:+.4}, {} strokes of {} steps, null {:.3}",
                     report.speed,
                     report.direction,
+                    report.path_speed,
                     report.rotation_rate,
                     report.mean_reward,
                     report.strokes,

@@ -18,6 +18,10 @@ pub struct SkillReport {
     pub speed: f64,
     /// Direction of the net motion (radians, counter-clockwise from x).
     pub direction: f64,
+    /// Speed along the path: the centroid's displacement per stroke, summed over the strokes,
+    /// over the time (equals `speed` for a straight swimmer; larger for a turning one, whose
+    /// net displacement wraps around its circle).
+    pub path_speed: f64,
     /// Mean rotation rate of link 1 over the measured strokes (rad per `1 / Omega_hat`).
     pub rotation_rate: f64,
     /// Mean reward per step over the measured strokes.
@@ -129,10 +133,18 @@ pub fn evaluate(policy: &Policy, warmup: usize, steps: usize) -> Result<(SkillRe
     let (c0, c1) = (c(a), c(b));
     let dt = env.rl_step() * (b - a) as f64;
     let win = b - a;
+    let per = period.min(steps);
+    let path: f64 = (0..strokes)
+        .map(|k| {
+            let (p, q) = (c(a + k * per), c(a + (k + 1) * per));
+            (q[0] - p[0]).hypot(q[1] - p[1])
+        })
+        .sum();
     Ok((
         SkillReport {
             speed: (c1[0] - c0[0]).hypot(c1[1] - c0[1]) / dt,
             direction: (c1[1] - c0[1]).atan2(c1[0] - c0[0]),
+            path_speed: path / dt,
             rotation_rate: (rec.poses[b].heading - rec.poses[a].heading) / dt,
             mean_reward: rec.rewards[a..b].iter().sum::<f64>() / win as f64,
             period_steps: period,

@@ -60,9 +60,9 @@ fn a_resumed_run_matches_the_uninterrupted_one() {
     let b = tmp("resumed");
     let part = train(&cfg, &opts(&b, None, Some(3))).unwrap();
     assert_eq!(part.iterations, 3);
-    // A second start with the same name is refused; --resume continues from iteration 3.
-    let err = train(&cfg, &opts(&b, None, None)).unwrap_err().to_string();
-    assert!(err.contains("--resume"), "{err}");
+    // A second start with the same name does not touch the first run; --resume continues it.
+    let other = train(&cfg, &opts(&b, None, Some(1))).unwrap();
+    assert!(other.dir.ends_with("small-2"), "{}", other.dir.display());
     let rest = train(&cfg, &opts(&b, Some(b.join("small")), None)).unwrap();
     assert_eq!(rest.iterations, 4);
     let (ma, mb) = (read_metrics(&a.join("small")).unwrap(), read_metrics(&b.join("small")).unwrap());
@@ -164,4 +164,17 @@ fn the_shipped_skill_configs_parse() {
     }
     assert_eq!(TrainConfig::builtin().name, "chain-forward");
     TrainConfig::builtin().validate().unwrap();
+}
+
+/// The policies in the repository do what README says (the deterministic policy from the
+/// straight start, 100 steps of warm-up, whole strokes within 200 steps).
+#[test]
+fn the_shipped_chain_policies_swim_and_turn() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("policies");
+    let fwd = Policy::load(&root.join("chain-forward")).unwrap();
+    let (r, _) = chemoswim::skill::evaluate(&fwd, 100, 200).unwrap();
+    assert!(r.speed >= 0.017 && r.null_fraction == 0.0, "chain-forward: {r:?}");
+    let left = Policy::load(&root.join("chain-left-forward")).unwrap();
+    let (r, _) = chemoswim::skill::evaluate(&left, 100, 200).unwrap();
+    assert!(r.rotation_rate > 0.05 && r.path_speed > 0.01, "chain-left-forward turns left: {r:?}");
 }

@@ -81,6 +81,19 @@ pub struct Learner {
     device: Device,
 }
 
+/// The device the networks train on: burn's CPU backend (flex), or with the `burn-gpu` feature
+/// its wgpu backend on the default adapter; always with autodiff.
+pub fn training_device() -> Device {
+    #[cfg(feature = "burn-gpu")]
+    {
+        Device::wgpu(burn::tensor::DeviceKind::DefaultDevice).autodiff()
+    }
+    #[cfg(not(feature = "burn-gpu"))]
+    {
+        Device::flex().autodiff()
+    }
+}
+
 fn adam() -> AdamConfig {
     AdamConfig::new().with_epsilon(1e-8)
 }
@@ -88,7 +101,7 @@ fn adam() -> AdamConfig {
 impl Learner {
     /// A fresh learner for `obs` inputs and `space`.
     pub fn new(obs: usize, space: ActionSpace, ppo: &PpoConfig, net: &NetConfig, seed: u64) -> Self {
-        let device = Device::flex().autodiff();
+        let device = training_device();
         let model = ActorCritic::new(obs, space, &net.hidden, ppo.initial_log_std as f32, seed, &device);
         Self {
             model,
@@ -140,7 +153,7 @@ impl Learner {
     pub fn collect(&mut self, env: &mut dyn RlEnv, rng: &mut StdRng) -> Result<Rollout> {
         let (t_len, b) = (self.cfg.rollout_steps, env.batch());
         let policy = self.actor();
-        let plain = Device::flex();
+        let plain = self.device.clone().without_autodiff();
         let log_std = if self.model.discrete { vec![] } else { policy.log_std_values() };
         let start = env.positions();
         let mut r = Rollout { cut: vec![false; t_len], ..Rollout::default() };

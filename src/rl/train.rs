@@ -210,22 +210,28 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
         }
         None => {
             cfg.validate()?;
-            let dir = opts.runs_dir.join(&cfg.name);
-            if dir.join("config.toml").exists() {
-                return Err(invalid(
-                    "name",
-                    &cfg.name,
-                    format!(
-                        "{} already holds a run: continue it with --resume {}, or choose another name",
-                        dir.display(),
-                        dir.display()
-                    ),
-                ));
+            // An existing run is never overwritten: this one gets the next free name.
+            let mut cfg = cfg.clone();
+            let base = cfg.name.clone();
+            let mut dir = opts.runs_dir.join(&cfg.name);
+            let mut k = 2;
+            while dir.exists() {
+                cfg.name = format!("{base}-{k}");
+                dir = opts.runs_dir.join(&cfg.name);
+                k += 1;
+            }
+            if cfg.name != base {
+                eprintln!(
+                    "{} already holds a run (continue it with --resume {}); this run is {}",
+                    opts.runs_dir.join(&base).display(),
+                    opts.runs_dir.join(&base).display(),
+                    dir.display()
+                );
             }
             std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| io(&dir, e))?;
-            let text = toml::to_string(cfg).map_err(|e| invalid("config", &cfg.name, e.to_string()))?;
+            let text = toml::to_string(&cfg).map_err(|e| invalid("config", &cfg.name, e.to_string()))?;
             write_atomic(&dir.join("config.toml"), text.as_bytes()).map_err(|e| io(&dir, e))?;
-            (dir, cfg.clone(), false)
+            (dir, cfg, false)
         }
     };
     let mut env = build_env(&cfg, &opts.backend)?;

@@ -42,6 +42,9 @@ echo "parity exit code $?" >> "$OUT/parity.txt"
   timeout 150 "$BIN" bench --backend gpu --swimmer chain --hinges 9 --sweep --steps 5 --repeats 5
   timeout 150 "$BIN" bench --backend gpu --matrix-free --swimmer chain --hinges 9 --sweep --steps 5 --repeats 5 | tail -n +2
   timeout 60 "$BIN" bench --backend gpu --swimmer ring --hinges 20 --batch 4096 --steps 5 --repeats 5 | tail -1
+  # Environment steps (sensors, rewards, info on top of the simulator).
+  timeout 60 "$BIN" bench --backend gpu --scenario configs/scenarios/skill-chain-forward.toml --batch 4096 --steps 5 --repeats 3 | tail -1
+  timeout 60 "$BIN" bench --backend gpu --scenario configs/scenarios/vortex-chain.toml --batch 4096 --steps 5 --repeats 3 | tail -1
   timeout 60 "$BIN" bench --backend cpu --swimmer chain --hinges 9 --batch 64 --threads "$(nproc)" --steps 5 --repeats 5 | tail -1
 } > "$OUT/bench.txt" 2>&1
 cat "$OUT/machine.txt" "$OUT/bench.txt"

@@ -91,6 +91,22 @@ pub struct NullRule {
     /// uses `0.6 / N`, in units of L); off when absent.
     #[serde(default)]
     pub min_vertex_distance: Option<f64>,
+    /// What an action that would push an angle past its bound does.
+    #[serde(default)]
+    pub at_bound: AtBound,
+}
+
+/// What happens when an action would push an angle past its bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum AtBound {
+    /// The paper: the whole action is null, the swimmer does not move that step.
+    #[default]
+    Null,
+    /// A setting of ours (CPU backend only): the hinges that would pass their bound are held
+    /// still for the step (the ring's other rates re-projected to keep it closed); the step is
+    /// null only if that still fails (crossing links, close vertices) after N tries.
+    Stop,
 }
 
 /// What an RL step reports.
@@ -225,11 +241,20 @@ impl Stepper {
         let scaled: Vec<f64> = action.iter().map(|a| a.clamp(-1.0, 1.0) * self.omega_hat).collect();
         let swimmer = *self.swimmer();
         let omega_hat = self.omega_hat;
+        let held_action = scaled.clone();
         let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
-            swimmer.admissible_rates(theta, &scaled, omega_hat, out);
+            swimmer.admissible_rates(theta, &held_action, omega_hat, out);
         };
         let duration = self.time.rl_step;
         if !self.shape_path_admissible(state, duration, &law) {
+            if self.null_rule.at_bound == AtBound::Stop
+                && let Some(frozen) = self.hinges_to_hold(state, duration, &scaled)
+            {
+                let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
+                    swimmer.admissible_rates_frozen(theta, &scaled, omega_hat, &frozen, out);
+                };
+                return self.advance(state, duration, &law);
+            }
             let mut mean_pressure = Vec::new();
             if self.record_pressure {
                 // The swimmer rests: its pressure is that of zero rates (non-zero only in a flow).
@@ -256,6 +281,38 @@ impl Stepper {
             });
         }
         self.advance(state, duration, &law)
+    }
+
+    /// The hinges to hold still so that the step stays admissible (the `stop` rule): grows the
+    /// set by the angles out of bound at the first inadmissible substep; `None` when the step
+    /// fails for another reason or no set works.
+    fn hinges_to_hold(&mut self, state: &State, duration: f64, scaled: &[f64]) -> Option<Vec<usize>> {
+        let swimmer = *self.swimmer();
+        let (omega_hat, n) = (self.omega_hat, swimmer.hinges());
+        let mut frozen: Vec<usize> = Vec::new();
+        for _ in 0..n {
+            let (held, a) = (frozen.clone(), scaled.to_vec());
+            let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
+                swimmer.admissible_rates_frozen(theta, &a, omega_hat, &held, out);
+            };
+            let mut probe = state.clone();
+            let (steps, dt) = self.substeps(duration);
+            let mut bad = None;
+            for _ in 0..steps {
+                let _ = self.rk_step(&mut probe, dt, &law, false);
+                if !self.shape_admissible(&probe.theta) {
+                    bad = Some(probe.theta.clone());
+                    break;
+                }
+            }
+            let Some(theta) = bad else { return Some(frozen) };
+            let out: Vec<usize> = (0..n).filter(|&i| !self.bounds.contains(theta[i]) && !frozen.contains(&i)).collect();
+            if out.is_empty() {
+                return None;
+            }
+            frozen.extend(out);
+        }
+        None
     }
 
     /// Integrates the shape alone over `duration` and checks the null-action rule at every

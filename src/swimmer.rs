@@ -348,6 +348,54 @@ impl Swimmer {
         }
     }
 
+    /// [`Swimmer::admissible_rates`] with the hinges in `frozen` held still: chain, their
+    /// rates are zero; ring, the rates are the projection of `a` onto the shapes that keep the
+    /// polygon closed *and* leave the frozen angles unchanged (least squares with the extra
+    /// rows `e_i`, through a pseudo-inverse since the rows may be dependent), then rescaled.
+    pub fn admissible_rates_frozen(&self, theta: &[f64], a: &[f64], omega_hat: f64, frozen: &[usize], out: &mut [f64]) {
+        if frozen.is_empty() {
+            return self.admissible_rates(theta, a, omega_hat, out);
+        }
+        let n = self.hinges;
+        if self.topology == Topology::Chain {
+            out.copy_from_slice(a);
+            for &i in frozen {
+                out[i] = 0.0;
+            }
+            return;
+        }
+        let mut jac = vec![0.0; 3 * n];
+        self.closure_jacobian(theta, &mut jac);
+        let rows = 3 + frozen.len();
+        let mut m = nalgebra::DMatrix::<f64>::zeros(rows, n);
+        for r in 0..3 {
+            for j in 0..n {
+                m[(r, j)] = jac[r * n + j];
+            }
+        }
+        for (k, &i) in frozen.iter().enumerate() {
+            m[(3 + k, i)] = 1.0;
+        }
+        let av = nalgebra::DVector::from_column_slice(a);
+        let gram = &m * m.transpose();
+        let lambda = match gram.clone().pseudo_inverse(1e-12) {
+            Ok(inv) => inv * (&m * &av),
+            Err(_) => nalgebra::DVector::zeros(rows),
+        };
+        let omega = av - m.transpose() * lambda;
+        for (o, v) in out.iter_mut().zip(omega.iter()) {
+            *o = *v;
+        }
+        for &i in frozen {
+            out[i] = 0.0;
+        }
+        let max = out.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if max > omega_hat {
+            let s = omega_hat / max;
+            out.iter_mut().for_each(|v| *v *= s);
+        }
+    }
+
     /// Maps a raw rate vector `a` (already scaled by `Omega_hat`) to admissible hinge rates.
     ///
     /// Chain: unchanged. Ring: the minimal-norm projection onto the rates that keep the

@@ -293,3 +293,31 @@ fn a_restored_snapshot_continues_exactly() {
     let err = other.build_cpu(1).unwrap().restore(&snap).unwrap_err().to_string();
     assert!(err.contains("checkpoint.env"), "{err}");
 }
+
+#[test]
+fn the_stop_rule_holds_hinges_at_their_bound_instead_of_freezing_the_swimmer() {
+    use chemoswim::dynamics::AtBound;
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+    let mut s = shipped("skill-ring-forward");
+    s.batch = 1;
+    let sw = s.swimmer.build().unwrap();
+    let b = sw.bounds(s.swimmer.bound).unwrap();
+    let mut counts = Vec::new();
+    for rule in [AtBound::Null, AtBound::Stop] {
+        s.null_rule.at_bound = rule;
+        let mut e = s.build_cpu(1).unwrap();
+        let mut rng = StdRng::seed_from_u64(4);
+        let mut nulls = 0;
+        for _ in 0..300 {
+            let a: Vec<f64> = (0..20).map(|_| rng.random_range(-0.6..0.6)).collect();
+            let out = e.step(&a).unwrap();
+            nulls += usize::from(out.info[0].null);
+            let th = &e.state().theta;
+            assert!(th.iter().all(|&t| b.contains(t)), "{rule:?}: an angle left its bound");
+            assert!(sw.closure_residual(th).iter().all(|r| r.abs() < 1e-9), "{rule:?}: the ring opened");
+        }
+        counts.push(nulls);
+    }
+    eprintln!("null steps of 300: null rule {}, stop rule {}", counts[0], counts[1]);
+    assert!(counts[0] > 30 && counts[1] * 5 < counts[0], "{counts:?}");
+}

@@ -325,3 +325,13 @@ fn environment_steps_agree_on_both_backends() {
         assert!(worst_r < 1e-3, "{name}: reward {worst_r}");
     }
 }
+
+#[test]
+fn the_gpu_refuses_the_stop_rule_it_does_not_implement() {
+    let Some(ctx) = gpu() else { return };
+    let sw = Swimmer::ring(20).unwrap();
+    let mut cfg = BatchConfig::new(sw);
+    cfg.null_rule.at_bound = chemoswim::dynamics::AtBound::Stop;
+    let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &BatchState::rest(&sw, 2)).err().unwrap().to_string();
+    assert!(err.contains("null_rule.at_bound") && err.contains("CPU"), "{err}");
+}

@@ -130,6 +130,13 @@ impl GpuBackend {
     /// A GPU simulator for `cfg` holding `state`; the iterative solve is set by `solve`
     /// (`cfg.solve` is the CPU's choice and is not used here).
     pub fn new(ctx: Arc<GpuContext>, cfg: BatchConfig, solve: GpuSolve, state: &BatchState) -> Result<Self> {
+        if cfg.null_rule.at_bound != crate::dynamics::AtBound::Null {
+            return Err(invalid(
+                "null_rule.at_bound",
+                "stop",
+                "is implemented on the CPU backend only; use the paper's `null` on the GPU",
+            ));
+        }
         let sw = cfg.swimmer;
         if sw.hinges() > MAX_HINGES {
             return Err(invalid("hinges", sw.hinges(), format!("the GPU kernels support at most {MAX_HINGES}")));

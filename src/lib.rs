@@ -16,6 +16,7 @@ pub mod field;
 pub mod gait;
 pub mod gpu;
 pub mod plot;
+pub mod primitives;
 pub mod rl;
 pub mod simulate;
 pub mod skill;

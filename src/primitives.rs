@@ -1,0 +1,138 @@
+//! The symmetry-encoded primitives of the hierarchy (MODEL.md): the chain's six from its two
+//! trained skills by mirror and fore-aft flip, the ring's N from one by cyclic rotation.
+//!
+//! - Mirror (reflection across the body axis): angles and rates change sign, `M(x) = -x`.
+//! - Fore-aft flip (the chain numbered from its other end): the order reverses and, since a
+//!   left turn walked backwards is a right turn, the signs change too: `F(x)_i = -x_{N-1-i}`.
+//! - Ring rotation by k (vertex k relabelled 0): `R_k(x)_i = x_{(i+k) mod N}`.
+//!
+//! A primitive `T p T^-1` runs policy `p` on the transformed angles and maps its action back.
+//! Observations are the joint angles (offsets from the rest shape), the skills' only sensor.
+
+use crate::error::{Result, invalid};
+use crate::rl::train::Policy;
+
+/// The chain's primitives in their circular order (MODEL.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChainPrimitive {
+    /// 1: forward.
+    Forward = 1,
+    /// 2: left-forward.
+    LeftForward = 2,
+    /// 3: left-backward.
+    LeftBackward = 3,
+    /// 4: backward.
+    Backward = 4,
+    /// 5: right-backward.
+    RightBackward = 5,
+    /// 6: right-forward.
+    RightForward = 6,
+}
+
+impl ChainPrimitive {
+    /// All six, in circular order.
+    pub const ALL: [ChainPrimitive; 6] = [
+        ChainPrimitive::Forward,
+        ChainPrimitive::LeftForward,
+        ChainPrimitive::LeftBackward,
+        ChainPrimitive::Backward,
+        ChainPrimitive::RightBackward,
+        ChainPrimitive::RightForward,
+    ];
+
+    /// From its number 1..=6.
+    pub fn from_index(i: usize) -> Result<Self> {
+        Self::ALL.get(i.wrapping_sub(1)).copied().ok_or_else(|| invalid("primitive", i, "chain primitives are 1..=6"))
+    }
+
+    /// Whether it swims towards the front tip (the paper's group {1, 2, 6}).
+    pub fn is_forward(self) -> bool {
+        matches!(self, ChainPrimitive::Forward | ChainPrimitive::LeftForward | ChainPrimitive::RightForward)
+    }
+}
+
+fn mirror(x: &[f32]) -> Vec<f32> {
+    x.iter().map(|v| -v).collect()
+}
+
+fn flip(x: &[f32]) -> Vec<f32> {
+    x.iter().rev().map(|v| -v).collect()
+}
+
+/// The chain's six primitives from the forward and the left-forward skill.
+pub struct ChainPrimitives {
+    forward: Policy,
+    left_forward: Policy,
+}
+
+impl ChainPrimitives {
+    /// From the two trained skills (their observation must be the angles alone).
+    pub fn new(forward: Policy, left_forward: Policy) -> Result<Self> {
+        for p in [&forward, &left_forward] {
+            let sensors = &p.meta.config.scenario()?.env.sensors;
+            if sensors.as_slice() != [crate::env::Sensor::Angles] {
+                return Err(invalid("primitive policy", &p.meta.config.name, "must observe the angles only"));
+            }
+        }
+        Ok(Self { forward, left_forward })
+    }
+
+    /// The action `[N]` of primitive `which` at angles `theta` (offsets from straight).
+    pub fn act(&self, which: ChainPrimitive, theta: &[f32]) -> Vec<f32> {
+        use ChainPrimitive::*;
+        let (p, mirrored, flipped) = match which {
+            Forward => (&self.forward, false, false),
+            LeftForward => (&self.left_forward, false, false),
+            LeftBackward => (&self.left_forward, false, true),
+            Backward => (&self.forward, false, true),
+            RightBackward => (&self.left_forward, true, true),
+            RightForward => (&self.left_forward, true, false),
+        };
+        // T = mirror and/or flip; both are involutions and commute.
+        let t = |x: &[f32]| {
+            let y = if flipped { flip(x) } else { x.to_vec() };
+            if mirrored { mirror(&y) } else { y }
+        };
+        t(&p.act(&t(theta), 1))
+    }
+}
+
+/// The ring's N primitives: primitive k is the polarity-0 skill on the angles rotated by k.
+pub struct RingPrimitives {
+    skill: Policy,
+    n: usize,
+}
+
+impl RingPrimitives {
+    /// From the trained polarity-0 skill.
+    pub fn new(skill: Policy) -> Result<Self> {
+        let sc = skill.meta.config.scenario()?;
+        if sc.env.sensors.as_slice() != [crate::env::Sensor::Angles] || sc.env.reward.polarity != 0 {
+            return Err(invalid(
+                "primitive policy",
+                &skill.meta.config.name,
+                "must observe the angles only, polarity 0",
+            ));
+        }
+        let n = sc.swimmer.hinges;
+        Ok(Self { skill, n })
+    }
+
+    /// Number of primitives (= N).
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether there are none (never: N >= 3).
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The action of primitive `k` at angles `theta` (offsets from the regular polygon).
+    pub fn act(&self, k: usize, theta: &[f32]) -> Vec<f32> {
+        let n = self.n;
+        let rotated: Vec<f32> = (0..n).map(|i| theta[(i + k) % n]).collect();
+        let a = self.skill.act(&rotated, 1);
+        (0..n).map(|i| a[(i + n - k % n) % n]).collect()
+    }
+}

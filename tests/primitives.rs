@@ -37,6 +37,8 @@ fn run_primitives(prims: &ChainPrimitives, substep: f64, steps: usize) -> (Vec<V
 }
 
 /// The largest deviations from the mirror and the fore-aft symmetries over a run.
+// The time index runs over six trajectories at once.
+#[allow(clippy::needless_range_loop)]
 fn symmetry_errors(traj: &[Vec<[f64; 2]>]) -> (f64, f64) {
     let c0 = [0.5, 0.0];
     let (mut worst_mirror, mut worst_flip) = (0.0f64, 0.0f64);

@@ -8,6 +8,7 @@
 
 pub mod batch;
 pub mod bench;
+pub mod chemotaxis;
 pub mod config;
 pub mod dynamics;
 pub mod env;

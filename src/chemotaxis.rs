@@ -1,0 +1,275 @@
+//! The upper level of the hierarchy (MODEL.md): swimmers sequence their primitives up a
+//! chemical gradient. A coarse step picks candidate primitives from the concentrations at the
+//! body (chain: front tip against rear tip; ring: the hinge of highest concentration) and draws
+//! one at random; the learned level adjusts it by -1, 0 or +1 in the primitives' circular
+//! order; the primitive then runs for an interval of low-level steps; the reward is the change
+//! of the hinge-summed concentration over the interval.
+
+use crate::env::{VecEnv, swimmer_seed};
+use crate::error::{Error, Result, invalid};
+use crate::primitives::{ChainPrimitive, ChainPrimitives, RingPrimitives};
+use crate::rl::env::{ActionSpace, RlEnv, Transition};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+/// What the high level observes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ObservationMode {
+    /// The authors' code: only the current primitive (one-hot).
+    #[default]
+    Paper,
+    /// The hinge concentrations relative to their mean (divided by it), then the current
+    /// primitive (one-hot).
+    Sensors,
+}
+
+/// Settings of the high level.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HighLevelConfig {
+    /// Low-level steps per high-level step (the authors: 5 chain, 20 ring).
+    pub interval: usize,
+    /// Rerun the coarse step every this many high-level steps (the authors: 20).
+    #[serde(default = "twenty")]
+    pub reselect_every: usize,
+    /// Observation.
+    #[serde(default)]
+    pub observation: ObservationMode,
+    /// Reward = `reward_scale` x change of the hinge-summed concentration.
+    #[serde(default = "hundred")]
+    pub reward_scale: f64,
+    /// Seed of the coarse step's random draws.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn twenty() -> usize {
+    20
+}
+
+fn hundred() -> f64 {
+    100.0
+}
+
+impl HighLevelConfig {
+    /// The authors' settings for a topology.
+    pub fn paper(topology: crate::swimmer::Topology) -> Self {
+        let interval = match topology {
+            crate::swimmer::Topology::Chain => 5,
+            crate::swimmer::Topology::Ring => 20,
+        };
+        Self { interval, reselect_every: 20, observation: ObservationMode::Paper, reward_scale: 100.0, seed: 0 }
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=10_000).contains(&self.interval) {
+            return Err(invalid("high.interval", self.interval, "must lie in 1..=10000"));
+        }
+        if self.reselect_every == 0 {
+            return Err(invalid("high.reselect_every", 0, "must be at least 1"));
+        }
+        if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
+            return Err(invalid("high.reward_scale", self.reward_scale, "must be positive and finite"));
+        }
+        Ok(())
+    }
+}
+
+/// The primitives of one body plan.
+pub enum Primitives {
+    /// The chain's six.
+    Chain(ChainPrimitives),
+    /// The ring's N.
+    Ring(RingPrimitives),
+}
+
+impl Primitives {
+    /// How many.
+    pub fn len(&self) -> usize {
+        match self {
+            Primitives::Chain(_) => 6,
+            Primitives::Ring(r) => r.len(),
+        }
+    }
+
+    /// Whether there are none (never).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The low-level action of primitive `index` (0-based in circular order) at `theta`.
+    pub fn act(&self, index: usize, theta: &[f32]) -> Result<Vec<f32>> {
+        Ok(match self {
+            Primitives::Chain(c) => c.act(ChainPrimitive::from_index(index + 1)?, theta),
+            Primitives::Ring(r) => r.act(index, theta),
+        })
+    }
+}
+
+/// The coarse step's candidates (0-based primitive indices).
+pub fn candidates(prims: &Primitives, env: &VecEnv, i: usize) -> Vec<usize> {
+    match prims {
+        Primitives::Chain(_) => {
+            let tips = env.tip_concentrations(i);
+            // [rear, front]: forward group {1, 2, 6}, else backward {3, 4, 5}.
+            if tips[1] > tips[0] { vec![0, 1, 5] } else { vec![2, 3, 4] }
+        }
+        Primitives::Ring(r) => {
+            let n = r.len();
+            let c = env.hinge_concentrations(i);
+            let v = (0..n).fold(0, |best, j| if c[j] > c[best] { j } else { best });
+            // Primitive k's front half is vertices k..k+N/2-1.
+            (0..n).filter(|&k| (v + n - k) % n < n / 2).collect()
+        }
+    }
+}
+
+/// B swimmers driven by their primitives, one high-level step at a time.
+pub struct HighLevelEnv {
+    env: VecEnv,
+    prims: Primitives,
+    cfg: HighLevelConfig,
+    current: Vec<usize>,
+    since_coarse: Vec<usize>,
+    draws: Vec<u64>,
+}
+
+impl HighLevelEnv {
+    /// Over a chemotaxis environment (its swimmers must match the primitives).
+    pub fn new(env: VecEnv, prims: Primitives, cfg: HighLevelConfig) -> Result<Self> {
+        cfg.validate()?;
+        let topo_ok = matches!(
+            (&prims, env.swimmer().topology()),
+            (Primitives::Chain(_), crate::swimmer::Topology::Chain)
+                | (Primitives::Ring(_), crate::swimmer::Topology::Ring)
+        );
+        if !topo_ok || (matches!(prims, Primitives::Ring(_)) && prims.len() != env.swimmer().hinges()) {
+            return Err(invalid("primitives", prims.len(), "do not match the scenario's swimmer"));
+        }
+        if env.config().field.is_none() {
+            return Err(invalid("field", "none", "chemotaxis needs a chemical field"));
+        }
+        let b = env.len();
+        let mut h = Self { env, prims, cfg, current: vec![0; b], since_coarse: vec![0; b], draws: vec![0; b] };
+        for i in 0..b {
+            h.coarse(i);
+        }
+        Ok(h)
+    }
+
+    /// The low-level environment.
+    pub fn inner(&self) -> &VecEnv {
+        &self.env
+    }
+
+    /// The current primitive of each swimmer (0-based).
+    pub fn current(&self) -> &[usize] {
+        &self.current
+    }
+
+    fn coarse(&mut self, i: usize) {
+        let cands = candidates(&self.prims, &self.env, i);
+        // A stateless draw (seed, swimmer, draw count): a resumed run draws the same.
+        let mut rng = StdRng::seed_from_u64(swimmer_seed(self.cfg.seed.wrapping_add(self.draws[i]), i));
+        self.draws[i] += 1;
+        self.current[i] = cands[rng.random_range(0..cands.len())];
+        self.since_coarse[i] = 0;
+    }
+
+    fn hinge_sum(&self, i: usize) -> f64 {
+        self.env.hinge_concentrations(i).iter().sum()
+    }
+
+    fn angles(&self, i: usize) -> Vec<f32> {
+        let n = self.env.swimmer().hinges();
+        let rest = self.env.swimmer().rest_angle();
+        self.env.state().theta[i * n..(i + 1) * n].iter().map(|t| (t - rest) as f32).collect()
+    }
+}
+
+impl RlEnv for HighLevelEnv {
+    fn batch(&self) -> usize {
+        self.env.len()
+    }
+
+    fn observation_len(&self) -> usize {
+        match self.cfg.observation {
+            ObservationMode::Paper => self.prims.len(),
+            ObservationMode::Sensors => self.env.swimmer().hinges() + self.prims.len(),
+        }
+    }
+
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::Discrete { choices: 3 }
+    }
+
+    fn observe(&self) -> Vec<f32> {
+        let p = self.prims.len();
+        let mut out = Vec::with_capacity(self.batch() * self.observation_len());
+        for i in 0..self.batch() {
+            if self.cfg.observation == ObservationMode::Sensors {
+                let c = self.env.hinge_concentrations(i);
+                let mean = c.iter().sum::<f64>() / c.len() as f64;
+                out.extend(c.iter().map(|&x| if mean > 0.0 { (x / mean - 1.0) as f32 } else { 0.0 }));
+            }
+            out.extend((0..p).map(|k| f32::from(u8::from(k == self.current[i]))));
+        }
+        out
+    }
+
+    fn step(&mut self, actions: &[f32]) -> Result<Transition> {
+        let (b, p, n) = (self.batch(), self.prims.len(), self.env.swimmer().hinges());
+        if actions.len() != b {
+            return Err(invalid("actions", actions.len(), format!("need one per swimmer ({b})")));
+        }
+        for (i, &a) in actions.iter().enumerate() {
+            // 0, 1, 2 -> adjustment -1 (right), 0, +1 (left), cyclic.
+            let adj = (a.round().clamp(0.0, 2.0) as usize + p - 1) % p;
+            self.current[i] = (self.current[i] + adj) % p;
+        }
+        let before: Vec<f64> = (0..b).map(|i| self.hinge_sum(i)).collect();
+        let mut nulls = 0usize;
+        for _ in 0..self.cfg.interval {
+            let mut low = Vec::with_capacity(b * n);
+            for i in 0..b {
+                low.extend(self.prims.act(self.current[i], &self.angles(i))?.iter().map(|&x| f64::from(x)));
+            }
+            let out = self.env.step(&low)?;
+            if let Some(f) = out.failures.first() {
+                return Err(Error::SolveFailed(format!("swimmer {} was flagged: {}", f.index, f.reason)));
+            }
+            nulls += out.info.iter().filter(|x| x.null).count();
+        }
+        let rewards: Vec<f32> =
+            (0..b).map(|i| (self.cfg.reward_scale * (self.hinge_sum(i) - before[i])) as f32).collect();
+        for i in 0..b {
+            self.since_coarse[i] += 1;
+            if self.since_coarse[i] >= self.cfg.reselect_every {
+                self.coarse(i);
+            }
+        }
+        let dist: Vec<f64> = (0..b)
+            .filter_map(|i| {
+                let c = self.env.centroid(i);
+                let t = self.env.config().field.as_ref()?.sources.first()?.path.position(self.env.time());
+                Some((c[0] - t[0]).hypot(c[1] - t[1]))
+            })
+            .collect();
+        let stats = vec![
+            ("distance_to_target", dist.iter().sum::<f64>() / dist.len().max(1) as f64),
+            ("null_fraction", nulls as f64 / (b * self.cfg.interval) as f64),
+        ];
+        Ok(Transition { observations: self.observe(), rewards, truncated: false, stats })
+    }
+
+    fn positions(&self) -> Vec<[f64; 2]> {
+        (0..self.batch()).map(|i| self.env.centroid(i)).collect()
+    }
+
+    fn step_duration(&self) -> f64 {
+        self.env.rl_step() * self.cfg.interval as f64
+    }
+}

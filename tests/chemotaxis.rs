@@ -1,0 +1,62 @@
+//! The high level: the coarse step's candidates, and the coarse step alone (no learning)
+//! bringing chains up the gradient with the shipped primitives.
+
+use chemoswim::chemotaxis::{HighLevelConfig, HighLevelEnv, Primitives, candidates};
+use chemoswim::env::Scenario;
+use chemoswim::primitives::ChainPrimitives;
+use chemoswim::rl::env::RlEnv;
+use chemoswim::rl::train::Policy;
+use std::path::Path;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn scenario(name: &str) -> Scenario {
+    let text = std::fs::read_to_string(root().join(format!("configs/scenarios/{name}.toml"))).unwrap();
+    Scenario::from_toml(&text).unwrap()
+}
+
+fn chain_primitives() -> Primitives {
+    let p = |n: &str| Policy::load(&root().join("policies").join(n)).unwrap();
+    Primitives::Chain(ChainPrimitives::new(p("chain-forward"), p("chain-left-forward")).unwrap())
+}
+
+#[test]
+fn the_coarse_step_picks_the_group_facing_the_source() {
+    let mut s = scenario("static-source-chain");
+    s.batch = 2;
+    // Swimmer 0 faces the source at (4, 0); swimmer 1 has its back to it.
+    let mut state = s.initial_state().unwrap();
+    state.pose[3..6].copy_from_slice(&[1.0, 0.0, std::f64::consts::PI]);
+    let cfg = s.batch_config().unwrap();
+    let backend = chemoswim::batch::CpuBackend::new(cfg, 1, &state).unwrap();
+    let env = chemoswim::env::VecEnv::new(Box::new(backend), cfg.swimmer, 0.2, s.env.clone()).unwrap();
+    let prims = chain_primitives();
+    assert_eq!(candidates(&prims, &env, 0), vec![0, 1, 5], "forward group {{1, 2, 6}}");
+    assert_eq!(candidates(&prims, &env, 1), vec![2, 3, 4], "backward group {{3, 4, 5}}");
+}
+
+#[test]
+fn the_coarse_step_alone_climbs_the_gradient() {
+    let mut s = scenario("static-source-chain");
+    s.batch = 6;
+    s.jitter.heading = std::f64::consts::PI; // any start direction
+    let env = s.build_cpu(2).unwrap();
+    let mut cfg = HighLevelConfig::paper(chemoswim::Topology::Chain);
+    cfg.reselect_every = 1; // re-select every step: the baseline without learning
+    let mut h = HighLevelEnv::new(env, chain_primitives(), cfg).unwrap();
+    let start: Vec<f64> = h.positions().iter().map(|c| (c[0] - 4.0).hypot(c[1])).collect();
+    let mut reward = 0.0;
+    for _ in 0..60 {
+        // Action 1: no adjustment.
+        let t = h.step(&[1.0; 6]).unwrap();
+        reward += t.rewards.iter().map(|&r| f64::from(r)).sum::<f64>();
+    }
+    let end: Vec<f64> = h.positions().iter().map(|c| (c[0] - 4.0).hypot(c[1])).collect();
+    eprintln!("distance to the target: {start:?} -> {end:?}; summed reward {reward:.3}");
+    let gain: f64 = start.iter().zip(&end).map(|(a, b)| a - b).sum::<f64>() / 6.0;
+    // 60 steps x 5 low-level steps x 0.2 = 60 time units at ~0.02 L per unit: ~1 L at most.
+    assert!(gain > 0.3, "mean approach {gain}");
+    assert!(reward > 0.0);
+}

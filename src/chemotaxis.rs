@@ -81,9 +81,9 @@ impl HighLevelConfig {
 /// The primitives of one body plan.
 pub enum Primitives {
     /// The chain's six.
-    Chain(ChainPrimitives),
+    Chain(Box<ChainPrimitives>),
     /// The ring's N.
-    Ring(RingPrimitives),
+    Ring(Box<RingPrimitives>),
 }
 
 impl Primitives {

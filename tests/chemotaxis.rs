@@ -19,7 +19,7 @@ fn scenario(name: &str) -> Scenario {
 
 fn chain_primitives() -> Primitives {
     let p = |n: &str| Policy::load(&root().join("policies").join(n)).unwrap();
-    Primitives::Chain(ChainPrimitives::new(p("chain-forward"), p("chain-left-forward")).unwrap())
+    Primitives::Chain(Box::new(ChainPrimitives::new(p("chain-forward"), p("chain-left-forward")).unwrap()))
 }
 
 #[test]

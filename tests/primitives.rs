@@ -94,3 +94,45 @@ fn the_six_chain_primitives_follow_their_symmetries() {
     assert!(fine < worst_flip / 8.0, "{fine} vs {worst_flip}");
     assert!((rot[5] + rot[1]).abs() < 1e-4 && (rot[4] + rot[2]).abs() < 1e-4, "mirror pairs: {rot:?}");
 }
+
+#[test]
+fn ring_primitive_k_swims_along_polarity_k() {
+    use chemoswim::primitives::RingPrimitives;
+    let skill = Policy::load(&root().join("policies/ring-forward")).unwrap();
+    let prims = RingPrimitives::new(skill).unwrap();
+    let n = prims.len();
+    let text = std::fs::read_to_string(root().join("configs/scenarios/skill-ring-forward.toml")).unwrap();
+    let mut s = Scenario::from_toml(&text).unwrap();
+    let ks = [0usize, 1, 5, 10, 15];
+    s.batch = ks.len();
+    let mut env = s.build_cpu(2).unwrap();
+    let start: Vec<[f64; 2]> = (0..ks.len()).map(|i| env.centroid(i)).collect();
+    let steps = 200;
+    for _ in 0..steps {
+        let obs = env.observations();
+        let a: Vec<f64> = ks
+            .iter()
+            .enumerate()
+            .flat_map(|(i, &k)| prims.act(k, &obs[i * n..(i + 1) * n]).into_iter().map(f64::from).collect::<Vec<_>>())
+            .collect();
+        env.step(&a).unwrap();
+    }
+    let disp: Vec<[f64; 2]> =
+        (0..ks.len()).map(|i| [env.centroid(i)[0] - start[i][0], env.centroid(i)[1] - start[i][1]]).collect();
+    let dir0 = disp[0][1].atan2(disp[0][0]);
+    let speed0 = disp[0][0].hypot(disp[0][1]);
+    eprintln!("displacements {disp:?}");
+    assert!(speed0 > 0.1, "primitive 0 swims: {speed0}");
+    for (i, &k) in ks.iter().enumerate().skip(1) {
+        // Relabelling the regular polygon's vertices by k rotates it by 2 pi k / N, so primitive
+        // k's motion is primitive 0's rotated by that angle (up to RK2's reference point, as
+        // for the chain's flip).
+        let dir = disp[i][1].atan2(disp[i][0]);
+        let turn = (dir - dir0).rem_euclid(std::f64::consts::TAU);
+        let want = (std::f64::consts::TAU * k as f64 / n as f64).rem_euclid(std::f64::consts::TAU);
+        let err = (turn - want + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let speed = disp[i][0].hypot(disp[i][1]);
+        eprintln!("k = {k}: direction turned {turn:.4} rad, expected {want:.4}; speed ratio {:.5}", speed / speed0);
+        assert!(err.abs() < 0.02 && (speed / speed0 - 1.0).abs() < 0.02, "k = {k}");
+    }
+}

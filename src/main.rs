@@ -164,6 +164,9 @@ enum Command {
         /// Write a GIF of two strokes to this file.
         #[arg(long)]
         gif: Option<PathBuf>,
+        /// Sample the actions from the policy (with this seed) instead of taking its mean.
+        #[arg(long)]
+        stochastic: Option<u64>,
         /// Output format.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
@@ -441,9 +444,9 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", f.display());
             }
         }
-        Command::EvalSkill { policy, steps, warmup, picture, gif, format } => {
+        Command::EvalSkill { policy, steps, warmup, picture, gif, stochastic, format } => {
             let p = Policy::load(&policy)?;
-            let (report, rec) = chemoswim::skill::evaluate(&p, warmup, steps)?;
+            let (report, rec) = chemoswim::skill::evaluate(&p, warmup, steps, stochastic)?;
             let name = p.meta.config.name.clone();
             if let Some(stem) = picture {
                 let mut frames = chemoswim::skill::stroke_frames(&p, &rec, warmup, report.period_steps, 6)?;

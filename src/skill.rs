@@ -9,6 +9,8 @@ use crate::rl::train::{Policy, build_env};
 use crate::stokes::Solver;
 use crate::stokes::solver::SolveInput;
 use crate::swimmer::{Pose, Topology};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
 use serde::Serialize;
 
 /// What `eval-skill` reports.
@@ -34,6 +36,8 @@ pub struct SkillReport {
     pub null_fraction: f64,
     /// Warm-up steps.
     pub warmup: usize,
+    /// The seed of the sampled actions, or none for the deterministic policy.
+    pub stochastic: Option<u64>,
 }
 
 /// A recorded run of one swimmer.
@@ -50,8 +54,9 @@ pub struct Recording {
     pub nulls: Vec<bool>,
 }
 
-/// Runs `policy` on one swimmer of its training scenario for `steps` steps from the rest start.
-pub fn record(policy: &Policy, steps: usize) -> Result<(Recording, crate::env::VecEnv)> {
+/// Runs `policy` on one swimmer of its training scenario for `steps` steps from the rest start,
+/// with its deterministic actions, or sampled ones when `stochastic` is a seed.
+pub fn record(policy: &Policy, steps: usize, stochastic: Option<u64>) -> Result<(Recording, crate::env::VecEnv)> {
     let mut cfg = policy.meta.config.clone();
     if let Some(s) = cfg.scenario.as_mut() {
         s.batch = 1;
@@ -70,8 +75,9 @@ pub fn record(policy: &Policy, steps: usize) -> Result<(Recording, crate::env::V
         rewards: vec![],
         nulls: vec![],
     };
+    let mut rng: StdRng = SeedableRng::seed_from_u64(stochastic.unwrap_or(0));
     for _ in 0..steps {
-        let a = policy.act(&RlEnv::observe(&env), 1);
+        let a = policy.sample(&RlEnv::observe(&env), 1, &mut rng, stochastic.is_none());
         let out =
             crate::env::VecEnv::step(&mut env, &a.iter().map(|&x| f64::from(x).clamp(-1.0, 1.0)).collect::<Vec<_>>())?;
         if let Some(f) = out.failures.first() {
@@ -119,12 +125,18 @@ pub fn stroke_period(thetas: &[Vec<f64>]) -> usize {
     lags.iter().filter(|l| l.0 >= 4).max_by(|a, b| a.1.total_cmp(&b.1)).map_or(1, |l| l.0)
 }
 
-/// Evaluates a skill: `warmup` steps, then whole strokes within the next `steps` steps.
-pub fn evaluate(policy: &Policy, warmup: usize, steps: usize) -> Result<(SkillReport, Recording)> {
+/// Evaluates a skill: `warmup` steps, then whole strokes within the next `steps` steps; with
+/// the deterministic policy, or the stochastic one when `stochastic` is a seed.
+pub fn evaluate(
+    policy: &Policy,
+    warmup: usize,
+    steps: usize,
+    stochastic: Option<u64>,
+) -> Result<(SkillReport, Recording)> {
     if steps < 12 {
         return Err(invalid("--steps", steps, "must be at least 12"));
     }
-    let (rec, env) = record(policy, warmup + steps)?;
+    let (rec, env) = record(policy, warmup + steps, stochastic)?;
     let period = stroke_period(&rec.thetas[warmup..]);
     let strokes = (steps / period).max(1);
     let (a, b) = (warmup, warmup + strokes * period.min(steps));
@@ -151,6 +163,7 @@ pub fn evaluate(policy: &Policy, warmup: usize, steps: usize) -> Result<(SkillRe
             strokes,
             null_fraction: rec.nulls[a..b].iter().filter(|&&x| x).count() as f64 / win as f64,
             warmup,
+            stochastic,
         },
         rec,
     ))

@@ -107,7 +107,9 @@ fn ring_primitive_k_swims_along_polarity_k() {
     s.batch = ks.len();
     let mut env = s.build_cpu(2).unwrap();
     let start: Vec<[f64; 2]> = (0..ks.len()).map(|i| env.centroid(i)).collect();
-    let steps = 200;
+    // The deterministic ring policy reaches a pinched shape (two vertices at the minimum
+    // distance) after 41 steps and stays there; measure before.
+    let steps = 40;
     for _ in 0..steps {
         let obs = env.observations();
         let a: Vec<f64> = ks
@@ -122,7 +124,7 @@ fn ring_primitive_k_swims_along_polarity_k() {
     let dir0 = disp[0][1].atan2(disp[0][0]);
     let speed0 = disp[0][0].hypot(disp[0][1]);
     eprintln!("displacements {disp:?}");
-    assert!(speed0 > 0.1, "primitive 0 swims: {speed0}");
+    assert!(speed0 > 0.05, "primitive 0 swims: {speed0}");
     for (i, &k) in ks.iter().enumerate().skip(1) {
         // Relabelling the regular polygon's vertices by k rotates it by 2 pi k / N, so primitive
         // k's motion is primitive 0's rotated by that angle (up to RK2's reference point, as
@@ -133,6 +135,7 @@ fn ring_primitive_k_swims_along_polarity_k() {
         let err = (turn - want + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
         let speed = disp[i][0].hypot(disp[i][1]);
         eprintln!("k = {k}: direction turned {turn:.4} rad, expected {want:.4}; speed ratio {:.5}", speed / speed0);
-        assert!(err.abs() < 0.02 && (speed / speed0 - 1.0).abs() < 0.02, "k = {k}");
+        // Measured: direction within 2e-4 rad, speed within 3.3e-4.
+        assert!(err.abs() < 2e-3 && (speed / speed0 - 1.0).abs() < 2e-3, "k = {k}");
     }
 }

@@ -432,14 +432,20 @@ impl Policy {
     /// Deterministic actions (the mean, or the most likely choice) for raw observations of
     /// `batch` environments.
     pub fn act(&self, raw: &[f32], batch: usize) -> Vec<f32> {
+        let mut rng = rand::SeedableRng::seed_from_u64(0);
+        self.sample(raw, batch, &mut rng, true)
+    }
+
+    /// Actions for raw observations: drawn from the policy's distribution with `rng`, or the
+    /// deterministic ones when `deterministic`.
+    pub fn sample(&self, raw: &[f32], batch: usize, rng: &mut rand::rngs::StdRng, deterministic: bool) -> Vec<f32> {
         let mut obs = raw.to_vec();
         if self.meta.normalize_observations {
             self.meta.norm.apply(&mut obs);
         }
         let (out, _) = self.model.act_values(&obs, batch, &Device::flex());
         let log_std = self.model.log_std_values();
-        let mut rng = rand::SeedableRng::seed_from_u64(0);
-        sample(&out, &log_std, self.meta.action_space, &mut rng, true).0
+        sample(&out, &log_std, self.meta.action_space, rng, deterministic).0
     }
 }
 

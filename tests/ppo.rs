@@ -132,3 +132,38 @@ fn a_saved_learner_loads_to_identical_actions() {
     assert!(err.contains("model.bpk"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// An environment whose reward turns into NaN: the rollout is refused with a message.
+struct Poisoned(CopyTask, usize);
+
+impl RlEnv for Poisoned {
+    fn batch(&self) -> usize {
+        self.0.batch()
+    }
+    fn observation_len(&self) -> usize {
+        self.0.observation_len()
+    }
+    fn action_space(&self) -> chemoswim::rl::env::ActionSpace {
+        self.0.action_space()
+    }
+    fn observe(&self) -> Vec<f32> {
+        self.0.observe()
+    }
+    fn step(&mut self, a: &[f32]) -> chemoswim::Result<chemoswim::rl::env::Transition> {
+        let mut t = self.0.step(a)?;
+        self.1 += 1;
+        if self.1 == 5 {
+            t.rewards[0] = f32::NAN;
+        }
+        Ok(t)
+    }
+}
+
+#[test]
+fn a_nan_reward_stops_the_update_with_a_message() {
+    let mut env = Poisoned(CopyTask::new(4, 2, 1), 0);
+    let ppo = PpoConfig { rollout_steps: 8, minibatch: 16, epochs: 1, ..PpoConfig::default() };
+    let mut learner = Learner::new(2, env.action_space(), &ppo, &NetConfig { hidden: vec![8] }, 1);
+    let err = learner.collect(&mut env, &mut iteration_rng(1, 0, 1)).unwrap_err().to_string();
+    assert!(err.contains("not a finite number"), "{err}");
+}

@@ -187,3 +187,38 @@ fn the_shipped_ring_policy_swims() {
     // The paper's ring: ~0.0013 Omega_hat d.
     assert!(r.speed >= 0.0013, "ring-forward: {r:?}");
 }
+
+#[test]
+fn ctrl_c_writes_a_checkpoint_before_stopping() {
+    let dir = tmp("sigint");
+    let cfg_path = dir.join("small.toml");
+    // Checkpoints only every 1000 iterations: the one found after Ctrl-C is the handler's.
+    std::fs::write(
+        &cfg_path,
+        SMALL.replace("iterations = 4", "iterations = 5000").replace("checkpoint_every = 2", "checkpoint_every = 1000"),
+    )
+    .unwrap();
+    let runs = dir.join("runs");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chemoswim"))
+        .args(["train", "--config"])
+        .arg(&cfg_path)
+        .arg("--runs")
+        .arg(&runs)
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while read_metrics(&runs.join("small")).map_or(0, |m| m.len()) < 3 && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // The shell's own `kill` (no procps needed on a bare machine).
+    let ok = Command::new("sh").args(["-c", &format!("kill -INT {}", child.id())]).status().unwrap();
+    assert!(ok.success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "a Ctrl-C'd run exits cleanly: {status:?}");
+    let latest = std::fs::read_to_string(runs.join("small/checkpoints/latest")).unwrap();
+    let done = read_metrics(&runs.join("small")).unwrap().len();
+    assert!(done < 5000 && latest.trim() == format!("iter-{done:07}"), "{latest} after {done} iterations");
+    std::fs::remove_dir_all(dir).unwrap();
+}

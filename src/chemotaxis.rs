@@ -100,11 +100,12 @@ impl Primitives {
         self.len() == 0
     }
 
-    /// The low-level action of primitive `index` (0-based in circular order) at `theta`.
-    pub fn act(&self, index: usize, theta: &[f32]) -> Result<Vec<f32>> {
+    /// The low-level action of primitive `index` (0-based in circular order) at `theta`,
+    /// sampled from the skill's policy when `rng` is given.
+    pub fn act(&self, index: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Result<Vec<f32>> {
         Ok(match self {
-            Primitives::Chain(c) => c.act(ChainPrimitive::from_index(index + 1)?, theta),
-            Primitives::Ring(r) => r.act(index, theta),
+            Primitives::Chain(c) => c.act_with(ChainPrimitive::from_index(index + 1)?, theta, rng),
+            Primitives::Ring(r) => r.act_with(index, theta, rng),
         })
     }
 }
@@ -135,6 +136,7 @@ pub struct HighLevelEnv {
     current: Vec<usize>,
     since_coarse: Vec<usize>,
     draws: Vec<u64>,
+    sampling: Option<StdRng>,
 }
 
 impl HighLevelEnv {
@@ -153,11 +155,19 @@ impl HighLevelEnv {
             return Err(invalid("field", "none", "chemotaxis needs a chemical field"));
         }
         let b = env.len();
-        let mut h = Self { env, prims, cfg, current: vec![0; b], since_coarse: vec![0; b], draws: vec![0; b] };
+        let mut h =
+            Self { env, prims, cfg, current: vec![0; b], since_coarse: vec![0; b], draws: vec![0; b], sampling: None };
         for i in 0..b {
             h.coarse(i);
         }
         Ok(h)
+    }
+
+    /// Runs the primitives' policies stochastically (sampled actions, seeded), as they were
+    /// trained, instead of their means.
+    pub fn with_sampled_primitives(mut self, seed: u64) -> Self {
+        self.sampling = Some(StdRng::seed_from_u64(seed));
+        self
     }
 
     /// The low-level environment.
@@ -235,7 +245,9 @@ impl RlEnv for HighLevelEnv {
         for _ in 0..self.cfg.interval {
             let mut low = Vec::with_capacity(b * n);
             for i in 0..b {
-                low.extend(self.prims.act(self.current[i], &self.angles(i))?.iter().map(|&x| f64::from(x)));
+                let theta = self.angles(i);
+                let a = self.prims.act(self.current[i], &theta, self.sampling.as_mut())?;
+                low.extend(a.iter().map(|&x| f64::from(x)));
             }
             let out = self.env.step(&low)?;
             if let Some(f) = out.failures.first() {

@@ -13,6 +13,7 @@ pub mod config;
 pub mod dynamics;
 pub mod env;
 pub mod error;
+pub mod evaluate;
 pub mod field;
 pub mod gait;
 pub mod gpu;

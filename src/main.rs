@@ -171,6 +171,36 @@ enum Command {
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
     },
+    /// Runs a chemotaxis scenario: all samples as one batch; prints the success rate, the
+    /// mean time to target and the outcomes; writes trajectories.csv, report.json and a
+    /// figure of the trajectories over the field. Without --policy: the coarse step alone.
+    Eval {
+        /// The scenario (configs/scenarios/*.toml).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// A trained high-level policy (not shipped yet: without it the coarse baseline runs).
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// The primitives' policy folders (chain: forward,left-forward; ring: one); default
+        /// the shipped ones in policies/.
+        #[arg(long, value_delimiter = ',')]
+        primitives: Option<Vec<PathBuf>>,
+        /// Samples (swimmers side by side).
+        #[arg(long, default_value_t = 30)]
+        samples: usize,
+        /// Seed of the starts (with the scenario's jitter) and the coarse step's draws.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// CPU threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Output folder (default runs/eval-<scenario>).
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "json")]
+        format: Format,
+    },
     /// Times RL steps of a batch of swimmers on the CPU.
     Bench {
         /// Swimmer topology.
@@ -481,6 +511,56 @@ fn run(cli: Cli) -> Result<()> {
                     report.period_steps,
                     report.null_fraction
                 ),
+            }
+        }
+        Command::Eval { scenario, policy, primitives, samples, seed, threads, output, format } => {
+            if let Some(p) = policy {
+                bail!(
+                    "--policy {}: trained high-level policies come with the chemotaxis training; leave --policy out to run the coarse baseline",
+                    p.display()
+                );
+            }
+            let text = std::fs::read_to_string(&scenario).with_context(|| format!("reading {}", scenario.display()))?;
+            let sc = Scenario::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", scenario.display()))?;
+            let topology = sc.swimmer.topology;
+            let dirs = primitives.unwrap_or_else(|| chemoswim::evaluate::default_primitives(topology));
+            let prims = chemoswim::evaluate::load_primitives(topology, &dirs)?;
+            let (report, traj) = chemoswim::evaluate::run_baseline(&sc, prims, samples, seed, threads)?;
+            let dir = output.unwrap_or_else(|| PathBuf::from("runs").join(format!("eval-{}", sc.name)));
+            let files = chemoswim::evaluate::write_outputs(&dir, &sc, &report, &traj)?;
+            for f in &files {
+                eprintln!("wrote {}", f.display());
+            }
+            match format {
+                Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
+                Format::Text => {
+                    println!(
+                        "{} ({}): success {}/{} = {:.0} %, mean time to target {}, {:.1} s",
+                        report.scenario,
+                        report.controller,
+                        report.outcomes.iter().filter(|o| o.success).count(),
+                        report.samples,
+                        100.0 * report.success_rate,
+                        report.mean_time_to_target.map_or("-".into(), |t| format!("{t:.1}")),
+                        report.wall_seconds
+                    );
+                    for o in &report.outcomes {
+                        println!(
+                            "  sample {:>2}: {:<9} time {:>7}  closest {:.3}  final {:.3}",
+                            o.sample,
+                            if o.success {
+                                "target"
+                            } else if o.captured_by_disturbance {
+                                "disturbed"
+                            } else {
+                                "timeout"
+                            },
+                            o.time_to_target.map_or("-".into(), |t| format!("{t:.1}")),
+                            o.min_distance,
+                            o.final_distance
+                        );
+                    }
+                }
             }
         }
         Command::Bench {

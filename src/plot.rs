@@ -202,3 +202,145 @@ pub fn gif(path: &Path, title: &str, frames: &[Frame], delay_ms: u32) -> Result<
     }
     Ok(())
 }
+
+/// Trajectories over a scalar field drawn as a heatmap of `log10(field)`: every path in its
+/// own colour with its start as a dot; `marks[0]` (the target) as a red circle of `radius`,
+/// other marks (disturbing sources) in black. Writes `<stem>.png` and `<stem>.svg`.
+pub fn field_trajectories(
+    stem: &Path,
+    title: &str,
+    field: &dyn Fn(f64, f64) -> f64,
+    paths: &[Vec<(f64, f64)>],
+    marks: &[[f64; 2]],
+    radius: f64,
+) -> Result<Vec<PathBuf>> {
+    register_font();
+    let pts = paths.iter().flatten().copied().chain(marks.iter().map(|m| (m[0], m[1])));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !x0.is_finite() {
+        return Err(invalid("plot", stem.display(), "nothing to draw"));
+    }
+    let pad = 0.1 * (x1 - x0).max(y1 - y0) + 0.5;
+    let (x0, x1, y0, y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
+    // Equal axis scales: widen the shorter side.
+    let (w, h) = (x1 - x0, y1 - y0);
+    let (x0, x1, y0, y1) = if w > h {
+        let c = 0.5 * (y0 + y1);
+        (x0, x1, c - 0.5 * w, c + 0.5 * w)
+    } else {
+        let c = 0.5 * (x0 + x1);
+        (c - 0.5 * h, c + 0.5 * h, y0, y1)
+    };
+    let cells = 90;
+    let mut grid = vec![0.0f64; cells * cells];
+    let (dx, dy) = ((x1 - x0) / cells as f64, (y1 - y0) / cells as f64);
+    for j in 0..cells {
+        for i in 0..cells {
+            grid[j * cells + i] = field(x0 + (i as f64 + 0.5) * dx, y0 + (j as f64 + 0.5) * dy).max(1e-12).log10();
+        }
+    }
+    let (lo, hi) = grid.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let span = (hi - lo).max(1e-12);
+    #[allow(clippy::too_many_arguments)]
+    fn render<DB: DrawingBackend>(
+        root: DrawingArea<DB, plotters::coord::Shift>,
+        title: &str,
+        bounds: (f64, f64, f64, f64),
+        grid: &[f64],
+        cells: usize,
+        scale: (f64, f64),
+        paths: &[Vec<(f64, f64)>],
+        marks: &[[f64; 2]],
+        radius: f64,
+    ) -> std::result::Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        let (x0, x1, y0, y1) = bounds;
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x")
+            .y_desc("y")
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(err)?;
+        let (dx, dy) = ((x1 - x0) / cells as f64, (y1 - y0) / cells as f64);
+        let (lo, span) = scale;
+        chart
+            .draw_series((0..cells * cells).map(|k| {
+                let (i, j) = (k % cells, k / cells);
+                let v = ((grid[k] - lo) / span).clamp(0.0, 1.0);
+                // White (low) to orange (high).
+                let c = RGBColor(255, (255.0 - 120.0 * v) as u8, (255.0 - 230.0 * v) as u8);
+                let (a, b) = (x0 + i as f64 * dx, y0 + j as f64 * dy);
+                Rectangle::new([(a, b), (a + dx, b + dy)], c.filled())
+            }))
+            .map_err(err)?;
+        for (k, p) in paths.iter().enumerate() {
+            let colour = Palette99::pick(k).to_rgba();
+            chart.draw_series(LineSeries::new(p.iter().copied(), colour.stroke_width(1))).map_err(err)?;
+            if let Some(&s) = p.first() {
+                chart.draw_series([Circle::new(s, 3, BLACK.filled())]).map_err(err)?;
+            }
+            if let Some(&e) = p.last() {
+                chart.draw_series([Circle::new(e, 2, colour.filled())]).map_err(err)?;
+            }
+        }
+        for (k, m) in marks.iter().enumerate() {
+            let colour = if k == 0 { RED } else { BLACK };
+            let ring: Vec<(f64, f64)> = (0..=40)
+                .map(|a| {
+                    let t = std::f64::consts::TAU * a as f64 / 40.0;
+                    (m[0] + radius * t.cos(), m[1] + radius * t.sin())
+                })
+                .collect();
+            chart.draw_series(LineSeries::new(ring, colour.stroke_width(2))).map_err(err)?;
+            chart.draw_series([Cross::new((m[0], m[1]), 5, colour.stroke_width(2))]).map_err(err)?;
+        }
+        root.present().map_err(err)
+    }
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    let bounds = (x0, x1, y0, y1);
+    render(
+        BitMapBackend::new(&png, (800, 800)).into_drawing_area(),
+        title,
+        bounds,
+        &grid,
+        cells,
+        (lo, span),
+        paths,
+        marks,
+        radius,
+    )
+    .map_err(|e| invalid("plot", png.display(), e))?;
+    render(
+        SVGBackend::new(&svg, (800, 800)).into_drawing_area(),
+        title,
+        bounds,
+        &grid,
+        cells,
+        (lo, span),
+        paths,
+        marks,
+        radius,
+    )
+    .map_err(|e| invalid("plot", svg.display(), e))?;
+    Ok(vec![png, svg])
+}

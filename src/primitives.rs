@@ -11,6 +11,7 @@
 
 use crate::error::{Result, invalid};
 use crate::rl::train::Policy;
+use rand::rngs::StdRng;
 
 /// The chain's primitives in their circular order (MODEL.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,6 +80,11 @@ impl ChainPrimitives {
 
     /// The action `[N]` of primitive `which` at angles `theta` (offsets from straight).
     pub fn act(&self, which: ChainPrimitive, theta: &[f32]) -> Vec<f32> {
+        self.act_with(which, theta, None)
+    }
+
+    /// As [`ChainPrimitives::act`], the actions sampled from the policy when `rng` is given.
+    pub fn act_with(&self, which: ChainPrimitive, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
         use ChainPrimitive::*;
         let (p, mirrored, flipped) = match which {
             Forward => (&self.forward, false, false),
@@ -93,7 +99,10 @@ impl ChainPrimitives {
             let y = if flipped { flip(x) } else { x.to_vec() };
             if mirrored { mirror(&y) } else { y }
         };
-        t(&p.act(&t(theta), 1))
+        match rng {
+            Some(rng) => t(&p.sample(&t(theta), 1, rng, false)),
+            None => t(&p.act(&t(theta), 1)),
+        }
     }
 }
 
@@ -130,9 +139,18 @@ impl RingPrimitives {
 
     /// The action of primitive `k` at angles `theta` (offsets from the regular polygon).
     pub fn act(&self, k: usize, theta: &[f32]) -> Vec<f32> {
+        self.act_with(k, theta, None)
+    }
+
+    /// As [`RingPrimitives::act`], the actions sampled from the policy when `rng` is given
+    /// (the deterministic ring policy stalls at the minimum vertex distance; see README).
+    pub fn act_with(&self, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
         let n = self.n;
         let rotated: Vec<f32> = (0..n).map(|i| theta[(i + k) % n]).collect();
-        let a = self.skill.act(&rotated, 1);
+        let a = match rng {
+            Some(rng) => self.skill.sample(&rotated, 1, rng, false),
+            None => self.skill.act(&rotated, 1),
+        };
         (0..n).map(|i| a[(i + n - k % n) % n]).collect()
     }
 }

@@ -60,3 +60,43 @@ fn the_coarse_step_alone_climbs_the_gradient() {
     assert!(gain > 0.3, "mean approach {gain}");
     assert!(reward > 0.0);
 }
+
+#[test]
+fn eval_reports_successes_disturbances_and_writes_its_files() {
+    use chemoswim::evaluate::{default_primitives, load_primitives, run_baseline, write_outputs};
+    // A strong disturbing source right in front of the start captures the chains first.
+    let text = r#"
+name = "trap"
+[swimmer]
+topology = "chain"
+hinges = 9
+[env]
+sensors = ["angles", "concentration"]
+[[env.field.sources]]
+strength = 1.0
+path = { kind = "static", x = 4.0, y = 0.0 }
+[[env.field.sources]]
+strength = 5.0
+path = { kind = "static", x = 1.4, y = 0.0 }
+[success]
+radius = 0.3
+time_limit = 120.0
+"#;
+    let s = Scenario::from_toml(text).unwrap();
+    let prims = load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
+    let (report, traj) = run_baseline(&s, prims, 3, 7, 2).unwrap();
+    eprintln!("{report:?}");
+    assert_eq!(report.outcomes.len(), 3);
+    // Measured: samples 0 and 1 captured, sample 2 circling the disturbing source at 0.35.
+    assert!(report.outcomes.iter().all(|o| !o.success), "{:?}", report.outcomes);
+    assert!(report.outcomes.iter().filter(|o| o.captured_by_disturbance).count() >= 2, "{:?}", report.outcomes);
+    assert_eq!(report.success_rate, 0.0);
+    let dir = std::env::temp_dir().join(format!("chemoswim-eval-{}", std::process::id()));
+    let files = write_outputs(&dir, &s, &report, &traj).unwrap();
+    for f in &files {
+        assert!(std::fs::metadata(f).unwrap().len() > 100, "{}", f.display());
+    }
+    let csv = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    assert!(csv.starts_with("sample,t,x,y\n") && csv.lines().count() > 3);
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -93,6 +93,26 @@ pub struct Scenario {
     /// Sensors, reward, sources.
     #[serde(default)]
     pub env: EnvConfig,
+    /// When a chemotaxis run counts as a success.
+    #[serde(default)]
+    pub success: SuccessRule,
+}
+
+/// Success of a chemotaxis run: the centroid comes within `radius` of the target (the first
+/// source) before `time_limit`, without first coming within `radius` of another source.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SuccessRule {
+    /// Capture radius (length units of the scenario).
+    pub radius: f64,
+    /// Time limit (units of `1 / Omega_hat`).
+    pub time_limit: f64,
+}
+
+impl Default for SuccessRule {
+    fn default() -> Self {
+        Self { radius: 0.25, time_limit: 1000.0 }
+    }
 }
 
 impl Scenario {
@@ -123,6 +143,12 @@ impl Scenario {
         }
         if let Some(f) = &self.env.field {
             f.validate()?;
+        }
+        if !(self.success.radius.is_finite() && self.success.radius > 0.0) {
+            return Err(invalid("success.radius", self.success.radius, "must be positive"));
+        }
+        if !(self.success.time_limit.is_finite() && self.success.time_limit > 0.0) {
+            return Err(invalid("success.time_limit", self.success.time_limit, "must be positive"));
         }
         Ok(())
     }

@@ -89,14 +89,15 @@ pub struct EvalReport {
 /// Centroid trajectories `(t, x, y)` per sample.
 pub type Trajectories = Vec<Vec<(f64, f64, f64)>>;
 
-/// Runs the coarse-step baseline (no adjustment, re-selection every high-level step) on
-/// `samples` swimmers of `scenario` with the scenario's jitter and `seed`.
+/// Runs the coarse-step baseline (no adjustment; the coarse step every `reselect_every`
+/// high-level steps) on `samples` swimmers of `scenario` with the scenario's jitter and `seed`.
 pub fn run_baseline(
     scenario: &Scenario,
     prims: Primitives,
     samples: usize,
     seed: u64,
     threads: usize,
+    reselect_every: usize,
 ) -> Result<(EvalReport, Trajectories)> {
     if samples == 0 {
         return Err(invalid("--samples", 0, "must be at least 1"));
@@ -109,7 +110,7 @@ pub fn run_baseline(
     let env = s.build(&EnvBackend::Cpu { threads })?;
     let topology = env.swimmer().topology();
     let mut cfg = HighLevelConfig::paper(topology);
-    cfg.reselect_every = 1;
+    cfg.reselect_every = reselect_every;
     cfg.seed = seed;
     let mut h = HighLevelEnv::new(env, prims, cfg)?;
     if topology == Topology::Ring {
@@ -170,7 +171,7 @@ pub fn run_baseline(
     Ok((
         EvalReport {
             scenario: s.name.clone(),
-            controller: "coarse-baseline".into(),
+            controller: format!("coarse-baseline (every {reselect_every})"),
             samples,
             seed,
             success_rate: outcomes.iter().filter(|o| o.success).count() as f64 / samples as f64,

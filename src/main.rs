@@ -194,6 +194,10 @@ enum Command {
         /// CPU threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// Baseline: rerun the coarse step every this many high-level steps (the authors' code
+        /// reruns it every 20; 1 = every step).
+        #[arg(long, default_value_t = 20)]
+        reselect_every: usize,
         /// Output folder (default runs/eval-<scenario>).
         #[arg(long)]
         output: Option<PathBuf>,
@@ -513,7 +517,7 @@ fn run(cli: Cli) -> Result<()> {
                 ),
             }
         }
-        Command::Eval { scenario, policy, primitives, samples, seed, threads, output, format } => {
+        Command::Eval { scenario, policy, primitives, samples, seed, threads, reselect_every, output, format } => {
             if let Some(p) = policy {
                 bail!(
                     "--policy {}: trained high-level policies come with the chemotaxis training; leave --policy out to run the coarse baseline",
@@ -525,7 +529,7 @@ fn run(cli: Cli) -> Result<()> {
             let topology = sc.swimmer.topology;
             let dirs = primitives.unwrap_or_else(|| chemoswim::evaluate::default_primitives(topology));
             let prims = chemoswim::evaluate::load_primitives(topology, &dirs)?;
-            let (report, traj) = chemoswim::evaluate::run_baseline(&sc, prims, samples, seed, threads)?;
+            let (report, traj) = chemoswim::evaluate::run_baseline(&sc, prims, samples, seed, threads, reselect_every)?;
             let dir = output.unwrap_or_else(|| PathBuf::from("runs").join(format!("eval-{}", sc.name)));
             let files = chemoswim::evaluate::write_outputs(&dir, &sc, &report, &traj)?;
             for f in &files {

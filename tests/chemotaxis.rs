@@ -84,7 +84,7 @@ time_limit = 120.0
 "#;
     let s = Scenario::from_toml(text).unwrap();
     let prims = load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
-    let (report, traj) = run_baseline(&s, prims, 3, 7, 2).unwrap();
+    let (report, traj) = run_baseline(&s, prims, 3, 7, 2, 1).unwrap();
     eprintln!("{report:?}");
     assert_eq!(report.outcomes.len(), 3);
     // Measured: samples 0 and 1 captured, sample 2 circling the disturbing source at 0.35.

@@ -297,6 +297,8 @@ fn environment_steps_agree_on_both_backends() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/scenarios/{name}.toml"));
         let mut s = Scenario::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
         s.batch = 6;
+        // The GPU has the paper's bound rule only.
+        s.null_rule.at_bound = chemoswim::dynamics::AtBound::Null;
         s.jitter.position = 0.5;
         s.jitter.heading = 3.0;
         let mut cpu = s.build(&EnvBackend::Cpu { threads: 2 }).unwrap();

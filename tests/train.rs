@@ -74,6 +74,25 @@ fn a_resumed_run_matches_the_uninterrupted_one() {
     std::fs::remove_dir_all(b).unwrap();
 }
 
+/// Starts `chemoswim train` on `cfg_path` in the background and waits until `count`
+/// iterations are in its metrics.
+fn spawn_training(cfg_path: &Path, runs: &Path, count: usize) -> std::process::Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_chemoswim"))
+        .args(["train", "--config"])
+        .arg(cfg_path)
+        .arg("--runs")
+        .arg(runs)
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while read_metrics(&runs.join("small")).map_or(0, |m| m.len()) < count && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child
+}
+
 #[test]
 fn a_killed_run_resumes_without_corrupted_files() {
     let dir = tmp("kill");
@@ -85,21 +104,9 @@ fn a_killed_run_resumes_without_corrupted_files() {
     .unwrap();
     let bin = env!("CARGO_BIN_EXE_chemoswim");
     let runs = dir.join("runs");
-    let mut child = Command::new(bin)
-        .args(["train", "--config"])
-        .arg(&cfg_path)
-        .arg("--runs")
-        .arg(&runs)
-        .stderr(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    // Kill it somewhere in the middle of writing checkpoints (SIGKILL: no handler runs).
     let metrics = runs.join("small/metrics.jsonl");
-    let t0 = std::time::Instant::now();
-    while read_metrics(&runs.join("small")).map_or(0, |m| m.len()) < 5 && t0.elapsed().as_secs() < 60 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    // Kill it somewhere in the middle of writing checkpoints (SIGKILL: no handler runs).
+    let mut child = spawn_training(&cfg_path, &runs, 5);
     child.kill().unwrap();
     child.wait().unwrap();
     let at_kill = read_metrics(&runs.join("small")).unwrap().len();
@@ -199,19 +206,7 @@ fn ctrl_c_writes_a_checkpoint_before_stopping() {
     )
     .unwrap();
     let runs = dir.join("runs");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_chemoswim"))
-        .args(["train", "--config"])
-        .arg(&cfg_path)
-        .arg("--runs")
-        .arg(&runs)
-        .stderr(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let t0 = std::time::Instant::now();
-    while read_metrics(&runs.join("small")).map_or(0, |m| m.len()) < 3 && t0.elapsed().as_secs() < 60 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    let mut child = spawn_training(&cfg_path, &runs, 3);
     // The shell's own `kill` (no procps needed on a bare machine).
     let ok = Command::new("sh").args(["-c", &format!("kill -INT {}", child.id())]).status().unwrap();
     assert!(ok.success());

@@ -161,24 +161,28 @@ fn read_checkpoint(dir: &Path) -> Result<(PathBuf, CheckpointState)> {
         invalid("--resume", dir.display(), format!("no checkpoint to resume from ({e}): start the run again instead"))
     })?;
     let cdir = ckpts.join(latest.trim());
-    let text = std::fs::read_to_string(cdir.join("state.json")).map_err(|e| io(&cdir.join("state.json"), e))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| invalid("checkpoint", cdir.join("state.json").display(), e.to_string()))?;
+    let state: CheckpointState = read_versioned(&cdir.join("state.json"), "checkpoint")?;
+    Ok((cdir, state))
+}
+
+/// Reads a JSON file that carries `format` (and `version`), refusing another format with a
+/// message that names the file and the version that wrote it.
+fn read_versioned<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| io(path, e))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| invalid(what, path.display(), e.to_string()))?;
     let format = v.get("format").and_then(|f| f.as_u64()).unwrap_or(0);
     if format != u64::from(FORMAT) {
         return Err(invalid(
-            "checkpoint.format",
+            &format!("{what}.format"),
             format,
             format!(
                 "{} was written by another version of chemoswim ({}); this one reads format {FORMAT}",
-                cdir.display(),
+                path.display(),
                 v.get("version").and_then(|s| s.as_str()).unwrap_or("unknown")
             ),
         ));
     }
-    let state: CheckpointState = serde_json::from_value(v)
-        .map_err(|e| invalid("checkpoint", cdir.join("state.json").display(), e.to_string()))?;
-    Ok((cdir, state))
+    serde_json::from_value(v).map_err(|e| invalid(what, path.display(), e.to_string()))
 }
 
 /// Keeps the metrics lines of iterations `<= iteration` (a resumed run redoes the rest) and
@@ -405,23 +409,7 @@ pub struct Policy {
 impl Policy {
     /// Reads a policy folder.
     pub fn load(dir: &Path) -> Result<Self> {
-        let path = dir.join("policy.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
-        let v: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| invalid("policy", path.display(), e.to_string()))?;
-        let format = v.get("format").and_then(|f| f.as_u64()).unwrap_or(0);
-        if format != u64::from(FORMAT) {
-            return Err(invalid(
-                "policy.format",
-                format,
-                format!(
-                    "{} was written by another version of chemoswim; this one reads format {FORMAT}",
-                    path.display()
-                ),
-            ));
-        }
-        let meta: PolicyMeta =
-            serde_json::from_value(v).map_err(|e| invalid("policy", path.display(), e.to_string()))?;
+        let meta: PolicyMeta = read_versioned(&dir.join("policy.json"), "policy")?;
         let device = Device::flex();
         let model = ActorCritic::new(meta.observation_len, meta.action_space, &meta.hidden, 0.0, 0, &device)
             .try_load_file(dir.join("model.bpk"))

@@ -43,6 +43,10 @@ pub struct HighLevelConfig {
     /// Seed of the coarse step's random draws.
     #[serde(default)]
     pub seed: u64,
+    /// The primitives' policy folders (chain: forward, left-forward; ring: the polarity-0
+    /// skill); the shipped ones in policies/ when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub primitives: Option<Vec<std::path::PathBuf>>,
 }
 
 fn twenty() -> usize {
@@ -60,7 +64,14 @@ impl HighLevelConfig {
             crate::swimmer::Topology::Chain => 5,
             crate::swimmer::Topology::Ring => 20,
         };
-        Self { interval, reselect_every: 20, observation: ObservationMode::Paper, reward_scale: 100.0, seed: 0 }
+        Self {
+            interval,
+            reselect_every: 20,
+            observation: ObservationMode::Paper,
+            reward_scale: 100.0,
+            seed: 0,
+            primitives: None,
+        }
     }
 
     /// Checks ranges.
@@ -136,7 +147,21 @@ pub struct HighLevelEnv {
     current: Vec<usize>,
     since_coarse: Vec<usize>,
     draws: Vec<u64>,
-    sampling: Option<StdRng>,
+    sample_seed: Option<u64>,
+    low_steps: u64,
+}
+
+/// The high level's own state, saved in checkpoints beside the swimmers'.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HighState {
+    /// Current primitive per swimmer.
+    pub current: Vec<usize>,
+    /// High-level steps since each swimmer's last coarse step.
+    pub since_coarse: Vec<usize>,
+    /// Coarse draws made per swimmer.
+    pub draws: Vec<u64>,
+    /// Low-level steps taken (seeds the sampled primitives).
+    pub low_steps: u64,
 }
 
 impl HighLevelEnv {
@@ -155,8 +180,16 @@ impl HighLevelEnv {
             return Err(invalid("field", "none", "chemotaxis needs a chemical field"));
         }
         let b = env.len();
-        let mut h =
-            Self { env, prims, cfg, current: vec![0; b], since_coarse: vec![0; b], draws: vec![0; b], sampling: None };
+        let mut h = Self {
+            env,
+            prims,
+            cfg,
+            current: vec![0; b],
+            since_coarse: vec![0; b],
+            draws: vec![0; b],
+            sample_seed: None,
+            low_steps: 0,
+        };
         for i in 0..b {
             h.coarse(i);
         }
@@ -166,8 +199,32 @@ impl HighLevelEnv {
     /// Runs the primitives' policies stochastically (sampled actions, seeded), as they were
     /// trained, instead of their means.
     pub fn with_sampled_primitives(mut self, seed: u64) -> Self {
-        self.sampling = Some(StdRng::seed_from_u64(seed));
+        self.sample_seed = Some(seed);
         self
+    }
+
+    /// The high level's state (with [`VecEnv::snapshot`], all a resumed run needs).
+    pub fn high_state(&self) -> HighState {
+        HighState {
+            current: self.current.clone(),
+            since_coarse: self.since_coarse.clone(),
+            draws: self.draws.clone(),
+            low_steps: self.low_steps,
+        }
+    }
+
+    /// Continues from a saved state.
+    pub fn restore(&mut self, env: &crate::env::EnvSnapshot, high: &HighState) -> Result<()> {
+        let b = self.batch();
+        if high.current.len() != b || high.since_coarse.len() != b || high.draws.len() != b {
+            return Err(invalid("checkpoint.high", high.current.len(), format!("the environment has {b} swimmers")));
+        }
+        self.env.restore(env)?;
+        self.current = high.current.clone();
+        self.since_coarse = high.since_coarse.clone();
+        self.draws = high.draws.clone();
+        self.low_steps = high.low_steps;
+        Ok(())
     }
 
     /// The low-level environment.
@@ -244,9 +301,12 @@ impl RlEnv for HighLevelEnv {
         let mut nulls = 0usize;
         for _ in 0..self.cfg.interval {
             let mut low = Vec::with_capacity(b * n);
+            // Stateless sampling (seed, low-level step): a resumed run samples the same.
+            let mut rng = self.sample_seed.map(|s| StdRng::seed_from_u64(swimmer_seed(s, self.low_steps as usize)));
+            self.low_steps += 1;
             for i in 0..b {
                 let theta = self.angles(i);
-                let a = self.prims.act(self.current[i], &theta, self.sampling.as_mut())?;
+                let a = self.prims.act(self.current[i], &theta, rng.as_mut())?;
                 low.extend(a.iter().map(|&x| f64::from(x)));
             }
             let out = self.env.step(&low)?;

@@ -100,3 +100,68 @@ time_limit = 120.0
     assert!(csv.starts_with("sample,t,x,y\n") && csv.lines().count() > 3);
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn the_upper_level_trains_and_resumes_exactly() {
+    use chemoswim::env::EnvBackend;
+    use chemoswim::rl::config::TrainConfig;
+    use chemoswim::rl::train::{Metrics, RunOptions, read_metrics, train};
+    let text = r#"
+name = "high"
+iterations = 3
+seed = 5
+threads = 1
+checkpoint_every = 1
+[scenario]
+name = "static-small"
+batch = 2
+jitter = { heading = 3.0 }
+[scenario.swimmer]
+topology = "chain"
+hinges = 9
+[scenario.env]
+sensors = ["angles", "concentration"]
+[[scenario.env.field.sources]]
+strength = 1.0
+path = { kind = "static", x = 4.0, y = 0.0 }
+[high]
+interval = 2
+reselect_every = 3
+observation = "sensors"
+[ppo]
+rollout_steps = 3
+minibatch = 6
+epochs = 2
+[net]
+hidden = [16]
+"#;
+    let cfg = TrainConfig::from_toml(text, Path::new(".")).unwrap();
+    let run = |tag: &str, max: Option<usize>, resume: bool| {
+        let runs = std::env::temp_dir().join(format!("chemoswim-high-{tag}-{}", std::process::id()));
+        if !resume {
+            let _ = std::fs::remove_dir_all(&runs);
+        }
+        let opts = RunOptions {
+            runs_dir: runs.clone(),
+            resume: resume.then(|| runs.join("high")),
+            backend: EnvBackend::Cpu { threads: 1 },
+            stop: Default::default(),
+            progress: false,
+            max_iterations: max,
+        };
+        train(&cfg, &opts).unwrap();
+        runs
+    };
+    let a = run("straight", None, false);
+    let b = run("split", Some(2), false);
+    run("split", None, true);
+    let strip = |m: Vec<Metrics>| -> Vec<Metrics> {
+        m.into_iter().map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, ..x }).collect()
+    };
+    let (ma, mb) = (strip(read_metrics(&a.join("high")).unwrap()), strip(read_metrics(&b.join("high")).unwrap()));
+    assert_eq!(ma.len(), 3);
+    assert!(ma.iter().all(|m| m.distance_to_target > 1.0));
+    assert_eq!(ma, mb, "a resumed upper level repeats the uninterrupted one");
+    std::fs::remove_dir_all(a).unwrap();
+    std::fs::remove_dir_all(b).unwrap();
+}

@@ -169,6 +169,8 @@ fn the_shipped_skill_configs_parse() {
         let c = TrainConfig::from_file(&dir.join(format!("{name}.toml"))).unwrap();
         assert_eq!(c.name, name);
     }
+    let chem = TrainConfig::from_file(&dir.join("../chemotaxis/chain-static.toml")).unwrap();
+    assert!(chem.high.is_some() && chem.scenario().unwrap().name == "static-source-chain");
     assert_eq!(TrainConfig::builtin().name, "chain-forward");
     TrainConfig::builtin().validate().unwrap();
 }

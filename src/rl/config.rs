@@ -154,6 +154,9 @@ pub struct TrainConfig {
     /// Networks.
     #[serde(default)]
     pub net: NetConfig,
+    /// Train the upper level (chemotaxis over the primitives) instead of a skill.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub high: Option<crate::chemotaxis::HighLevelConfig>,
 }
 
 fn two() -> usize {
@@ -221,6 +224,9 @@ impl TrainConfig {
         }
         if self.net.hidden.is_empty() || self.net.hidden.iter().any(|&h| !(1..=4096).contains(&h)) {
             return Err(invalid("net.hidden", format!("{:?}", self.net.hidden), "one or more widths in 1..=4096"));
+        }
+        if let Some(h) = &self.high {
+            h.validate()?;
         }
         self.ppo.validate()
     }

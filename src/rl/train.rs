@@ -9,6 +9,7 @@ use super::env::{ActionSpace, RlEnv};
 use super::normalize::RunningNorm;
 use super::policy::{ActorCritic, sample};
 use super::ppo::{Learner, UpdateStats, iteration_rng};
+use crate::chemotaxis::{HighLevelEnv, HighState};
 use crate::env::{EnvBackend, EnvSnapshot, VecEnv};
 use crate::error::{Error, Result, invalid};
 use crate::simulate::write_atomic;
@@ -41,6 +42,9 @@ pub struct CheckpointState {
     pub norm: RunningNorm,
     /// The environment.
     pub env: EnvSnapshot,
+    /// The upper level's state, when training it.
+    #[serde(default)]
+    pub high: Option<HighState>,
 }
 
 /// One line of `metrics.jsonl`.
@@ -60,6 +64,9 @@ pub struct Metrics {
     pub centroid_speed: f64,
     /// Fraction of null steps.
     pub null_fraction: f64,
+    /// Mean distance to the target (chemotaxis runs; 0 for skills).
+    #[serde(default)]
+    pub distance_to_target: f64,
     /// Learning rate used.
     pub lr: f64,
     /// The update's statistics.
@@ -107,13 +114,73 @@ fn io(what: &Path, e: std::io::Error) -> Error {
     invalid("run", what.display(), e.to_string())
 }
 
-/// The environment of a training config.
+/// The swimmers' environment of a training config.
 pub fn build_env(cfg: &TrainConfig, backend: &EnvBackend) -> Result<VecEnv> {
     let backend = match backend {
         EnvBackend::Cpu { .. } => EnvBackend::Cpu { threads: cfg.threads },
         other => other.clone(),
     };
     cfg.scenario()?.build(&backend)
+}
+
+/// What a run trains on: a skill's environment, or the upper level over the primitives.
+pub enum TrainEnv {
+    /// A skill.
+    Low(Box<VecEnv>),
+    /// Chemotaxis.
+    High(Box<HighLevelEnv>),
+}
+
+impl TrainEnv {
+    /// From a training config (the upper level when it has a `[high]` section).
+    pub fn build(cfg: &TrainConfig, backend: &EnvBackend) -> Result<Self> {
+        let env = build_env(cfg, backend)?;
+        let Some(high) = &cfg.high else { return Ok(TrainEnv::Low(Box::new(env))) };
+        let topology = env.swimmer().topology();
+        let dirs = high.primitives.clone().unwrap_or_else(|| crate::evaluate::default_primitives(topology));
+        let prims = crate::evaluate::load_primitives(topology, &dirs)?;
+        let mut h = HighLevelEnv::new(env, prims, high.clone())?;
+        if topology == crate::swimmer::Topology::Ring {
+            // The ring skill runs as trained (its mean stalls at the vertex-distance limit).
+            h = h.with_sampled_primitives(high.seed ^ 0x5EED);
+        }
+        Ok(TrainEnv::High(Box::new(h)))
+    }
+
+    fn rl(&mut self) -> &mut dyn RlEnv {
+        match self {
+            TrainEnv::Low(e) => e.as_mut(),
+            TrainEnv::High(h) => h.as_mut(),
+        }
+    }
+
+    /// Environments side by side.
+    pub fn len(&self) -> usize {
+        match self {
+            TrainEnv::Low(e) => e.len(),
+            TrainEnv::High(h) => h.batch(),
+        }
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn snapshot(&self) -> (EnvSnapshot, Option<HighState>) {
+        match self {
+            TrainEnv::Low(e) => (e.snapshot(), None),
+            TrainEnv::High(h) => (h.inner().snapshot(), Some(h.high_state())),
+        }
+    }
+
+    fn restore(&mut self, env: &EnvSnapshot, high: Option<&HighState>) -> Result<()> {
+        match (self, high) {
+            (TrainEnv::Low(e), None) => e.restore(env),
+            (TrainEnv::High(h), Some(s)) => h.restore(env, s),
+            _ => Err(invalid("checkpoint.high", "", "the checkpoint and the config disagree on [high]")),
+        }
+    }
 }
 
 fn write_checkpoint(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()> {
@@ -238,8 +305,9 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
             (dir, cfg, false)
         }
     };
-    let mut env = build_env(&cfg, &opts.backend)?;
-    let mut learner = Learner::new(env.observation_len(), env.action_space(), &cfg.ppo, &cfg.net, cfg.seed);
+    let mut env = TrainEnv::build(&cfg, &opts.backend)?;
+    let (obs_len, space) = (env.rl().observation_len(), env.rl().action_space());
+    let mut learner = Learner::new(obs_len, space, &cfg.ppo, &cfg.net, cfg.seed);
     let (mut start, mut env_steps) = (0usize, 0u64);
     let metrics_path = dir.join("metrics.jsonl");
     if resume {
@@ -247,7 +315,7 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
         learner.load(&cdir, true)?;
         learner.norm = state.norm;
         learner.kl_coeff = state.kl_coeff;
-        env.restore(&state.env)?;
+        env.restore(&state.env, state.high.as_ref())?;
         start = state.iteration;
         env_steps = state.env_steps;
         trim_metrics(&metrics_path, start)?;
@@ -258,7 +326,8 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
     let bar = progress_bar(opts.progress, start, cfg.iterations);
     let t0 = Instant::now();
     let mut last = None;
-    let checkpoint = |learner: &Learner, env: &VecEnv, iteration: usize, env_steps: u64| {
+    let checkpoint = |learner: &Learner, env: &TrainEnv, iteration: usize, env_steps: u64| {
+        let (env_snap, high) = env.snapshot();
         let state = CheckpointState {
             format: FORMAT,
             version: env!("CARGO_PKG_VERSION").into(),
@@ -266,7 +335,8 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
             env_steps,
             kl_coeff: learner.kl_coeff,
             norm: learner.norm.clone(),
-            env: env.snapshot(),
+            env: env_snap,
+            high,
         };
         write_checkpoint(&dir, learner, &state)
     };
@@ -279,7 +349,7 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
         let ti = Instant::now();
         let frac = it as f64 / cfg.iterations as f64;
         let lr = cfg.ppo.lr * (1.0 - (1.0 - cfg.ppo.lr_final_fraction) * frac);
-        let roll = learner.collect(&mut env, &mut iteration_rng(cfg.seed, it, 1))?;
+        let roll = learner.collect(env.rl(), &mut iteration_rng(cfg.seed, it, 1))?;
         let update = learner.update(&roll, env.len(), lr, &mut iteration_rng(cfg.seed, it, 2))?;
         let steps = roll.rewards.len() as u64;
         env_steps += steps;
@@ -292,6 +362,7 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
             rotation_rate: stat("rotation_rate"),
             centroid_speed: roll.net_speed.unwrap_or(0.0),
             null_fraction: stat("null_fraction"),
+            distance_to_target: stat("distance_to_target"),
             lr,
             update,
             steps_per_second: steps as f64 / ti.elapsed().as_secs_f64(),

@@ -89,6 +89,22 @@ pub struct EvalReport {
 /// Centroid trajectories `(t, x, y)` per sample.
 pub type Trajectories = Vec<Vec<(f64, f64, f64)>>;
 
+/// Who picks the adjustment at each high-level step.
+pub enum Controller {
+    /// No adjustment; the coarse step every `reselect_every` high-level steps.
+    Baseline {
+        /// Coarse-step period.
+        reselect_every: usize,
+    },
+    /// A trained upper level (its training config's `[high]` settings), deterministic.
+    Learned {
+        /// The policy.
+        policy: Box<Policy>,
+        /// Where it was read from (for the report).
+        dir: PathBuf,
+    },
+}
+
 /// Runs the coarse-step baseline (no adjustment; the coarse step every `reselect_every`
 /// high-level steps) on `samples` swimmers of `scenario` with the scenario's jitter and `seed`.
 pub fn run_baseline(
@@ -98,6 +114,18 @@ pub fn run_baseline(
     seed: u64,
     threads: usize,
     reselect_every: usize,
+) -> Result<(EvalReport, Trajectories)> {
+    run(scenario, prims, samples, seed, threads, &Controller::Baseline { reselect_every })
+}
+
+/// Runs `controller` on `samples` swimmers of `scenario` with the scenario's jitter and `seed`.
+pub fn run(
+    scenario: &Scenario,
+    prims: Primitives,
+    samples: usize,
+    seed: u64,
+    threads: usize,
+    controller: &Controller,
 ) -> Result<(EvalReport, Trajectories)> {
     if samples == 0 {
         return Err(invalid("--samples", 0, "must be at least 1"));
@@ -109,10 +137,30 @@ pub fn run_baseline(
     let field = s.env.field.clone().ok_or_else(|| invalid("field", &s.name, "a chemotaxis scenario needs sources"))?;
     let env = s.build(&EnvBackend::Cpu { threads })?;
     let topology = env.swimmer().topology();
-    let mut cfg = HighLevelConfig::paper(topology);
-    cfg.reselect_every = reselect_every;
+    let (mut cfg, name) = match controller {
+        Controller::Baseline { reselect_every } => {
+            let mut c = HighLevelConfig::paper(topology);
+            c.reselect_every = *reselect_every;
+            (c, format!("coarse-baseline (every {reselect_every})"))
+        }
+        Controller::Learned { policy, dir } => {
+            let c = policy.meta.config.high.clone().ok_or_else(|| {
+                invalid("--policy", dir.display(), "is not an upper-level policy (its config has no [high])")
+            })?;
+            (c, dir.display().to_string())
+        }
+    };
     cfg.seed = seed;
     let mut h = HighLevelEnv::new(env, prims, cfg)?;
+    if let Controller::Learned { policy, dir } = controller
+        && policy.meta.observation_len != h.observation_len()
+    {
+        return Err(invalid(
+            "--policy",
+            dir.display(),
+            format!("observes {} values, this scenario gives {}", policy.meta.observation_len, h.observation_len()),
+        ));
+    }
     if topology == Topology::Ring {
         h = h.with_sampled_primitives(seed ^ 0x5EED);
     }
@@ -123,7 +171,11 @@ pub fn run_baseline(
     let mut traj: Trajectories = h.positions().iter().map(|c| vec![(0.0, c[0], c[1])]).collect();
     let mut t = 0.0;
     while t < limit && outcomes.iter().any(Option::is_none) {
-        h.step(&vec![1.0; samples])?;
+        let actions = match controller {
+            Controller::Baseline { .. } => vec![1.0; samples],
+            Controller::Learned { policy, .. } => policy.act(&h.observe(), samples),
+        };
+        h.step(&actions)?;
         t += dt;
         let target = field.target(h.inner().time()).unwrap_or([0.0, 0.0]);
         let others: Vec<[f64; 2]> =
@@ -171,7 +223,7 @@ pub fn run_baseline(
     Ok((
         EvalReport {
             scenario: s.name.clone(),
-            controller: format!("coarse-baseline (every {reselect_every})"),
+            controller: name,
             samples,
             seed,
             success_rate: outcomes.iter().filter(|o| o.success).count() as f64 / samples as f64,

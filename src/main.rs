@@ -178,7 +178,8 @@ enum Command {
         /// The scenario (configs/scenarios/*.toml).
         #[arg(long)]
         scenario: PathBuf,
-        /// A trained high-level policy (not shipped yet: without it the coarse baseline runs).
+        /// A trained upper-level policy (runs/<name>/policy of a `[high]` training run); without
+        /// it the coarse baseline runs.
         #[arg(long)]
         policy: Option<PathBuf>,
         /// The primitives' policy folders (chain: forward,left-forward; ring: one); default
@@ -518,18 +519,16 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Eval { scenario, policy, primitives, samples, seed, threads, reselect_every, output, format } => {
-            if let Some(p) = policy {
-                bail!(
-                    "--policy {}: trained high-level policies come with the chemotaxis training; leave --policy out to run the coarse baseline",
-                    p.display()
-                );
-            }
             let text = std::fs::read_to_string(&scenario).with_context(|| format!("reading {}", scenario.display()))?;
             let sc = Scenario::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", scenario.display()))?;
             let topology = sc.swimmer.topology;
             let dirs = primitives.unwrap_or_else(|| chemoswim::evaluate::default_primitives(topology));
             let prims = chemoswim::evaluate::load_primitives(topology, &dirs)?;
-            let (report, traj) = chemoswim::evaluate::run_baseline(&sc, prims, samples, seed, threads, reselect_every)?;
+            let controller = match policy {
+                Some(dir) => chemoswim::evaluate::Controller::Learned { policy: Box::new(Policy::load(&dir)?), dir },
+                None => chemoswim::evaluate::Controller::Baseline { reselect_every },
+            };
+            let (report, traj) = chemoswim::evaluate::run(&sc, prims, samples, seed, threads, &controller)?;
             let dir = output.unwrap_or_else(|| PathBuf::from("runs").join(format!("eval-{}", sc.name)));
             let files = chemoswim::evaluate::write_outputs(&dir, &sc, &report, &traj)?;
             for f in &files {

@@ -162,6 +162,22 @@ hidden = [16]
     assert_eq!(ma.len(), 3);
     assert!(ma.iter().all(|m| m.distance_to_target > 1.0));
     assert_eq!(ma, mb, "a resumed upper level repeats the uninterrupted one");
+    // The trained upper level drives an evaluation; a skill policy is refused there.
+    use chemoswim::evaluate::{Controller, default_primitives, load_primitives};
+    let mut sc = cfg.scenario().unwrap().clone();
+    sc.success.time_limit = 20.0;
+    let prims =
+        || load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
+    let dir = a.join("high/policy");
+    let learned = Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir: dir.clone() };
+    let (report, traj) = chemoswim::evaluate::run(&sc, prims(), 2, 3, 1, &learned).unwrap();
+    assert_eq!(report.controller, dir.display().to_string());
+    assert_eq!(report.outcomes.len(), 2);
+    assert!(traj.iter().all(|t| t.len() > 5));
+    let skill = root().join("policies/chain-forward");
+    let wrong = Controller::Learned { policy: Box::new(Policy::load(&skill).unwrap()), dir: skill };
+    let err = chemoswim::evaluate::run(&sc, prims(), 2, 3, 1, &wrong).err().unwrap().to_string();
+    assert!(err.contains("[high]"), "{err}");
     std::fs::remove_dir_all(a).unwrap();
     std::fs::remove_dir_all(b).unwrap();
 }

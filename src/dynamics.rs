@@ -295,16 +295,7 @@ impl Stepper {
             let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
                 swimmer.admissible_rates_frozen(theta, &a, omega_hat, &held, out);
             };
-            let mut probe = state.clone();
-            let (steps, dt) = self.substeps(duration);
-            let mut bad = None;
-            for _ in 0..steps {
-                let _ = self.rk_step(&mut probe, dt, &law, false);
-                if !self.shape_admissible(&probe.theta) {
-                    bad = Some(probe.theta.clone());
-                    break;
-                }
-            }
+            let bad = self.first_inadmissible_shape(state, duration, &law);
             let Some(theta) = bad else { return Some(frozen) };
             let out: Vec<usize> = (0..n).filter(|&i| !self.bounds.contains(theta[i]) && !frozen.contains(&i)).collect();
             if out.is_empty() {
@@ -318,16 +309,22 @@ impl Stepper {
     /// Integrates the shape alone over `duration` and checks the null-action rule at every
     /// substep; `state` is left unchanged.
     pub fn shape_path_admissible(&mut self, state: &State, duration: f64, law: &dyn RateLaw) -> bool {
+        self.first_inadmissible_shape(state, duration, law).is_none()
+    }
+
+    /// The shape-only dry run behind the null-action rule: the angles at the first substep
+    /// whose shape breaks the rule, or `None` when the whole step is admissible.
+    fn first_inadmissible_shape(&mut self, state: &State, duration: f64, law: &dyn RateLaw) -> Option<Vec<f64>> {
         let mut probe = state.clone();
         let (steps, dt) = self.substeps(duration);
         for _ in 0..steps {
             // Shape-only substeps never solve, so they cannot fail.
             let _ = self.rk_step(&mut probe, dt, law, false);
             if !self.shape_admissible(&probe.theta) {
-                return false;
+                return Some(probe.theta);
             }
         }
-        true
+        None
     }
 
     /// Integrates the shape alone over `duration` (the pose does not move; no solves).

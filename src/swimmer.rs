@@ -389,11 +389,7 @@ impl Swimmer {
         for &i in frozen {
             out[i] = 0.0;
         }
-        let max = out.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        if max > omega_hat {
-            let s = omega_hat / max;
-            out.iter_mut().for_each(|v| *v *= s);
-        }
+        cap_rates(out, omega_hat);
     }
 
     /// Maps a raw rate vector `a` (already scaled by `Omega_hat`) to admissible hinge rates.
@@ -414,11 +410,7 @@ impl Swimmer {
         for (j, o) in out.iter_mut().enumerate() {
             *o -= jac[j] * lambda[0] + jac[n + j] * lambda[1] + jac[2 * n + j] * lambda[2];
         }
-        let max = out.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        if max > omega_hat {
-            let s = omega_hat / max;
-            out.iter_mut().for_each(|v| *v *= s);
-        }
+        cap_rates(out, omega_hat);
     }
 
     /// Pulls ring angles back onto the closure manifold by minimal-norm Gauss-Newton steps
@@ -468,6 +460,15 @@ fn gram(jac: &[f64], n: usize) -> [[f64; 3]; 3] {
 }
 
 /// `(J J^T)^-1 J a`.
+/// Rescales `rates` so that `max |rate| <= omega_hat` when it exceeds it (the authors' ring).
+fn cap_rates(rates: &mut [f64], omega_hat: f64) {
+    let max = rates.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if max > omega_hat {
+        let s = omega_hat / max;
+        rates.iter_mut().for_each(|v| *v *= s);
+    }
+}
+
 fn solve_normal(jac: &[f64], n: usize, a: &[f64]) -> [f64; 3] {
     let mut rhs = [0.0; 3];
     for (r, v) in rhs.iter_mut().enumerate() {

@@ -180,6 +180,10 @@ impl HighLevelEnv {
             return Err(invalid("field", "none", "chemotaxis needs a chemical field"));
         }
         let b = env.len();
+        // The ring skill runs as it was trained, sampled: its mean action stalls at the
+        // minimum vertex distance (README). Seeded statelessly, so a resumed run samples alike.
+        let ring = matches!(prims, Primitives::Ring(_));
+        let sample_seed = ring.then_some(cfg.seed ^ 0x5EED);
         let mut h = Self {
             env,
             prims,
@@ -187,20 +191,13 @@ impl HighLevelEnv {
             current: vec![0; b],
             since_coarse: vec![0; b],
             draws: vec![0; b],
-            sample_seed: None,
+            sample_seed,
             low_steps: 0,
         };
         for i in 0..b {
             h.coarse(i);
         }
         Ok(h)
-    }
-
-    /// Runs the primitives' policies stochastically (sampled actions, seeded), as they were
-    /// trained, instead of their means.
-    pub fn with_sampled_primitives(mut self, seed: u64) -> Self {
-        self.sample_seed = Some(seed);
-        self
     }
 
     /// The high level's state (with [`VecEnv::snapshot`], all a resumed run needs).
@@ -249,12 +246,6 @@ impl HighLevelEnv {
     fn hinge_sum(&self, i: usize) -> f64 {
         self.env.hinge_concentrations(i).iter().sum()
     }
-
-    fn angles(&self, i: usize) -> Vec<f32> {
-        let n = self.env.swimmer().hinges();
-        let rest = self.env.swimmer().rest_angle();
-        self.env.state().theta[i * n..(i + 1) * n].iter().map(|t| (t - rest) as f32).collect()
-    }
 }
 
 impl RlEnv for HighLevelEnv {
@@ -299,13 +290,14 @@ impl RlEnv for HighLevelEnv {
         }
         let before: Vec<f64> = (0..b).map(|i| self.hinge_sum(i)).collect();
         let mut nulls = 0usize;
+        let mut last = Vec::new();
         for _ in 0..self.cfg.interval {
             let mut low = Vec::with_capacity(b * n);
             // Stateless sampling (seed, low-level step): a resumed run samples the same.
             let mut rng = self.sample_seed.map(|s| StdRng::seed_from_u64(swimmer_seed(s, self.low_steps as usize)));
             self.low_steps += 1;
             for i in 0..b {
-                let theta = self.angles(i);
+                let theta = self.env.angles(i);
                 let a = self.prims.act(self.current[i], &theta, rng.as_mut())?;
                 low.extend(a.iter().map(|&x| f64::from(x)));
             }
@@ -314,6 +306,7 @@ impl RlEnv for HighLevelEnv {
                 return Err(Error::SolveFailed(format!("swimmer {} was flagged: {}", f.index, f.reason)));
             }
             nulls += out.info.iter().filter(|x| x.null).count();
+            last = out.info;
         }
         let rewards: Vec<f32> =
             (0..b).map(|i| (self.cfg.reward_scale * (self.hinge_sum(i) - before[i])) as f32).collect();
@@ -323,13 +316,7 @@ impl RlEnv for HighLevelEnv {
                 self.coarse(i);
             }
         }
-        let dist: Vec<f64> = (0..b)
-            .filter_map(|i| {
-                let c = self.env.centroid(i);
-                let t = self.env.config().field.as_ref()?.sources.first()?.path.position(self.env.time());
-                Some((c[0] - t[0]).hypot(c[1] - t[1]))
-            })
-            .collect();
+        let dist: Vec<f64> = last.iter().filter_map(|x| x.distance_to_target).collect();
         let stats = vec![
             ("distance_to_target", dist.iter().sum::<f64>() / dist.len().max(1) as f64),
             ("null_fraction", nulls as f64 / (b * self.cfg.interval) as f64),

@@ -161,9 +161,6 @@ pub fn run(
             format!("observes {} values, this scenario gives {}", policy.meta.observation_len, h.observation_len()),
         ));
     }
-    if topology == Topology::Ring {
-        h = h.with_sampled_primitives(seed ^ 0x5EED);
-    }
     let dt = h.step_duration();
     let (radius, limit) = (s.success.radius, s.success.time_limit);
     let mut outcomes: Vec<Option<Outcome>> = vec![None; samples];

@@ -260,6 +260,14 @@ impl VecEnv {
         Ok(())
     }
 
+    /// The joint angles of swimmer `i` as offsets from the rest shape (the angles sensor, and
+    /// what the primitives observe).
+    pub fn angles(&self, i: usize) -> Vec<f32> {
+        let n = self.swimmer.hinges();
+        let rest = self.swimmer.rest_angle();
+        self.state.theta[i * n..(i + 1) * n].iter().map(|t| (t - rest) as f32).collect()
+    }
+
     /// Centroid of swimmer `i`.
     pub fn centroid(&self, i: usize) -> [f64; 2] {
         let n = self.swimmer.hinges();
@@ -332,17 +340,14 @@ impl VecEnv {
 
     /// The current observations `[B x obs_dim]`.
     pub fn observations(&self) -> Vec<f32> {
-        let n = self.swimmer.hinges();
         let v = self.swimmer.vertices_count();
-        let rest = self.swimmer.rest_angle();
         let mut out = Vec::with_capacity(self.len() * self.observation_len());
         for i in 0..self.len() {
-            let theta = &self.state.theta[i * n..(i + 1) * n];
             let p = &self.pressure[i * v..(i + 1) * v];
             let start = out.len();
             for s in &self.cfg.sensors {
                 match (s, self.swimmer.topology()) {
-                    (Sensor::Angles, _) => out.extend(theta.iter().map(|t| (t - rest) as f32)),
+                    (Sensor::Angles, _) => out.extend(self.angles(i)),
                     (Sensor::Pressure, Topology::Chain) => out.extend([p[0] as f32, p[v - 1] as f32]),
                     (Sensor::Pressure, Topology::Ring) => out.extend(p.iter().map(|&x| x as f32)),
                     (Sensor::Concentration, _) => out.extend(self.hinge_concentrations(i).iter().map(|&c| c as f32)),

@@ -139,11 +139,7 @@ impl TrainEnv {
         let topology = env.swimmer().topology();
         let dirs = high.primitives.clone().unwrap_or_else(|| crate::evaluate::default_primitives(topology));
         let prims = crate::evaluate::load_primitives(topology, &dirs)?;
-        let mut h = HighLevelEnv::new(env, prims, high.clone())?;
-        if topology == crate::swimmer::Topology::Ring {
-            // The ring skill runs as trained (its mean stalls at the vertex-distance limit).
-            h = h.with_sampled_primitives(high.seed ^ 0x5EED);
-        }
+        let h = HighLevelEnv::new(env, prims, high.clone())?;
         Ok(TrainEnv::High(Box::new(h)))
     }
 

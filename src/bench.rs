@@ -92,6 +92,18 @@ fn actions(step: usize, batch: usize, n: usize, waves: f64, amplitude: f64) -> V
         .collect()
 }
 
+/// The timed waves of a swimmer: wavelengths around the body, rate amplitude, and the chain's
+/// angle amplitude. The chain's angles follow A sin(1.6 t - phase) with A = 0.8 theta_hat (at
+/// most 0.5), driven by rates 1.6 A cos(..); the ring's projected wave stays well inside its
+/// bound.
+fn wave_settings(sw: &Swimmer) -> (f64, f64, f64) {
+    let wave = 0.8 * sw.default_theta_hat().min(0.625);
+    match sw.topology() {
+        crate::swimmer::Topology::Ring => (2.0, 0.5, wave),
+        crate::swimmer::Topology::Chain => (1.0, 1.6 * wave, wave),
+    }
+}
+
 /// Runs the benchmark.
 pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     if cfg.batch == 0 {
@@ -108,11 +120,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     let mut bc = BatchConfig::new(sw);
     bc.discretization = cfg.discretization;
     let ring = sw.topology() == crate::swimmer::Topology::Ring;
-    let waves = if ring { 2.0 } else { 1.0 };
-    // The chain's angles follow A sin(1.6 t - phase) with A = 0.8 theta_hat (at most 0.5),
-    // driven by rates 1.6 A cos(..); the ring's projected wave stays well inside its bound.
-    let wave = 0.8 * sw.default_theta_hat().min(0.625);
-    let amplitude = if ring { 0.5 } else { 1.6 * wave };
+    let (waves, amplitude, wave) = wave_settings(&sw);
     let mut state = BatchState::rest(&sw, cfg.batch);
     if !ring {
         // Start on the wave the actions drive.
@@ -201,8 +209,7 @@ pub fn run_env(
     let mut env = sc.build(backend)?;
     let sw = *env.swimmer();
     let n = sw.hinges();
-    let ring = sw.topology() == crate::swimmer::Topology::Ring;
-    let (waves, amplitude) = if ring { (2.0, 0.5) } else { (1.0, 1.6 * 0.8 * sw.default_theta_hat().min(0.625)) };
+    let (waves, amplitude, _) = wave_settings(&sw);
     env.step(&actions(0, batch, n, waves, amplitude))?;
     let (mut times, mut nulls, mut total) = (Vec::new(), 0usize, 0usize);
     let mut step = 1;

@@ -8,6 +8,19 @@ use std::sync::Once;
 
 static FONT: Once = Once::new();
 
+/// Draws one picture into `<stem>.png` and `<stem>.svg` and yields both paths. `$draw` is a
+/// closure taking a drawing area and returning `Result<(), String>`; a macro, because the two
+/// backends are different types and the closure is instantiated once for each.
+macro_rules! png_and_svg {
+    ($stem:expr, $size:expr, $draw:expr) => {{
+        let png = $stem.with_extension("png");
+        let svg = $stem.with_extension("svg");
+        ($draw)(BitMapBackend::new(&png, $size).into_drawing_area()).map_err(|e| invalid("plot", png.display(), e))?;
+        ($draw)(SVGBackend::new(&svg, $size).into_drawing_area()).map_err(|e| invalid("plot", svg.display(), e))?;
+        vec![png, svg]
+    }};
+}
+
 /// Registers the bundled DejaVu Sans as plotters' `sans-serif`.
 pub fn register_font() {
     FONT.call_once(|| {
@@ -80,13 +93,8 @@ pub fn curves(stem: &Path, title: &str, xlabel: &str, panels: &[Panel]) -> Resul
         return Err(invalid("plot", "no series", "nothing to draw"));
     }
     register_font();
-    let (w, h) = (900u32, 260 * panels.len() as u32 + 40);
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    let fail = |p: &Path, e: String| invalid("plot", p.display(), e);
-    draw(BitMapBackend::new(&png, (w, h)).into_drawing_area(), title, xlabel, panels).map_err(|e| fail(&png, e))?;
-    draw(SVGBackend::new(&svg, (w, h)).into_drawing_area(), title, xlabel, panels).map_err(|e| fail(&svg, e))?;
-    Ok(vec![png, svg])
+    let size = (900u32, 260 * panels.len() as u32 + 40);
+    Ok(png_and_svg!(stem, size, |root| draw(root, title, xlabel, panels)))
 }
 
 /// One picture of a swimmer: its body (vertex polyline) and optional flow arrows.
@@ -165,19 +173,10 @@ pub fn snapshots(stem: &Path, title: &str, frames: &[Frame]) -> Result<Vec<PathB
     register_font();
     let bounds = frame_bounds(frames, 0.15);
     let scale = arrow_scale(frames, bounds);
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    {
-        let root = BitMapBackend::new(&png, (900, 640)).into_drawing_area();
-        draw_frames(&root, title, frames, bounds, scale).map_err(|e| invalid("plot", png.display(), e))?;
-        root.present().map_err(|e| invalid("plot", png.display(), e.to_string()))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, (900, 640)).into_drawing_area();
-        draw_frames(&root, title, frames, bounds, scale).map_err(|e| invalid("plot", svg.display(), e))?;
-        root.present().map_err(|e| invalid("plot", svg.display(), e.to_string()))?;
-    }
-    Ok(vec![png, svg])
+    Ok(png_and_svg!(stem, (900, 640), |root: DrawingArea<_, _>| {
+        draw_frames(&root, title, frames, bounds, scale)?;
+        root.present().map_err(|e| e.to_string())
+    }))
 }
 
 fn arrow_scale(frames: &[Frame], bounds: ((f64, f64), (f64, f64))) -> f64 {
@@ -315,11 +314,9 @@ pub fn field_trajectories(
         }
         root.present().map_err(err)
     }
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
     let bounds = (x0, x1, y0, y1);
-    render(
-        BitMapBackend::new(&png, (800, 800)).into_drawing_area(),
+    Ok(png_and_svg!(stem, (800, 800), |root| render(
+        root,
         title,
         bounds,
         &grid,
@@ -327,20 +324,6 @@ pub fn field_trajectories(
         (lo, span),
         paths,
         marks,
-        radius,
-    )
-    .map_err(|e| invalid("plot", png.display(), e))?;
-    render(
-        SVGBackend::new(&svg, (800, 800)).into_drawing_area(),
-        title,
-        bounds,
-        &grid,
-        cells,
-        (lo, span),
-        paths,
-        marks,
-        radius,
-    )
-    .map_err(|e| invalid("plot", svg.display(), e))?;
-    Ok(vec![png, svg])
+        radius
+    )))
 }

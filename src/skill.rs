@@ -77,15 +77,15 @@ pub fn record(policy: &Policy, steps: usize, stochastic: Option<u64>) -> Result<
     };
     let mut rng: StdRng = SeedableRng::seed_from_u64(stochastic.unwrap_or(0));
     for _ in 0..steps {
-        let a = policy.sample(&RlEnv::observe(&env), 1, &mut rng, stochastic.is_none());
-        let out =
-            crate::env::VecEnv::step(&mut env, &a.iter().map(|&x| f64::from(x).clamp(-1.0, 1.0)).collect::<Vec<_>>())?;
+        let sampled = policy.sample(&RlEnv::observe(&env), 1, &mut rng, stochastic.is_none());
+        let a: Vec<f64> = sampled.iter().map(|&x| f64::from(x).clamp(-1.0, 1.0)).collect();
+        let out = crate::env::VecEnv::step(&mut env, &a)?;
         if let Some(f) = out.failures.first() {
             return Err(invalid("eval", "swimmer 0", format!("the solve failed: {}", f.reason)));
         }
         rec.poses.push(pose(&env));
         rec.thetas.push(env.state().theta.clone());
-        rec.actions.push(a.iter().map(|&x| f64::from(x).clamp(-1.0, 1.0)).collect());
+        rec.actions.push(a);
         rec.rewards.push(f64::from(out.rewards[0]));
         rec.nulls.push(out.info[0].null);
     }

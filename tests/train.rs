@@ -74,6 +74,16 @@ fn a_resumed_run_matches_the_uninterrupted_one() {
     std::fs::remove_dir_all(b).unwrap();
 }
 
+/// Writes the small config with other `iterations` and `checkpoint_every` into `dir`.
+fn write_small(dir: &Path, iterations: usize, checkpoint_every: usize) -> PathBuf {
+    let path = dir.join("small.toml");
+    let text = SMALL
+        .replace("iterations = 4", &format!("iterations = {iterations}"))
+        .replace("checkpoint_every = 2", &format!("checkpoint_every = {checkpoint_every}"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 /// Starts `chemoswim train` on `cfg_path` in the background and waits until `count`
 /// iterations are in its metrics.
 fn spawn_training(cfg_path: &Path, runs: &Path, count: usize) -> std::process::Child {
@@ -96,12 +106,7 @@ fn spawn_training(cfg_path: &Path, runs: &Path, count: usize) -> std::process::C
 #[test]
 fn a_killed_run_resumes_without_corrupted_files() {
     let dir = tmp("kill");
-    let cfg_path = dir.join("small.toml");
-    std::fs::write(
-        &cfg_path,
-        SMALL.replace("iterations = 4", "iterations = 400").replace("checkpoint_every = 2", "checkpoint_every = 1"),
-    )
-    .unwrap();
+    let cfg_path = write_small(&dir, 400, 1);
     let bin = env!("CARGO_BIN_EXE_chemoswim");
     let runs = dir.join("runs");
     let metrics = runs.join("small/metrics.jsonl");
@@ -200,13 +205,8 @@ fn the_shipped_ring_policy_swims() {
 #[test]
 fn ctrl_c_writes_a_checkpoint_before_stopping() {
     let dir = tmp("sigint");
-    let cfg_path = dir.join("small.toml");
     // Checkpoints only every 1000 iterations: the one found after Ctrl-C is the handler's.
-    std::fs::write(
-        &cfg_path,
-        SMALL.replace("iterations = 4", "iterations = 5000").replace("checkpoint_every = 2", "checkpoint_every = 1000"),
-    )
-    .unwrap();
+    let cfg_path = write_small(&dir, 5000, 1000);
     let runs = dir.join("runs");
     let mut child = spawn_training(&cfg_path, &runs, 3);
     // The shell's own `kill` (no procps needed on a bare machine).

@@ -8,7 +8,7 @@
 //! step (the null action). Ring angles are pulled back onto the closure manifold after every
 //! substep, so the polygon stays closed to round-off however long the run.
 
-use crate::error::{Result, check_finite, check_len, invalid};
+use crate::error::{Error, Result, check_finite, check_len, invalid};
 use crate::stokes::solver::SolveInput;
 use crate::stokes::{AmbientFlow, Solver};
 use crate::swimmer::{JointBounds, Pose, Swimmer, Topology};
@@ -114,6 +114,9 @@ pub enum AtBound {
 pub struct StepReport {
     /// The action was refused and the swimmer did not move.
     pub null: bool,
+    /// The action was refused because it would have brought a vertex into contact with a wall
+    /// or an obstacle (implies `null`).
+    pub contact: bool,
     /// Number of Stokes solves done.
     pub solves: usize,
     /// Vertex pressures averaged over the substeps (first stage of each), when recorded.
@@ -253,34 +256,60 @@ impl Stepper {
                 let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
                     swimmer.admissible_rates_frozen(theta, &scaled, omega_hat, &frozen, out);
                 };
-                return self.advance(state, duration, &law);
+                return self.advance_unless_contact(state, duration, &law);
             }
-            let mut mean_pressure = Vec::new();
-            if self.record_pressure {
-                // The swimmer rests: its pressure is that of zero rates (non-zero only in a flow).
-                let zero = vec![0.0; n];
-                let input = SolveInput {
-                    pose: state.pose,
-                    theta: &state.theta,
-                    rates: &zero,
-                    flow: self.flow.as_deref(),
-                    time: state.time,
-                };
-                self.solver.solve_motion(&input)?;
-                self.solver.vertex_pressures(&mut self.pressure);
-                mean_pressure = self.pressure.clone();
-            }
-            state.time += duration;
-            let (iterations, max_residual) = self.take_iterations();
-            return Ok(StepReport {
-                null: true,
-                solves: usize::from(self.record_pressure),
-                mean_pressure,
-                iterations,
-                max_residual,
-            });
+            return self.rest(state, duration, false);
         }
-        self.advance(state, duration, &law)
+        self.advance_unless_contact(state, duration, &law)
+    }
+
+    /// [`Self::advance`], except that a step which brings a vertex into contact with the wall
+    /// or the obstacle is refused like an inadmissible shape: the swimmer rests for the step
+    /// (`null` and `contact`). Strokes are kinematic, so a tip driven at the wall can outrun
+    /// any finite contact force within one substep; refusing the stroke keeps every vertex in
+    /// the fluid whatever the steric law. A body already in contact at the start is an error.
+    fn advance_unless_contact(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) -> Result<StepReport> {
+        let start = state.clone();
+        match self.advance(state, duration, law) {
+            Err(Error::Contact(why)) => {
+                if self.solver.contact(start.pose, &start.theta).is_some() {
+                    return Err(Error::Contact(why));
+                }
+                *state = start;
+                self.rest(state, duration, true)
+            }
+            other => other,
+        }
+    }
+
+    /// The null step: the swimmer keeps its pose and shape for `duration`.
+    fn rest(&mut self, state: &mut State, duration: f64, contact: bool) -> Result<StepReport> {
+        let n = self.swimmer().hinges();
+        let mut mean_pressure = Vec::new();
+        if self.record_pressure {
+            // The swimmer rests: its pressure is that of zero rates (non-zero only in a flow).
+            let zero = vec![0.0; n];
+            let input = SolveInput {
+                pose: state.pose,
+                theta: &state.theta,
+                rates: &zero,
+                flow: self.flow.as_deref(),
+                time: state.time,
+            };
+            self.solver.solve_motion(&input)?;
+            self.solver.vertex_pressures(&mut self.pressure);
+            mean_pressure = self.pressure.clone();
+        }
+        state.time += duration;
+        let (iterations, max_residual) = self.take_iterations();
+        Ok(StepReport {
+            null: true,
+            contact,
+            solves: usize::from(self.record_pressure),
+            mean_pressure,
+            iterations,
+            max_residual,
+        })
     }
 
     /// The hinges to hold still so that the step stays admissible (the `stop` rule): grows the
@@ -362,7 +391,7 @@ impl Stepper {
             }
         }
         let (iterations, max_residual) = self.take_iterations();
-        Ok(StepReport { null: false, solves, mean_pressure, iterations, max_residual })
+        Ok(StepReport { null: false, contact: false, solves, mean_pressure, iterations, max_residual })
     }
 
     /// Returns and clears the iteration counters of the iterative solves.

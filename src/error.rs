@@ -79,6 +79,10 @@ pub enum Error {
     /// problem); the message names which and why.
     #[error("solve failed: {0}")]
     SolveFailed(String),
+    /// A vertex of a swimmer reached a wall or an obstacle; the message names which. A step
+    /// that brings a body into contact is refused ([`crate::dynamics::StepReport::contact`]).
+    #[error("contact: {0}")]
+    Contact(String),
 }
 
 /// Result with the library's [`enum@Error`].

@@ -311,7 +311,9 @@ pub fn run(
 
 /// Writes `trajectories.csv` (sample, t, x, y), `report.json` and the figure
 /// `trajectories.png` / `.svg` (trajectories over log10 of the concentration at the end time,
-/// start, target and other sources marked) into `dir`.
+/// [`figure_concentration`], or over the vorticity of vortices; the walls of
+/// [`solid_outlines`] in gray, a channel shown whole; start, target and other sources marked)
+/// into `dir`.
 pub fn write_outputs(
     dir: &Path,
     scenario: &Scenario,
@@ -354,26 +356,94 @@ pub fn write_outputs(
                 .collect()
         })
         .collect();
-    let concentration = |x: f64, y: f64| field.concentration([x, y], t_end);
     let vortices = scenario.flow.filter(|f| matches!(f, FlowConfig::Vortices { .. }));
-    let vorticity = |x: f64, y: f64| vortices.map_or(0.0, |f| f.vorticity([x, y]));
-    let (background, shown) = match vortices {
-        Some(_) => (Background::Signed(&vorticity), "vorticity: red ccw, blue cw"),
-        None => (Background::LogPositive(&concentration), "log10 C"),
+    let solid = solid_mask(scenario);
+    let vorticity = |x: f64, y: f64| match vortices {
+        Some(f) if !solid(x, y) => f.vorticity([x, y]),
+        Some(_) => f64::NAN,
+        None => 0.0,
+    };
+    // The channel's field costs a solve: only when it is shown.
+    let concentration = if vortices.is_none() { Some(figure_concentration(scenario, t_end)?) } else { None };
+    let (background, shown) = match &concentration {
+        Some(c) => (Background::LogPositive(&**c), "log10 C"),
+        None => (Background::Signed(&vorticity), "vorticity: red ccw, blue cw"),
     };
     let title = format!("{title} ({shown})");
-    files.extend(crate::plot::field_trajectories(
-        &dir.join("trajectories"),
-        &FieldFigure {
-            title: &title,
-            background,
-            paths: &paths,
-            marks: &marks,
-            radius: report.radius,
-            source_paths: &source_paths,
-        },
-    )?);
+    let extent = scenario.channel.as_ref().map(|ch| {
+        let g = &ch.geometry;
+        ((-g.half_length, g.half_length), (0.0, g.top()))
+    });
+    let mut fig = FieldFigure {
+        title: &title,
+        background,
+        paths: &paths,
+        marks: &marks,
+        radius: report.radius,
+        source_paths: &source_paths,
+        solids: &[],
+        extent,
+    };
+    // The floor's band spans the view, so the view comes first.
+    let view = crate::plot::field_view(&fig)?;
+    let solids = solid_outlines(scenario, (view.x, view.y));
+    fig.solids = &solids;
+    files.extend(crate::plot::field_trajectories(&dir.join("trajectories"), &fig)?);
     Ok(files)
+}
+
+/// Whether `(x, y)` lies in a solid of `scenario`: below its plane wall (a channel's floor
+/// `y = 0`) or inside a channel's plate.
+fn solid_mask(scenario: &Scenario) -> impl Fn(f64, f64) -> bool + Send + Sync + 'static {
+    let wall = scenario.effective_wall().map(|w| w.wall.y);
+    let plate = scenario.channel.as_ref().map(|ch| ch.geometry.clone());
+    move |x, y| wall.is_some_and(|w| y < w) || plate.as_ref().is_some_and(|g| g.in_plate(x, y))
+}
+
+/// The concentration the evaluation figure shows at time `t`: in a channel the sources' field
+/// solved in it ([`ChannelField`](crate::channel::ChannelField), the one the swimmers sense;
+/// one solve, a few seconds), else the free-space field (zero without sources). NaN inside the
+/// solids (below the wall, in the plate), which the figure paints as walls.
+pub fn figure_concentration(scenario: &Scenario, t: f64) -> Result<Box<dyn Fn(f64, f64) -> f64 + Send + Sync>> {
+    let free = scenario.env.field.clone().unwrap_or_default();
+    let field: Box<dyn ChemicalField> = match &scenario.channel {
+        Some(ch) if !free.sources.is_empty() => Box::new(crate::channel::ChannelField::solve(ch, &free)?),
+        _ => Box::new(free),
+    };
+    let solid = solid_mask(scenario);
+    Ok(Box::new(move |x, y| if solid(x, y) { f64::NAN } else { field.concentration([x, y], t) }))
+}
+
+/// The solids of `scenario` as closed polygons for the figure with view `bounds`
+/// `((x0, x1), (y0, y1))`: the band below the plane wall (a channel's floor) across the view,
+/// where the wall is in it, then a channel's plate: its lower surface from `x = -X` to `X`
+/// (the bump sampled at 201 points, its tip `x = 0` among them), up to its top `H + t`. None
+/// without walls.
+pub fn solid_outlines(scenario: &Scenario, bounds: ((f64, f64), (f64, f64))) -> Vec<Vec<(f64, f64)>> {
+    let ((x0, x1), (y0, y1)) = bounds;
+    let mut out = Vec::new();
+    if let Some(w) = scenario.effective_wall().filter(|w| w.wall.y > y0) {
+        let top = w.wall.y.min(y1);
+        out.push(vec![(x0, y0), (x1, y0), (x1, top), (x0, top)]);
+    }
+    if let Some(g) = scenario.channel.as_ref().map(|ch| &ch.geometry).filter(|g| g.plate) {
+        let (hl, bw) = (g.half_length, g.bump_half_width);
+        let mut plate = Vec::with_capacity(205);
+        if bw < hl {
+            plate.push((-hl, g.lower_surface(-hl)));
+        }
+        let n = 200;
+        plate.extend((0..=n).map(|k| {
+            let x = bw * (2.0 * k as f64 / n as f64 - 1.0);
+            (x, g.lower_surface(x))
+        }));
+        if bw < hl {
+            plate.push((hl, g.lower_surface(hl)));
+        }
+        plate.extend([(hl, g.top()), (-hl, g.top())]);
+        out.push(plate);
+    }
+    out
 }
 
 /// The scenario of `text` with the value at the dotted `key` set to `value` (tables by name,

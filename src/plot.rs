@@ -208,7 +208,8 @@ pub fn gif(path: &Path, title: &str, frames: &[Frame], delay_ms: u32) -> Result<
     Ok(())
 }
 
-/// What the heatmap under the trajectories shows.
+/// What the heatmap under the trajectories shows. A function's NaN marks a point inside a solid
+/// (a wall): that cell is painted [`SOLID_FILL`] and left out of the colour range.
 pub enum Background<'a> {
     /// `log10` of a positive field (the concentration), white (low) to orange (high).
     LogPositive(&'a dyn Fn(f64, f64) -> f64),
@@ -216,6 +217,11 @@ pub enum Background<'a> {
     /// symmetric about zero.
     Signed(&'a dyn Fn(f64, f64) -> f64),
 }
+
+/// Fill of the solids (walls) of a [`FieldFigure`] (and of its heatmap cells inside them).
+pub const SOLID_FILL: RGBColor = RGBColor(150, 150, 150);
+/// Outline of the solids.
+pub const SOLID_EDGE: RGBColor = RGBColor(60, 60, 60);
 
 /// A figure of trajectories over a field (Figs. 3-5 of the paper).
 pub struct FieldFigure<'a> {
@@ -231,44 +237,116 @@ pub struct FieldFigure<'a> {
     pub radius: f64,
     /// Paths of moving sources, drawn dashed in black.
     pub source_paths: &'a [Vec<(f64, f64)>],
+    /// Solids (walls) as closed polygons, filled [`SOLID_FILL`] with a [`SOLID_EDGE`] outline
+    /// over the heatmap and under the paths. Nothing is clipped: keep them inside the
+    /// [`field_view`] (a band below a wall spans the view's bounds).
+    pub solids: &'a [Vec<(f64, f64)>],
+    /// A region `((x0, x1), (y0, y1))` shown whole besides the paths and marks (a channel).
+    pub extent: Option<((f64, f64), (f64, f64))>,
 }
 
-/// Draws a [`FieldFigure`]; writes `<stem>.png` and `<stem>.svg`.
-pub fn field_trajectories(stem: &Path, fig: &FieldFigure) -> Result<Vec<PathBuf>> {
-    register_font();
-    let pts = fig.paths.iter().chain(fig.source_paths).flatten().copied().chain(fig.marks.iter().map(|m| (m[0], m[1])));
+/// Where and how large a [`FieldFigure`] is drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldView {
+    /// Plotted x range.
+    pub x: (f64, f64),
+    /// Plotted y range.
+    pub y: (f64, f64),
+    /// Picture size in pixels (width, height).
+    pub size: (u32, u32),
+    /// Heatmap cells along x and y.
+    pub cells: (usize, usize),
+}
+
+// The figure's layout in pixels: the caption band, the chart's margin on every side, and the
+// label areas below (x) and left of (y) the plotting area. Fixed, so the plotting area's size
+// is known before drawing and the axis scales can be made equal.
+const CAPTION: u32 = 30;
+const MARGIN: u32 = 10;
+const X_LABELS: u32 = 30;
+const Y_LABELS: u32 = 40;
+/// Heatmap cells in all (120 x 120 on a square figure).
+const CELLS: f64 = 14_400.0;
+
+/// The bounds, picture size and heatmap cells of `fig`: the paths, marks (with their circles)
+/// and `extent`, padded (without an extent by 10% of the larger span + 0.5, as the figures
+/// always were; with one, by 2% + 0.25, so a channel fills the picture), in a picture of the
+/// bounds' aspect ratio (800 x 800 when it is near 1; at most 1400 wide or high, at least 350)
+/// whose plotting area has equal x and y scales (the shorter span widened to match it).
+pub fn field_view(fig: &FieldFigure) -> Result<FieldView> {
+    let r = fig.radius.max(0.0);
+    let marks = fig.marks.iter().flat_map(|m| [(m[0] - r, m[1] - r), (m[0] + r, m[1] + r)]);
+    let extent = fig.extent.iter().flat_map(|&((a, b), (c, d))| [(a, c), (b, d)]);
+    let pts = fig.paths.iter().chain(fig.source_paths).flatten().copied().chain(marks).chain(extent);
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for (x, y) in pts {
+    for (x, y) in pts.filter(|p| p.0.is_finite() && p.1.is_finite()) {
         x0 = x0.min(x);
         x1 = x1.max(x);
         y0 = y0.min(y);
         y1 = y1.max(y);
     }
     if !x0.is_finite() {
-        return Err(invalid("plot", stem.display(), "nothing to draw"));
+        return Err(invalid("plot", fig.title, "nothing to draw"));
     }
-    let pad = 0.1 * (x1 - x0).max(y1 - y0) + 0.5;
+    let span = (x1 - x0).max(y1 - y0);
+    let pad = if fig.extent.is_some() { 0.02 * span + 0.25 } else { 0.1 * span + 0.5 };
     let (x0, x1, y0, y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
-    // Equal axis scales: widen the shorter side.
-    let (w, h) = (x1 - x0, y1 - y0);
-    let (x0, x1, y0, y1) = if w > h {
-        let c = 0.5 * (y0 + y1);
-        (x0, x1, c - 0.5 * w, c + 0.5 * w)
+    let ratio = (y1 - y0) / (x1 - x0);
+    let (w_min, w_max) = (350 - 2 * MARGIN - Y_LABELS, 1400 - 2 * MARGIN - Y_LABELS);
+    let (h_min, h_max) = (350 - CAPTION - 2 * MARGIN - X_LABELS, 1400 - CAPTION - 2 * MARGIN - X_LABELS);
+    let (pw, ph) = if (0.8..=1.25).contains(&ratio) {
+        (800 - 2 * MARGIN - Y_LABELS, 800 - CAPTION - 2 * MARGIN - X_LABELS)
     } else {
-        let c = 0.5 * (x0 + x1);
-        (c - 0.5 * h, c + 0.5 * h, y0, y1)
+        // The square figure's plotting area, reshaped to the ratio; each side within its
+        // limits, the other following it where it had to stop.
+        let area = f64::from((800 - 2 * MARGIN - Y_LABELS) * (800 - CAPTION - 2 * MARGIN - X_LABELS));
+        let w = (area / ratio).sqrt().clamp(f64::from(w_min), f64::from(w_max));
+        let h = (w * ratio).clamp(f64::from(h_min), f64::from(h_max));
+        let w = (h / ratio).clamp(f64::from(w_min), f64::from(w_max));
+        (w.round() as u32, h.round() as u32)
     };
-    let cells = 120;
-    let (dx, dy) = ((x1 - x0) / cells as f64, (y1 - y0) / cells as f64);
+    // Equal scales: widen the span drawn at the larger scale.
+    let (sx, sy) = (f64::from(pw) / (x1 - x0), f64::from(ph) / (y1 - y0));
+    let (x0, x1, y0, y1) = if sx > sy {
+        let (c, half) = (0.5 * (x0 + x1), 0.5 * f64::from(pw) / sy);
+        (c - half, c + half, y0, y1)
+    } else {
+        let (c, half) = (0.5 * (y0 + y1), 0.5 * f64::from(ph) / sx);
+        (x0, x1, c - half, c + half)
+    };
+    // Square cells: as many along each side as its share of the plotting area.
+    let nx = (CELLS * f64::from(pw) / f64::from(ph)).sqrt().round().max(1.0);
+    let ny = (CELLS / nx).round().max(1.0);
+    Ok(FieldView {
+        x: (x0, x1),
+        y: (y0, y1),
+        size: (pw + 2 * MARGIN + Y_LABELS, ph + CAPTION + 2 * MARGIN + X_LABELS),
+        cells: (nx as usize, ny as usize),
+    })
+}
+
+/// Draws a [`FieldFigure`] in its [`field_view`]; writes `<stem>.png` and `<stem>.svg`.
+pub fn field_trajectories(stem: &Path, fig: &FieldFigure) -> Result<Vec<PathBuf>> {
+    register_font();
+    let view = field_view(fig)?;
+    let ((x0, x1), (y0, y1), (nx, ny)) = (view.x, view.y, view.cells);
+    let (dx, dy) = ((x1 - x0) / nx as f64, (y1 - y0) / ny as f64);
     let value = |i: usize, j: usize| {
         let (x, y) = (x0 + (i as f64 + 0.5) * dx, y0 + (j as f64 + 0.5) * dy);
         match fig.background {
-            Background::LogPositive(f) => f(x, y).max(1e-12).log10(),
+            Background::LogPositive(f) => {
+                // NaN (a solid) stays NaN: `max` would turn it into the floor value.
+                let c = f(x, y);
+                if c.is_nan() { c } else { c.max(1e-12).log10() }
+            }
             Background::Signed(f) => f(x, y),
         }
     };
-    let grid: Vec<f64> = (0..cells * cells).map(|k| value(k % cells, k / cells)).collect();
-    let (lo, hi) = grid.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let grid: Vec<f64> = (0..nx * ny).map(|k| value(k % nx, k / nx)).collect();
+    let (lo, hi) = grid
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     // Colours: a [0, 1] ramp for log fields, [-1, 1] about zero for signed ones.
     let colours: Vec<RGBColor> = match fig.background {
         Background::LogPositive(_) => {
@@ -276,7 +354,11 @@ pub fn field_trajectories(stem: &Path, fig: &FieldFigure) -> Result<Vec<PathBuf>
             grid.iter()
                 .map(|&g| {
                     let v = ((g - lo) / span).clamp(0.0, 1.0);
-                    RGBColor(255, (255.0 - 120.0 * v) as u8, (255.0 - 230.0 * v) as u8)
+                    if g.is_nan() {
+                        SOLID_FILL
+                    } else {
+                        RGBColor(255, (255.0 - 120.0 * v) as u8, (255.0 - 230.0 * v) as u8)
+                    }
                 })
                 .collect()
         }
@@ -286,7 +368,13 @@ pub fn field_trajectories(stem: &Path, fig: &FieldFigure) -> Result<Vec<PathBuf>
                 .map(|&g| {
                     let v = (g / m).clamp(-1.0, 1.0);
                     let fade = (255.0 * (1.0 - 0.6 * v.abs())) as u8;
-                    if v >= 0.0 { RGBColor(255, fade, fade) } else { RGBColor(fade, fade, 255) }
+                    if g.is_nan() {
+                        SOLID_FILL
+                    } else if v >= 0.0 {
+                        RGBColor(255, fade, fade)
+                    } else {
+                        RGBColor(fade, fade, 255)
+                    }
                 })
                 .collect()
         }
@@ -294,21 +382,22 @@ pub fn field_trajectories(stem: &Path, fig: &FieldFigure) -> Result<Vec<PathBuf>
     fn render<DB: DrawingBackend>(
         root: DrawingArea<DB, plotters::coord::Shift>,
         fig: &FieldFigure,
-        bounds: (f64, f64, f64, f64),
+        view: &FieldView,
         colours: &[RGBColor],
-        cells: usize,
     ) -> std::result::Result<(), String>
     where
         DB::ErrorType: 'static,
     {
         let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-        let (x0, x1, y0, y1) = bounds;
+        let ((x0, x1), (y0, y1), (nx, ny)) = (view.x, view.y, view.cells);
         root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(fig.title, ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(40)
+        // The caption in a band of fixed height (see `CAPTION`).
+        let (top, area) = root.split_vertically(CAPTION);
+        top.titled(fig.title, ("sans-serif", 16)).map_err(err)?;
+        let mut chart = ChartBuilder::on(&area)
+            .margin(MARGIN)
+            .x_label_area_size(X_LABELS)
+            .y_label_area_size(Y_LABELS)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
         chart
@@ -319,13 +408,18 @@ pub fn field_trajectories(stem: &Path, fig: &FieldFigure) -> Result<Vec<PathBuf>
             .label_style(("sans-serif", 12))
             .draw()
             .map_err(err)?;
-        let (dx, dy) = ((x1 - x0) / cells as f64, (y1 - y0) / cells as f64);
+        let (dx, dy) = ((x1 - x0) / nx as f64, (y1 - y0) / ny as f64);
         chart
-            .draw_series((0..cells * cells).map(|k| {
-                let (a, b) = (x0 + (k % cells) as f64 * dx, y0 + (k / cells) as f64 * dy);
+            .draw_series((0..nx * ny).map(|k| {
+                let (a, b) = (x0 + (k % nx) as f64 * dx, y0 + (k / nx) as f64 * dy);
                 Rectangle::new([(a, b), (a + dx, b + dy)], colours[k].filled())
             }))
             .map_err(err)?;
+        for s in fig.solids.iter().filter(|s| s.len() >= 3) {
+            chart.draw_series([Polygon::new(s.clone(), SOLID_FILL.filled())]).map_err(err)?;
+            let closed = s.iter().chain(s.first()).copied();
+            chart.draw_series(LineSeries::new(closed, SOLID_EDGE.stroke_width(2))).map_err(err)?;
+        }
         for p in fig.source_paths {
             chart.draw_series(DashedLineSeries::new(p.iter().copied(), 6, 4, BLACK.stroke_width(1))).map_err(err)?;
         }
@@ -352,6 +446,5 @@ pub fn field_trajectories(stem: &Path, fig: &FieldFigure) -> Result<Vec<PathBuf>
         }
         root.present().map_err(err)
     }
-    let bounds = (x0, x1, y0, y1);
-    Ok(png_and_svg!(stem, (800, 800), |root| render(root, fig, bounds, &colours, cells)))
+    Ok(png_and_svg!(stem, view.size, |root| render(root, fig, &view, &colours)))
 }

@@ -40,7 +40,7 @@ fn every_constriction_config_parses_builds_and_steps() {
         let gap: f64 = name.rsplit('-').next().unwrap().parse().unwrap();
         assert_eq!(ch.geometry.gap, gap, "{name}");
         let wall = s.effective_wall().unwrap();
-        assert_eq!((wall.wall.y, wall.steric.unwrap().alpha1), (0.0, 0.5), "{name}");
+        assert_eq!((wall.wall.y, wall.steric), (0.0, Some(Steric::default())), "{name}");
         assert_eq!(s.obstacle().unwrap().steric, wall.steric.unwrap(), "{name}: the plate's law is the floor's");
         assert_eq!(s.obstacle().unwrap().plate, ch.geometry.obstacle().unwrap());
         let limit = if name.contains("chain") { 2000.0 } else { 6000.0 };
@@ -142,8 +142,8 @@ fn a_chain_pushed_into_the_plate_never_enters_it() {
     let closest = drive(&mut env, &plate, 150, 1);
     let x_front = vertices(&env).iter().flatten().map(|v| v[0]).fold(f64::NEG_INFINITY, f64::max);
     eprintln!("flank: closest {closest:.4}, front x {x_front:.3} after 150 steps ({:.1} s)", t.elapsed().as_secs_f64());
-    // Measured with the configs' law (alpha1 = 0.5): held 0.107 off the flank, where the
-    // steric force (0.5 / (e^2.1 - 1) = 0.07 per vertex) balances the flow's drag.
+    // With the configs' (default) law the flow's drag is balanced a few hundredths off the
+    // flank; strokes that would reach it are refused.
     assert!(closest < 0.15, "the chain should have reached the flank: {closest}");
     assert!(x_front < 0.0, "the chain cannot pass the bump at y = 1: {x_front}");
     // Up into the tip: the chain under the bump, 0.15 above the floor, pushed up at 0.05.
@@ -197,7 +197,7 @@ fn starts_outside_the_fluid_and_bad_walls_are_refused() {
     // floor with the default law.
     let err = Scenario::from_toml(&text.replace("wall = { y = 0.0 }", "wall = { y = 0.5 }")).err().unwrap();
     assert!(err.contains("wall.wall.y"), "{err}");
-    let no_contact = text.replace("steric = { alpha1 = 0.5, alpha2 = 20.0, cutoff = 0.5 }\n", "");
+    let no_contact = text.replace("steric = {}\n", "");
     let err = Scenario::from_toml(&no_contact).err().unwrap();
     assert!(err.contains("wall.steric"), "{err}");
     let mut bare = Scenario::from_toml(&text).unwrap();
@@ -261,4 +261,129 @@ fn the_plate_distance_is_the_euclidean_one() {
         let q = [p[0] - d * n[0], p[1] - d * n[1]];
         assert!((q[1] - plate.lower_surface(q[0])).abs() < 1e-6, "{p:?}: foot {q:?} off the surface");
     }
+}
+
+/// The evaluation figure of a channel scenario shows the channel's field (the one the swimmers
+/// sense), not the free-space one, and no field inside the walls.
+#[test]
+fn the_figure_shows_the_channel_field() {
+    let s = shipped("constriction-chain-0.3");
+    let shown = chemoswim::evaluate::figure_concentration(&s, 0.0).unwrap();
+    let ch = s.channel.clone().unwrap();
+    let sources = s.env.field.clone().unwrap();
+    let field = ChannelField::solve(&ch, &sources).unwrap();
+    // Under the bump's tip (the gap is 0.3 there) and on its flank.
+    for p in [[0.0, 0.15], [-0.4, 0.3], [0.5, 0.2]] {
+        let (c, direct, free) = (shown(p[0], p[1]), field.concentration(p, 0.0), sources.concentration(p, 0.0));
+        assert!((c - direct).abs() <= 1e-9 * direct, "{p:?}: {c} against the channel's {direct}");
+        assert!((c - free).abs() > 0.1 * c, "{p:?}: {c} is the free-space {free}");
+    }
+    // Inside the bump, the flat plate, below the floor: not field.
+    for p in [[0.0, 1.0], [-5.0, 2.05], [3.0, -0.1]] {
+        assert!(shown(p[0], p[1]).is_nan(), "{p:?}");
+    }
+}
+
+/// The walls of the figure: the floor's band across the view, the plate's outline on its lower
+/// surface with the bump's tip the gap above the floor; a plane wall alone gives its band, no
+/// walls none.
+#[test]
+fn the_solid_outlines_follow_the_floor_and_the_plate() {
+    use chemoswim::evaluate::solid_outlines;
+    let s = shipped("constriction-chain-0.3");
+    let g = s.channel.clone().unwrap().geometry;
+    let bounds = ((-8.0, 8.0), (-0.6, 2.8));
+    let solids = solid_outlines(&s, bounds);
+    assert_eq!(solids.len(), 2, "{solids:?}");
+    let floor = &solids[0];
+    assert!(floor.iter().all(|p| p.1 <= 0.0) && floor.iter().any(|p| p.1 == 0.0) && floor.len() == 4, "{floor:?}");
+    let xs = floor.iter().map(|p| p.0);
+    assert_eq!((xs.clone().fold(f64::INFINITY, f64::min), xs.fold(f64::NEG_INFINITY, f64::max)), bounds.0);
+    assert_eq!(floor.iter().map(|p| p.1).fold(f64::INFINITY, f64::min), bounds.1.0);
+    let plate = &solids[1];
+    assert!(plate.iter().any(|p| p.1 == g.top()) && plate.iter().all(|p| p.0.abs() <= g.half_length));
+    let lower: Vec<(f64, f64)> = plate.iter().copied().filter(|p| p.1 < g.top() - 1e-12).collect();
+    assert!(lower.iter().filter(|p| p.0.abs() < g.bump_half_width).count() >= 199, "the bump sampled finely");
+    for p in lower.iter().filter(|p| p.0.abs() < g.half_length) {
+        assert!((p.1 - g.lower_surface(p.0)).abs() <= 1e-12, "{p:?} off the lower surface");
+    }
+    let lowest = lower.iter().copied().fold((0.0, f64::INFINITY), |a, p| if p.1 < a.1 { p } else { a });
+    assert!(lowest.0 == 0.0 && (lowest.1 - 0.0 - g.gap).abs() <= 1e-9, "the tip {lowest:?}");
+    assert!(lower.iter().any(|p| p.0 == -g.half_length) && lower.iter().any(|p| p.0 == g.half_length));
+    // A plane wall alone; one below the view; no walls.
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/static-source-chain.toml"),
+    )
+    .unwrap();
+    let free = Scenario::from_toml(&text).unwrap();
+    assert!(solid_outlines(&free, bounds).is_empty());
+    let walled = Scenario::from_toml(&format!("{text}\n[wall]\nwall = {{ y = -0.5 }}\nsteric = {{}}\n")).unwrap();
+    assert_eq!(solid_outlines(&walled, bounds), vec![vec![(-8.0, -0.6), (8.0, -0.6), (8.0, -0.5), (-8.0, -0.5)]]);
+    assert!(solid_outlines(&walled, ((-8.0, 8.0), (0.0, 3.0))).is_empty());
+}
+
+/// The figure's view: a channel shown whole in a wide picture, a free-space figure square, both
+/// with equal axis scales and about square heatmap cells.
+#[test]
+fn the_figure_view_shows_the_channel_with_equal_scales() {
+    use chemoswim::plot::{Background, FieldFigure, field_view};
+    let one = |_: f64, _: f64| 1.0;
+    let paths = vec![vec![(-3.0, 1.0), (-1.0, 0.4), (0.5, 0.2)]];
+    let fig = |extent, paths: &[Vec<(f64, f64)>]| {
+        let view = field_view(&FieldFigure {
+            title: "t",
+            background: Background::LogPositive(&one),
+            paths,
+            marks: &[[3.0, 1.0]],
+            radius: 0.25,
+            source_paths: &[],
+            solids: &[],
+            extent,
+        })
+        .unwrap();
+        // The plotting area: the picture less the caption (30), margins (10) and labels (40, 30).
+        let (pw, ph) = (f64::from(view.size.0 - 60), f64::from(view.size.1 - 80));
+        let (sx, sy) = (pw / (view.x.1 - view.x.0), ph / (view.y.1 - view.y.0));
+        assert!((sx / sy - 1.0).abs() < 1e-9, "{view:?}: scales {sx} {sy}");
+        let (cx, cy) = ((view.x.1 - view.x.0) / view.cells.0 as f64, (view.y.1 - view.y.0) / view.cells.1 as f64);
+        assert!((cx / cy - 1.0).abs() < 0.05, "{view:?}: cells {cx} x {cy}");
+        view
+    };
+    let channel = fig(Some(((-7.0, 7.0), (0.0, 2.1))), &paths);
+    assert_eq!(channel.size.0, 1400, "{channel:?}");
+    assert!((350..500).contains(&channel.size.1), "{channel:?}");
+    assert!(channel.x.0 < -7.0 && channel.x.1 > 7.0 && channel.x.0 > -8.0, "{channel:?}");
+    assert!(channel.y.0 < 0.0 && channel.y.0 > -1.5 && channel.y.1 > 2.1 && channel.y.1 < 3.6, "{channel:?}");
+    let square = fig(None, &[vec![(-2.0, -1.0), (0.0, 3.0), (2.5, 1.5)]]);
+    assert_eq!(square.size, (800, 800), "{square:?}");
+}
+
+/// `eval` on the channel: the figure shows the walls (gray polygons) in a wide picture.
+#[test]
+fn the_channel_eval_figure_draws_the_walls() {
+    use chemoswim::evaluate::{EvalOptions, default_primitives, load_primitives, run_baseline, scenario_with};
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/constriction-chain-0.3.toml"),
+    )
+    .unwrap();
+    let mut s = scenario_with(&text, "success.time_limit", 5.0).unwrap();
+    s.channel.as_mut().unwrap().grid = GridSettings::default().scaled(2.0); // the field is not the point here
+    let prims = load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
+    let t = Instant::now();
+    let opts = EvalOptions { samples: 1, seed: 1, threads: 2, gpu: None, progress: false };
+    let (report, traj) = run_baseline(&s, prims, &opts, 20).unwrap();
+    assert!(traj[0].len() > 1 && report.outcomes[0].failure.is_none(), "{report:?}");
+    let dir = std::env::temp_dir().join(format!("chemoswim-channel-figure-{}", std::process::id()));
+    chemoswim::evaluate::write_outputs(&dir, &s, &report, &traj).unwrap();
+    eprintln!("eval and figure in {:.1} s", t.elapsed().as_secs_f64());
+    let png = std::fs::read(dir.join("trajectories.png")).unwrap();
+    // The PNG header's width and height (big-endian at bytes 16 and 20): a wide picture.
+    let dim = |k: usize| u32::from_be_bytes(png[k..k + 4].try_into().unwrap());
+    assert!(png.len() > 1000 && dim(16) == 1400 && dim(20) < 500, "{} x {}", dim(16), dim(20));
+    let svg = std::fs::read_to_string(dir.join("trajectories.svg")).unwrap();
+    let c = chemoswim::plot::SOLID_FILL;
+    let fill = format!("<polygon opacity=\"1\" fill=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);
+    assert_eq!(svg.matches(&fill).count(), 2, "the floor and the plate");
+    assert!(svg.contains("log10 C"));
+    std::fs::remove_dir_all(dir).unwrap();
 }

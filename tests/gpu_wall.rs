@@ -1,6 +1,7 @@
 //! The no-slip plane wall and the steric contact force on the GPU backend (f32) against the
 //! CPU's f64 `Solver::with_wall`: the assembled system and the first solve of a step swimmer by
-//! swimmer, a time-stepped run near the wall, contact failures, and the wall-free path.
+//! swimmer, a time-stepped run near the wall, contact failures and refused strokes, and the
+//! wall-free path.
 //! On a machine without any adapter these tests print a skip line; under CI=true a missing
 //! adapter is a failure (the software Vulkan driver must be installed).
 
@@ -301,6 +302,59 @@ fn a_vertex_at_the_wall_fails_the_swimmer_on_both_backends() {
         g.load(&lifted).unwrap();
         assert!(g.step(&actions).unwrap().failures.is_empty());
     }
+}
+
+/// A stroke that would bring a vertex to the wall is refused (the null action, flagged
+/// `contact`): the swimmer rests where the step began, on both backends; a swimmer already at
+/// the wall is a failure instead (the test above). Without steric contact a straight chain
+/// 0.01 L above the wall curling (all hinges -1) reaches it within the step (its lowest vertex
+/// would drop ~0.14 L), two 0.5 L up curl either way freely; with the default steric law the
+/// first is held off and steps (on the CPU; see the end). Either way no vertex ends at or
+/// below the wall.
+#[test]
+fn a_stroke_into_the_wall_is_refused_on_both_backends() {
+    let sw = Swimmer::chain(9).unwrap();
+    let n = sw.hinges();
+    let mut state = BatchState::rest(&sw, 3);
+    for (i, h) in [0.01, 0.5, 0.5].into_iter().enumerate() {
+        state.pose[3 * i..3 * i + 3].copy_from_slice(&[1.5 * i as f64, WALL_Y + h, 0.0]);
+    }
+    let mut actions = vec![-1.0; 3 * n];
+    actions[2 * n..].iter_mut().for_each(|a| *a = 1.0);
+    let cfg = BatchConfig::new(sw);
+    let check = |what: &str, out: &chemoswim::batch::StepOutput, after: &BatchState, refused: bool| {
+        assert!(out.failures.is_empty(), "{what}: {:?}", out.failures);
+        assert_eq!(out.contact, vec![refused, false, false], "{what}");
+        assert_eq!(out.null, vec![refused, false, false], "{what}");
+        let moved = (0..3).map(|k| (after.pose[k] - state.pose[k]).abs()).fold(0.0, f64::max);
+        let bent = (after.theta[0] - state.theta[0]).abs();
+        if refused {
+            assert!(moved < 1e-6 && bent < 1e-6, "{what}: the refused swimmer moved {moved:e} / bent {bent:e}");
+        } else {
+            assert!(bent > 0.01, "{what}: swimmer 0 did not bend");
+        }
+        for i in 0..3 {
+            assert!((after.theta[i * n] - state.theta[i * n]).abs() > 0.01 || (i == 0 && refused), "{what}: {i}");
+            let lo = lowest_vertex(&sw, &after.pose[3 * i..3 * i + 3], &after.theta[i * n..(i + 1) * n]);
+            assert!(lo > 0.0, "{what}: swimmer {i} ends {lo:e} above the wall");
+        }
+    };
+    for steric in [false, true] {
+        let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap().with_wall(Some(wall(steric))).unwrap();
+        let out = cpu.step(&actions).unwrap();
+        check(&format!("CPU, steric {steric}"), &out, &cpu.state().unwrap(), !steric);
+    }
+    let Some(ctx) = gpu() else { return };
+    let mut g =
+        GpuBackend::new(ctx.clone(), cfg, GpuSolve::default(), &state).unwrap().with_wall(Some(wall(false))).unwrap();
+    let out = g.step(&actions).unwrap();
+    check("GPU, no steric", &out, &g.state().unwrap(), true);
+    // With steric contact the CPU holds swimmer 0 ~0.005 L off the wall, where the default law
+    // is stiff for the explicit substep: f32 may refuse the stroke there instead. Either way
+    // no vertex ends in the wall and nothing fails.
+    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap().with_wall(Some(wall(true))).unwrap();
+    let out = g.step(&actions).unwrap();
+    check("GPU, steric", &out, &g.state().unwrap(), out.contact[0]);
 }
 
 /// Without a wall the kernels run the free path: a backend whose wall was set and removed

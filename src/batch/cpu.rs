@@ -150,6 +150,7 @@ impl Backend for CpuBackend {
         let vertices = self.cfg.swimmer.vertices_count();
         let mut out = StepOutput {
             null: vec![false; b],
+            contact: vec![false; b],
             mean_pressure: vec![0.0; b * vertices],
             iterations: vec![0; b],
             max_residual: vec![0.0; b],
@@ -164,6 +165,7 @@ impl Backend for CpuBackend {
             match r {
                 Ok(rep) => {
                     out.null[i] = rep.null;
+                    out.contact[i] = rep.contact;
                     out.mean_pressure[i * vertices..(i + 1) * vertices].copy_from_slice(&rep.mean_pressure);
                     out.iterations[i] = rep.iterations as u32;
                     out.max_residual[i] = rep.max_residual;

@@ -190,6 +190,9 @@ pub struct Failure {
 pub struct StepOutput {
     /// Per swimmer: the action was refused and the swimmer did not move.
     pub null: Vec<bool>,
+    /// Per swimmer: the action was refused because it would have brought a vertex into
+    /// contact with the wall or the obstacle (implies `null`).
+    pub contact: Vec<bool>,
     /// Vertex pressures averaged over the substeps, `[B x vertices]`.
     pub mean_pressure: Vec<f64>,
     /// Iterations of the iterative solves per swimmer (0 for direct solves).

@@ -413,6 +413,14 @@ impl GpuBackend {
         Ok(bytemuck::pod_collect_to_vec(&self.read(&self.buffers.sw, &self.buffers.read_sw, bytes)?))
     }
 
+    /// Whether a vertex of the swimmer at `pose` (x, y, heading) with angles `theta` is on or
+    /// below the wall (the host's check of a step's start, in f64 of the f32 state).
+    fn touches_wall(&self, pose: &[f64], theta: &[f64]) -> bool {
+        let Some(w) = self.wall else { return false };
+        let pose = crate::swimmer::Pose { x: pose[0], y: pose[1], heading: pose[2] };
+        self.cfg.swimmer.vertices(pose, theta).iter().any(|&p| w.wall.distance(p).is_nan() || w.wall.distance(p) <= 0.0)
+    }
+
     fn read_swu(&self) -> Result<Vec<u32>> {
         Ok(bytemuck::pod_collect_to_vec(&self.read(
             &self.buffers.swu,
@@ -583,6 +591,7 @@ impl Backend for GpuBackend {
         let v = l.vertices;
         let mut out = StepOutput {
             null: vec![false; self.batch],
+            contact: vec![false; self.batch],
             mean_pressure: vec![0.0; self.batch * v],
             iterations: vec![0; self.batch],
             max_residual: vec![0.0; self.batch],
@@ -602,8 +611,15 @@ impl Backend for GpuBackend {
             for k in 0..v {
                 out.mean_pressure[b * v + k] = f64::from(sw[o + l.pressure() + k]);
             }
-            if swu[4 * b + 2] == 1 && swu[4 * b + 3] == 1 {
-                // As the CPU's SolveFailed for a vertex at the wall (residual not a number).
+            let contact = swu[4 * b + 2] == 1 && swu[4 * b + 3] == 1;
+            if contact && !self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
+            {
+                // As the CPU's refused step: the stroke would have reached the wall, the
+                // swimmer (put back where the step began) rests.
+                out.null[b] = true;
+                out.contact[b] = true;
+            } else if contact {
+                // As the CPU's Contact error for a body at the wall when the step began.
                 out.failures.push(Failure {
                     index: b,
                     residual: f64::NAN,

@@ -496,28 +496,14 @@ impl Solver {
     }
 
     /// The hot path: assembles and solves, returns the lab-frame rigid motion. Inputs are not
-    /// checked; call [`Self::check_input`] first where they come from outside. With a wall, a
-    /// vertex on or below it is an error.
+    /// checked; call [`Self::check_input`] first where they come from outside. With a wall or an
+    /// obstacle, a vertex on or below the wall or inside the obstacle is an [`Error::Contact`].
     pub fn solve_motion(&mut self, input: &SolveInput) -> Result<RigidMotion> {
         self.place(input.theta, input.rates);
-        if let Some(w) = &self.wall {
+        if self.wall.is_some() || self.obstacle.is_some() {
             for (k, (_, p)) in self.lab_vertices(input.pose).enumerate() {
-                let d = w.wall.distance(p);
-                if d.is_nan() || d <= 0.0 {
-                    return Err(Error::SolveFailed(format!(
-                        "vertex {k} is at distance {d:.3e} from the wall y = {}: the body has reached the wall",
-                        w.wall.y
-                    )));
-                }
-            }
-        }
-        if let Some((plate, _)) = &self.obstacle {
-            for (k, (_, p)) in self.lab_vertices(input.pose).enumerate() {
-                if !(p[0].is_finite() && p[1].is_finite()) || plate.contains(p) {
-                    return Err(Error::SolveFailed(format!(
-                        "vertex {k} at ({:.4}, {:.4}) is inside the plate: the body has reached the obstacle",
-                        p[0], p[1]
-                    )));
+                if let Some(why) = self.vertex_contact(k, p) {
+                    return Err(Error::Contact(why));
                 }
             }
         }
@@ -646,6 +632,39 @@ impl Solver {
         self.start[..self.swimmer.vertices_count()]
             .iter()
             .map(move |v| (*v, [pose.x + c * v[0] - s * v[1], pose.y + s * v[0] + c * v[1]]))
+    }
+
+    /// Why vertex `k` at lab position `p` is in contact (on or below the wall, on or inside
+    /// the obstacle, or not a number), or `None` when it is in the fluid.
+    fn vertex_contact(&self, k: usize, p: [f64; 2]) -> Option<String> {
+        if let Some(w) = &self.wall {
+            let d = w.wall.distance(p);
+            if d.is_nan() || d <= 0.0 {
+                return Some(format!(
+                    "vertex {k} is at distance {d:.3e} from the wall y = {}: the body has reached the wall",
+                    w.wall.y
+                ));
+            }
+        }
+        if let Some((plate, _)) = &self.obstacle
+            && (!(p[0].is_finite() && p[1].is_finite()) || plate.contains(p))
+        {
+            return Some(format!(
+                "vertex {k} at ({:.4}, {:.4}) is inside the plate: the body has reached the obstacle",
+                p[0], p[1]
+            ));
+        }
+        None
+    }
+
+    /// Why the swimmer of pose `pose` and shape `theta` touches the wall or the obstacle (the
+    /// first vertex in contact), or `None` when every vertex is in the fluid. What
+    /// [`Self::solve_motion`] refuses with [`Error::Contact`].
+    pub fn contact(&self, pose: Pose, theta: &[f64]) -> Option<String> {
+        if self.wall.is_none() && self.obstacle.is_none() {
+            return None;
+        }
+        self.swimmer.vertices(pose, theta).into_iter().enumerate().find_map(|(k, p)| self.vertex_contact(k, p))
     }
 
     /// The external force (body frame) and torque about vertex 0 on the body: the steric

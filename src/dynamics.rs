@@ -264,21 +264,42 @@ impl Stepper {
     }
 
     /// [`Self::advance`], except that a step which brings a vertex into contact with the wall
-    /// or the obstacle is refused like an inadmissible shape: the swimmer rests for the step
-    /// (`null` and `contact`). Strokes are kinematic, so a tip driven at the wall can outrun
-    /// any finite contact force within one substep; refusing the stroke keeps every vertex in
-    /// the fluid whatever the steric law. A body already in contact at the start is an error.
+    /// or the obstacle is refused like an inadmissible shape (`null` and `contact`): the shape
+    /// holds still for the step while the body moves rigidly under the contact force and the
+    /// ambient flow (it is pushed off the wall, so the next stroke can differ), or rests where
+    /// the step began when that too would reach the wall. Strokes are kinematic, so a tip driven
+    /// at a wall can outrun any finite contact force within one substep; refusing the stroke
+    /// keeps every vertex in the fluid whatever the steric law. A body already in contact at
+    /// the start is an error.
     fn advance_unless_contact(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) -> Result<StepReport> {
         let start = state.clone();
-        match self.advance(state, duration, law) {
+        match self.advance_in_fluid(state, duration, law) {
             Err(Error::Contact(why)) => {
                 if self.solver.contact(start.pose, &start.theta).is_some() {
                     return Err(Error::Contact(why));
                 }
-                *state = start;
-                self.rest(state, duration, true)
+                *state = start.clone();
+                let still = |_t: f64, _theta: &[f64], out: &mut [f64]| out.fill(0.0);
+                match self.advance_in_fluid(state, duration, &still) {
+                    Ok(report) => Ok(StepReport { null: true, contact: true, ..report }),
+                    Err(Error::Contact(_)) => {
+                        *state = start;
+                        self.rest(state, duration, true)
+                    }
+                    Err(e) => Err(e),
+                }
             }
             other => other,
+        }
+    }
+
+    /// [`Self::advance`], failing with [`Error::Contact`] also when the step ends in contact
+    /// (the solves check the vertices at each stage's start only).
+    fn advance_in_fluid(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) -> Result<StepReport> {
+        let report = self.advance(state, duration, law)?;
+        match self.solver.contact(state.pose, &state.theta) {
+            Some(why) => Err(Error::Contact(why)),
+            None => Ok(report),
         }
     }
 

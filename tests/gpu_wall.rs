@@ -392,3 +392,28 @@ fn without_a_wall_the_gpu_is_unchanged() {
         assert!(worst < 1e-5, "{worst}");
     }
 }
+
+/// A refused stroke on the CPU: the shape holds still while the body drifts rigidly for the
+/// step. In a uniform flow of 0.05 away from the wall (no steric force) the force-free body is
+/// carried exactly with the flow, 0.05 rl_step up, unbent; without the flow it rests.
+#[test]
+fn a_refused_stroke_drifts_with_the_flow_on_the_cpu() {
+    let sw = Swimmer::chain(9).unwrap();
+    let n = sw.hinges();
+    let mut state = BatchState::rest(&sw, 2);
+    for i in 0..2 {
+        state.pose[3 * i..3 * i + 3].copy_from_slice(&[2.0 * i as f64, WALL_Y + 0.01, 0.0]);
+    }
+    let uy = 0.05;
+    state.flow = vec![Some(chemoswim::stokes::flow::FlowConfig::Uniform { ux: 0.0, uy }), None];
+    let cfg = BatchConfig::new(sw);
+    let mut cpu = CpuBackend::new(cfg, 1, &state).unwrap().with_wall(Some(wall(false))).unwrap();
+    let out = cpu.step(&vec![-1.0; 2 * n]).unwrap();
+    assert_eq!((out.contact.clone(), out.null.clone()), (vec![true, true], vec![true, true]), "{:?}", out.failures);
+    let after = cpu.state().unwrap();
+    let rise = after.pose[1] - state.pose[1];
+    assert!((rise - uy * cfg.time.rl_step).abs() < 1e-9, "rise {rise} vs {}", uy * cfg.time.rl_step);
+    assert!((after.pose[0] - state.pose[0]).abs() < 1e-9 && (after.pose[2] - state.pose[2]).abs() < 1e-9);
+    assert!(after.theta.iter().zip(&state.theta).all(|(a, b)| (a - b).abs() < 1e-12), "the shape moved");
+    assert!((0..3).all(|k| (after.pose[3 + k] - state.pose[3 + k]).abs() < 1e-12), "the still swimmer moved");
+}

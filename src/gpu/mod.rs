@@ -614,8 +614,9 @@ impl Backend for GpuBackend {
             let contact = swu[4 * b + 2] == 1 && swu[4 * b + 3] == 1;
             if contact && !self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
             {
-                // As the CPU's refused step: the stroke would have reached the wall, the
-                // swimmer (put back where the step began) rests.
+                // The stroke would have reached the wall: refused as on the CPU, but the
+                // swimmer (put back where the step began) rests, where the CPU lets it drift
+                // rigidly under the contact force and the flow for the step.
                 out.null[b] = true;
                 out.contact[b] = true;
             } else if contact {

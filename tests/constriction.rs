@@ -387,3 +387,37 @@ fn the_channel_eval_figure_draws_the_walls() {
     assert!(svg.contains("log10 C"));
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// Timing, for BENCHMARKS.md: one RL step of 8 chains in the channel of
+/// constriction-chain-0.3 (the floor's image system, steric contact with the floor and the
+/// plate, the channel field sensed) against the same chains in free space, alternated,
+/// medians of 15 steps each.
+#[test]
+#[ignore = "timing, not a check: cargo test --release --test constriction -- --ignored --nocapture"]
+fn cost_of_a_step_in_the_channel() {
+    let mut channel = shipped("constriction-chain-0.3");
+    channel.batch = 8;
+    channel.jitter.position = 0.3;
+    channel.jitter.heading = 0.5;
+    let free = Scenario { channel: None, wall: None, ..channel.clone() };
+    let mut envs = [channel.build_cpu(2).unwrap(), free.build_cpu(2).unwrap()];
+    let n = envs[0].swimmer().hinges();
+    let mut times = [Vec::new(), Vec::new()];
+    for k in 0..17 {
+        let a: Vec<f64> = (0..8 * n).map(|i| (0.7 * (i + k) as f64).sin()).collect();
+        for (env, t) in envs.iter_mut().zip(times.iter_mut()) {
+            let t0 = Instant::now();
+            let out = env.step(&a).unwrap();
+            assert!(out.failures.is_empty());
+            if k >= 2 {
+                t.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (c, f) = (median(&mut times[0]), median(&mut times[1]));
+    eprintln!("8 chains, one RL step: channel {c:.1} ms, free {f:.1} ms, ratio {:.2}", c / f);
+}

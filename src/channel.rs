@@ -393,6 +393,10 @@ pub struct ChannelSettings {
     pub geometry: ChannelGeometry,
     /// The grid and the solver.
     pub grid: GridSettings,
+    /// How the swimmers' flow sees the plate (`channel.plate_hydrodynamics`): `tangent-plane`
+    /// (default, the image system of its tangent plane nearest each swimmer) or `none`
+    /// (contact only). Not used by the field.
+    pub plate_hydrodynamics: crate::stokes::wall::PlateHydrodynamics,
 }
 
 impl ChannelSettings {

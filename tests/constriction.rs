@@ -7,7 +7,7 @@ use chemoswim::channel::{ChannelField, GridSettings};
 use chemoswim::env::{EnvBackend, Scenario, VecEnv};
 use chemoswim::field::ChemicalField;
 use chemoswim::stokes::flow::FlowConfig;
-use chemoswim::stokes::wall::{PlateObstacle, Steric};
+use chemoswim::stokes::wall::{PlateHydrodynamics, PlateObstacle, Steric};
 use chemoswim::swimmer::Pose;
 use std::time::Instant;
 
@@ -43,6 +43,7 @@ fn every_constriction_config_parses_builds_and_steps() {
         assert_eq!((wall.wall.y, wall.steric), (0.0, Some(Steric::default())), "{name}");
         assert_eq!(s.obstacle().unwrap().steric, wall.steric.unwrap(), "{name}: the plate's law is the floor's");
         assert_eq!(s.obstacle().unwrap().plate, ch.geometry.obstacle().unwrap());
+        assert_eq!(s.obstacle().unwrap().hydrodynamics, PlateHydrodynamics::TangentPlane, "{name}");
         let limit = if name.contains("chain") { 2000.0 } else { 6000.0 };
         assert_eq!((s.success.radius, s.success.time_limit), (0.25, limit), "{name}");
         s.batch = 2;
@@ -207,6 +208,14 @@ fn starts_outside_the_fluid_and_bad_walls_are_refused() {
     assert_eq!(bare.obstacle().unwrap().steric, Steric::default());
     let err = Scenario::from_toml(&text.replace("gap = 0.3", "gap = 0.0")).err().unwrap();
     assert!(err.contains("channel.geometry.gap"), "{err}");
+    // The plate's hydrodynamics: contact only on request, unknown kinds refused by name.
+    let with_flow = |kind: &str| {
+        text.replace("[channel.geometry]", &format!("[channel]\nplate_hydrodynamics = \"{kind}\"\n[channel.geometry]"))
+    };
+    let none = Scenario::from_toml(&with_flow("none")).unwrap();
+    assert_eq!(none.obstacle().unwrap().hydrodynamics, PlateHydrodynamics::None);
+    let err = Scenario::from_toml(&with_flow("stokeslets")).err().unwrap();
+    assert!(err.contains("stokeslets") && err.contains("tangent-plane"), "{err}");
 }
 
 /// A backend without obstacles (the GPU's) refuses one through the trait's default, with a
@@ -230,7 +239,11 @@ fn a_backend_without_obstacles_refuses_the_plate() {
     }
     let plate = shipped("constriction-chain-0.3").obstacle().unwrap().plate;
     let mut b = Bare;
-    let err = b.set_obstacle(Some(BatchObstacle { plate, steric: Steric::default() })).err().unwrap().to_string();
+    let err = b
+        .set_obstacle(Some(BatchObstacle { plate, steric: Steric::default(), hydrodynamics: Default::default() }))
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("gpu (test)") && err.contains("CPU backend"), "{err}");
     assert!(b.set_obstacle(None).is_ok() && b.obstacle().is_none());
 }

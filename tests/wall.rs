@@ -285,3 +285,80 @@ fn the_wall_flow_is_divergence_free() {
     eprintln!("divergence: max |div u| = {worst:.2e} of |f|/(8 pi mu L^2)");
     assert!(worst < 1e-6, "{worst:e}");
 }
+
+/// A tilted no-slip plane (`TiltedWall`): the image velocity plus the free Stokeslet vanishes
+/// on the plane for any tilt and force, the wall `y = y_w` is the tilt 0 exactly, and the
+/// in-plane block turned into the lab frame is the in-plane part of the 3D image velocity.
+#[test]
+fn a_tilted_wall_is_the_rotated_wall() {
+    let mut rng = StdRng::seed_from_u64(41);
+    let (eps, mu) = (0.05, 1.3);
+    for _ in 0..20 {
+        let a: f64 = rng.random_range(-PI..PI);
+        let plane = TiltedWall {
+            origin: [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)],
+            normal: [a.cos(), a.sin()],
+        };
+        let (t, n) = (plane.tangent(), plane.normal);
+        let f = random_vec(&mut rng);
+        // A force point 0.02..1 above the plane, targets on the plane.
+        let (s, h) = (rng.random_range(-1.0..1.0), rng.random_range(0.02..1.0));
+        let x0 =
+            [plane.origin[0] + s * t[0] + h * n[0], plane.origin[1] + s * t[1] + h * n[1], rng.random_range(-0.3..0.3)];
+        let scale = norm(f) / (mu * eps);
+        for _ in 0..5 {
+            let q = rng.random_range(-2.0..2.0);
+            let x = [plane.origin[0] + q * t[0], plane.origin[1] + q * t[1], rng.random_range(-1.0..1.0)];
+            let free = velocity_3d(f, sub(x, x0), eps, mu);
+            let img = plane.image_velocity_3d(f, x0, x, eps, mu);
+            let u = [free[0] + img[0], free[1] + img[1], free[2] + img[2]];
+            assert!(norm(u) < 1e-12 * scale, "tilt {a}: velocity on the plane {u:?}");
+        }
+        // The block of in-plane forces at in-plane points, against the 3D image velocity.
+        let x = [plane.origin[0] + 0.3 * t[0] + 0.4 * n[0], plane.origin[1] + 0.3 * t[1] + 0.4 * n[1], 0.0];
+        let (xw, x0w) = (plane.to_frame([x[0], x[1]]), plane.to_frame([x0[0], x0[1]]));
+        let b = plane.block_to_lab(plane_wall_image_block(xw[0] - x0w[0], xw[1], x0w[1], eps * eps));
+        let x0p = [x0[0], x0[1], 0.0];
+        for (k, col) in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]].into_iter().enumerate() {
+            let v = plane.image_velocity_3d(col, x0p, x, eps, mu);
+            let (bx, by) = if k == 0 { (b.0, b.2) } else { (b.1, b.3) };
+            assert!((v[0] - bx / mu).abs() < 1e-12 && (v[1] - by / mu).abs() < 1e-12, "column {k}: {v:?} vs {b:?}");
+        }
+    }
+    // Tilt 0 is PlaneWall { y } bit for bit in the image part.
+    let (wall, plane) = (PlaneWall { y: 0.7 }, TiltedWall { origin: [0.0, 0.7], normal: [0.0, 1.0] });
+    let (f, x0, x) = ([0.3, -0.2, 0.5], [0.1, 1.2, 0.05], [-0.4, 0.9, 0.3]);
+    let from_wall = sub(wall.velocity_3d(f, x0, x, eps, mu), velocity_3d(f, sub(x, x0), eps, mu));
+    let from_plane = plane.image_velocity_3d(f, x0, x, eps, mu);
+    assert!(norm(sub(from_wall, from_plane)) < 1e-15 * norm(from_wall), "{from_wall:?} vs {from_plane:?}");
+}
+
+/// The plate's image plane: for a body below the flat part it is the plane `y = H` with the
+/// normal `-e_y`; near the bump every vertex lies at least half the nearest distance above it.
+#[test]
+fn the_plate_image_plane_keeps_the_body_on_its_fluid_side() {
+    let plate =
+        PlateObstacle { height: 2.0, half_length: 7.0, bump_amplitude: 0.85, bump_half_width: 1.0, thickness: 0.1 };
+    let flat: Vec<[f64; 2]> = (0..10).map(|k| [-5.0 + 0.1 * k as f64, 1.2 + 0.02 * k as f64]).collect();
+    let p = plate.image_plane(flat.iter().copied()).unwrap();
+    assert!(p.normal == [0.0, -1.0] && p.origin[1] == 2.0, "{p:?}");
+    let mut rng = StdRng::seed_from_u64(43);
+    let mut moved = 0;
+    for _ in 0..200 {
+        // A straight segment of 10 vertices, length 1, somewhere under the bump, in the fluid.
+        let (cx, cy, a) = (rng.random_range(-1.5..1.5), rng.random_range(0.05..1.5), rng.random_range(-PI..PI));
+        let body: Vec<[f64; 2]> =
+            (0..10).map(|k| [cx + (k as f64 / 9.0 - 0.5) * a.cos(), cy + (k as f64 / 9.0 - 0.5) * a.sin()]).collect();
+        if body.iter().any(|&v| plate.contains(v) || v[1] <= 0.0) {
+            continue;
+        }
+        let near = body.iter().map(|&v| plate.distance(v).0).fold(f64::INFINITY, f64::min);
+        let p = plate.image_plane(body.iter().copied()).unwrap();
+        let lowest = body.iter().map(|&v| p.to_frame(v)[1]).fold(f64::INFINITY, f64::min);
+        assert!(lowest >= 0.5 * near - 1e-12, "vertex {lowest} above the plane, nearest {near}");
+        assert!(lowest <= near + 1e-12, "the plane is no nearer than the plate: {lowest} vs {near}");
+        moved += usize::from(lowest < near - 1e-9);
+    }
+    eprintln!("plate image planes moved back for {moved} of the bodies");
+    assert!(moved > 0, "no body reached around the tangent plane");
+}

@@ -9,7 +9,7 @@ use chemoswim::gait::Gait;
 use chemoswim::stokes::flow::FlowConfig;
 use chemoswim::stokes::krylov::GmresConfig;
 use chemoswim::stokes::solver::{RigidMotion, SolveInput};
-use chemoswim::stokes::wall::{PlaneWall, Steric};
+use chemoswim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
 use chemoswim::stokes::{DiscretizationConfig, SolveMode, Solver};
 use chemoswim::swimmer::{BoundKind, Pose, Swimmer};
 use common::*;
@@ -491,7 +491,10 @@ fn cost_of_a_solve_with_and_without_the_wall() {
         sw.admissible_rates(&theta, &raw, 1.0, &mut rates);
         let pose = Pose { x: 0.0, y: 0.3 - lowest_vertex(&sw, Pose::default(), &theta), heading: 0.0 };
         let n = 4000;
-        for (name, mut s) in [("free", solver(sw)), ("wall", wall_solver(sw, 0.0, Some(Steric::default())))] {
+        let channel = plate_solver(sw, 1.2, Some(0.0), PlateHydrodynamics::TangentPlane);
+        for (name, mut s) in
+            [("free", solver(sw)), ("wall", wall_solver(sw, 0.0, Some(Steric::default()))), ("wall + plate", channel)]
+        {
             for _ in 0..200 {
                 std::hint::black_box(s.solve_motion(&input(pose, &theta, &rates)).unwrap());
             }
@@ -503,4 +506,96 @@ fn cost_of_a_solve_with_and_without_the_wall() {
             eprintln!("{:?} N = {}: {name}: {us:.1} us per solve", sw.topology(), sw.hinges());
         }
     }
+}
+
+/// A flat plate far wider than the body, with its tangent-plane images.
+fn plate_solver(sw: Swimmer, height: f64, wall: Option<f64>, flow: PlateHydrodynamics) -> Solver {
+    let plate = PlateObstacle { height, half_length: 1e3, bump_amplitude: 0.0, bump_half_width: 1.0, thickness: 1.0 };
+    let s = solver(sw).with_obstacle(plate, Steric::default(), flow).unwrap();
+    match wall {
+        Some(y) => s.with_wall(PlaneWall { y }, None).unwrap(),
+        None => s,
+    }
+}
+
+#[test]
+fn a_flat_plate_above_mirrors_the_wall_below() {
+    // Reflecting y -> H - y maps the floor y = 0 to a flat plate y = H: the chain's vertex 0
+    // goes to its mirror, the heading and the angles and rates change sign, and (U, V, Omega)
+    // goes to (U, -V, -Omega). The plate's images are those of its tangent plane, the plane
+    // y = H itself here. Bodies 0.55-1 L from the wall, beyond the steric cutoff; rounding only.
+    let (sw, h) = (Swimmer::chain(9).unwrap(), 3.0);
+    let mut r = rng(11);
+    let mut floor = wall_solver(sw, 0.0, None);
+    let mut plate = plate_solver(sw, h, None, PlateHydrodynamics::TangentPlane);
+    let mut free = solver(sw);
+    for _ in 0..6 {
+        let (theta, rates, pose) = near_wall_case(&sw, &mut r, 0.55, 1.0);
+        let a = floor.solve(&input(pose, &theta, &rates)).unwrap().motion;
+        let neg = |v: &[f64]| v.iter().map(|t| -t).collect::<Vec<f64>>();
+        let mp = Pose { x: pose.x, y: h - pose.y, heading: -pose.heading };
+        let sol = plate.solve(&input(mp, &neg(&theta), &neg(&rates))).unwrap();
+        assert_eq!(sol.plate_plane.map(|p| (p.origin[1], p.normal)), Some((h, [0.0, -1.0])));
+        let b = RigidMotion {
+            velocity: [sol.motion.velocity[0], -sol.motion.velocity[1]],
+            rotation_rate: -sol.motion.rotation_rate,
+        };
+        let f = free.solve(&input(pose, &theta, &rates)).unwrap().motion;
+        let (d, effect) = (motion_diff(&a, &b), motion_diff(&a, &f));
+        eprintln!("plate mirror: difference {d:.2e}, the wall's effect {effect:.2e} of {:.2e}", motion_scale(&a));
+        assert!(d < 1e-10 * motion_scale(&a), "{a:?} vs mirrored {b:?}");
+        assert!(effect > 1e-4 * motion_scale(&a), "the wall should matter at this distance: {effect:e}");
+    }
+}
+
+#[test]
+fn mid_channel_drag_is_symmetric_and_slower_than_near_one_wall() {
+    // A rigid straight chain mid-way between the floor y = 0 and a flat plate y = 2, dragged
+    // along x through its centroid: the up-down symmetry of the two planes' images leaves no
+    // drift across the channel and no rotation (rounding only), while the floor alone turns
+    // it (a body dragged along one wall rotates); the second wall slows it further:
+    // U_channel < U_floor < U_free. With `none` the plate leaves the floor's solve bit for bit.
+    let sw = Swimmer::chain(9).unwrap();
+    let (theta, zero) = (vec![0.0; 9], vec![0.0; 9]);
+    let pose = Pose { x: 0.3, y: 1.0, heading: 0.0 };
+    let drag = |mut s: Solver| {
+        s.set_load([1.0, 0.0], 0.0).unwrap();
+        s.solve(&input(pose, &theta, &zero)).unwrap()
+    };
+    let channel = drag(plate_solver(sw, 2.0, Some(0.0), PlateHydrodynamics::TangentPlane));
+    let floor = drag(wall_solver(sw, 0.0, None));
+    let contact_only = drag(plate_solver(sw, 2.0, Some(0.0), PlateHydrodynamics::None));
+    let free = drag(solver(sw));
+    let (uc, uf, u0) = (channel.centroid_velocity[0], floor.centroid_velocity[0], free.centroid_velocity[0]);
+    eprintln!(
+        "dragged mid-channel: U {uc:.6} (floor alone {uf:.6}, free {u0:.6}); V {:.1e}, Omega {:.1e} (floor alone {:.1e})",
+        channel.centroid_velocity[1], channel.motion.rotation_rate, floor.motion.rotation_rate
+    );
+    assert!(uc < uf && uf < u0, "{uc} {uf} {u0}");
+    assert!(channel.centroid_velocity[1].abs() < 1e-12 * uc && channel.motion.rotation_rate.abs() < 1e-12 * uc);
+    assert!(floor.motion.rotation_rate.abs() > 1e-4 * uf, "{}", floor.motion.rotation_rate);
+    assert_eq!(contact_only.motion, floor.motion);
+}
+
+#[test]
+fn no_slip_on_a_flat_plate_above() {
+    // The flow of a swimmer below the plate (images of its tangent plane) vanishes on the
+    // plate's surface, to rounding of the body's velocity.
+    let sw = Swimmer::chain(9).unwrap();
+    let mut r = rng(13);
+    let mut s = plate_solver(sw, 1.0, None, PlateHydrodynamics::TangentPlane);
+    let (theta, rates, pose) = near_wall_case(&sw, &mut r, 0.05, 0.2);
+    let mp = Pose { x: pose.x, y: 1.0 - pose.y, heading: -pose.heading };
+    let neg = |v: &[f64]| v.iter().map(|t| -t).collect::<Vec<f64>>();
+    let sol = s.solve(&input(mp, &neg(&theta), &neg(&rates))).unwrap();
+    let scale = motion_scale(&sol.motion);
+    let mut worst = 0.0f64;
+    for k in 0..40 {
+        let x = [mp.x - 1.0 + 0.08 * k as f64, 1.0, 0.1 * (k % 5) as f64];
+        let u = sol.velocity_at(x);
+        worst = worst.max(u[0].abs().max(u[1].abs()).max(u[2].abs()));
+    }
+    let near = sol.velocity_at([mp.x + 0.5, 1.0 - 0.02, 0.0]);
+    eprintln!("no slip on the plate: {worst:.2e} of {scale:.2e}; 0.02 below it {:.2e}", near[0].hypot(near[1]));
+    assert!(worst < 1e-10 * scale, "{worst:e}");
 }

@@ -76,7 +76,7 @@ impl CpuBackend {
             solver = solver.with_wall(w.wall, w.steric)?;
         }
         if let Some(o) = obstacle {
-            solver = solver.with_obstacle(o.plate, o.steric)?;
+            solver = solver.with_obstacle(o.plate, o.steric, o.hydrodynamics)?;
         }
         let mut stepper = Stepper::new(solver, cfg.time, cfg.bounds()?, cfg.omega_hat)?
             .with_null_rule(cfg.null_rule)

@@ -99,8 +99,8 @@ impl BatchWall {
 }
 
 /// A steric obstacle every swimmer of a batch meets (the constriction's plate) and its contact
-/// law: the CPU's [`crate::stokes::Solver::with_obstacle`] setting. Contact only: the
-/// obstacle's hydrodynamics is left out. The GPU backend has no obstacles and refuses one.
+/// law and how the flow sees it: the CPU's [`crate::stokes::Solver::with_obstacle`] setting.
+/// The GPU backend has no obstacles and refuses one.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BatchObstacle {
@@ -109,6 +109,9 @@ pub struct BatchObstacle {
     /// The contact force at the vertices near it.
     #[serde(default)]
     pub steric: Steric,
+    /// How the flow sees it (default: the image system of its tangent plane).
+    #[serde(default)]
+    pub hydrodynamics: crate::stokes::wall::PlateHydrodynamics,
 }
 
 impl BatchObstacle {

@@ -99,7 +99,8 @@ pub struct Scenario {
     /// Fig. 6), CPU backend only. With it the swimmers swim above the lower wall `y = 0` with
     /// its exact image system and steric contact (`wall` if given, which must then be at
     /// `y = 0` with `steric`; else the wall `y = 0` with the default [`Steric`] law), meet the
-    /// plate through the same steric law only (its hydrodynamics is left out), and sense the
+    /// plate through the same steric law and, by default, the image system of its tangent plane
+    /// (`channel.plate_hydrodynamics`), and sense the
     /// concentration of the sources solved in the channel ([`ChannelField`], once per build)
     /// instead of the free-space one. Every start must lie in the fluid, below the plate.
     ///
@@ -210,9 +211,10 @@ impl Scenario {
 
     /// The channel's plate as the swimmers' steric obstacle, with the lower wall's contact law.
     pub fn obstacle(&self) -> Option<BatchObstacle> {
-        let plate = self.channel.as_ref()?.geometry.obstacle()?;
+        let channel = self.channel.as_ref()?;
+        let plate = channel.geometry.obstacle()?;
         let steric = self.effective_wall().and_then(|w| w.steric).unwrap_or_default();
-        Some(BatchObstacle { plate, steric })
+        Some(BatchObstacle { plate, steric, hydrodynamics: channel.plate_hydrodynamics })
     }
 
     /// Refuses a pose (`what`: which one) of the rest shape with a vertex outside the channel's

@@ -25,7 +25,8 @@
 //! computed from body-frame offsets exactly as without a wall (so the near-singular part keeps
 //! its accuracy however far the swimmer is from the origin or the wall), and only the smooth
 //! image part is rotated, after the nearest-neighbour sums (the rotation is linear). The rest
-//! of the formulation is unchanged; without a wall the code path is the one above, bit for bit.
+//! of the formulation is unchanged; without a wall or plate images the code path is the one
+//! above, bit for bit.
 //!
 //! # External forces: steric contact and a load
 //! The Stokeslet strengths are the forces the body exerts on the fluid. A body without inertia
@@ -44,8 +45,16 @@
 //! A solid plate above the swimmer ([`PlateObstacle`], the constriction's upper wall) adds
 //! the same steric law at the vertices, along the unit normal at the nearest point of the
 //! plate's outline, to `F_ext` and `T_ext` exactly like the plane wall's; a vertex on or inside
-//! the plate fails the solve. Only the contact is modelled: the plate's own hydrodynamics (no
-//! slip on it) is left out, so the kernel is the free one or the plane wall's image system.
+//! the plate fails the solve. With [`PlateHydrodynamics::TangentPlane`] the plate's no-slip
+//! enters by the image system of one plane per solve, its tangent plane at the plate point
+//! nearest the body ([`PlateObstacle::image_plane`], moved back where needed so that the whole
+//! body lies in its fluid half-space), superposed on the wall's images: the image planes are
+//! general lines `(origin, normal)` ([`TiltedWall`]) whose image blocks are computed in each
+//! plane's frame and turned into the lab frame before the rotation into the body frame above
+//! (for the wall `y = y_w` that turn is the identity). The superposition is the method of
+//! reflections to first order (each plane's own images cancel the body's flow on it, not the
+//! other plane's images), and the tangent plane is exact for the plate's flat part and first
+//! order in the bump's curvature. With `none` the plate is seen by the contact only.
 //! Unlike a plane, a curved obstacle can reach a link's middle while both its ends stay out
 //! (by the sagitta `l^2 / (8 R)`, 0.01 L for a chain link under the bump's tip of radius 0.12 L);
 //! the steric force at that distance (about 0.2 per vertex with the default law) keeps vertices
@@ -55,7 +64,7 @@ use super::discretization::{Discretization, DiscretizationConfig};
 use super::flow::AmbientFlow;
 use super::kernel::{plane_pressure_row, plane_velocity_block, pressure_3d, velocity_3d};
 use super::krylov::{GmresConfig, GmresReport, gmres};
-use super::wall::{PlaneWall, PlateObstacle, Steric, plane_wall_image_block};
+use super::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric, TiltedWall, plane_wall_image_block};
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::swimmer::{Pose, Swimmer};
 
@@ -118,6 +127,9 @@ pub struct Solution {
     pub external_torque: f64,
     /// The wall the solve used, if any: [`Self::velocity_at`] includes its images.
     pub wall: Option<PlaneWall>,
+    /// The plate's image plane the solve used, if any: [`Self::velocity_at`] includes its
+    /// images too.
+    pub plate_plane: Option<TiltedWall>,
     /// Quadrature points in the lab frame.
     pub quad_points: Vec<[f64; 2]>,
     /// Regularized point force carried by each quadrature point (lab frame).
@@ -130,7 +142,8 @@ pub struct Solution {
 
 impl Solution {
     /// Fluid velocity at any 3D point (the swimmer lies in `z = 0`), without the ambient flow;
-    /// with a wall, the free Stokeslets plus their images (`x` in the fluid, `y >= wall.y`).
+    /// with a wall (and a plate's image plane), the free Stokeslets plus their images (`x` in
+    /// the fluid, above the planes).
     pub fn velocity_at(&self, x: [f64; 3]) -> [f64; 3] {
         let mut u = [0.0; 3];
         for (p, f) in self.quad_points.iter().zip(&self.quad_forces) {
@@ -142,6 +155,12 @@ impl Solution {
             u[0] += v[0];
             u[1] += v[1];
             u[2] += v[2];
+            if let Some(plane) = &self.plate_plane {
+                let v = plane.image_velocity_3d(f3, [p[0], p[1], 0.0], x, self.eps, self.mu);
+                u[0] += v[0];
+                u[1] += v[1];
+                u[2] += v[2];
+            }
         }
         u
     }
@@ -207,10 +226,11 @@ impl VelocityRows<'_> {
         }
     }
 
-    /// [`Self::fill`] with the wall: the free block from body-frame offsets as there, plus the
-    /// image block at the lab positions, summed over each force point's members and rotated
-    /// into the body frame (`R^T I R`).
-    fn fill_with_wall(self, w: WallRows) {
+    /// [`Self::fill`] with image planes: the free block from body-frame offsets as there, plus
+    /// the planes' image blocks at the lab positions (each in its wall frame, turned into the
+    /// lab frame), summed over each force point's members and rotated into the body frame
+    /// (`R^T I R`).
+    fn fill_with_images(self, w: ImageRows) {
         let m = self.xf.len();
         let n = 2 * m + 3;
         let (e2, inv_mu) = (self.e2, self.inv_mu);
@@ -220,7 +240,7 @@ impl VelocityRows<'_> {
         let (ixy, rest) = rest.split_at_mut(nq);
         let (iyx, iyy) = rest.split_at_mut(nq);
         for (i, xi) in self.xf.iter().enumerate() {
-            // Lab position of the collocation point, its height measured from the wall.
+            // Lab position of the collocation point.
             let xl = w.origin[0] + c * xi[0] - s * xi[1];
             let yl = w.origin[1] + s * xi[0] + c * xi[1];
             for ((((&qx, &qy), kxx), kxy), kyy) in
@@ -231,12 +251,20 @@ impl VelocityRows<'_> {
                 *kxy = sxy * inv_mu;
                 *kyy = syy * inv_mu;
             }
-            for q in 0..nq {
-                let (bxx, bxy, byx, byy) = plane_wall_image_block(xl - w.lqx[q], yl, w.lqy[q], e2);
-                ixx[q] = bxx * inv_mu;
-                ixy[q] = bxy * inv_mu;
-                iyx[q] = byx * inv_mu;
-                iyy[q] = byy * inv_mu;
+            for (k, plane) in w.planes.iter().enumerate() {
+                let [tx, ty] = plane.to_frame([xl, yl]);
+                for (q, src) in w.src[k * nq..(k + 1) * nq].iter().enumerate() {
+                    let b = plane.block_to_lab(plane_wall_image_block(tx - src[0], ty, src[1], e2));
+                    let (bxx, bxy, byx, byy) = (b.0 * inv_mu, b.1 * inv_mu, b.2 * inv_mu, b.3 * inv_mu);
+                    if k == 0 {
+                        (ixx[q], ixy[q], iyx[q], iyy[q]) = (bxx, bxy, byx, byy);
+                    } else {
+                        ixx[q] += bxx;
+                        ixy[q] += bxy;
+                        iyx[q] += byx;
+                        iyy[q] += byy;
+                    }
+                }
             }
             let (row_x, rest) = self.k[2 * i * n..].split_at_mut(n);
             let row_y = &mut rest[..n];
@@ -266,25 +294,30 @@ impl VelocityRows<'_> {
     }
 }
 
-/// What the no-slip rows need besides [`VelocityRows`] when there is a wall.
-struct WallRows<'a> {
-    /// Lab position of vertex 0 with its height measured from the wall.
+/// What the no-slip rows need besides [`VelocityRows`] when there are image planes.
+struct ImageRows<'a> {
+    /// Lab position of vertex 0.
     origin: [f64; 2],
     cos: f64,
     sin: f64,
-    /// Lab x of the quadrature points and their heights above the wall.
-    lqx: &'a [f64],
-    lqy: &'a [f64],
+    /// The planes of this solve (the floor first, then the plate's tangent plane).
+    planes: &'a [TiltedWall],
+    /// The quadrature points in each plane's wall frame, `nq` per plane.
+    src: &'a [[f64; 2]],
     /// The image kernel of one row: `xx, xy, yx, yy`, `nq` each.
     image: &'a mut [f64],
 }
 
-/// A wall, its contact force and the work buffers of the wall rows.
+/// A wall and its contact force.
 struct WallSetup {
     wall: PlaneWall,
     steric: Option<Steric>,
-    lqx: Vec<f64>,
-    lqy: Vec<f64>,
+}
+
+/// The image planes of the current solve and their work buffers.
+struct ImageScratch {
+    planes: Vec<TiltedWall>,
+    src: Vec<[f64; 2]>,
     image: Vec<f64>,
 }
 
@@ -326,8 +359,10 @@ pub struct Solver {
     // The wall, if any, and a constant external load (lab force, torque about vertex 0).
     wall: Option<WallSetup>,
     load: Option<([f64; 2], f64)>,
-    // A steric obstacle (no hydrodynamics) and its contact law.
-    obstacle: Option<(PlateObstacle, Steric)>,
+    // A plate obstacle, its contact law and how the flow sees it.
+    obstacle: Option<(PlateObstacle, Steric, PlateHydrodynamics)>,
+    // The image planes of the current solve (the wall's, the plate's tangent plane).
+    images: ImageScratch,
     // The external force and torque of the current solve, body frame.
     external: [f64; 3],
 }
@@ -367,6 +402,11 @@ impl Solver {
             wall: None,
             load: None,
             obstacle: None,
+            images: ImageScratch {
+                planes: Vec::with_capacity(2),
+                src: Vec::with_capacity(2 * nq),
+                image: vec![0.0; 4 * nq],
+            },
             external: [0.0; 3],
         })
     }
@@ -379,25 +419,30 @@ impl Solver {
         if let Some(st) = &steric {
             st.validate()?;
         }
-        let nq = self.disc.quad.len();
-        self.wall = Some(WallSetup { wall, steric, lqx: vec![0.0; nq], lqy: vec![0.0; nq], image: vec![0.0; 4 * nq] });
+        self.wall = Some(WallSetup { wall, steric });
         Ok(self)
     }
 
-    /// Adds the steric obstacle `plate` with the contact law `steric` (see the module doc): the
-    /// steric force at the vertices near it enters the force and torque balance, its
-    /// hydrodynamics is left out. Every solve then needs all vertices strictly outside the
-    /// plate and fails, naming the vertex, when one is not.
-    pub fn with_obstacle(mut self, plate: PlateObstacle, steric: Steric) -> Result<Self> {
+    /// Adds the plate obstacle `plate` with the contact law `steric` (see the module doc): the
+    /// steric force at the vertices near it enters the force and torque balance, and with
+    /// [`PlateHydrodynamics::TangentPlane`] the image system of its tangent plane nearest the
+    /// swimmer enters the no-slip rows. Every solve then needs all vertices strictly outside
+    /// the plate and fails, naming the vertex, when one is not.
+    pub fn with_obstacle(mut self, plate: PlateObstacle, steric: Steric, flow: PlateHydrodynamics) -> Result<Self> {
         plate.validate()?;
         steric.validate()?;
-        self.obstacle = Some((plate, steric));
+        self.obstacle = Some((plate, steric, flow));
         Ok(self)
     }
 
-    /// The steric obstacle and its contact law, if any.
+    /// The obstacle and its contact law, if any.
     pub fn obstacle(&self) -> Option<(PlateObstacle, Steric)> {
-        self.obstacle
+        self.obstacle.map(|(p, s, _)| (p, s))
+    }
+
+    /// How the obstacle enters the hydrodynamics, if there is one.
+    pub fn plate_hydrodynamics(&self) -> Option<PlateHydrodynamics> {
+        self.obstacle.map(|o| o.2)
     }
 
     /// The wall, if any.
@@ -483,6 +528,7 @@ impl Solver {
             external_force: to_lab([ext[0], ext[1]]),
             external_torque: ext[2],
             wall: self.wall(),
+            plate_plane: self.images.planes.get(usize::from(self.wall.is_some())).copied(),
         })
     }
 
@@ -557,6 +603,7 @@ impl Solver {
 
     /// Builds the bordered system in `self.k` and the right-hand side in `self.rhs`.
     fn assemble(&mut self, input: &SolveInput) {
+        self.set_image_planes(input.pose);
         let m = self.disc.force.len();
         let n = 2 * m + 3;
         let e2 = self.disc.eps * self.disc.eps;
@@ -581,16 +628,12 @@ impl Solver {
             member_start: &disc.member_start,
             members: &disc.members,
         };
-        match &mut self.wall {
-            None => rows.fill(),
-            Some(w) => {
-                let origin = [input.pose.x, input.pose.y - w.wall.y];
-                for (q, xq) in self.xq.iter().enumerate() {
-                    w.lqx[q] = origin[0] + c * xq[0] - s * xq[1];
-                    w.lqy[q] = origin[1] + s * xq[0] + c * xq[1];
-                }
-                rows.fill_with_wall(WallRows { origin, cos: c, sin: s, lqx: &w.lqx, lqy: &w.lqy, image: &mut w.image });
-            }
+        let im = &mut self.images;
+        if im.planes.is_empty() {
+            rows.fill();
+        } else {
+            let (origin, planes, src, image) = ([input.pose.x, input.pose.y], &im.planes, &im.src, &mut im.image);
+            rows.fill_with_images(ImageRows { origin, cos: c, sin: s, planes, src, image });
         }
         let disc = &self.disc;
         // Force and torque balance rows.
@@ -626,8 +669,32 @@ impl Solver {
         }
     }
 
+    /// The image planes for `pose` (the wall's, then the plate's tangent plane nearest the
+    /// body) and the quadrature points in each plane's frame. Needs [`Self::place`] first.
+    fn set_image_planes(&mut self, pose: Pose) {
+        let plate = match &self.obstacle {
+            Some((plate, _, PlateHydrodynamics::TangentPlane)) => {
+                plate.image_plane(self.lab_vertices(pose).map(|(_, p)| p))
+            }
+            _ => None,
+        };
+        let im = &mut self.images;
+        im.planes.clear();
+        if let Some(w) = &self.wall {
+            im.planes.push(TiltedWall { origin: [0.0, w.wall.y], normal: [0.0, 1.0] });
+        }
+        im.planes.extend(plate);
+        im.src.clear();
+        let (c, s) = (pose.heading.cos(), pose.heading.sin());
+        for plane in &im.planes {
+            im.src.extend(
+                self.xq.iter().map(|q| plane.to_frame([pose.x + c * q[0] - s * q[1], pose.y + s * q[0] + c * q[1]])),
+            );
+        }
+    }
+
     /// The vertices as (body-frame, lab-frame) positions for `pose`. Needs [`Self::place`] first.
-    fn lab_vertices(&self, pose: Pose) -> impl Iterator<Item = ([f64; 2], [f64; 2])> + '_ {
+    fn lab_vertices(&self, pose: Pose) -> impl Iterator<Item = ([f64; 2], [f64; 2])> + Clone + '_ {
         let (c, s) = (pose.heading.cos(), pose.heading.sin());
         self.start[..self.swimmer.vertices_count()]
             .iter()
@@ -646,7 +713,7 @@ impl Solver {
                 ));
             }
         }
-        if let Some((plate, _)) = &self.obstacle
+        if let Some((plate, _, _)) = &self.obstacle
             && (!(p[0].is_finite() && p[1].is_finite()) || plate.contains(p))
         {
             return Some(format!(
@@ -689,7 +756,7 @@ impl Solver {
                 }
             }
         }
-        if let Some((plate, st)) = &self.obstacle {
+        if let Some((plate, st, _)) = &self.obstacle {
             for (v, p) in self.lab_vertices(input.pose) {
                 // Cheap rejection: beyond the cutoff of the plate's bounding box.
                 let bx = (p[0].abs() - plate.half_length).max(0.0);

@@ -163,6 +163,70 @@ impl PlaneWall {
     }
 }
 
+/// A no-slip plane of any orientation about the z axis: the line through `origin` with unit
+/// normal `normal` (into the fluid) in the swimmer's plane, i.e. that 3D plane; its
+/// hydrodynamics is the image system above in the wall frame `(t, n)` with the tangent
+/// `t = (n_y, -n_x)` (a rotation of the lab axes, so `PlaneWall { y }` is the origin `(0, y)`
+/// with the normal `e_y`, exactly). The constriction's plate uses it as the tangent plane
+/// nearest the swimmer ([`PlateObstacle::image_plane`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiltedWall {
+    /// A point of the plane (lab frame).
+    pub origin: [f64; 2],
+    /// Unit normal into the fluid (lab frame).
+    pub normal: [f64; 2],
+}
+
+impl TiltedWall {
+    /// The tangent `t = (n_y, -n_x)`: `(t, n)` is a rotation of `(e_x, e_y)`.
+    pub fn tangent(&self) -> [f64; 2] {
+        [self.normal[1], -self.normal[0]]
+    }
+
+    /// Wall-frame coordinates of the lab point `p`: along `t`, and the height along `n`.
+    #[inline(always)]
+    pub fn to_frame(&self, p: [f64; 2]) -> [f64; 2] {
+        let (n, d) = (self.normal, [p[0] - self.origin[0], p[1] - self.origin[1]]);
+        [n[1] * d[0] - n[0] * d[1], n[0] * d[0] + n[1] * d[1]]
+    }
+
+    /// A wall-frame 2x2 block `(xx, xy, yx, yy)` in the lab frame: `Q B Q^T`, `Q = [t n]`.
+    #[inline(always)]
+    pub fn block_to_lab(&self, b: (f64, f64, f64, f64)) -> (f64, f64, f64, f64) {
+        let ([tx, ty], [nx, ny]) = (self.tangent(), self.normal);
+        let (bxx, bxy, byx, byy) = b;
+        // M = Q B, then M Q^T.
+        let (m00, m01) = (tx * bxx + nx * byx, tx * bxy + nx * byy);
+        let (m10, m11) = (ty * bxx + ny * byx, ty * bxy + ny * byy);
+        (m00 * tx + m01 * nx, m00 * ty + m01 * ny, m10 * tx + m11 * nx, m10 * ty + m11 * ny)
+    }
+
+    /// The image velocity alone (the wall's velocity minus the free Stokeslet's) at the 3D
+    /// point `x` from a regularized force `f` at `x0`, both in the fluid.
+    pub fn image_velocity_3d(&self, f: [f64; 3], x0: [f64; 3], x: [f64; 3], eps: f64, mu: f64) -> [f64; 3] {
+        let t = self.tangent();
+        let (a0, a) = (self.to_frame([x0[0], x0[1]]), self.to_frame([x[0], x[1]]));
+        let fw = [t[0] * f[0] + t[1] * f[1], self.normal[0] * f[0] + self.normal[1] * f[1], f[2]];
+        let (x0w, xw) = ([a0[0], a0[1], x0[2]], [a[0], a[1], x[2]]);
+        let total = wall_velocity_3d(fw, x0w, xw, eps, mu);
+        let free = velocity_3d(fw, [xw[0] - x0w[0], xw[1] - x0w[1], xw[2] - x0w[2]], eps, mu);
+        let w = [total[0] - free[0], total[1] - free[1]];
+        [t[0] * w[0] + self.normal[0] * w[1], t[1] * w[0] + self.normal[1] * w[1], total[2] - free[2]]
+    }
+}
+
+/// How a plate obstacle enters the hydrodynamics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlateHydrodynamics {
+    /// No-slip on the plate by the image system of its tangent plane nearest the swimmer
+    /// ([`PlateObstacle::image_plane`]), superposed on the floor's.
+    #[default]
+    TangentPlane,
+    /// Contact only: the plate is not seen by the flow.
+    None,
+}
+
 /// Steric wall contact (MODEL.md, the constriction): a body point at distance `d` from a wall,
 /// `0 < d < cutoff`, feels the external force `alpha1 e^(-alpha2 d) / (1 - e^(-alpha2 d))
 /// = alpha1 / (e^(alpha2 d) - 1)` along the wall normal, into the fluid. Units: `alpha1` is a
@@ -345,8 +409,40 @@ impl PlateObstacle {
             let x = 0.5 * (lo + hi);
             consider([x, self.lower_surface(x)]);
             consider([xb, self.lower_surface(xb)]);
+        } else {
+            // No bump: the lower surface is flat over |x| <= w too.
+            consider([p[0].clamp(-w, w), self.height]);
         }
         best
+    }
+
+    /// The plate's no-slip plane for a body with vertices `vertices` (lab frame, all in the
+    /// fluid): the tangent plane at the plate point nearest to the body, moved back along its
+    /// normal where needed so that every vertex lies at least half the nearest distance above
+    /// it (the image system holds in the fluid half-space only, and a curved bump can reach
+    /// around its own tangent). `None` without vertices.
+    ///
+    /// An approximation: exact for the flat lower surface, first order in the bump's
+    /// curvature times the distance; the floor's images and these are superposed, as the
+    /// method of reflections does to first order.
+    pub fn image_plane(&self, vertices: impl Iterator<Item = [f64; 2]> + Clone) -> Option<TiltedWall> {
+        let (mut best, mut near) = (f64::INFINITY, None);
+        for v in vertices.clone() {
+            let (d, n) = self.distance(v);
+            if d < best {
+                (best, near) = (d, Some((v, n)));
+            }
+        }
+        let (v, normal) = near?;
+        let origin = [v[0] - best * normal[0], v[1] - best * normal[1]];
+        let mut plane = TiltedWall { origin, normal };
+        let lowest = vertices.map(|p| plane.to_frame(p)[1]).fold(f64::INFINITY, f64::min);
+        let keep = 0.5 * best.max(0.0);
+        if lowest < keep {
+            let back = keep - lowest;
+            plane.origin = [origin[0] - back * normal[0], origin[1] - back * normal[1]];
+        }
+        Some(plane)
     }
 
     /// Signed distance of `p` from the plate (positive in the fluid, negative inside) and the

@@ -7,9 +7,9 @@
 //! A no-slip plane wall with optional steric contact ([`BatchWall`]) is a setting of the
 //! backend beside [`BatchConfig`]: [`Backend::set_wall`] (or the backends' `with_wall`
 //! builders) gives both backends the same one; without it the solve is the free-space one.
-//! A steric obstacle ([`BatchObstacle`], the constriction's plate: contact only, no
-//! hydrodynamics) is a second setting, [`Backend::set_obstacle`], on the CPU backend only; the
-//! GPU backend refuses one with a message.
+//! An obstacle ([`BatchObstacle`], the constriction's plate: steric contact and the image
+//! system of its tangent plane) is a second setting, [`Backend::set_obstacle`], on the CPU
+//! backend only; the GPU backend refuses one with a message.
 
 pub mod cpu;
 

@@ -308,10 +308,11 @@ impl Steric {
 /// bump_half_width))` for `|x| < bump_half_width` and `height` elsewhere (the bump is filled,
 /// the top flat), [`crate::channel::ChannelGeometry`]'s plate.
 ///
-/// It acts on a swimmer only through the steric force ([`Steric`], along the normal at the
-/// nearest point of the plate's outline): its hydrodynamics (no slip on the plate) is left
-/// out, unlike the plane wall's exact image system. A vertex on or inside the plate fails the
-/// solve, like one on or below the plane wall.
+/// It acts on a swimmer through the steric force ([`Steric`], along the normal at the nearest
+/// point of the plate's outline) and, with [`PlateHydrodynamics::TangentPlane`], in the flow
+/// through the image system of its tangent plane nearest the swimmer ([`Self::image_plane`]):
+/// exact for the flat lower surface, approximate under the bump. A vertex on or inside the
+/// plate is a contact, like one on or below the plane wall.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlateObstacle {

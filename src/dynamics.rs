@@ -94,6 +94,21 @@ pub struct NullRule {
     /// What an action that would push an angle past its bound does.
     #[serde(default)]
     pub at_bound: AtBound,
+    /// What a stroke that would bring a vertex to a wall or the obstacle does.
+    #[serde(default)]
+    pub at_contact: AtContact,
+}
+
+/// What happens when a stroke would bring a vertex to a wall or the obstacle within its step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum AtContact {
+    /// The stroke is refused (null): the shape holds still for the step.
+    #[default]
+    Refuse,
+    /// A setting of ours (CPU backend only): the hinges yield, the stroke is retried at 1/2 and
+    /// then 1/4 of its rates, and refused only if the slowest still reaches the wall.
+    Yield,
 }
 
 /// What happens when an action would push an angle past its bound.
@@ -277,6 +292,20 @@ impl Stepper {
             Err(Error::Contact(why)) => {
                 if self.solver.contact(start.pose, &start.theta).is_some() {
                     return Err(Error::Contact(why));
+                }
+                if self.null_rule.at_contact == AtContact::Yield {
+                    for factor in [0.5, 0.25] {
+                        *state = start.clone();
+                        let slower = |t: f64, theta: &[f64], out: &mut [f64]| {
+                            law.rates(t, theta, out);
+                            out.iter_mut().for_each(|r| *r *= factor);
+                        };
+                        match self.advance_in_fluid(state, duration, &slower) {
+                            Ok(report) => return Ok(StepReport { contact: true, ..report }),
+                            Err(Error::Contact(_)) => {}
+                            Err(e) => return Err(e),
+                        }
+                    }
                 }
                 *state = start.clone();
                 let still = |_t: f64, _theta: &[f64], out: &mut [f64]| out.fill(0.0);

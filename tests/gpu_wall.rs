@@ -417,3 +417,33 @@ fn a_refused_stroke_drifts_with_the_flow_on_the_cpu() {
     assert!(after.theta.iter().zip(&state.theta).all(|(a, b)| (a - b).abs() < 1e-12), "the shape moved");
     assert!((0..3).all(|k| (after.pose[3 + k] - state.pose[3 + k]).abs() < 1e-12), "the still swimmer moved");
 }
+
+/// `null_rule.at_contact = "yield"` (CPU only): a stroke that would reach the wall is retried
+/// at 1/2 and 1/4 of its rates. A straight chain 0.05 L above the wall curling at full rate
+/// reaches it; yielding, it bends by a half or a quarter of the full stroke's angle change and
+/// stays in the fluid. The GPU backend refuses the setting by name.
+#[test]
+fn a_yielding_stroke_bends_less_and_stays_in_the_fluid() {
+    let sw = Swimmer::chain(9).unwrap();
+    let n = sw.hinges();
+    let mut state = BatchState::rest(&sw, 1);
+    state.pose[1] = WALL_Y + 0.05;
+    let mut cfg = BatchConfig::new(sw);
+    let mut refuse = CpuBackend::new(cfg, 1, &state).unwrap().with_wall(Some(wall(false))).unwrap();
+    assert_eq!(refuse.step(&vec![-1.0; n]).unwrap().null, vec![true]);
+    cfg.null_rule.at_contact = chemoswim::dynamics::AtContact::Yield;
+    let mut free = CpuBackend::new(cfg, 1, &state).unwrap();
+    free.step(&vec![-1.0; n]).unwrap();
+    let full = free.state().unwrap().theta[0] - state.theta[0];
+    let mut cpu = CpuBackend::new(cfg, 1, &state).unwrap().with_wall(Some(wall(false))).unwrap();
+    let out = cpu.step(&vec![-1.0; n]).unwrap();
+    let after = cpu.state().unwrap();
+    let bent = after.theta[0] - state.theta[0];
+    eprintln!("yield: bent {bent:.4} of the full stroke's {full:.4}");
+    assert_eq!((out.contact.clone(), out.null.clone()), (vec![true], vec![false]), "{:?}", out.failures);
+    assert!([0.5, 0.25].iter().any(|f| (bent - f * full).abs() < 1e-9), "bent {bent} of {full}");
+    assert!(lowest_vertex(&sw, &after.pose, &after.theta) > 0.0);
+    let Some(ctx) = gpu() else { return };
+    let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).err().unwrap().to_string();
+    assert!(err.contains("null_rule.at_contact"), "{err}");
+}

@@ -147,6 +147,13 @@ impl GpuBackend {
     /// A GPU simulator for `cfg` holding `state`; the iterative solve is set by `solve`
     /// (`cfg.solve` is the CPU's choice and is not used here).
     pub fn new(ctx: Arc<GpuContext>, cfg: BatchConfig, solve: GpuSolve, state: &BatchState) -> Result<Self> {
+        if cfg.null_rule.at_contact != crate::dynamics::AtContact::Refuse {
+            return Err(invalid(
+                "null_rule.at_contact",
+                "yield",
+                "the GPU backend refuses strokes into the wall only (`refuse`); use the CPU backend",
+            ));
+        }
         if cfg.null_rule.at_bound != crate::dynamics::AtBound::Null {
             return Err(invalid(
                 "null_rule.at_bound",

@@ -309,8 +309,7 @@ fn a_vertex_at_the_wall_fails_the_swimmer_on_both_backends() {
 /// the wall is a failure instead (the test above). Without steric contact a straight chain
 /// 0.01 L above the wall curling (all hinges -1) reaches it within the step (its lowest vertex
 /// would drop ~0.14 L), two 0.5 L up curl either way freely; with the default steric law the
-/// first is held off and steps (on the CPU; see the end). Either way no vertex ends at or
-/// below the wall.
+/// first may be held off or refused. Either way no vertex ends at or below the wall.
 #[test]
 fn a_stroke_into_the_wall_is_refused_on_both_backends() {
     let sw = Swimmer::chain(9).unwrap();
@@ -322,14 +321,19 @@ fn a_stroke_into_the_wall_is_refused_on_both_backends() {
     let mut actions = vec![-1.0; 3 * n];
     actions[2 * n..].iter_mut().for_each(|a| *a = 1.0);
     let cfg = BatchConfig::new(sw);
-    let check = |what: &str, out: &chemoswim::batch::StepOutput, after: &BatchState, refused: bool| {
+    // A refused swimmer keeps its shape; it rests, except that on the CPU the contact force
+    // (when there is one) makes it drift off the wall.
+    let check = |what: &str, out: &chemoswim::batch::StepOutput, after: &BatchState, refused: bool, drifts: bool| {
         assert!(out.failures.is_empty(), "{what}: {:?}", out.failures);
         assert_eq!(out.contact, vec![refused, false, false], "{what}");
         assert_eq!(out.null, vec![refused, false, false], "{what}");
         let moved = (0..3).map(|k| (after.pose[k] - state.pose[k]).abs()).fold(0.0, f64::max);
         let bent = (after.theta[0] - state.theta[0]).abs();
         if refused {
-            assert!(moved < 1e-6 && bent < 1e-6, "{what}: the refused swimmer moved {moved:e} / bent {bent:e}");
+            assert!(
+                (drifts || moved < 1e-6) && bent < 1e-6,
+                "{what}: the refused swimmer moved {moved:e} / bent {bent:e}"
+            );
         } else {
             assert!(bent > 0.01, "{what}: swimmer 0 did not bend");
         }
@@ -342,19 +346,20 @@ fn a_stroke_into_the_wall_is_refused_on_both_backends() {
     for steric in [false, true] {
         let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap().with_wall(Some(wall(steric))).unwrap();
         let out = cpu.step(&actions).unwrap();
-        check(&format!("CPU, steric {steric}"), &out, &cpu.state().unwrap(), !steric);
+        // With steric contact (capped 0.01 L off the wall) the stroke may be held off or refused.
+        let refused = if steric { out.contact[0] } else { true };
+        check(&format!("CPU, steric {steric}"), &out, &cpu.state().unwrap(), refused, steric);
     }
     let Some(ctx) = gpu() else { return };
     let mut g =
         GpuBackend::new(ctx.clone(), cfg, GpuSolve::default(), &state).unwrap().with_wall(Some(wall(false))).unwrap();
     let out = g.step(&actions).unwrap();
-    check("GPU, no steric", &out, &g.state().unwrap(), true);
-    // With steric contact the CPU holds swimmer 0 ~0.005 L off the wall, where the default law
-    // is stiff for the explicit substep: f32 may refuse the stroke there instead. Either way
-    // no vertex ends in the wall and nothing fails.
+    check("GPU, no steric", &out, &g.state().unwrap(), true, false);
+    // With steric contact swimmer 0 is held off or refused (f32 may decide otherwise than
+    // f64 this close to the wall). Either way no vertex ends in the wall and nothing fails.
     let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap().with_wall(Some(wall(true))).unwrap();
     let out = g.step(&actions).unwrap();
-    check("GPU, steric", &out, &g.state().unwrap(), out.contact[0]);
+    check("GPU, steric", &out, &g.state().unwrap(), out.contact[0], false);
 }
 
 /// Without a wall the kernels run the free path: a backend whose wall was set and removed

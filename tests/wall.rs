@@ -362,3 +362,20 @@ fn the_plate_image_plane_keeps_the_body_on_its_fluid_side() {
     eprintln!("plate image planes moved back for {moved} of the bodies");
     assert!(moved > 0, "no body reached around the tangent plane");
 }
+
+/// The steric law is held below 0.2 / alpha2 (0.01 L by default) at 4.52 alpha1, so that a
+/// vertex very close to a wall is not launched across the channel by one explicit substep;
+/// above that it is the paper's form, and zero from the cutoff on.
+#[test]
+fn the_steric_force_saturates_close_to_the_wall() {
+    let st = Steric::default();
+    let held = st.force(st.saturation());
+    assert!((held / st.alpha1 - 1.0 / 0.2f64.exp_m1()).abs() < 1e-12 && (held / st.alpha1 - 4.5167).abs() < 1e-4);
+    for d in [1e-9, 1e-5, 1e-3, 0.5 * st.saturation()] {
+        assert_eq!(st.force(d), held, "d = {d}");
+    }
+    let d = 0.05;
+    assert!((st.force(d) - st.alpha1 * (-st.alpha2 * d).exp() / (1.0 - (-st.alpha2 * d).exp())).abs() < 1e-15);
+    assert_eq!(st.force(st.cutoff), 0.0);
+    assert!(st.force(0.0).is_infinite());
+}

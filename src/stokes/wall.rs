@@ -241,7 +241,13 @@ pub enum PlateHydrodynamics {
 /// - strength: `F(0.05 L) = 0.029` per point, the scale of the forces a link exerts when it
 ///   moves at a hinge-driven speed `~0.1 Omega_hat L` (about `2 mu` per length times a link
 ///   of 0.1 L), so a swimmer's own stroke or a drift of that size is stopped a few hundredths of
-///   L from the wall, while `F ~ alpha1 / (alpha2 d)` grows without bound as `d -> 0`.
+///   L from the wall, while `F ~ alpha1 / (alpha2 d)` would grow without bound as `d -> 0`.
+///
+/// Below `d = 0.2 / alpha2` (0.01 L) the force is held at its value there, `alpha1 / (e^0.2 -
+/// 1) = 4.52 alpha1`: the divergence is stiffer than any explicit substep (a vertex that came
+/// within 1e-5 L of the plate launched its ring across the channel in one step), and what
+/// keeps bodies out of the walls is the refusal of strokes that would reach them
+/// ([`crate::dynamics::AtContact`]), not the force.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Steric {
@@ -275,6 +281,11 @@ impl Default for Steric {
 }
 
 impl Steric {
+    /// The distance `0.2 / alpha2` below which the force no longer grows.
+    pub fn saturation(&self) -> f64 {
+        0.2 / self.alpha2
+    }
+
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
         if !(self.alpha1.is_finite() && self.alpha1 >= 0.0) {
@@ -290,12 +301,13 @@ impl Steric {
     }
 
     /// The force's size at distance `d`: 0 at and beyond the cutoff, `alpha1 / (e^(alpha2 d) - 1)`
-    /// inside it (infinite at `d <= 0`, where a body point has reached the wall).
+    /// inside it, held at its value at [`Self::saturation`] below that (infinite at `d <= 0`,
+    /// where a body point has reached the wall).
     pub fn force(&self, d: f64) -> f64 {
         if d >= self.cutoff {
             0.0
         } else if d > 0.0 {
-            self.alpha1 / (self.alpha2 * d).exp_m1()
+            self.alpha1 / (self.alpha2 * d.max(self.saturation())).exp_m1()
         } else {
             f64::INFINITY
         }

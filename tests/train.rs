@@ -179,6 +179,9 @@ fn the_shipped_skill_configs_parse() {
         assert!(chem.high.is_some(), "{name}");
         assert!(chem.scenario().unwrap().name.starts_with("static-source-"), "{name}");
     }
+    let channel = TrainConfig::from_file(&dir.join("../chemotaxis/chain-constriction.toml")).unwrap();
+    let s = channel.scenario().unwrap();
+    assert!(channel.high.is_some() && s.channel.is_some() && s.obstacle().is_some());
     assert_eq!(TrainConfig::builtin().name, "chain-forward");
     TrainConfig::builtin().validate().unwrap();
 }

@@ -179,9 +179,11 @@ fn the_shipped_skill_configs_parse() {
         assert!(chem.high.is_some(), "{name}");
         assert!(chem.scenario().unwrap().name.starts_with("static-source-"), "{name}");
     }
-    let channel = TrainConfig::from_file(&dir.join("../chemotaxis/chain-constriction.toml")).unwrap();
-    let s = channel.scenario().unwrap();
-    assert!(channel.high.is_some() && s.channel.is_some() && s.obstacle().is_some());
+    for name in ["chain-constriction", "ring-constriction"] {
+        let channel = TrainConfig::from_file(&dir.join(format!("../chemotaxis/{name}.toml"))).unwrap();
+        let s = channel.scenario().unwrap();
+        assert!(channel.high.is_some() && s.channel.is_some() && s.obstacle().is_some(), "{name}");
+    }
     assert_eq!(TrainConfig::builtin().name, "chain-forward");
     TrainConfig::builtin().validate().unwrap();
 }

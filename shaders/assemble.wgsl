@@ -43,8 +43,8 @@ fn wall_external(b: u32, fr: vec4<f32>) -> vec4<f32> {
             continue;
         }
         if (P.steric == 1u && d < P.cutoff) {
-            // Held below d = 0.2 / alpha2, as Steric::force on the CPU.
-            let f = P.alpha1 / expm1_f32(P.alpha2 * max(d, 0.2 / P.alpha2));
+            // Held below d = 0.05 / alpha2, as Steric::force on the CPU.
+            let f = P.alpha1 / expm1_f32(P.alpha2 * max(d, 0.05 / P.alpha2));
             // (0, f) in the lab is R^T (0, f) = (s f, c f) in the body frame.
             let fb = vec2<f32>(fr.w * f, fr.z * f);
             out += vec3<f32>(fb, v.x * fb.y - v.y * fb.x);

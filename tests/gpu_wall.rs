@@ -346,7 +346,7 @@ fn a_stroke_into_the_wall_is_refused_on_both_backends() {
     for steric in [false, true] {
         let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap().with_wall(Some(wall(steric))).unwrap();
         let out = cpu.step(&actions).unwrap();
-        // With steric contact (capped 0.01 L off the wall) the stroke may be held off or refused.
+        // With steric contact the stroke may be held off or refused.
         let refused = if steric { out.contact[0] } else { true };
         check(&format!("CPU, steric {steric}"), &out, &cpu.state().unwrap(), refused, steric);
     }

@@ -363,14 +363,14 @@ fn the_plate_image_plane_keeps_the_body_on_its_fluid_side() {
     assert!(moved > 0, "no body reached around the tangent plane");
 }
 
-/// The steric law is held below 0.2 / alpha2 (0.01 L by default) at 4.52 alpha1, so that a
+/// The steric law is held below 0.05 / alpha2 (0.0025 L by default) at 19.5 alpha1, so that a
 /// vertex very close to a wall is not launched across the channel by one explicit substep;
 /// above that it is the paper's form, and zero from the cutoff on.
 #[test]
 fn the_steric_force_saturates_close_to_the_wall() {
     let st = Steric::default();
     let held = st.force(st.saturation());
-    assert!((held / st.alpha1 - 1.0 / 0.2f64.exp_m1()).abs() < 1e-12 && (held / st.alpha1 - 4.5167).abs() < 1e-4);
+    assert!((held / st.alpha1 - 1.0 / 0.05f64.exp_m1()).abs() < 1e-12 && (held / st.alpha1 - 19.5042).abs() < 1e-4);
     for d in [1e-9, 1e-5, 1e-3, 0.5 * st.saturation()] {
         assert_eq!(st.force(d), held, "d = {d}");
     }

@@ -205,7 +205,8 @@ fn regularized_forces_balance_the_steric_force() {
     // With the steric force the regularized forces sum to the external force and their torque
     // about vertex 0 to its torque: 1e-10 of the force scale max(1, |F|) (the LU solve leaves
     // rounding). The external force itself is checked against an independent sum of
-    // alpha1 / (e^(alpha2 d) - 1) over the vertices within the cutoff (1e-12 relative), and a
+    // alpha1 / (e^(alpha2 d) - 1) over the vertices within the cutoff (d held at the law's
+    // saturation distance below it; 1e-12 relative), and a
     // load adds to it.
     let mut r = rng(4);
     let st = Steric::default();
@@ -219,7 +220,9 @@ fn regularized_forces_balance_the_steric_force() {
             let verts = sw.vertices(pose, &theta);
             let (mut fy, mut torque) = (load.0[1], load.1);
             for v in &verts {
-                let f = if v[1] < st.cutoff { st.alpha1 / ((st.alpha2 * v[1]).exp() - 1.0) } else { 0.0 };
+                // The law, held below its saturation distance.
+                let d = v[1].max(st.saturation());
+                let f = if v[1] < st.cutoff { st.alpha1 / ((st.alpha2 * d).exp() - 1.0) } else { 0.0 };
                 fy += f;
                 torque += (v[0] - pose.x) * f;
             }

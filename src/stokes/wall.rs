@@ -243,11 +243,12 @@ pub enum PlateHydrodynamics {
 ///   of 0.1 L), so a swimmer's own stroke or a drift of that size is stopped a few hundredths of
 ///   L from the wall, while `F ~ alpha1 / (alpha2 d)` would grow without bound as `d -> 0`.
 ///
-/// Below `d = 0.2 / alpha2` (0.01 L) the force is held at its value there, `alpha1 / (e^0.2 -
-/// 1) = 4.52 alpha1`: the divergence is stiffer than any explicit substep (a vertex that came
-/// within 1e-5 L of the plate launched its ring across the channel in one step), and what
-/// keeps bodies out of the walls is the refusal of strokes that would reach them
-/// ([`crate::dynamics::AtContact`]), not the force.
+/// Below `d = 0.05 / alpha2` (0.0025 L, about one regularization length, where the regularized
+/// hydrodynamics no longer resolves the gap anyway) the force is held at its value there,
+/// `alpha1 / (e^0.05 - 1) = 19.5 alpha1`: the divergence is stiffer than any explicit substep
+/// (a vertex that came within ~1e-5 L of the plate launched its ring across the channel in one
+/// step), and what keeps bodies out of the walls is the refusal of strokes that would reach
+/// them ([`crate::dynamics::AtContact`]), not the force.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Steric {
@@ -281,9 +282,9 @@ impl Default for Steric {
 }
 
 impl Steric {
-    /// The distance `0.2 / alpha2` below which the force no longer grows.
+    /// The distance `0.05 / alpha2` below which the force no longer grows.
     pub fn saturation(&self) -> f64 {
-        0.2 / self.alpha2
+        0.05 / self.alpha2
     }
 
     /// Checks the settings.

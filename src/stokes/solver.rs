@@ -253,17 +253,15 @@ impl VelocityRows<'_> {
             }
             for (k, plane) in w.planes.iter().enumerate() {
                 let [tx, ty] = plane.to_frame([xl, yl]);
-                for (q, src) in w.src[k * nq..(k + 1) * nq].iter().enumerate() {
-                    let b = plane.block_to_lab(plane_wall_image_block(tx - src[0], ty, src[1], e2));
-                    let (bxx, bxy, byx, byy) = (b.0 * inv_mu, b.1 * inv_mu, b.2 * inv_mu, b.3 * inv_mu);
-                    if k == 0 {
-                        (ixx[q], ixy[q], iyx[q], iyy[q]) = (bxx, bxy, byx, byy);
-                    } else {
-                        ixx[q] += bxx;
-                        ixy[q] += bxy;
-                        iyx[q] += byx;
-                        iyy[q] += byy;
-                    }
+                let (sx, sy) = (&w.src_x[k * nq..(k + 1) * nq], &w.src_y[k * nq..(k + 1) * nq]);
+                // One branch-free loop per case: an upright plane (the floor) needs no turn into
+                // the lab frame, and the first plane overwrites.
+                let rows = (&mut *ixx, &mut *ixy, &mut *iyx, &mut *iyy);
+                match (plane.normal == [0.0, 1.0], k == 0) {
+                    (true, true) => image_row::<true, true>(plane, [tx, ty], sx, sy, e2, inv_mu, rows),
+                    (true, false) => image_row::<true, false>(plane, [tx, ty], sx, sy, e2, inv_mu, rows),
+                    (false, true) => image_row::<false, true>(plane, [tx, ty], sx, sy, e2, inv_mu, rows),
+                    (false, false) => image_row::<false, false>(plane, [tx, ty], sx, sy, e2, inv_mu, rows),
                 }
             }
             let (row_x, rest) = self.k[2 * i * n..].split_at_mut(n);
@@ -294,6 +292,36 @@ impl VelocityRows<'_> {
     }
 }
 
+/// The image blocks of `plane` at the target `t` (wall frame) from the quadrature points
+/// `(sx, sy)` (wall frame), in the lab frame and divided by `mu`, written (`FIRST`) or added
+/// into `rows = (xx, xy, yx, yy)`; `UPRIGHT` planes (normal `e_y`) skip the turn.
+#[inline(always)]
+fn image_row<const UPRIGHT: bool, const FIRST: bool>(
+    plane: &TiltedWall,
+    t: [f64; 2],
+    sx: &[f64],
+    sy: &[f64],
+    e2: f64,
+    inv_mu: f64,
+    rows: (&mut [f64], &mut [f64], &mut [f64], &mut [f64]),
+) {
+    let (ixx, ixy, iyx, iyy) = rows;
+    let it = ixx.iter_mut().zip(ixy.iter_mut()).zip(iyx.iter_mut()).zip(iyy.iter_mut());
+    for ((((xx, xy), yx), yy), (&qx, &qy)) in it.zip(sx.iter().zip(sy)) {
+        let b = plane_wall_image_block(t[0] - qx, t[1], qy, e2);
+        let b = if UPRIGHT { b } else { plane.block_to_lab(b) };
+        let (bxx, bxy, byx, byy) = (b.0 * inv_mu, b.1 * inv_mu, b.2 * inv_mu, b.3 * inv_mu);
+        if FIRST {
+            (*xx, *xy, *yx, *yy) = (bxx, bxy, byx, byy);
+        } else {
+            *xx += bxx;
+            *xy += bxy;
+            *yx += byx;
+            *yy += byy;
+        }
+    }
+}
+
 /// What the no-slip rows need besides [`VelocityRows`] when there are image planes.
 struct ImageRows<'a> {
     /// Lab position of vertex 0.
@@ -302,8 +330,9 @@ struct ImageRows<'a> {
     sin: f64,
     /// The planes of this solve (the floor first, then the plate's tangent plane).
     planes: &'a [TiltedWall],
-    /// The quadrature points in each plane's wall frame, `nq` per plane.
-    src: &'a [[f64; 2]],
+    /// The quadrature points in each plane's wall frame (along it, height), `nq` per plane.
+    src_x: &'a [f64],
+    src_y: &'a [f64],
     /// The image kernel of one row: `xx, xy, yx, yy`, `nq` each.
     image: &'a mut [f64],
 }
@@ -317,7 +346,8 @@ struct WallSetup {
 /// The image planes of the current solve and their work buffers.
 struct ImageScratch {
     planes: Vec<TiltedWall>,
-    src: Vec<[f64; 2]>,
+    src_x: Vec<f64>,
+    src_y: Vec<f64>,
     image: Vec<f64>,
 }
 
@@ -404,7 +434,8 @@ impl Solver {
             obstacle: None,
             images: ImageScratch {
                 planes: Vec::with_capacity(2),
-                src: Vec::with_capacity(2 * nq),
+                src_x: Vec::with_capacity(2 * nq),
+                src_y: Vec::with_capacity(2 * nq),
                 image: vec![0.0; 4 * nq],
             },
             external: [0.0; 3],
@@ -632,8 +663,9 @@ impl Solver {
         if im.planes.is_empty() {
             rows.fill();
         } else {
-            let (origin, planes, src, image) = ([input.pose.x, input.pose.y], &im.planes, &im.src, &mut im.image);
-            rows.fill_with_images(ImageRows { origin, cos: c, sin: s, planes, src, image });
+            let (origin, planes, image) = ([input.pose.x, input.pose.y], &im.planes, &mut im.image);
+            let (src_x, src_y) = (&im.src_x, &im.src_y);
+            rows.fill_with_images(ImageRows { origin, cos: c, sin: s, planes, src_x, src_y, image });
         }
         let disc = &self.disc;
         // Force and torque balance rows.
@@ -684,12 +716,15 @@ impl Solver {
             im.planes.push(TiltedWall { origin: [0.0, w.wall.y], normal: [0.0, 1.0] });
         }
         im.planes.extend(plate);
-        im.src.clear();
+        im.src_x.clear();
+        im.src_y.clear();
         let (c, s) = (pose.heading.cos(), pose.heading.sin());
         for plane in &im.planes {
-            im.src.extend(
-                self.xq.iter().map(|q| plane.to_frame([pose.x + c * q[0] - s * q[1], pose.y + s * q[0] + c * q[1]])),
-            );
+            for q in &self.xq {
+                let [a, h] = plane.to_frame([pose.x + c * q[0] - s * q[1], pose.y + s * q[0] + c * q[1]]);
+                im.src_x.push(a);
+                im.src_y.push(h);
+            }
         }
     }
 

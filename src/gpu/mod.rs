@@ -425,7 +425,7 @@ impl GpuBackend {
     fn touches_wall(&self, pose: &[f64], theta: &[f64]) -> bool {
         let Some(w) = self.wall else { return false };
         let pose = crate::swimmer::Pose { x: pose[0], y: pose[1], heading: pose[2] };
-        self.cfg.swimmer.vertices(pose, theta).iter().any(|&p| w.wall.distance(p).is_nan() || w.wall.distance(p) <= 0.0)
+        self.cfg.swimmer.vertices(pose, theta).iter().any(|&p| w.wall.reached(p))
     }
 
     fn read_swu(&self) -> Result<Vec<u32>> {

@@ -64,7 +64,9 @@ use super::discretization::{Discretization, DiscretizationConfig};
 use super::flow::AmbientFlow;
 use super::kernel::{plane_pressure_row, plane_velocity_block, pressure_3d, velocity_3d};
 use super::krylov::{GmresConfig, GmresReport, gmres};
-use super::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric, TiltedWall, plane_wall_image_block};
+use super::wall::{
+    PlaneWall, PlateHydrodynamics, PlateObstacle, Steric, TiltedWall, VertexNear, plane_wall_image_block,
+};
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::swimmer::{Pose, Swimmer};
 
@@ -393,6 +395,8 @@ pub struct Solver {
     obstacle: Option<(PlateObstacle, Steric, PlateHydrodynamics)>,
     // The image planes of the current solve (the wall's, the plate's tangent plane).
     images: ImageScratch,
+    // The plate's distance and normal at each vertex of the current solve (with its images).
+    plate_near: Vec<VertexNear>,
     // The external force and torque of the current solve, body frame.
     external: [f64; 3],
 }
@@ -438,6 +442,7 @@ impl Solver {
                 src_y: Vec::with_capacity(2 * nq),
                 image: vec![0.0; 4 * nq],
             },
+            plate_near: Vec::with_capacity(links + 1),
             external: [0.0; 3],
         })
     }
@@ -704,12 +709,18 @@ impl Solver {
     /// The image planes for `pose` (the wall's, then the plate's tangent plane nearest the
     /// body) and the quadrature points in each plane's frame. Needs [`Self::place`] first.
     fn set_image_planes(&mut self, pose: Pose) {
+        // The plate's distance at every vertex, once per solve: the image plane needs the
+        // nearest, and the steric force reuses them (`external_load_body`).
+        let mut near = std::mem::take(&mut self.plate_near);
+        near.clear();
         let plate = match &self.obstacle {
             Some((plate, _, PlateHydrodynamics::TangentPlane)) => {
-                plate.image_plane(self.lab_vertices(pose).map(|(_, p)| p))
+                near.extend(self.lab_vertices(pose).map(|(_, p)| (p, plate.distance(p))));
+                PlateObstacle::image_plane_of(&near)
             }
             _ => None,
         };
+        self.plate_near = near;
         let im = &mut self.images;
         im.planes.clear();
         if let Some(w) = &self.wall {
@@ -739,14 +750,14 @@ impl Solver {
     /// Why vertex `k` at lab position `p` is in contact (on or below the wall, on or inside
     /// the obstacle, or not a number), or `None` when it is in the fluid.
     fn vertex_contact(&self, k: usize, p: [f64; 2]) -> Option<String> {
-        if let Some(w) = &self.wall {
-            let d = w.wall.distance(p);
-            if d.is_nan() || d <= 0.0 {
-                return Some(format!(
-                    "vertex {k} is at distance {d:.3e} from the wall y = {}: the body has reached the wall",
-                    w.wall.y
-                ));
-            }
+        if let Some(w) = &self.wall
+            && w.wall.reached(p)
+        {
+            return Some(format!(
+                "vertex {k} is at distance {:.3e} from the wall y = {}: the body has reached the wall",
+                w.wall.distance(p),
+                w.wall.y
+            ));
         }
         if let Some((plate, _, _)) = &self.obstacle
             && (!(p[0].is_finite() && p[1].is_finite()) || plate.contains(p))
@@ -792,7 +803,7 @@ impl Solver {
             }
         }
         if let Some((plate, st, _)) = &self.obstacle {
-            for (v, p) in self.lab_vertices(input.pose) {
+            for (k, (v, p)) in self.lab_vertices(input.pose).enumerate() {
                 // Cheap rejection: beyond the cutoff of the plate's bounding box.
                 let bx = (p[0].abs() - plate.half_length).max(0.0);
                 let lo = plate.height - 2.0 * plate.bump_amplitude;
@@ -800,7 +811,8 @@ impl Solver {
                 if bx.hypot(by) >= st.cutoff {
                     continue;
                 }
-                let (d, n) = plate.distance(p);
+                // Computed for the image plane this solve, when there is one.
+                let (d, n) = self.plate_near.get(k).map_or_else(|| plate.distance(p), |near| near.1);
                 let f = st.force(d);
                 if f != 0.0 && f.is_finite() {
                     push(v, n, f);

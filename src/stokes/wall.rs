@@ -146,6 +146,12 @@ impl PlaneWall {
         Ok(())
     }
 
+    /// Whether the lab-frame point `x` is on or below the wall (or not a number): a contact.
+    pub fn reached(&self, x: [f64; 2]) -> bool {
+        let d = self.distance(x);
+        d.is_nan() || d <= 0.0
+    }
+
     /// Signed distance of the lab-frame point `x` from the wall, positive in the fluid.
     pub fn distance(&self, x: [f64; 2]) -> f64 {
         x[1] - self.y
@@ -315,6 +321,9 @@ impl Steric {
     }
 }
 
+/// A body point with its [`PlateObstacle::distance`]: `(point, (distance, normal))`.
+pub type VertexNear = ([f64; 2], (f64, [f64; 2]));
+
 /// A solid plate above the swimmers as a steric obstacle (the constriction's upper wall): in
 /// the swimmers' plane the plate's cross-section `{|x| <= half_length, l(x) <= y <= height +
 /// thickness}` with the lower surface `l(x) = height - bump_amplitude (1 + cos(pi x /
@@ -440,17 +449,23 @@ impl PlateObstacle {
     /// curvature times the distance; the floor's images and these are superposed, as the
     /// method of reflections does to first order.
     pub fn image_plane(&self, vertices: impl Iterator<Item = [f64; 2]> + Clone) -> Option<TiltedWall> {
-        let (mut best, mut near) = (f64::INFINITY, None);
-        for v in vertices.clone() {
-            let (d, n) = self.distance(v);
+        let near: Vec<VertexNear> = vertices.map(|v| (v, self.distance(v))).collect();
+        Self::image_plane_of(&near)
+    }
+
+    /// [`Self::image_plane`] from the vertices with their [`Self::distance`]s, for a caller
+    /// that needs those distances too (the solver's steric force).
+    pub fn image_plane_of(near: &[VertexNear]) -> Option<TiltedWall> {
+        let (mut best, mut nearest) = (f64::INFINITY, None);
+        for &(v, (d, n)) in near {
             if d < best {
-                (best, near) = (d, Some((v, n)));
+                (best, nearest) = (d, Some((v, n)));
             }
         }
-        let (v, normal) = near?;
+        let (v, normal) = nearest?;
         let origin = [v[0] - best * normal[0], v[1] - best * normal[1]];
         let mut plane = TiltedWall { origin, normal };
-        let lowest = vertices.map(|p| plane.to_frame(p)[1]).fold(f64::INFINITY, f64::min);
+        let lowest = near.iter().map(|&(p, _)| plane.to_frame(p)[1]).fold(f64::INFINITY, f64::min);
         let keep = 0.5 * best.max(0.0);
         if lowest < keep {
             let back = keep - lowest;

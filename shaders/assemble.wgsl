@@ -6,6 +6,9 @@
 // force and torque on the body: the steric force at the vertices (P.steric == 1). A vertex at
 // or below the wall sets the swimmer's contact flag, which fails it in finish.wgsl, as the
 // CPU's solve fails.
+// With the plate (P.plate == 1) its steric force and torque and its contact, which plate.wgsl
+// wrote to geo, join the wall's, and with its image plane (P.plate_images == 1) the no-slip
+// blocks gain that plane's images too (carried_block_images).
 
 fn point(b: u32, link: u32, s: f32) -> vec2<f32> {
     let o = off_links(b) + 8u * link;
@@ -16,17 +19,6 @@ fn deformation(b: u32, link: u32, s: f32) -> vec2<f32> {
     let o = off_links(b) + 8u * link;
     let d = vec2<f32>(geo[o], geo[o + 1u]);
     return vec2<f32>(geo[o + 5u], geo[o + 6u]) + s * geo[o + 4u] * vec2<f32>(-d.y, d.x);
-}
-
-// Body-frame position of vertex k: the start of link k, or for a chain's last vertex the end
-// of the last link.
-fn vertex_body(b: u32, k: u32) -> vec2<f32> {
-    if (k < P.links) {
-        let o = off_links(b) + 8u * k;
-        return vec2<f32>(geo[o + 2u], geo[o + 3u]);
-    }
-    let o = off_links(b) + 8u * (P.links - 1u);
-    return vec2<f32>(geo[o + 2u], geo[o + 3u]) + P.link_length * vec2<f32>(geo[o], geo[o + 1u]);
 }
 
 // The external force (body frame) and torque about vertex 0 on the body from the steric
@@ -97,7 +89,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let xi = vec2<f32>(geo[off_xf(b) + 2u * i], geo[off_xf(b) + 2u * i + 1u]);
         if (P.matrix_free == 1u) {
             // Only the diagonal is kept: the self block of force point i.
-            if (P.wall == 1u) {
+            if (P.plate_images == 1u) {
+                let acc = carried_block_images(b, xi, i, fr, plate_plane(b));
+                mat[km + 3u * n + 2u * i] = acc.x * P.inv_mu;
+                mat[km + 3u * n + 2u * i + 1u] = acc.w * P.inv_mu;
+            } else if (P.wall == 1u) {
                 let acc = carried_block_wall(b, xi, i, fr);
                 mat[km + 3u * n + 2u * i] = acc.x * P.inv_mu;
                 mat[km + 3u * n + 2u * i + 1u] = acc.w * P.inv_mu;
@@ -109,7 +105,16 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         } else {
             let rx = km + (2u * i) * n;
             let ry = rx + n;
-            if (P.wall == 1u) {
+            if (P.plate_images == 1u) {
+                let pl = plate_plane(b);
+                for (var j = 0u; j < nf; j++) {
+                    let acc = carried_block_images(b, xi, j, fr, pl) * P.inv_mu;
+                    mat[rx + 2u * j] = acc.x;
+                    mat[rx + 2u * j + 1u] = acc.y;
+                    mat[ry + 2u * j] = acc.z;
+                    mat[ry + 2u * j + 1u] = acc.w;
+                }
+            } else if (P.wall == 1u) {
                 for (var j = 0u; j < nf; j++) {
                     let acc = carried_block_wall(b, xi, j, fr) * P.inv_mu;
                     mat[rx + 2u * j] = acc.x;
@@ -165,14 +170,19 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if (P.matrix_free == 1u && tid < 3u) {
         mat[km + 3u * n + 2u * nf + tid] = 0.0;
     }
-    if (P.wall == 0u) {
+    if (P.wall == 0u && P.plate == 0u) {
         if (tid < 3u) {
             vecs[off_rhs(b) + 2u * nf + tid] = 0.0;
         }
     } else if (tid == 0u) {
         // Forces on the fluid sum to the external force on the body. On contact the system is
         // left force-free (finite, so the warm start stays a number) and the swimmer is failed.
-        let e = wall_external(b, fr);
+        var e = vec4<f32>(0.0);
+        if (P.wall == 1u) { e = wall_external(b, fr); }
+        if (P.plate == 1u) {
+            let o = off_plate(b);
+            e += vec4<f32>(geo[o + 4u], geo[o + 5u], geo[o + 6u], geo[o + 7u]);
+        }
         let ok = e.w == 0.0;
         vecs[off_rhs(b) + 2u * nf] = select(0.0, e.x, ok);
         vecs[off_rhs(b) + 2u * nf + 1u] = select(0.0, e.y, ok);

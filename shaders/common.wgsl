@@ -12,6 +12,12 @@ struct Params {
     min_dist: f32, length: f32, wall_y: f32, pad2: f32,
     // Steric contact at the vertices (used when wall == 1 and steric == 1).
     alpha1: f32, alpha2: f32, cutoff: f32, steric: u32,
+    // The plate obstacle (plate == 1; plate.wgsl): image plane on (plate_images == 1), its
+    // outline (PlateObstacle's height, half_length, bump_amplitude, bump_half_width,
+    // thickness) and its own steric law (always on).
+    plate: u32, plate_images: u32, plate_height: f32, plate_half_length: f32,
+    plate_amplitude: f32, plate_half_width: f32, plate_thickness: f32, plate_alpha1: f32,
+    plate_alpha2: f32, plate_cutoff: f32, pad3: f32, pad4: f32,
 };
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -21,7 +27,9 @@ struct Params {
 // Per swimmer, u32: null, iterations, failed, wall contact (a vertex at or below the wall in
 // some solve of the step; the swimmer is failed with it).
 @group(0) @binding(2) var<storage, read_write> swu: array<u32>;
-// Per swimmer geometry: links (8 each) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf).
+// Per swimmer geometry: links (8 each) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf) |
+// plate (8: the image plane as (height of vertex 0 above it, body-frame normal), 1 when there
+// is one, the plate's steric force and torque (body frame), 1 for a vertex on or inside it).
 @group(0) @binding(3) var<storage, read_write> geo: array<f32>;
 // Per swimmer: the n x n matrix, row-major; matrix-free, only the 3 balance rows and the
 // diagonal (4 n values), the no-slip rows being recomputed in every product.
@@ -54,12 +62,13 @@ fn off_residual_max(b: u32) -> u32 { return off_residual(b) + 1u; }
 // Swimmer index of a workgroup: batches beyond 65535 are dispatched in rows of 65535.
 fn swimmer_of(wid: vec3<u32>) -> u32 { return wid.x + wid.y * 65535u; }
 
-fn geo_stride() -> u32 { return 8u * P.links + 4u * P.nf + 4u * P.nq; }
+fn geo_stride() -> u32 { return 8u * P.links + 4u * P.nf + 4u * P.nq + 8u; }
 fn off_links(b: u32) -> u32 { return b * geo_stride(); }
 fn off_xf(b: u32) -> u32 { return off_links(b) + 8u * P.links; }
 fn off_xq(b: u32) -> u32 { return off_xf(b) + 2u * P.nf; }
 fn off_fq(b: u32) -> u32 { return off_xq(b) + 2u * P.nq; }
 fn off_vdef(b: u32) -> u32 { return off_fq(b) + 2u * P.nq; }
+fn off_plate(b: u32) -> u32 { return off_vdef(b) + 2u * P.nf; }
 
 fn mat_stride() -> u32 { return select(P.n * P.n, 4u * P.n, P.matrix_free == 1u); }
 fn off_mat(b: u32) -> u32 { return b * mat_stride(); }
@@ -171,6 +180,68 @@ fn carried_block_wall(b: u32, x: vec2<f32>, j: u32, fr: vec4<f32>) -> vec4<f32> 
     let m11 = img.w * c - img.z * s;
     return vec4<f32>(acc.x + (c * m00 + s * m10), acc.y + (c * m01 + s * m11), acc.y + (c * m10 - s * m00),
         acc.z + (c * m11 - s * m01));
+}
+
+// Body-frame position of vertex k: the start of link k, or for a chain's last vertex the end
+// of the last link.
+fn vertex_body(b: u32, k: u32) -> vec2<f32> {
+    if (k < P.links) {
+        let o = off_links(b) + 8u * k;
+        return vec2<f32>(geo[o + 2u], geo[o + 3u]);
+    }
+    let o = off_links(b) + 8u * (P.links - 1u);
+    return vec2<f32>(geo[o + 2u], geo[o + 3u]) + P.link_length * vec2<f32>(geo[o], geo[o + 1u]);
+}
+
+// ---- The plate's image plane (P.plate_images == 1; written by plate.wgsl) ----
+
+// (height of vertex 0 above the plane, body-frame normal, 1 when there is a plane).
+fn plate_plane(b: u32) -> vec4<f32> {
+    let o = off_plate(b);
+    return vec4<f32>(geo[o], geo[o + 1u], geo[o + 2u], geo[o + 3u]);
+}
+
+// carried_block_wall with the plate's image plane too (and the floor's images only when
+// P.wall == 1): the plate plane's image block is computed in its wall frame, whose axes in
+// the body frame are tb = (nb.y, -nb.x) and nb, and turned into the body frame with
+// Qb = [tb nb] (Qb B Qb^T = R^T Q B Q^T R, the CPU's turn into the lab frame followed by the
+// rotation into the body frame); the floor's part is carried_block_wall's. The images of the
+// two planes are superposed, as on the CPU.
+fn carried_block_images(b: u32, x: vec2<f32>, j: u32, fr: vec4<f32>, pl: vec4<f32>) -> vec4<f32> {
+    let c = fr.z;
+    let s = fr.w;
+    let y = wall_height(x, fr);
+    let nb = pl.yz;
+    let tb = vec2<f32>(nb.y, -nb.x);
+    let yp = pl.x + dot(nb, x);
+    var acc = vec3<f32>(0.0);
+    var img = vec4<f32>(0.0);
+    var imp = vec4<f32>(0.0);
+    for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
+        let q = tab_u[t_member_q() + m];
+        let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
+        let wm = tab_f[tf_member_w() + m];
+        let d = x - xq;
+        acc += stokeslet(d) * wm;
+        if (P.wall == 1u) {
+            img += wall_image(c * d.x - s * d.y, y, wall_height(xq, fr)) * wm;
+        }
+        imp += wall_image(dot(tb, d), yp, pl.x + dot(nb, xq)) * wm;
+    }
+    // The floor: R^T B R with R = [[c, -s], [s, c]] (zero without the floor).
+    let m00 = img.x * c + img.y * s;
+    let m01 = img.y * c - img.x * s;
+    let m10 = img.z * c + img.w * s;
+    let m11 = img.w * c - img.z * s;
+    // The plate's plane: M = Qb B, then M Qb^T.
+    let p00 = tb.x * imp.x + nb.x * imp.z;
+    let p01 = tb.x * imp.y + nb.x * imp.w;
+    let p10 = tb.y * imp.x + nb.y * imp.z;
+    let p11 = tb.y * imp.y + nb.y * imp.w;
+    return vec4<f32>(acc.x + (c * m00 + s * m10) + (p00 * tb.x + p01 * nb.x),
+        acc.y + (c * m01 + s * m11) + (p00 * tb.y + p01 * nb.y),
+        acc.y + (c * m10 - s * m00) + (p10 * tb.x + p11 * nb.x),
+        acc.z + (c * m11 - s * m01) + (p10 * tb.y + p11 * nb.y));
 }
 
 // expm1 in f32: a Taylor polynomial below 0.5 (where exp(x) - 1 would cancel), exp(x) - 1 above.

@@ -51,7 +51,15 @@ fn apply(b: u32, tid: u32, src: u32, pre: bool) {
         for (var p = tid; p < nf; p += WG) {
             let xp = vec2<f32>(geo[off_xf(b) + 2u * p], geo[off_xf(b) + 2u * p + 1u]);
             var u = vec2<f32>(0.0);
-            if (P.wall == 1u) {
+            if (P.plate_images == 1u) {
+                // With the floor's and the plate plane's images (as assemble.wgsl stores them).
+                let pl = plate_plane(b);
+                for (var j = 0u; j < nf; j++) {
+                    let g = vec2<f32>(z(src, 2u * j, pre), z(src, 2u * j + 1u, pre));
+                    let acc = carried_block_images(b, xp, j, fr, pl);
+                    u += vec2<f32>(acc.x * g.x + acc.y * g.y, acc.z * g.x + acc.w * g.y);
+                }
+            } else if (P.wall == 1u) {
                 // With the wall's images (the same blocks as assemble.wgsl stores).
                 for (var j = 0u; j < nf; j++) {
                     let g = vec2<f32>(z(src, 2u * j, pre), z(src, 2u * j + 1u, pre));

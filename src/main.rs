@@ -284,7 +284,7 @@ struct EvalArgs {
     #[arg(long, default_value_t = 2)]
     threads: usize,
     /// Where the swimmers run: cpu, gpu, or auto (the GPU when there is an adapter; chains
-    /// only: the ring's `stop` bound rule is CPU only; and not the constriction: its plate is
+    /// only: the ring's `stop` bound rule and the `yield` and `constrain` contact rules are
     /// CPU only).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: BackendArg,

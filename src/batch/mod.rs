@@ -8,8 +8,8 @@
 //! backend beside [`BatchConfig`]: [`Backend::set_wall`] (or the backends' `with_wall`
 //! builders) gives both backends the same one; without it the solve is the free-space one.
 //! An obstacle ([`BatchObstacle`], the constriction's plate: steric contact and the image
-//! system of its tangent plane) is a second setting, [`Backend::set_obstacle`], on the CPU
-//! backend only; the GPU backend refuses one with a message.
+//! system of its tangent plane) is a second setting, [`Backend::set_obstacle`], honoured by
+//! both backends (the GPU's in f32, with refused strokes resting: see [`crate::gpu`]).
 
 pub mod cpu;
 
@@ -99,8 +99,8 @@ impl BatchWall {
 }
 
 /// A steric obstacle every swimmer of a batch meets (the constriction's plate) and its contact
-/// law and how the flow sees it: the CPU's [`crate::stokes::Solver::with_obstacle`] setting.
-/// The GPU backend has no obstacles and refuses one.
+/// law and how the flow sees it: the CPU's [`crate::stokes::Solver::with_obstacle`] setting,
+/// honoured by both backends.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BatchObstacle {
@@ -237,7 +237,7 @@ pub trait Backend {
     }
     /// Adds the steric obstacle `obstacle` (`None`: none, the default) from the next step on;
     /// the state is kept. A solve with a vertex on or inside it fails the swimmer. A backend
-    /// without obstacles (the GPU's) refuses one.
+    /// without obstacles refuses one (the default).
     fn set_obstacle(&mut self, obstacle: Option<BatchObstacle>) -> Result<()> {
         match obstacle {
             None => Ok(()),

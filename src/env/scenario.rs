@@ -96,7 +96,7 @@ pub struct Scenario {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wall: Option<crate::batch::BatchWall>,
     /// The constriction channel (`[channel]`, `[channel.geometry]`, `[channel.grid]`; paper
-    /// Fig. 6), CPU backend only. With it the swimmers swim above the lower wall `y = 0` with
+    /// Fig. 6), on both backends. With it the swimmers swim above the lower wall `y = 0` with
     /// its exact image system and steric contact (`wall` if given, which must then be at
     /// `y = 0` with `steric`; else the wall `y = 0` with the default [`Steric`] law), meet the
     /// plate through the same steric law and, by default, the image system of its tangent plane
@@ -317,13 +317,6 @@ impl Scenario {
                     format!("differs from scenario {}: a mixed batch shares it", first.name),
                 ));
             }
-        }
-        if first.channel.is_some() && matches!(backend, EnvBackend::Gpu(..)) {
-            return Err(invalid(
-                "channel",
-                &first.name,
-                "the constriction channel runs on the CPU backend only (the GPU backend has no steric obstacle for the plate)",
-            ));
         }
         let cfg = first.batch_config()?;
         let mut solved: Vec<(crate::field::PointSources, SharedField)> = Vec::new();

@@ -41,9 +41,21 @@ pub struct Params {
     pub alpha2: f32,
     pub cutoff: f32,
     pub steric: u32,
+    pub plate: u32,
+    pub plate_images: u32,
+    pub plate_height: f32,
+    pub plate_half_length: f32,
+    pub plate_amplitude: f32,
+    pub plate_half_width: f32,
+    pub plate_thickness: f32,
+    pub plate_alpha1: f32,
+    pub plate_alpha2: f32,
+    pub plate_cutoff: f32,
+    pub pad3: f32,
+    pub pad4: f32,
 }
 
-const _: () = assert!(std::mem::size_of::<Params>() == 128);
+const _: () = assert!(std::mem::size_of::<Params>() == 176);
 
 /// Offsets (in f32 elements) of the per-swimmer blocks, as in `shaders/common.wgsl`.
 #[derive(Debug, Clone, Copy)]
@@ -97,7 +109,7 @@ impl Layout {
     }
     /// f32 per swimmer in `geo`.
     pub fn geo_stride(&self) -> usize {
-        8 * self.links + 4 * self.nf + 4 * self.nq
+        8 * self.links + 4 * self.nf + 4 * self.nq + 8
     }
     /// Force points in `geo`.
     pub fn xf(&self) -> usize {
@@ -106,6 +118,13 @@ impl Layout {
     /// Quadrature points in `geo`.
     pub fn xq(&self) -> usize {
         self.xf() + 2 * self.nf
+    }
+    /// The plate's block in `geo` (8 values, written by `plate.wgsl` when there is an
+    /// obstacle): the image plane as the height of vertex 0 above it and its body-frame normal
+    /// `(h0, nx, ny)`, whether there is one, the plate's steric force (body frame) and torque
+    /// about vertex 0, and whether a vertex is on or inside the plate.
+    pub fn plate(&self) -> usize {
+        self.xq() + 4 * self.nq + 2 * self.nf
     }
     /// f32 per swimmer in `mat`: the whole system, or (matrix-free) the balance rows and the
     /// diagonal.

@@ -2,10 +2,10 @@
 //! `shaders/` for every swimmer of a batch in parallel (f32).
 //!
 //! Getting a device ([`GpuContext::new`]) is separate from the computation so that tests
-//! and tools can hand one in. Per RL step the host uploads the actions, encodes
-//! `shape` once and then, for each RK2 substep and stage, `prepare`, `assemble`, a fixed number
-//! of `gmres` restart cycles and `finish`, submits it all at once and reads back the state,
-//! the mean vertex pressures and the per-swimmer diagnostics.
+//! and tools can hand one in. Per RL step the host uploads the actions, encodes `shape` once
+//! and then, for each RK2 substep and stage, `prepare`, `plate` (with an obstacle only),
+//! `assemble`, a fixed number of `gmres` restart cycles and `finish`, submits it all at once
+//! and reads back the state, the mean vertex pressures and the per-swimmer diagnostics.
 //!
 //! # The wall
 //! With a [`BatchWall`] ([`Backend::set_wall`]) the params uniform carries the wall's height
@@ -20,13 +20,42 @@
 //! the failure of a non-converged solve: the swimmer is put back where the step began and
 //! reported in [`StepOutput::failures`], as the CPU's `SolveFailed`. Without a wall every
 //! kernel runs the code it ran before walls existed.
+//!
+//! # The plate
+//! With a [`BatchObstacle`] ([`Backend::set_obstacle`], the constriction's plate) the params
+//! uniform carries the plate's outline, its steric law and whether its image plane is on
+//! ([`PlateHydrodynamics`]), and each stage dispatches one more kernel, `plate`, between
+//! `prepare` and `assemble` (without an obstacle it is not dispatched). One invocation per
+//! vertex finds the nearest point of the plate's outline as `PlateObstacle::nearest` does (the
+//! 64 samples over the bump, then the bracket around the best refined to f32 accuracy: by
+//! bisection on the sign of the squared distance's derivative, where the CPU's golden sections
+//! on the squared distance itself could not resolve the minimum in f32), and from it the signed
+//! distance and the normal. The kernel then writes to the swimmer's plate block of `geo`
+//! ([`Layout::plate`]): the plate's steric force and torque (body frame, about vertex 0),
+//! whether a vertex is on or inside the plate, and with `TangentPlane` the image plane of
+//! `PlateObstacle::image_plane_of` (tangent plane at the plate point nearest the body, moved
+//! back so every vertex lies at least half the nearest distance above it), stored as the
+//! height of vertex 0 above it and its body-frame normal. `assemble` adds that plane's image
+//! block to every no-slip block beside the floor's (the matrix-free product in `gmres` too),
+//! and the plate's load and contact to the wall's: a vertex on or inside the plate sets the
+//! contact flag and fails the solve like one at the wall. The host's check of a step's start
+//! includes the plate, so a stroke that would bring a vertex into the plate is refused (null,
+//! `contact`) and the swimmer rests where the step began, as for the floor; the CPU instead
+//! lets a refused swimmer drift rigidly under the contact force and the flow for the step.
+//! With a wall or an obstacle the host also checks each step's end (in f64 of the f32 state,
+//! wall and plate), as the CPU does: the end of a step's last substep is no stage's start, so
+//! no kernel sees a vertex that only got there; such a step is refused the same way (the
+//! swimmer is put back to the step's start, kept in `sw`). An obstacle without a wall is
+//! supported (the plate's images alone). Without an obstacle every
+//! kernel runs the code it ran before the plate existed.
 
 pub mod layout;
 
-use crate::batch::{Backend, BatchConfig, BatchState, BatchWall, Failure, StepOutput, check_actions};
+use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, StepOutput, check_actions};
 use crate::error::{Error, Result, invalid};
 use crate::stokes::Discretization;
 use crate::stokes::flow::FlowConfig;
+use crate::stokes::wall::PlateHydrodynamics;
 use crate::swimmer::Topology;
 use layout::{Layout, Params};
 use std::sync::Arc;
@@ -34,13 +63,15 @@ use wgpu::util::DeviceExt;
 
 /// The WGSL prelude every kernel is loaded with.
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
-/// The kernels, in the order of an RL step.
-const KERNELS: [(&str, &str); 5] = [
+/// The kernels, in the order of an RL step; `plate` (dispatched only with an obstacle) runs
+/// between `prepare` and `assemble`.
+const KERNELS: [(&str, &str); 6] = [
     ("shape", include_str!("../../shaders/shape.wgsl")),
     ("prepare", include_str!("../../shaders/prepare.wgsl")),
     ("assemble", include_str!("../../shaders/assemble.wgsl")),
     ("gmres", include_str!("../../shaders/gmres.wgsl")),
     ("finish", include_str!("../../shaders/finish.wgsl")),
+    ("plate", include_str!("../../shaders/plate.wgsl")),
 ];
 
 /// Most force points a kernel supports (`MAXN = 512` in gmres.wgsl) and most hinges (`MAXH`).
@@ -132,6 +163,7 @@ pub struct GpuBackend {
     /// The uniform parameters of stage 0 (stage 1 differs in `stage` only).
     params: Params,
     wall: Option<BatchWall>,
+    obstacle: Option<BatchObstacle>,
 }
 
 fn storage(device: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
@@ -150,8 +182,8 @@ impl GpuBackend {
         if cfg.null_rule.at_contact != crate::dynamics::AtContact::Refuse {
             return Err(invalid(
                 "null_rule.at_contact",
-                "yield",
-                "the GPU backend refuses strokes into the wall only (`refuse`); use the CPU backend",
+                format!("{:?}", cfg.null_rule.at_contact).to_lowercase(),
+                "the GPU backend refuses strokes into the wall or the plate only (`refuse`); use the CPU backend",
             ));
         }
         if cfg.null_rule.at_bound != crate::dynamics::AtBound::Null {
@@ -250,6 +282,18 @@ impl GpuBackend {
             alpha2: 0.0,
             cutoff: 0.0,
             steric: 0,
+            plate: 0,
+            plate_images: 0,
+            plate_height: 0.0,
+            plate_half_length: 0.0,
+            plate_amplitude: 0.0,
+            plate_half_width: 0.0,
+            plate_thickness: 0.0,
+            plate_alpha1: 0.0,
+            plate_alpha2: 0.0,
+            plate_cutoff: 0.0,
+            pad3: 0.0,
+            pad4: 0.0,
         };
         let uniform = |stage: u32| {
             device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -383,6 +427,7 @@ impl GpuBackend {
             time: 0.0,
             params: base,
             wall: None,
+            obstacle: None,
         };
         backend.load(state)?;
         Ok(backend)
@@ -392,6 +437,20 @@ impl GpuBackend {
     pub fn with_wall(mut self, wall: Option<BatchWall>) -> Result<Self> {
         self.set_wall(wall)?;
         Ok(self)
+    }
+
+    /// The same backend with the obstacle `obstacle` ([`Backend::set_obstacle`]).
+    pub fn with_obstacle(mut self, obstacle: Option<BatchObstacle>) -> Result<Self> {
+        self.set_obstacle(obstacle)?;
+        Ok(self)
+    }
+
+    /// Writes the params of both stages (they differ in `stage` only).
+    fn write_params(&self) {
+        for (stage, buffer) in self.buffers.params.iter().enumerate() {
+            let params = Params { stage: stage as u32, ..self.params };
+            self.ctx.queue.write_buffer(buffer, 0, bytemuck::bytes_of(&params));
+        }
     }
 
     /// The adapter in use.
@@ -420,12 +479,34 @@ impl GpuBackend {
         Ok(bytemuck::pod_collect_to_vec(&self.read(&self.buffers.sw, &self.buffers.read_sw, bytes)?))
     }
 
-    /// Whether a vertex of the swimmer at `pose` (x, y, heading) with angles `theta` is on or
-    /// below the wall (the host's check of a step's start, in f64 of the f32 state).
-    fn touches_wall(&self, pose: &[f64], theta: &[f64]) -> bool {
-        let Some(w) = self.wall else { return false };
+    /// What a vertex of the swimmer at `pose` (x, y, heading) with angles `theta` touches: the
+    /// wall (on or below it) or the plate (on or inside it, or not a number), or `None` (the
+    /// host's check of a step's start, in f64 of the f32 state, as the CPU's
+    /// `Solver::contact`).
+    fn touches_wall(&self, pose: &[f64], theta: &[f64]) -> Option<String> {
+        if self.wall.is_none() && self.obstacle.is_none() {
+            return None;
+        }
         let pose = crate::swimmer::Pose { x: pose[0], y: pose[1], heading: pose[2] };
-        self.cfg.swimmer.vertices(pose, theta).iter().any(|&p| w.wall.reached(p))
+        self.cfg.swimmer.vertices(pose, theta).iter().find_map(|&p| {
+            if let Some(w) = self.wall
+                && w.wall.reached(p)
+            {
+                return Some(format!(
+                    "a vertex is at or below the wall y = {}: the body has reached the wall",
+                    w.wall.y
+                ));
+            }
+            if let Some(o) = self.obstacle
+                && (!(p[0].is_finite() && p[1].is_finite()) || o.plate.contains(p))
+            {
+                return Some(format!(
+                    "a vertex at ({:.4}, {:.4}) is inside the plate: the body has reached the obstacle",
+                    p[0], p[1]
+                ));
+            }
+            None
+        })
     }
 
     fn read_swu(&self) -> Result<Vec<u32>> {
@@ -492,6 +573,10 @@ impl GpuBackend {
                     pass.set_bind_group(0, &self.bind_groups[stage], &[]);
                     pass.set_pipeline(&self.pipelines[1]);
                     pass.dispatch_workgroups(per_thread, 1, 1);
+                    if self.obstacle.is_some() {
+                        pass.set_pipeline(&self.pipelines[5]);
+                        pass.dispatch_workgroups(gx, gy, 1);
+                    }
                     pass.set_pipeline(&self.pipelines[2]);
                     pass.dispatch_workgroups(gx, gy, 1);
                     pass.set_pipeline(&self.pipelines[3]);
@@ -607,6 +692,7 @@ impl Backend for GpuBackend {
             pose: Vec::with_capacity(3 * self.batch),
             theta: Vec::with_capacity(l.hinges * self.batch),
         };
+        let mut put_back = Vec::new();
         for b in 0..self.batch {
             let o = b * l.sw_stride();
             out.pose.extend(sw[o..o + 3].iter().map(|&v| f64::from(v)));
@@ -619,23 +705,21 @@ impl Backend for GpuBackend {
                 out.mean_pressure[b * v + k] = f64::from(sw[o + l.pressure() + k]);
             }
             let contact = swu[4 * b + 2] == 1 && swu[4 * b + 3] == 1;
-            if contact && !self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
-            {
-                // The stroke would have reached the wall: refused as on the CPU, but the
-                // swimmer (put back where the step began) rests, where the CPU lets it drift
-                // rigidly under the contact force and the flow for the step.
+            let touching = if contact {
+                self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
+            } else {
+                None
+            };
+            if contact && touching.is_none() {
+                // The stroke would have reached the wall or the plate: refused as on the CPU,
+                // but the swimmer (put back where the step began) rests, where the CPU lets it
+                // drift rigidly under the contact force and the flow for the step.
                 out.null[b] = true;
                 out.contact[b] = true;
-            } else if contact {
-                // As the CPU's Contact error for a body at the wall when the step began.
-                out.failures.push(Failure {
-                    index: b,
-                    residual: f64::NAN,
-                    reason: format!(
-                        "a vertex is at or below the wall y = {}: the body has reached the wall (GPU)",
-                        self.wall.map_or(0.0, |w| w.wall.y)
-                    ),
-                });
+            } else if let Some(why) = touching {
+                // As the CPU's Contact error for a body at the wall or in the plate when the
+                // step began.
+                out.failures.push(Failure { index: b, residual: f64::NAN, reason: format!("{why} (GPU)") });
             } else if swu[4 * b + 2] == 1 {
                 out.failures.push(Failure {
                     index: b,
@@ -645,9 +729,28 @@ impl Backend for GpuBackend {
                         self.solve.tolerance
                     ),
                 });
+            } else if (self.obstacle.is_some() || self.wall.is_some())
+                && self
+                    .touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
+                    .is_some()
+            {
+                // With a wall or the plate the step's end is checked too, as the CPU's `advance_in_fluid`
+                // does (the end of the last substep is no stage's start, so no kernel saw it):
+                // refused, and put back where the step began (`ystart`) to rest there.
+                let start = o + 3 * l.state_len();
+                let y = &sw[start..start + l.state_len()];
+                out.pose[3 * b..3 * b + 3].copy_from_slice(&[f64::from(y[0]), f64::from(y[1]), f64::from(y[2])]);
+                for (t, &v) in out.theta[b * l.hinges..(b + 1) * l.hinges].iter_mut().zip(&y[3..]) {
+                    *t = f64::from(v);
+                }
+                (out.null[b], out.contact[b]) = (true, true);
+                put_back.push((o, y.to_vec()));
             } else {
                 out.substeps += self.substeps;
             }
+        }
+        for (o, y) in put_back {
+            self.ctx.queue.write_buffer(&self.buffers.sw, (4 * o) as u64, bytemuck::cast_slice(&y));
         }
         self.time += self.cfg.time.rl_step;
         Ok(out)
@@ -668,15 +771,48 @@ impl Backend for GpuBackend {
                 };
             }
         }
-        for (stage, buffer) in self.buffers.params.iter().enumerate() {
-            let params = Params { stage: stage as u32, ..self.params };
-            self.ctx.queue.write_buffer(buffer, 0, bytemuck::bytes_of(&params));
-        }
+        self.write_params();
         self.wall = wall;
         Ok(())
     }
 
     fn wall(&self) -> Option<BatchWall> {
         self.wall
+    }
+
+    /// The plate on the GPU (see the module doc): steric force, contact and, with
+    /// [`PlateHydrodynamics::TangentPlane`], its image plane, with or without a wall.
+    fn set_obstacle(&mut self, obstacle: Option<BatchObstacle>) -> Result<()> {
+        let p = &mut self.params;
+        match &obstacle {
+            None => {
+                (p.plate, p.plate_images) = (0, 0);
+                (p.plate_height, p.plate_half_length, p.plate_amplitude, p.plate_half_width, p.plate_thickness) =
+                    (0.0, 0.0, 0.0, 0.0, 0.0);
+                (p.plate_alpha1, p.plate_alpha2, p.plate_cutoff) = (0.0, 0.0, 0.0);
+            }
+            Some(o) => {
+                o.validate()?;
+                let pl = &o.plate;
+                p.plate = 1;
+                p.plate_images = u32::from(o.hydrodynamics == PlateHydrodynamics::TangentPlane);
+                (p.plate_height, p.plate_half_length, p.plate_amplitude, p.plate_half_width, p.plate_thickness) = (
+                    pl.height as f32,
+                    pl.half_length as f32,
+                    pl.bump_amplitude as f32,
+                    pl.bump_half_width as f32,
+                    pl.thickness as f32,
+                );
+                (p.plate_alpha1, p.plate_alpha2, p.plate_cutoff) =
+                    (o.steric.alpha1 as f32, o.steric.alpha2 as f32, o.steric.cutoff as f32);
+            }
+        }
+        self.write_params();
+        self.obstacle = obstacle;
+        Ok(())
+    }
+
+    fn obstacle(&self) -> Option<BatchObstacle> {
+        self.obstacle
     }
 }

@@ -97,6 +97,31 @@ pub struct NullRule {
     /// What a stroke that would bring a vertex to a wall or the obstacle does.
     #[serde(default)]
     pub at_contact: AtContact,
+    /// With `at_contact = "constrain"`: the distance from a wall within which a vertex may not
+    /// move into it (units of the scenario's length); default 0.02.
+    #[serde(default)]
+    pub contact_reach: Option<f64>,
+}
+
+impl NullRule {
+    /// The hard contact's reach when `at_contact` is `constrain`, else `None`.
+    pub fn hard_contact(&self) -> Option<f64> {
+        (self.at_contact == AtContact::Constrain).then(|| self.contact_reach.unwrap_or(0.02))
+    }
+
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(d) = self.min_vertex_distance {
+            crate::error::check_positive("null_rule.min_vertex_distance", d)?;
+        }
+        if let Some(r) = self.contact_reach {
+            if self.at_contact != AtContact::Constrain {
+                return Err(invalid("null_rule.contact_reach", r, "applies with at_contact = \"constrain\" only"));
+            }
+            crate::error::check_positive("null_rule.contact_reach", r)?;
+        }
+        Ok(())
+    }
 }
 
 /// What happens when a stroke would bring a vertex to a wall or the obstacle within its step.
@@ -109,6 +134,13 @@ pub enum AtContact {
     /// A setting of ours (CPU backend only): the hinges yield, the stroke is retried at 1/2 and
     /// then 1/4 of its rates, and refused only if the slowest still reaches the wall.
     Yield,
+    /// A setting of ours (CPU backend only): hard contact. The stroke goes on; a vertex within
+    /// `contact_reach` of a wall may not move into it, the body's rigid motion taking the
+    /// normal contact forces that stop it (a complementarity problem per solve, see
+    /// [`crate::stokes::Solver::set_hard_contact`]), so a body can slide along a wall and push
+    /// off it with its stroke. A stroke that no rigid motion keeps out of the walls (one that
+    /// wedges the body between them), or that still reaches one, is refused as with `refuse`.
+    Constrain,
 }
 
 /// What happens when an action would push an angle past its bound.
@@ -201,10 +233,13 @@ impl Stepper {
         })
     }
 
-    /// Sets the null-action rule.
-    pub fn with_null_rule(mut self, rule: NullRule) -> Self {
+    /// Sets the null-action rule (and, with `at_contact = "constrain"`, the solver's hard
+    /// contact).
+    pub fn with_null_rule(mut self, rule: NullRule) -> Result<Self> {
+        rule.validate()?;
+        self.solver.set_hard_contact(rule.hard_contact())?;
         self.null_rule = rule;
-        self
+        Ok(self)
     }
 
     /// Sets an ambient flow.
@@ -346,7 +381,12 @@ impl Stepper {
                 flow: self.flow.as_deref(),
                 time: state.time,
             };
-            self.solver.solve_motion(&input)?;
+            // The walls hold a resting body: the hard contact (if any) is not asked to move it.
+            let reach = self.solver.hard_contact();
+            self.solver.set_hard_contact(None)?;
+            let solved = self.solver.solve_motion(&input);
+            self.solver.set_hard_contact(reach)?;
+            solved?;
             self.solver.vertex_pressures(&mut self.pressure);
             mean_pressure = self.pressure.clone();
         }

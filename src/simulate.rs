@@ -57,7 +57,7 @@ pub fn run(cfg: &SimulateConfig) -> Result<(Vec<Sample>, Summary)> {
     let bounds = swimmer.bounds(cfg.swimmer.bound)?;
     let gait = cfg.gait.resolve(swimmer, cfg.omega_hat)?;
     let solver = Solver::new(swimmer, &cfg.discretization, cfg.mu)?;
-    let mut stepper = Stepper::new(solver, cfg.time, bounds, cfg.omega_hat)?.with_null_rule(cfg.null_rule);
+    let mut stepper = Stepper::new(solver, cfg.time, bounds, cfg.omega_hat)?.with_null_rule(cfg.null_rule)?;
     if let Some(flow) = cfg.flow {
         stepper = stepper.with_flow(Box::new(flow));
     }

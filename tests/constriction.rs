@@ -1,6 +1,6 @@
 //! The constriction scenario (paper Fig. 6, issue 7): the shipped channel configs build, the
 //! swimmers sense the channel's field, the plate's steric contact keeps every vertex out of it,
-//! and starts outside the fluid or a GPU backend are refused with a message.
+//! and starts outside the fluid are refused with a message.
 
 use chemoswim::batch::{Backend, BatchObstacle, BatchState, StepOutput};
 use chemoswim::channel::{ChannelField, GridSettings};
@@ -9,6 +9,7 @@ use chemoswim::field::ChemicalField;
 use chemoswim::stokes::flow::FlowConfig;
 use chemoswim::stokes::wall::{PlateHydrodynamics, PlateObstacle, Steric};
 use chemoswim::swimmer::Pose;
+use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::time::Instant;
 
 const CONFIGS: [&str; 4] =
@@ -273,6 +274,35 @@ fn the_plate_distance_is_the_euclidean_one() {
         assert!((d - brute).abs() < 1e-6, "{p:?}: {d} against {brute}");
         let q = [p[0] - d * n[0], p[1] - d * n[1]];
         assert!((q[1] - plate.lower_surface(q[0])).abs() < 1e-6, "{p:?}: foot {q:?} off the surface");
+    }
+    // Anywhere in the channel (the bump's search is skipped where its box is farther than the
+    // flat parts): the distance to the whole outline, the bump sampled finely, the straight
+    // pieces exactly.
+    let (xl, w, h, top) = (plate.half_length, plate.bump_half_width, plate.height, plate.height + plate.thickness);
+    let mut rng = StdRng::seed_from_u64(5);
+    for _ in 0..300 {
+        let p = [rng.random_range(-8.0..8.0), rng.random_range(0.0..2.5)];
+        if plate.contains(p) {
+            continue;
+        }
+        let bump = (0..=20_000)
+            .map(|k| {
+                let x = -w + 2.0 * w * k as f64 / 20_000.0;
+                (x - p[0]).hypot(plate.lower_surface(x) - p[1])
+            })
+            .fold(f64::INFINITY, f64::min);
+        let straight = [
+            [p[0].clamp(-xl, -w), h],
+            [p[0].clamp(w, xl), h],
+            [p[0].clamp(-xl, xl), top],
+            [-xl, p[1].clamp(h, top)],
+            [xl, p[1].clamp(h, top)],
+        ]
+        .iter()
+        .map(|q| (q[0] - p[0]).hypot(q[1] - p[1]))
+        .fold(f64::INFINITY, f64::min);
+        let (d, _) = plate.distance(p);
+        assert!((d - bump.min(straight)).abs() < 1e-6, "{p:?}: {d} against {}", bump.min(straight));
     }
 }
 

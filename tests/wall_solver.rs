@@ -4,7 +4,7 @@
 //! into the wall.
 
 mod common;
-use chemoswim::dynamics::{Integrator, State, Stepper, TimeConfig};
+use chemoswim::dynamics::{AtContact, Integrator, NullRule, State, Stepper, TimeConfig};
 use chemoswim::gait::Gait;
 use chemoswim::stokes::flow::FlowConfig;
 use chemoswim::stokes::krylov::GmresConfig;
@@ -601,4 +601,168 @@ fn no_slip_on_a_flat_plate_above() {
     let near = sol.velocity_at([mp.x + 0.5, 1.0 - 0.02, 0.0]);
     eprintln!("no slip on the plate: {worst:.2e} of {scale:.2e}; 0.02 below it {:.2e}", near[0].hypot(near[1]));
     assert!(worst < 1e-10 * scale, "{worst:e}");
+}
+
+/// Lab velocities of the vertices after a solve: vertex 0's velocity, the rotation about it
+/// and the deformation velocity (a central difference of the shape along the rates, in the
+/// frame of link 1).
+fn vertex_velocities(sw: &Swimmer, pose: Pose, theta: &[f64], rates: &[f64], m: &RigidMotion) -> Vec<[f64; 2]> {
+    let h = 1e-6;
+    let shifted = |sign: f64| -> Vec<f64> { theta.iter().zip(rates).map(|(t, r)| t + sign * h * r).collect() };
+    let (ahead, behind) = (sw.vertices(pose, &shifted(1.0)), sw.vertices(pose, &shifted(-1.0)));
+    let at = sw.vertices(pose, theta);
+    at.iter()
+        .zip(ahead.iter().zip(&behind))
+        .map(|(p, (a, b))| {
+            let r = [p[0] - at[0][0], p[1] - at[0][1]];
+            [
+                m.velocity[0] - m.rotation_rate * r[1] + (a[0] - b[0]) / (2.0 * h),
+                m.velocity[1] + m.rotation_rate * r[0] + (a[1] - b[1]) / (2.0 * h),
+            ]
+        })
+        .collect()
+}
+
+#[test]
+fn hard_contact_stops_vertices_moving_into_the_wall_and_balances() {
+    // Random shapes and rates of a chain and a ring with the lowest vertex 0.001-0.015 above the
+    // floor (hard contact reach 0.02, no steric force, so that the strokes press vertices into
+    // the wall; with the steric law that close the force mostly lifts the body): with it no
+    // vertex in reach moves down (to 1e-7 of the velocity scale: the central difference of the
+    // deformation velocity), vertices pressed on carry the contact force and slide (v_y ~ 0),
+    // the contact adds an upward force only, and the regularized forces balance the external
+    // load with it (1e-10). Without it a vertex in reach moves down in most of the cases.
+    let mut r = rng(31);
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
+        let mut free = wall_solver(sw, 0.0, None);
+        let mut hard = wall_solver(sw, 0.0, None);
+        hard.set_hard_contact(Some(0.02)).unwrap();
+        let (mut pressed, mut slid) = (0, 0);
+        for _ in 0..40 {
+            let (theta, rates, pose) = near_wall_case(&sw, &mut r, 0.001, 0.015);
+            let before = free.solve(&input(pose, &theta, &rates)).unwrap();
+            let after = hard.solve(&input(pose, &theta, &rates)).unwrap();
+            let verts = sw.vertices(pose, &theta);
+            let vb = vertex_velocities(&sw, pose, &theta, &rates, &before.motion);
+            let va = vertex_velocities(&sw, pose, &theta, &rates, &after.motion);
+            let scale = vb.iter().fold(0.0f64, |a, v| a.max(v[0].abs()).max(v[1].abs()));
+            let in_reach: Vec<usize> = (0..verts.len()).filter(|&k| verts[k][1] < 0.02).collect();
+            let into = in_reach.iter().any(|&k| vb[k][1] < 0.0);
+            pressed += usize::from(into);
+            for &k in &in_reach {
+                assert!(
+                    va[k][1] >= -1e-7 * scale,
+                    "{:?} vertex {k} still moves into the wall: {:?}",
+                    sw.topology(),
+                    va[k]
+                );
+            }
+            let contact = [
+                after.external_force[0] - before.external_force[0],
+                after.external_force[1] - before.external_force[1],
+            ];
+            if into {
+                assert!(contact[1] > 0.0 && contact[0].abs() < 1e-14, "{contact:?}");
+                slid += usize::from(in_reach.iter().any(|&k| va[k][1].abs() < 1e-7 * scale));
+            } else {
+                assert!(after.motion == before.motion && contact == [0.0; 2]);
+            }
+            let sum = after.quad_forces.iter().fold([0.0; 2], |a, f| [a[0] + f[0], a[1] + f[1]]);
+            let fs = after.external_force[1].abs().max(1.0);
+            assert!((sum[0] - after.external_force[0]).abs() < 1e-10 * fs);
+            assert!((sum[1] - after.external_force[1]).abs() < 1e-10 * fs, "{sum:?} vs {:?}", after.external_force);
+            assert!(after.force_residual < 1e-10 * fs && after.torque_residual < 1e-10 * fs);
+        }
+        eprintln!("{:?}: {pressed}/40 pressed into the wall, {slid} sliding after the hard contact", sw.topology());
+        assert!(pressed >= 10 && slid == pressed, "{pressed} {slid}");
+    }
+}
+
+#[test]
+fn a_stroke_that_wedges_the_body_between_two_walls_is_a_contact() {
+    // A chain standing across a channel (floor y = 0, a flat plate), slightly bent, with its tips 0.005 from each wall, and straightening: its height grows, so both
+    // tips move into their walls and no rigid motion can stop both. With the hard contact that
+    // solve is a contact (the stroke will be refused); bending further instead is free.
+    let sw = Swimmer::chain(9).unwrap();
+    let theta = vec![0.05; 9];
+    let v = sw.vertices(Pose { x: 0.0, y: 0.0, heading: 0.0 }, &theta);
+    // Turn the chain so that its tips are one above the other, vertex 0 0.005 above the floor,
+    // and put the plate 0.005 above the upper tip.
+    let tip = v.len() - 1;
+    let (dx, dy) = (v[tip][0] - v[0][0], v[tip][1] - v[0][1]);
+    let pose = Pose { x: 0.0, y: 0.005, heading: PI / 2.0 - dy.atan2(dx) };
+    let tips = sw.vertices(pose, &theta);
+    let top = tips.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
+    let low = tips.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+    assert!((low - 0.005).abs() < 1e-9 && (top - tips[tip][1]).abs() < 1e-12, "{low} {top}");
+    let height = top + 0.005;
+    let plate = PlateObstacle { height, half_length: 1e3, bump_amplitude: 0.0, bump_half_width: 1.0, thickness: 1.0 };
+    let mut s = solver(sw)
+        .with_wall(PlaneWall { y: 0.0 }, Some(Steric::default()))
+        .unwrap()
+        .with_obstacle(plate, Steric::default(), PlateHydrodynamics::TangentPlane)
+        .unwrap();
+    s.set_hard_contact(Some(0.02)).unwrap();
+    let straighten = vec![-0.5; 9];
+    let err = s.solve_motion(&input(pose, &theta, &straighten)).unwrap_err();
+    assert!(matches!(err, chemoswim::Error::Contact(_)), "{err}");
+    eprintln!("wedged: {err}");
+    let bend = vec![0.5; 9];
+    assert!(s.solve_motion(&input(pose, &theta, &bend)).is_ok());
+}
+
+#[test]
+fn with_hard_contact_alone_a_swimmer_driven_into_the_wall_never_crosses_it() {
+    // The swimmer of `swimmer_driven_into_the_wall_never_crosses_it` without any steric force:
+    // (a) pressed on by a flow 0.3 towards the wall, hydrodynamics alone lets a vertex cross
+    // within 10 time units (a contact error), while with the hard contact (reach 0.02) it
+    // strokes on for the whole run with every vertex above the wall; (b) heading straight
+    // down, the hard contact holds it at the reach: the lowest vertex stays within
+    // [0.01, 0.02] L (the explicit substeps may overshoot the reach by a velocity times a
+    // substep) where hydrodynamics alone closes in to 4e-5 L.
+    let sw = Swimmer::chain(9).unwrap();
+    let bounds = sw.bounds(BoundKind::default()).unwrap();
+    let gait = Gait::TravellingWave { amplitude: 0.5, omega: 2.0, wavenumber: 1.0 }.resolve(sw, 1.0).unwrap();
+    let start = |heading| State { pose: Pose { x: 0.0, y: 0.3, heading }, theta: gait.initial_shape(), time: 0.0 };
+    let hard = NullRule { at_contact: AtContact::Constrain, ..NullRule::default() };
+    let stepper = |rule: NullRule| {
+        Stepper::new(wall_solver(sw, 0.0, None), TimeConfig::default(), bounds, 1.0)
+            .unwrap()
+            .with_null_rule(rule)
+            .unwrap()
+    };
+    let flow = FlowConfig::Uniform { ux: 0.0, uy: -0.3 };
+    let (lowest, _, err) =
+        lowest_over_run(stepper(NullRule::default()).with_flow(Box::new(flow)), start(PI / 4.0), 10.0, &gait);
+    eprintln!("pressed by a flow 0.3, no contact model: lowest {lowest:.3e} ({err:?})");
+    assert!(matches!(err, Some(chemoswim::Error::Contact(_))), "{err:?}");
+    let (lowest, end, err) = lowest_over_run(stepper(hard).with_flow(Box::new(flow)), start(PI / 4.0), 10.0, &gait);
+    eprintln!("pressed by a flow 0.3, hard contact: lowest {lowest:.3e}, end time {}", end.time);
+    assert!(err.is_none(), "{err:?}");
+    assert!(lowest > 0.0 && lowest < 0.02, "{lowest}");
+    let (lowest, _, err) = lowest_over_run(stepper(hard), start(PI / 2.0), 50.0, &gait);
+    eprintln!("alone, hard contact: lowest {lowest:.4e}");
+    assert!(err.is_none(), "{err:?}");
+    assert!((0.01..0.02).contains(&lowest), "{lowest}");
+}
+
+#[test]
+fn hard_contact_settings_are_validated() {
+    let sw = Swimmer::chain(9).unwrap();
+    let bounds = sw.bounds(BoundKind::default()).unwrap();
+    let with = |rule: NullRule| {
+        Stepper::new(wall_solver(sw, 0.0, None), TimeConfig::default(), bounds, 1.0).unwrap().with_null_rule(rule)
+    };
+    let constrain = |reach| NullRule { at_contact: AtContact::Constrain, contact_reach: reach, ..NullRule::default() };
+    let err = with(NullRule { contact_reach: Some(0.02), ..NullRule::default() }).err().unwrap().to_string();
+    assert!(err.contains("null_rule.contact_reach") && err.contains("constrain"), "{err}");
+    for bad in [-0.01, 0.0, f64::NAN] {
+        let err = with(constrain(Some(bad))).err().unwrap().to_string();
+        assert!(err.contains("null_rule.contact_reach"), "{err}");
+    }
+    assert_eq!(with(constrain(None)).unwrap().solver_mut().hard_contact(), Some(0.02));
+    let rule: NullRule = toml::from_str("at_contact = \"constrain\"\ncontact_reach = 0.01").unwrap();
+    assert_eq!(rule.hard_contact(), Some(0.01));
+    assert_eq!(NullRule::default().hard_contact(), None);
+    assert!(toml::from_str::<NullRule>("at_contact = \"glue\"").is_err());
 }

@@ -79,7 +79,7 @@ impl CpuBackend {
             solver = solver.with_obstacle(o.plate, o.steric, o.hydrodynamics)?;
         }
         let mut stepper = Stepper::new(solver, cfg.time, cfg.bounds()?, cfg.omega_hat)?
-            .with_null_rule(cfg.null_rule)
+            .with_null_rule(cfg.null_rule)?
             .record_pressure(true);
         if let Some(f) = flow {
             stepper = stepper.with_flow(Box::new(f));

@@ -124,6 +124,8 @@ pub struct SwimmerInfo {
     pub distance_to_target: Option<f64>,
     /// The action was null.
     pub null: bool,
+    /// The action was refused at a wall or the obstacle (implies `null`).
+    pub contact: bool,
     /// The swimmer failed (now or before) and is frozen.
     pub frozen: bool,
 }
@@ -483,6 +485,7 @@ impl VecEnv {
                 pressure_difference: dp,
                 distance_to_target: target.map(|t| ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2)).sqrt()),
                 null,
+                contact: out.contact[i],
                 frozen,
             });
         }

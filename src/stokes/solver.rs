@@ -59,6 +59,21 @@
 //! (by the sagitta `l^2 / (8 R)`, 0.01 L for a chain link under the bump's tip of radius 0.12 L);
 //! the steric force at that distance (about 0.2 per vertex with the default law) keeps vertices
 //! far enough off in practice.
+//!
+//! # Hard contact ([`Solver::set_hard_contact`])
+//! Optionally (the `constrain` contact rule, [`crate::dynamics::AtContact::Constrain`]), after
+//! the solve the vertices within a reach of the wall or the obstacle whose velocity points
+//! into it get frictionless normal contact forces `lambda_i >= 0`, with the complementarity
+//! conditions of rigid contact: each such vertex's normal velocity `w_i >= 0`, and
+//! `lambda_i w_i = 0` (a force only where the vertex then slides along the wall). The forces
+//! act on the body through its 3x3 mobility (the rigid motion's response to unit external
+//! loads, three more solves with the factored matrix), so `w = w0 + G^T M G lambda`: a linear
+//! complementarity problem of the size of the vertices in reach, solved exactly by trying
+//! its active sets (at most 3 contacts carry force on a body with 3 rigid degrees of
+//! freedom). The contact forces join the external load, so the regularized forces balance
+//! them as they balance the steric force. When no `lambda >= 0` gives `w >= 0` (a stroke that
+//! wedges the body between the walls: two opposite contacts whose stroke closes in on both)
+//! the solve is an [`Error::Contact`], and the stepper refuses the stroke.
 
 use super::discretization::{Discretization, DiscretizationConfig};
 use super::flow::AmbientFlow;
@@ -353,6 +368,65 @@ struct ImageScratch {
     image: Vec<f64>,
 }
 
+/// The contact forces `lambda >= 0` with `w = w0 + A lambda >= 0` and `lambda_i w_i = 0`, for
+/// the `k x k` row-major `A = G^T M G` of contacts acting on a rigid body through its 3x3
+/// mobility `M` (symmetric positive definite), or `None` when there are none (no rigid motion
+/// keeps every `w_i >= 0`). These are the optimality conditions of the rigid motion nearest,
+/// in the `M^-1` norm, to the unconstrained one among those keeping every contact from
+/// closing in: a strictly convex problem in 3 unknowns, whose solution needs at most 3
+/// linearly independent active contacts (Caratheodory), so trying the active sets of size 0
+/// to 3 in turn finds it exactly, in `O(k^3)` small solves for the few vertices in reach.
+fn contact_forces(a: &[f64], w0: &[f64]) -> Option<Vec<f64>> {
+    let k = w0.len();
+    let scale = w0.iter().fold(0.0f64, |acc, w| acc.max(w.abs()));
+    let tol = 1e-9 * scale;
+    if w0.iter().all(|&w| w >= -tol) {
+        return Some(vec![0.0; k]);
+    }
+    let mut lambda = vec![0.0; k];
+    let mut try_set = |set: &[usize]| -> bool {
+        let n = set.len();
+        let sub = nalgebra::DMatrix::from_fn(n, n, |i, j| a[set[i] * k + set[j]]);
+        let diag = (0..n).map(|i| sub[(i, i)]).product::<f64>();
+        if diag.is_nan() || diag <= 0.0 || sub.determinant().abs() <= 1e-10 * diag {
+            return false;
+        }
+        let rhs = nalgebra::DVector::from_fn(n, |i, _| -w0[set[i]]);
+        let Some(x) = sub.lu().solve(&rhs) else { return false };
+        let big = x.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+        if x.iter().any(|&v| v < -1e-9 * big) {
+            return false;
+        }
+        lambda.iter_mut().for_each(|l| *l = 0.0);
+        for (i, &c) in set.iter().enumerate() {
+            lambda[c] = x[i].max(0.0);
+        }
+        (0..k).all(|i| w0[i] + (0..k).map(|j| a[i * k + j] * lambda[j]).sum::<f64>() >= -tol)
+    };
+    for i in 0..k {
+        if try_set(&[i]) {
+            return Some(lambda);
+        }
+    }
+    for i in 0..k {
+        for j in i + 1..k {
+            if try_set(&[i, j]) {
+                return Some(lambda);
+            }
+        }
+    }
+    for i in 0..k {
+        for j in i + 1..k {
+            for l in j + 1..k {
+                if try_set(&[i, j, l]) {
+                    return Some(lambda);
+                }
+            }
+        }
+    }
+    None
+}
+
 /// Scratch the in-place LU and its solve need for an `n x n` system.
 fn lu_scratch(n: usize) -> faer::dyn_stack::StackReq {
     use faer::linalg::lu::partial_pivoting::{factor, solve};
@@ -399,6 +473,11 @@ pub struct Solver {
     plate_near: Vec<VertexNear>,
     // The external force and torque of the current solve, body frame.
     external: [f64; 3],
+    // Hard contact: the reach within which vertices may not move into a wall, if set, and its
+    // work buffers (the solution without contact forces, the responses to unit loads).
+    hard_contact: Option<f64>,
+    contact_x0: Vec<f64>,
+    contact_cols: [Vec<f64>; 3],
 }
 
 impl Solver {
@@ -444,6 +523,9 @@ impl Solver {
             },
             plate_near: Vec::with_capacity(links + 1),
             external: [0.0; 3],
+            hard_contact: None,
+            contact_x0: Vec::new(),
+            contact_cols: [Vec::new(), Vec::new(), Vec::new()],
         })
     }
 
@@ -469,6 +551,22 @@ impl Solver {
         steric.validate()?;
         self.obstacle = Some((plate, steric, flow));
         Ok(self)
+    }
+
+    /// Hard contact within `reach` of the wall and the obstacle (`None`: off, the default; see
+    /// the module doc): a vertex closer than `reach` to either may not move into it, the body's
+    /// rigid motion taking the contact forces that stop it.
+    pub fn set_hard_contact(&mut self, reach: Option<f64>) -> Result<()> {
+        if let Some(r) = reach {
+            crate::error::check_positive("null_rule.contact_reach", r)?;
+        }
+        self.hard_contact = reach;
+        Ok(())
+    }
+
+    /// The hard contact's reach, if set.
+    pub fn hard_contact(&self) -> Option<f64> {
+        self.hard_contact
     }
 
     /// The obstacle and its contact law, if any.
@@ -596,6 +694,10 @@ impl Solver {
         if !(u.is_finite() && v.is_finite() && om.is_finite()) {
             return Err(Error::SolveFailed("the Stokeslet solution is not finite".into()));
         }
+        if let Some(reach) = self.hard_contact {
+            self.constrain_contacts(input, reach)?;
+        }
+        let (u, v, om) = (self.rhs[2 * m], self.rhs[2 * m + 1], self.rhs[2 * m + 2]);
         self.spread_forces();
         let (c, s) = (input.pose.heading.cos(), input.pose.heading.sin());
         Ok(RigidMotion { velocity: [c * u - s * v, s * u + c * v], rotation_rate: om })
@@ -872,6 +974,134 @@ impl Solver {
                 solve::solve_transpose_in_place(lu, lu, perm, rhs, faer::Par::Seq, stack);
             }
         }
+        Ok(())
+    }
+
+    /// Solves the system last factored by [`Self::factor_and_solve`] again for the
+    /// right-hand side `b`, in place (the fast path reuses its LU).
+    fn solve_again(&mut self, b: &mut [f64]) -> Result<()> {
+        let n = self.rhs.len();
+        match self.mode {
+            SolveMode::Reference => {
+                let a = nalgebra::DMatrix::from_row_slice(n, n, &self.k);
+                let x = a
+                    .lu()
+                    .solve(&nalgebra::DVector::from_column_slice(b))
+                    .ok_or_else(|| Error::SolveFailed("the Stokeslet matrix is singular".into()))?;
+                b.copy_from_slice(x.as_slice());
+            }
+            SolveMode::Gmres(cfg) => {
+                let mut x = vec![0.0; n];
+                let report = gmres(&self.k, b, &mut x, &cfg);
+                if !report.converged || !report.residual.is_finite() {
+                    return Err(Error::SolveFailed(format!(
+                        "the contact loads' system: GMRES reached relative residual {:.3e}",
+                        report.residual
+                    )));
+                }
+                b.copy_from_slice(&x);
+            }
+            SolveMode::Fast => {
+                use faer::linalg::lu::partial_pivoting::solve;
+                let lu = faer::MatRef::from_column_major_slice(&self.k, n, n);
+                let perm = faer::perm::PermRef::new_checked(&self.perm, &self.perm_inv, n);
+                let stack = faer::dyn_stack::MemStack::new(&mut self.scratch);
+                let rhs = faer::MatMut::from_column_major_slice_mut(b, n, 1);
+                solve::solve_transpose_in_place(lu, lu, perm, rhs, faer::Par::Seq, stack);
+            }
+        }
+        Ok(())
+    }
+
+    /// The hard contact (after a solve): the vertices within `reach` of the wall or the
+    /// obstacle whose velocity points into it get normal contact forces `lambda_i >= 0` such
+    /// that none of them moves into it any more and a force acts only where the vertex then
+    /// slides (`lambda_i w_i = 0`): a linear complementarity problem in the body's 3x3
+    /// mobility (three more solves with the factored system), solved exactly
+    /// ([`contact_forces`]). The solution and the external load are updated; when no rigid motion
+    /// keeps them out (the stroke wedges the body between the walls) the solve is an
+    /// [`Error::Contact`], so that the stroke is refused.
+    fn constrain_contacts(&mut self, input: &SolveInput, reach: f64) -> Result<()> {
+        let m = self.disc.force.len();
+        let (c, s) = (input.pose.heading.cos(), input.pose.heading.sin());
+        // Per vertex in reach: its index, the generalized direction G = (n, v x n) of a unit
+        // normal force (body frame, torque about vertex 0) and its deformation velocity's
+        // normal part.
+        let mut active: Vec<(usize, [f64; 3], f64)> = Vec::new();
+        let mut add = |k: usize, v: [f64; 2], vs: [f64; 2], nl: [f64; 2]| {
+            let nb = [c * nl[0] + s * nl[1], c * nl[1] - s * nl[0]];
+            active.push((k, [nb[0], nb[1], v[0] * nb[1] - v[1] * nb[0]], nb[0] * vs[0] + nb[1] * vs[1]));
+        };
+        for (k, (v, p)) in self.lab_vertices(input.pose).enumerate() {
+            if let Some(w) = &self.wall
+                && w.wall.distance(p) < reach
+            {
+                add(k, v, self.vstart[k], w.wall.normal());
+            }
+            if let Some((plate, _, _)) = &self.obstacle {
+                let bx = (p[0].abs() - plate.half_length).max(0.0);
+                let lo = plate.height - 2.0 * plate.bump_amplitude;
+                let by = (lo - p[1]).max(p[1] - plate.height - plate.thickness).max(0.0);
+                if bx.hypot(by) < reach {
+                    let (d, n) = self.plate_near.get(k).map_or_else(|| plate.distance(p), |near| near.1);
+                    if d < reach {
+                        add(k, v, self.vstart[k], n);
+                    }
+                }
+            }
+        }
+        if active.is_empty() {
+            return Ok(());
+        }
+        let motion = [self.rhs[2 * m], self.rhs[2 * m + 1], self.rhs[2 * m + 2]];
+        let dot3 = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        let w0: Vec<f64> = active.iter().map(|(_, g, vs)| dot3(g, &motion) + vs).collect();
+        if w0.iter().all(|&w| w >= 0.0) {
+            return Ok(());
+        }
+        // The mobility: the rigid motion's response to unit body-frame loads.
+        let n = self.rhs.len();
+        self.contact_x0.clone_from(&self.rhs);
+        let mut cols = std::mem::take(&mut self.contact_cols);
+        let mut mob = [[0.0; 3]; 3];
+        for (j, col) in cols.iter_mut().enumerate() {
+            col.clear();
+            col.resize(n, 0.0);
+            col[2 * m + j] = 1.0;
+            let solved = self.solve_again(col);
+            if let Err(e) = solved {
+                self.contact_cols = cols;
+                return Err(e);
+            }
+            for (a, row) in mob.iter_mut().enumerate() {
+                row[j] = col[2 * m + a];
+            }
+        }
+        let mg: Vec<[f64; 3]> =
+            active.iter().map(|(_, g, _)| [dot3(&mob[0], g), dot3(&mob[1], g), dot3(&mob[2], g)]).collect();
+        let k = active.len();
+        let a: Vec<f64> = (0..k * k).map(|ij| dot3(&active[ij / k].1, &mg[ij % k])).collect();
+        let Some(lambda) = contact_forces(&a, &w0) else {
+            self.contact_cols = cols;
+            let (k, w) =
+                active.iter().zip(&w0).fold((0, f64::INFINITY), |acc, (v, &w)| if w < acc.1 { (v.0, w) } else { acc });
+            return Err(Error::Contact(format!(
+                "vertex {k} would move into a wall at {w:.3e}: no rigid motion keeps the vertices in contact out (the stroke wedges the body)"
+            )));
+        };
+        let mut load = [0.0; 3];
+        for (l, (_, g, _)) in lambda.iter().zip(&active) {
+            for (acc, gi) in load.iter_mut().zip(g) {
+                *acc += l * gi;
+            }
+        }
+        for (i, x) in self.rhs.iter_mut().enumerate() {
+            *x = self.contact_x0[i] + load[0] * cols[0][i] + load[1] * cols[1][i] + load[2] * cols[2][i];
+        }
+        for (e, l) in self.external.iter_mut().zip(load) {
+            *e += l;
+        }
+        self.contact_cols = cols;
         Ok(())
     }
 

@@ -386,21 +386,31 @@ impl PlateObstacle {
         let (xl, w, top) = (self.half_length, self.bump_half_width, self.height + self.thickness);
         let d2 = |q: [f64; 2]| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
         let mut best = [p[0].clamp(-xl, xl), top];
-        let mut consider = |q: [f64; 2]| {
-            if d2(q) < d2(best) {
-                best = q;
+        let consider = |best: &mut [f64; 2], q: [f64; 2]| {
+            if d2(q) < d2(*best) {
+                *best = q;
             }
         };
         // The ends x = +-X between the lower surface and the top.
         for x in [-xl, xl] {
-            consider([x, p[1].clamp(self.height, top)]);
+            consider(&mut best, [x, p[1].clamp(self.height, top)]);
         }
         // The flat parts of the lower surface.
         for (a, b) in [(-xl, -w), (w, xl)] {
-            consider([p[0].clamp(a, b), self.height]);
+            consider(&mut best, [p[0].clamp(a, b), self.height]);
         }
-        // The bump: the best of a fine sampling, refined by golden sections around it.
-        if self.bump_amplitude > 0.0 {
+        // The bump lies in the box |x| <= w, H - 2a <= y <= H: a point farther from that box
+        // than from the best so far cannot be nearer the bump, so its search is skipped (exact,
+        // and most vertices of a channel run are such points).
+        let bump_box = {
+            let dx = (p[0].abs() - w).max(0.0);
+            let dy = (self.height - 2.0 * self.bump_amplitude - p[1]).max(p[1] - self.height).max(0.0);
+            dx * dx + dy * dy
+        };
+        if self.bump_amplitude > 0.0 && bump_box >= d2(best) {
+            // The flat parts and ends above already hold the nearest point.
+        } else if self.bump_amplitude > 0.0 {
+            // The bump: the best of a fine sampling, refined by golden sections around it.
             const SAMPLES: usize = 64;
             let f = |x: f64| d2([x, self.lower_surface(x)]);
             let h = 2.0 * w / SAMPLES as f64;
@@ -430,11 +440,11 @@ impl PlateObstacle {
                 }
             }
             let x = 0.5 * (lo + hi);
-            consider([x, self.lower_surface(x)]);
-            consider([xb, self.lower_surface(xb)]);
+            consider(&mut best, [x, self.lower_surface(x)]);
+            consider(&mut best, [xb, self.lower_surface(xb)]);
         } else {
             // No bump: the lower surface is flat over |x| <= w too.
-            consider([p[0].clamp(-w, w), self.height]);
+            consider(&mut best, [p[0].clamp(-w, w), self.height]);
         }
         best
     }

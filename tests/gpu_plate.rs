@@ -490,20 +490,8 @@ fn a_body_starting_inside_the_plate_fails() {
             .unwrap();
         let actions = vec![0.2; 4 * n];
         let (oc, og) = (c.step(&actions).unwrap(), g.step(&actions).unwrap());
-        let ic: Vec<usize> = oc.failures.iter().map(|f| f.index).collect();
-        let ig: Vec<usize> = og.failures.iter().map(|f| f.index).collect();
-        assert_eq!(ic, vec![1, 3], "CPU: {:?}", oc.failures);
-        assert_eq!(ig, vec![1, 3], "GPU: {:?}", og.failures);
-        assert!(og.failures.iter().all(|f| f.reason.contains("plate") && f.residual.is_nan()), "{:?}", og.failures);
         let after = g.state().unwrap();
-        for i in [1, 3] {
-            for k in 0..3 {
-                let (a, b) = (after.pose[3 * i + k], state.pose[3 * i + k]);
-                assert!((a - b).abs() < 1e-6, "failed swimmer {i} moved: {a} vs {b}");
-            }
-        }
-        let moved = |i: usize| (0..2).any(|k| (after.pose[3 * i + k] - state.pose[3 * i + k]).abs() > 1e-4);
-        assert!(moved(0) && moved(2), "{:?} vs {:?}", after.pose, state.pose);
+        assert_failed_in_contact(&oc, &og, &state, &after, &[1, 3], "plate");
         let mut lowered = after.clone();
         lowered.pose[3 + 1] -= 0.3;
         lowered.pose[3 * 3 + 1] -= 0.1;

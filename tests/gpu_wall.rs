@@ -279,22 +279,10 @@ fn a_vertex_at_the_wall_fails_the_swimmer_on_both_backends() {
         let mut g = GpuBackend::new(ctx.clone(), cfg, GpuSolve::default(), &state).unwrap().with_wall(w).unwrap();
         let actions = vec![0.2; 4 * sw.hinges()];
         let (oc, og) = (cpu.step(&actions).unwrap(), g.step(&actions).unwrap());
-        let ic: Vec<usize> = oc.failures.iter().map(|f| f.index).collect();
-        let ig: Vec<usize> = og.failures.iter().map(|f| f.index).collect();
-        assert_eq!(ic, vec![1, 3], "CPU: {:?}", oc.failures);
-        assert_eq!(ig, vec![1, 3], "GPU: {:?}", og.failures);
-        assert!(og.failures.iter().all(|f| f.reason.contains("wall") && f.residual.is_nan()), "{:?}", og.failures);
         let after = g.state().unwrap();
-        for i in [1, 3] {
-            for k in 0..3 {
-                let (a, b) = (after.pose[3 * i + k], state.pose[3 * i + k]);
-                assert!((a - b).abs() < 1e-6, "failed swimmer {i} moved: {a} vs {b}");
-            }
-        }
+        assert_failed_in_contact(&oc, &og, &state, &after, &[1, 3], "wall");
         // The others moved, and the failed ones' warm starts stay numbers: moved above the
         // wall, they step again.
-        let moved = |i: usize| (0..2).any(|k| (after.pose[3 * i + k] - state.pose[3 * i + k]).abs() > 1e-4);
-        assert!(moved(0) && moved(2), "{:?} vs {:?}", after.pose, state.pose);
         let mut lifted = after.clone();
         for i in [1, 3] {
             lifted.pose[3 * i + 1] += 0.5;

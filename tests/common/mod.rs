@@ -87,3 +87,29 @@ pub fn cpu_step_of(
     }
     (pose, theta, rates, null)
 }
+
+/// One step's failures on both backends are the swimmers `expected`, the GPU's reasons name
+/// `what` (the wall, the plate) with no residual, the GPU left the failed swimmers where the
+/// step began (`before`; to 1e-6 in f32) and moved swimmers 0 and 2.
+pub fn assert_failed_in_contact(
+    cpu: &chemoswim::batch::StepOutput,
+    gpu: &chemoswim::batch::StepOutput,
+    before: &chemoswim::batch::BatchState,
+    after: &chemoswim::batch::BatchState,
+    expected: &[usize],
+    what: &str,
+) {
+    let ic: Vec<usize> = cpu.failures.iter().map(|f| f.index).collect();
+    let ig: Vec<usize> = gpu.failures.iter().map(|f| f.index).collect();
+    assert_eq!(ic, expected, "CPU: {:?}", cpu.failures);
+    assert_eq!(ig, expected, "GPU: {:?}", gpu.failures);
+    assert!(gpu.failures.iter().all(|f| f.reason.contains(what) && f.residual.is_nan()), "{:?}", gpu.failures);
+    for &i in expected {
+        for k in 0..3 {
+            let (a, b) = (after.pose[3 * i + k], before.pose[3 * i + k]);
+            assert!((a - b).abs() < 1e-6, "failed swimmer {i} moved: {a} vs {b}");
+        }
+    }
+    let moved = |i: usize| (0..2).any(|k| (after.pose[3 * i + k] - before.pose[3 * i + k]).abs() > 1e-4);
+    assert!(moved(0) && moved(2), "{:?} vs {:?}", after.pose, before.pose);
+}

@@ -9,7 +9,7 @@
 //! substep, so the polygon stays closed to round-off however long the run.
 
 use crate::error::{Error, Result, check_finite, check_len, invalid};
-use crate::stokes::solver::SolveInput;
+use crate::stokes::solver::{HardContact, SolveInput};
 use crate::stokes::{AmbientFlow, Solver};
 use crate::swimmer::{JointBounds, Pose, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
@@ -101,12 +101,20 @@ pub struct NullRule {
     /// move into it (units of the scenario's length); default 0.02.
     #[serde(default)]
     pub contact_reach: Option<f64>,
+    /// With `at_contact = "constrain"`: the largest contact force at one vertex (units
+    /// `mu Omega_hat L^2`); default 0.1, the default steric law's force at the default reach.
+    /// A stroke that needs more is refused.
+    #[serde(default)]
+    pub contact_force: Option<f64>,
 }
 
 impl NullRule {
-    /// The hard contact's reach when `at_contact` is `constrain`, else `None`.
-    pub fn hard_contact(&self) -> Option<f64> {
-        (self.at_contact == AtContact::Constrain).then(|| self.contact_reach.unwrap_or(0.02))
+    /// The hard contact when `at_contact` is `constrain`, else `None`.
+    pub fn hard_contact(&self) -> Option<HardContact> {
+        (self.at_contact == AtContact::Constrain).then(|| HardContact {
+            reach: self.contact_reach.unwrap_or(0.02),
+            max_force: self.contact_force.unwrap_or(0.1),
+        })
     }
 
     /// Checks the settings.
@@ -114,11 +122,15 @@ impl NullRule {
         if let Some(d) = self.min_vertex_distance {
             crate::error::check_positive("null_rule.min_vertex_distance", d)?;
         }
-        if let Some(r) = self.contact_reach {
-            if self.at_contact != AtContact::Constrain {
-                return Err(invalid("null_rule.contact_reach", r, "applies with at_contact = \"constrain\" only"));
+        for (key, value) in
+            [("null_rule.contact_reach", self.contact_reach), ("null_rule.contact_force", self.contact_force)]
+        {
+            if let Some(v) = value {
+                if self.at_contact != AtContact::Constrain {
+                    return Err(invalid(key, v, "applies with at_contact = \"constrain\" only"));
+                }
+                crate::error::check_positive(key, v)?;
             }
-            crate::error::check_positive("null_rule.contact_reach", r)?;
         }
         Ok(())
     }
@@ -138,8 +150,10 @@ pub enum AtContact {
     /// `contact_reach` of a wall may not move into it, the body's rigid motion taking the
     /// normal contact forces that stop it (a complementarity problem per solve, see
     /// [`crate::stokes::Solver::set_hard_contact`]), so a body can slide along a wall and push
-    /// off it with its stroke. A stroke that no rigid motion keeps out of the walls (one that
-    /// wedges the body between them), or that still reaches one, is refused as with `refuse`.
+    /// off it with its stroke. A stroke that no rigid motion keeps out of the walls with at
+    /// most `contact_force` per vertex (one that wedges the body between them: in a nearly
+    /// parallel gap the unbounded forces would shoot the body out like a squeezed seed), or
+    /// that still reaches one, is refused as with `refuse`.
     Constrain,
 }
 

@@ -169,6 +169,52 @@ fn a_chain_pushed_into_the_plate_never_enters_it() {
     assert!(closest < 0.15, "the chain should have reached the flank: {closest}");
 }
 
+/// Under hard contact (`constrain`) a chain pushed into the 0.3 L gap by a flow (0.05 along
+/// +x, 2-3x its speed), stroking at random, keeps every vertex in the fluid and never jumps:
+/// the contact forces are held to `contact_force` (0.1 per vertex), beyond which a stroke is
+/// refused. Without that limit, in the nearly parallel gap under the tip a stroke that thickens
+/// the body is met by contact forces that grow without bound and shoot it out sideways (an
+/// evaluation saw a centroid move 6 L in one time unit).
+#[test]
+fn under_hard_contact_a_chain_in_the_gap_never_jumps() {
+    let mut s = shipped("constriction-chain-0.3");
+    s.channel.as_mut().unwrap().grid = GridSettings::default().scaled(2.0);
+    s.batch = 2;
+    s.jitter.heading = 0.0;
+    s.null_rule.at_contact = chemoswim::dynamics::AtContact::Constrain;
+    s.start = Pose { x: -0.9, y: 0.12, heading: 0.0 };
+    s.flow = Some(FlowConfig::Uniform { ux: 0.05, uy: 0.0 });
+    let plate = s.obstacle().unwrap().plate;
+    for limit in [None, Some(1e3)] {
+        let mut c = s.clone();
+        c.null_rule.contact_force = limit;
+        let mut env = c.build_cpu(2).unwrap();
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        let n = env.swimmer().hinges();
+        let (mut jump, mut furthest) = (0.0f64, f64::NEG_INFINITY);
+        let mut before: Vec<[f64; 2]> = (0..env.len()).map(|i| env.centroid(i)).collect();
+        for k in 0..150 {
+            let a: Vec<f64> = (0..n * env.len()).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let out = env.step(&a).unwrap();
+            assert!(out.failures.is_empty(), "step {k}: {:?}", out.failures);
+            for v in vertices(&env).iter().flatten() {
+                assert!(!plate.contains(*v) && v[1] > 0.0, "step {k}: vertex {v:?} left the fluid");
+            }
+            for (i, info) in out.info.iter().enumerate() {
+                let d = (info.centroid[0] - before[i][0]).hypot(info.centroid[1] - before[i][1]);
+                jump = jump.max(d);
+                furthest = furthest.max(info.centroid[0]);
+                before[i] = info.centroid;
+            }
+        }
+        eprintln!("contact_force {limit:?}: largest centroid step {jump:.4} L, furthest x {furthest:.3}");
+        if limit.is_none() {
+            assert!(jump < 0.02, "a centroid moved {jump} L in one RL step");
+        }
+    }
+}
+
 #[test]
 fn starts_outside_the_fluid_and_bad_walls_are_refused() {
     let text = std::fs::read_to_string(
@@ -433,8 +479,8 @@ fn the_channel_eval_figure_draws_the_walls() {
 
 /// Timing, for BENCHMARKS.md: one RL step of 8 chains in the channel of
 /// constriction-chain-0.3 (the floor's image system, steric contact with the floor and the
-/// plate, the channel field sensed) against the same chains in free space, alternated,
-/// medians of 15 steps each.
+/// plate, the channel field sensed), the same with the hard contact (`constrain`), and the
+/// same chains in free space, alternated, medians of 15 steps each.
 #[test]
 #[ignore = "timing, not a check: cargo test --release --test constriction -- --ignored --nocapture"]
 fn cost_of_a_step_in_the_channel() {
@@ -443,9 +489,11 @@ fn cost_of_a_step_in_the_channel() {
     channel.jitter.position = 0.3;
     channel.jitter.heading = 0.5;
     let free = Scenario { channel: None, wall: None, ..channel.clone() };
-    let mut envs = [channel.build_cpu(2).unwrap(), free.build_cpu(2).unwrap()];
+    let mut hard = channel.clone();
+    hard.null_rule.at_contact = chemoswim::dynamics::AtContact::Constrain;
+    let mut envs = [channel.build_cpu(2).unwrap(), hard.build_cpu(2).unwrap(), free.build_cpu(2).unwrap()];
     let n = envs[0].swimmer().hinges();
-    let mut times = [Vec::new(), Vec::new()];
+    let mut times = [Vec::new(), Vec::new(), Vec::new()];
     for k in 0..17 {
         let a: Vec<f64> = (0..8 * n).map(|i| (0.7 * (i + k) as f64).sin()).collect();
         for (env, t) in envs.iter_mut().zip(times.iter_mut()) {
@@ -461,6 +509,10 @@ fn cost_of_a_step_in_the_channel() {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    let (c, f) = (median(&mut times[0]), median(&mut times[1]));
-    eprintln!("8 chains, one RL step: channel {c:.1} ms, free {f:.1} ms, ratio {:.2}", c / f);
+    let [c, h, f] = times.each_mut().map(median);
+    eprintln!(
+        "8 chains, one RL step: channel {c:.1} ms, with hard contact {h:.1} ms, free {f:.1} ms; ratios {:.2}, {:.2}",
+        c / f,
+        h / f
+    );
 }

@@ -10,7 +10,7 @@ use chemoswim::stokes::flow::FlowConfig;
 use chemoswim::stokes::krylov::GmresConfig;
 use chemoswim::stokes::solver::{RigidMotion, SolveInput};
 use chemoswim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
-use chemoswim::stokes::{DiscretizationConfig, SolveMode, Solver};
+use chemoswim::stokes::{DiscretizationConfig, HardContact, SolveMode, Solver};
 use chemoswim::swimmer::{BoundKind, Pose, Swimmer};
 use common::*;
 use rand::RngExt;
@@ -631,13 +631,17 @@ fn hard_contact_stops_vertices_moving_into_the_wall_and_balances() {
     // vertex in reach moves down (to 1e-7 of the velocity scale: the central difference of the
     // deformation velocity), vertices pressed on carry the contact force and slide (v_y ~ 0),
     // the contact adds an upward force only, and the regularized forces balance the external
-    // load with it (1e-10). Without it a vertex in reach moves down in most of the cases.
+    // load with it (1e-10). Without it a vertex in reach moves down in most of the cases. With
+    // a force limit of 0.02 per vertex the contact forces stay within it, and the cases that
+    // need more (some, not all) are contacts.
     let mut r = rng(31);
     for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
         let mut free = wall_solver(sw, 0.0, None);
         let mut hard = wall_solver(sw, 0.0, None);
-        hard.set_hard_contact(Some(0.02)).unwrap();
-        let (mut pressed, mut slid) = (0, 0);
+        hard.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 1e3 })).unwrap();
+        let mut weak = wall_solver(sw, 0.0, None);
+        weak.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 0.02 })).unwrap();
+        let (mut pressed, mut slid, mut too_weak) = (0, 0, 0);
         for _ in 0..40 {
             let (theta, rates, pose) = near_wall_case(&sw, &mut r, 0.001, 0.015);
             let before = free.solve(&input(pose, &theta, &rates)).unwrap();
@@ -667,14 +671,29 @@ fn hard_contact_stops_vertices_moving_into_the_wall_and_balances() {
             } else {
                 assert!(after.motion == before.motion && contact == [0.0; 2]);
             }
+            // With a force limit of 0.02 per vertex: within it, or a contact.
+            match weak.solve(&input(pose, &theta, &rates)) {
+                Ok(w) => {
+                    let total = w.external_force[1] - before.external_force[1];
+                    assert!(total <= 0.02 * in_reach.len() as f64 * (1.0 + 1e-12), "{total}");
+                }
+                Err(e) => {
+                    assert!(e.to_string().contains("more than the walls exert"), "{e}");
+                    too_weak += 1;
+                }
+            }
             let sum = after.quad_forces.iter().fold([0.0; 2], |a, f| [a[0] + f[0], a[1] + f[1]]);
             let fs = after.external_force[1].abs().max(1.0);
             assert!((sum[0] - after.external_force[0]).abs() < 1e-10 * fs);
             assert!((sum[1] - after.external_force[1]).abs() < 1e-10 * fs, "{sum:?} vs {:?}", after.external_force);
             assert!(after.force_residual < 1e-10 * fs && after.torque_residual < 1e-10 * fs);
         }
-        eprintln!("{:?}: {pressed}/40 pressed into the wall, {slid} sliding after the hard contact", sw.topology());
+        eprintln!(
+            "{:?}: {pressed}/40 pressed into the wall, {slid} sliding after the hard contact, {too_weak} needing more than 0.02",
+            sw.topology()
+        );
         assert!(pressed >= 10 && slid == pressed, "{pressed} {slid}");
+        assert!(too_weak > 0 && too_weak < pressed, "{too_weak}");
     }
 }
 
@@ -702,7 +721,7 @@ fn a_stroke_that_wedges_the_body_between_two_walls_is_a_contact() {
         .unwrap()
         .with_obstacle(plate, Steric::default(), PlateHydrodynamics::TangentPlane)
         .unwrap();
-    s.set_hard_contact(Some(0.02)).unwrap();
+    s.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 1e3 })).unwrap();
     let straighten = vec![-0.5; 9];
     let err = s.solve_motion(&input(pose, &theta, &straighten)).unwrap_err();
     assert!(matches!(err, chemoswim::Error::Contact(_)), "{err}");
@@ -724,7 +743,8 @@ fn with_hard_contact_alone_a_swimmer_driven_into_the_wall_never_crosses_it() {
     let bounds = sw.bounds(BoundKind::default()).unwrap();
     let gait = Gait::TravellingWave { amplitude: 0.5, omega: 2.0, wavenumber: 1.0 }.resolve(sw, 1.0).unwrap();
     let start = |heading| State { pose: Pose { x: 0.0, y: 0.3, heading }, theta: gait.initial_shape(), time: 0.0 };
-    let hard = NullRule { at_contact: AtContact::Constrain, ..NullRule::default() };
+    // The flow's push needs more than the default force limit (0.1): a limit of 10.
+    let hard = NullRule { at_contact: AtContact::Constrain, contact_force: Some(10.0), ..NullRule::default() };
     let stepper = |rule: NullRule| {
         Stepper::new(wall_solver(sw, 0.0, None), TimeConfig::default(), bounds, 1.0)
             .unwrap()
@@ -760,9 +780,17 @@ fn hard_contact_settings_are_validated() {
         let err = with(constrain(Some(bad))).err().unwrap().to_string();
         assert!(err.contains("null_rule.contact_reach"), "{err}");
     }
-    assert_eq!(with(constrain(None)).unwrap().solver_mut().hard_contact(), Some(0.02));
-    let rule: NullRule = toml::from_str("at_contact = \"constrain\"\ncontact_reach = 0.01").unwrap();
-    assert_eq!(rule.hard_contact(), Some(0.01));
+    assert_eq!(
+        with(constrain(None)).unwrap().solver_mut().hard_contact(),
+        Some(HardContact { reach: 0.02, max_force: 0.1 })
+    );
+    let rule: NullRule =
+        toml::from_str("at_contact = \"constrain\"\ncontact_reach = 0.01\ncontact_force = 0.5").unwrap();
+    assert_eq!(rule.hard_contact(), Some(HardContact { reach: 0.01, max_force: 0.5 }));
+    let err = with(NullRule { contact_force: Some(0.1), ..NullRule::default() }).err().unwrap().to_string();
+    assert!(err.contains("null_rule.contact_force"), "{err}");
+    let err = with(NullRule { contact_force: Some(-1.0), ..constrain(None) }).err().unwrap().to_string();
+    assert!(err.contains("null_rule.contact_force"), "{err}");
     assert_eq!(NullRule::default().hard_contact(), None);
     assert!(toml::from_str::<NullRule>("at_contact = \"glue\"").is_err());
 }

@@ -10,4 +10,4 @@ pub mod wall;
 
 pub use discretization::{Discretization, DiscretizationConfig, Method};
 pub use flow::AmbientFlow;
-pub use solver::{Solution, SolveMode, Solver};
+pub use solver::{HardContact, Solution, SolveMode, Solver};

@@ -368,6 +368,25 @@ struct ImageScratch {
     image: Vec<f64>,
 }
 
+/// Hard contact ([`Solver::set_hard_contact`]): the distance from a wall within which a
+/// vertex may not move into it, and the largest normal force a wall exerts at one vertex
+/// (units `mu Omega_hat L^2`); a stroke that would need more is refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HardContact {
+    /// Reach (units of length).
+    pub reach: f64,
+    /// Largest contact force per vertex.
+    pub max_force: f64,
+}
+
+impl HardContact {
+    /// Checks the settings (both positive and finite).
+    pub fn validate(&self) -> Result<()> {
+        crate::error::check_positive("null_rule.contact_reach", self.reach)?;
+        crate::error::check_positive("null_rule.contact_force", self.max_force)
+    }
+}
+
 /// The contact forces `lambda >= 0` with `w = w0 + A lambda >= 0` and `lambda_i w_i = 0`, for
 /// the `k x k` row-major `A = G^T M G` of contacts acting on a rigid body through its 3x3
 /// mobility `M` (symmetric positive definite), or `None` when there are none (no rigid motion
@@ -475,7 +494,7 @@ pub struct Solver {
     external: [f64; 3],
     // Hard contact: the reach within which vertices may not move into a wall, if set, and its
     // work buffers (the solution without contact forces, the responses to unit loads).
-    hard_contact: Option<f64>,
+    hard_contact: Option<HardContact>,
     contact_x0: Vec<f64>,
     contact_cols: [Vec<f64>; 3],
 }
@@ -553,19 +572,19 @@ impl Solver {
         Ok(self)
     }
 
-    /// Hard contact within `reach` of the wall and the obstacle (`None`: off, the default; see
-    /// the module doc): a vertex closer than `reach` to either may not move into it, the body's
-    /// rigid motion taking the contact forces that stop it.
-    pub fn set_hard_contact(&mut self, reach: Option<f64>) -> Result<()> {
-        if let Some(r) = reach {
-            crate::error::check_positive("null_rule.contact_reach", r)?;
+    /// Hard contact with the wall and the obstacle (`None`: off, the default; see the module
+    /// doc): a vertex closer than `reach` to either may not move into it, the body's rigid
+    /// motion taking the contact forces that stop it, up to `max_force` per vertex.
+    pub fn set_hard_contact(&mut self, contact: Option<HardContact>) -> Result<()> {
+        if let Some(c) = &contact {
+            c.validate()?;
         }
-        self.hard_contact = reach;
+        self.hard_contact = contact;
         Ok(())
     }
 
-    /// The hard contact's reach, if set.
-    pub fn hard_contact(&self) -> Option<f64> {
+    /// The hard contact setting, if any.
+    pub fn hard_contact(&self) -> Option<HardContact> {
         self.hard_contact
     }
 
@@ -694,8 +713,8 @@ impl Solver {
         if !(u.is_finite() && v.is_finite() && om.is_finite()) {
             return Err(Error::SolveFailed("the Stokeslet solution is not finite".into()));
         }
-        if let Some(reach) = self.hard_contact {
-            self.constrain_contacts(input, reach)?;
+        if let Some(contact) = self.hard_contact {
+            self.constrain_contacts(input, contact)?;
         }
         let (u, v, om) = (self.rhs[2 * m], self.rhs[2 * m + 1], self.rhs[2 * m + 2]);
         self.spread_forces();
@@ -1021,7 +1040,8 @@ impl Solver {
     /// ([`contact_forces`]). The solution and the external load are updated; when no rigid motion
     /// keeps them out (the stroke wedges the body between the walls) the solve is an
     /// [`Error::Contact`], so that the stroke is refused.
-    fn constrain_contacts(&mut self, input: &SolveInput, reach: f64) -> Result<()> {
+    fn constrain_contacts(&mut self, input: &SolveInput, contact: HardContact) -> Result<()> {
+        let reach = contact.reach;
         let m = self.disc.force.len();
         let (c, s) = (input.pose.heading.cos(), input.pose.heading.sin());
         // Per vertex in reach: its index, the generalized direction G = (n, v x n) of a unit
@@ -1089,6 +1109,13 @@ impl Solver {
                 "vertex {k} would move into a wall at {w:.3e}: no rigid motion keeps the vertices in contact out (the stroke wedges the body)"
             )));
         };
+        if let Some((i, l)) = lambda.iter().enumerate().find(|(_, l)| **l > contact.max_force) {
+            self.contact_cols = cols;
+            return Err(Error::Contact(format!(
+                "vertex {} would need a contact force {l:.3e}, more than the walls exert ({:.3e}), to stay out of them",
+                active[i].0, contact.max_force
+            )));
+        }
         let mut load = [0.0; 3];
         for (l, (_, g, _)) in lambda.iter().zip(&active) {
             for (acc, gi) in load.iter_mut().zip(g) {

@@ -72,8 +72,10 @@
 //! its active sets (at most 3 contacts carry force on a body with 3 rigid degrees of
 //! freedom). The contact forces join the external load, so the regularized forces balance
 //! them as they balance the steric force. When no `lambda >= 0` gives `w >= 0` (a stroke that
-//! wedges the body between the walls: two opposite contacts whose stroke closes in on both)
-//! the solve is an [`Error::Contact`], and the stepper refuses the stroke.
+//! wedges the body between the walls: two opposite contacts whose stroke closes in on both),
+//! or when a contact force would exceed [`HardContact::max_force`] (in a nearly parallel gap
+//! the forces grow without bound and would shoot the body out sideways), the solve is an
+//! [`Error::Contact`], and the stepper refuses the stroke.
 
 use super::discretization::{Discretization, DiscretizationConfig};
 use super::flow::AmbientFlow;

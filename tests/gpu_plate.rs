@@ -196,22 +196,7 @@ fn plate_kernel_parity(
         if sol.external_force.iter().any(|&v| v != 0.0) {
             pushed += 1;
         }
-        if matrix_free {
-            let gm = &mat[i * 4 * n..(i + 1) * 4 * n];
-            for d in 0..2 * l.nf {
-                let (a, g) = (k[d * n + d], f64::from(gm[3 * n + d]));
-                let e = (a - g).abs() / a.abs().max(1e-2);
-                worst.matrix = worst.matrix.max(e);
-                assert!(e < 1e-5, "swimmer {i} diagonal {d}: {g} vs {a}");
-            }
-        } else {
-            let gk = &mat[i * n * n..(i + 1) * n * n];
-            let kmax = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let kerr = k.iter().zip(gk).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max) / kmax;
-            worst.matrix = worst.matrix.max(kerr);
-            // f32 kernel sums relative to the largest entry, as the free and wall tests.
-            assert!(kerr < 2e-6, "swimmer {i}: matrix differs by {kerr:e} (relative)");
-        }
+        worst.matrix = worst.matrix.max(matrix_error(&k, &mat, i, n, matrix_free, 2 * l.nf));
         let x = i * l.vec_stride() + l.x()..i * l.vec_stride() + l.x() + n;
         let merr = motion_error(&vecs[x], pose, &sol.motion);
         worst.motion = worst.motion.max(merr);

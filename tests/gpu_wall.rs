@@ -119,24 +119,8 @@ fn wall_kernel_parity(sw: Swimmer, matrix_free: bool, seed: u64) -> Worst {
         if rhs[n - 3..].iter().any(|&v| v != 0.0) {
             pushed += 1;
         }
-        if matrix_free {
-            // The stored diagonal (the Jacobi preconditioner) holds the wall's images too.
-            let gm = &mat[i * 4 * n..(i + 1) * 4 * n];
-            for d in 0..n {
-                let (a, g) = (k[d * n + d], f64::from(gm[3 * n + d]));
-                let e = (a - g).abs() / a.abs().max(1e-2);
-                worst.matrix = worst.matrix.max(e);
-                // As the free parity test's diagonal check.
-                assert!(e < 1e-5, "swimmer {i} diagonal {d}: {g} vs {a}");
-            }
-        } else {
-            let gk = &mat[i * n * n..(i + 1) * n * n];
-            let kmax = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let kerr = k.iter().zip(gk).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max) / kmax;
-            worst.matrix = worst.matrix.max(kerr);
-            // f32 kernel sums, relative to the largest entry (the free parity test: 2e-6).
-            assert!(kerr < 2e-6, "swimmer {i}: matrix differs by {kerr:e} (relative)");
-        }
+        // The stored diagonal (the Jacobi preconditioner) holds the wall's images too.
+        worst.matrix = worst.matrix.max(matrix_error(&k, &mat, i, n, matrix_free, n));
         let x = i * l.vec_stride() + l.x()..i * l.vec_stride() + l.x() + n;
         let sol = cpu.solve(&input).unwrap();
         let merr = motion_error(&vecs[x.clone()], pose, &sol.motion);

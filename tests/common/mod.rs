@@ -113,3 +113,28 @@ pub fn assert_failed_in_contact(
     let moved = |i: usize| (0..2).any(|k| (after.pose[3 * i + k] - before.pose[3 * i + k]).abs() > 1e-4);
     assert!(moved(0) && moved(2), "{:?} vs {:?}", after.pose, before.pose);
 }
+
+/// The GPU's stored matrix of swimmer `i` (`mat`: the dense `n x n` blocks, or with
+/// `matrix_free` the 4 stored rows per unknown, the diagonal last) against the CPU's `k`
+/// (row-major `n x n`): asserts f32 accuracy (dense: 2e-6 of the largest entry, the free
+/// parity test's bound; diagonal: 1e-5 relative, over the first `diagonal` unknowns) and
+/// returns the worst error.
+pub fn matrix_error(k: &[f64], mat: &[f32], i: usize, n: usize, matrix_free: bool, diagonal: usize) -> f64 {
+    if matrix_free {
+        let gm = &mat[i * 4 * n..(i + 1) * 4 * n];
+        let mut worst = 0.0f64;
+        for d in 0..diagonal {
+            let (a, g) = (k[d * n + d], f64::from(gm[3 * n + d]));
+            let e = (a - g).abs() / a.abs().max(1e-2);
+            worst = worst.max(e);
+            assert!(e < 1e-5, "swimmer {i} diagonal {d}: {g} vs {a}");
+        }
+        worst
+    } else {
+        let gk = &mat[i * n * n..(i + 1) * n * n];
+        let kmax = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let kerr = k.iter().zip(gk).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max) / kmax;
+        assert!(kerr < 2e-6, "swimmer {i}: matrix differs by {kerr:e} (relative)");
+        kerr
+    }
+}

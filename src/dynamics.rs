@@ -396,10 +396,10 @@ impl Stepper {
                 time: state.time,
             };
             // The walls hold a resting body: the hard contact (if any) is not asked to move it.
-            let reach = self.solver.hard_contact();
+            let contact_rule = self.solver.hard_contact();
             self.solver.set_hard_contact(None)?;
             let solved = self.solver.solve_motion(&input);
-            self.solver.set_hard_contact(reach)?;
+            self.solver.set_hard_contact(contact_rule)?;
             solved?;
             self.solver.vertex_pressures(&mut self.pressure);
             mean_pressure = self.pressure.clone();

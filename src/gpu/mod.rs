@@ -498,7 +498,7 @@ impl GpuBackend {
                 ));
             }
             if let Some(o) = self.obstacle
-                && (!(p[0].is_finite() && p[1].is_finite()) || o.plate.contains(p))
+                && o.plate.reached(p)
             {
                 return Some(format!(
                     "a vertex at ({:.4}, {:.4}) is inside the plate: the body has reached the obstacle",

@@ -883,7 +883,7 @@ impl Solver {
             ));
         }
         if let Some((plate, _, _)) = &self.obstacle
-            && (!(p[0].is_finite() && p[1].is_finite()) || plate.contains(p))
+            && plate.reached(p)
         {
             return Some(format!(
                 "vertex {k} at ({:.4}, {:.4}) is inside the plate: the body has reached the obstacle",
@@ -927,15 +927,7 @@ impl Solver {
         }
         if let Some((plate, st, _)) = &self.obstacle {
             for (k, (v, p)) in self.lab_vertices(input.pose).enumerate() {
-                // Cheap rejection: beyond the cutoff of the plate's bounding box.
-                let bx = (p[0].abs() - plate.half_length).max(0.0);
-                let lo = plate.height - 2.0 * plate.bump_amplitude;
-                let by = (lo - p[1]).max(p[1] - plate.height - plate.thickness).max(0.0);
-                if bx.hypot(by) >= st.cutoff {
-                    continue;
-                }
-                // Computed for the image plane this solve, when there is one.
-                let (d, n) = self.plate_near.get(k).map_or_else(|| plate.distance(p), |near| near.1);
+                let Some((d, n)) = self.plate_near_within(plate, k, p, st.cutoff) else { continue };
                 let f = st.force(d);
                 if f != 0.0 && f.is_finite() {
                     push(v, n, f);
@@ -950,58 +942,43 @@ impl Solver {
         out
     }
 
-    /// Solves `k x = rhs` in place of `rhs`.
-    fn factor_and_solve(&mut self) -> Result<()> {
-        let n = self.rhs.len();
-        match self.mode {
-            SolveMode::Reference => {
-                let a = nalgebra::DMatrix::from_row_slice(n, n, &self.k);
-                let b = nalgebra::DVector::from_column_slice(&self.rhs);
-                let x =
-                    a.lu().solve(&b).ok_or_else(|| Error::SolveFailed("the Stokeslet matrix is singular".into()))?;
-                self.rhs.copy_from_slice(x.as_slice());
-            }
-            SolveMode::Gmres(cfg) => {
-                let report = gmres(&self.k, &self.rhs, &mut self.previous, &cfg);
-                self.last_report = Some(report);
-                if !report.converged || !report.residual.is_finite() {
-                    return Err(Error::SolveFailed(format!(
-                        "the Stokeslet system: GMRES reached relative residual {:.3e} after {} iterations (tolerance {:.1e})",
-                        report.residual, report.iterations, cfg.tolerance
-                    )));
-                }
-                self.rhs.copy_from_slice(&self.previous);
-            }
-            SolveMode::Fast => {
-                use faer::linalg::lu::partial_pivoting::{factor, solve};
-                // The row-major buffer read as column-major is K^T; factor it in place and
-                // solve K x = b as the transposed system, so nothing is copied.
-                let kt = faer::MatMut::from_column_major_slice_mut(&mut self.k, n, n);
-                let stack = faer::dyn_stack::MemStack::new(&mut self.scratch);
-                let (_, perm) = factor::lu_in_place(
-                    kt,
-                    &mut self.perm,
-                    &mut self.perm_inv,
-                    faer::Par::Seq,
-                    stack,
-                    Default::default(),
-                );
-                let lu = faer::MatRef::from_column_major_slice(&self.k, n, n);
-                let pivot_min = (0..n).map(|i| lu[(i, i)].abs()).fold(f64::INFINITY, f64::min);
-                if !(pivot_min > 0.0 && pivot_min.is_finite()) {
-                    return Err(Error::SolveFailed(format!("the Stokeslet matrix is singular (pivot {pivot_min:e})")));
-                }
-                let rhs = faer::MatMut::from_column_major_slice_mut(&mut self.rhs, n, 1);
-                solve::solve_transpose_in_place(lu, lu, perm, rhs, faer::Par::Seq, stack);
-            }
+    /// The plate's signed distance and normal at vertex `k` (lab position `p`), or `None` when
+    /// its bounding box is `range` or more away (cheap rejection); taken from this solve's
+    /// image-plane search where there was one.
+    fn plate_near_within(&self, plate: &PlateObstacle, k: usize, p: [f64; 2], range: f64) -> Option<(f64, [f64; 2])> {
+        if plate.box_distance(p) >= range {
+            return None;
         }
-        Ok(())
+        Some(self.plate_near.get(k).map_or_else(|| plate.distance(p), |near| near.1))
     }
 
-    /// Solves the system last factored by [`Self::factor_and_solve`] again for the
-    /// right-hand side `b`, in place (the fast path reuses its LU).
-    fn solve_again(&mut self, b: &mut [f64]) -> Result<()> {
-        let n = self.rhs.len();
+    /// Solves `k x = rhs` in place of `rhs` (the fast path first factors `k` in place).
+    fn factor_and_solve(&mut self) -> Result<()> {
+        if matches!(self.mode, SolveMode::Fast) {
+            use faer::linalg::lu::partial_pivoting::factor;
+            let n = self.rhs.len();
+            // The row-major buffer read as column-major is K^T; factor it in place and
+            // solve K x = b as the transposed system, so nothing is copied.
+            let kt = faer::MatMut::from_column_major_slice_mut(&mut self.k, n, n);
+            let stack = faer::dyn_stack::MemStack::new(&mut self.scratch);
+            factor::lu_in_place(kt, &mut self.perm, &mut self.perm_inv, faer::Par::Seq, stack, Default::default());
+            let lu = faer::MatRef::from_column_major_slice(&self.k, n, n);
+            let pivot_min = (0..n).map(|i| lu[(i, i)].abs()).fold(f64::INFINITY, f64::min);
+            if !(pivot_min > 0.0 && pivot_min.is_finite()) {
+                return Err(Error::SolveFailed(format!("the Stokeslet matrix is singular (pivot {pivot_min:e})")));
+            }
+        }
+        let mut rhs = std::mem::take(&mut self.rhs);
+        let solved = self.solve_factored(&mut rhs, true);
+        self.rhs = rhs;
+        solved
+    }
+
+    /// Solves the system of the last [`Self::factor_and_solve`] for the right-hand side `b`, in
+    /// place: the fast path reuses its LU; the iterative one starts from (and keeps, with its
+    /// report) the previous solution when `warm`, from zero otherwise.
+    fn solve_factored(&mut self, b: &mut [f64], warm: bool) -> Result<()> {
+        let n = b.len();
         match self.mode {
             SolveMode::Reference => {
                 let a = nalgebra::DMatrix::from_row_slice(n, n, &self.k);
@@ -1012,15 +989,24 @@ impl Solver {
                 b.copy_from_slice(x.as_slice());
             }
             SolveMode::Gmres(cfg) => {
-                let mut x = vec![0.0; n];
-                let report = gmres(&self.k, b, &mut x, &cfg);
+                let mut cold = Vec::new();
+                let x = if warm {
+                    &mut self.previous
+                } else {
+                    cold.resize(n, 0.0);
+                    &mut cold
+                };
+                let report = gmres(&self.k, b, x, &cfg);
+                if warm {
+                    self.last_report = Some(report);
+                }
                 if !report.converged || !report.residual.is_finite() {
                     return Err(Error::SolveFailed(format!(
-                        "the contact loads' system: GMRES reached relative residual {:.3e}",
-                        report.residual
+                        "the Stokeslet system: GMRES reached relative residual {:.3e} after {} iterations (tolerance {:.1e})",
+                        report.residual, report.iterations, cfg.tolerance
                     )));
                 }
-                b.copy_from_slice(&x);
+                b.copy_from_slice(x);
             }
             SolveMode::Fast => {
                 use faer::linalg::lu::partial_pivoting::solve;
@@ -1038,7 +1024,7 @@ impl Solver {
     /// obstacle whose velocity points into it get normal contact forces `lambda_i >= 0` such
     /// that none of them moves into it any more and a force acts only where the vertex then
     /// slides (`lambda_i w_i = 0`): a linear complementarity problem in the body's 3x3
-    /// mobility (three more solves with the factored system), solved exactly
+    /// mobility (three more solves with the factored system, [`Self::solve_factored`]), solved exactly
     /// ([`contact_forces`]). The solution and the external load are updated; when no rigid motion
     /// keeps them out (the stroke wedges the body between the walls) the solve is an
     /// [`Error::Contact`], so that the stroke is refused.
@@ -1060,16 +1046,11 @@ impl Solver {
             {
                 add(k, v, self.vstart[k], w.wall.normal());
             }
-            if let Some((plate, _, _)) = &self.obstacle {
-                let bx = (p[0].abs() - plate.half_length).max(0.0);
-                let lo = plate.height - 2.0 * plate.bump_amplitude;
-                let by = (lo - p[1]).max(p[1] - plate.height - plate.thickness).max(0.0);
-                if bx.hypot(by) < reach {
-                    let (d, n) = self.plate_near.get(k).map_or_else(|| plate.distance(p), |near| near.1);
-                    if d < reach {
-                        add(k, v, self.vstart[k], n);
-                    }
-                }
+            if let Some((plate, _, _)) = &self.obstacle
+                && let Some((d, n)) = self.plate_near_within(plate, k, p, reach)
+                && d < reach
+            {
+                add(k, v, self.vstart[k], n);
             }
         }
         if active.is_empty() {
@@ -1090,7 +1071,7 @@ impl Solver {
             col.clear();
             col.resize(n, 0.0);
             col[2 * m + j] = 1.0;
-            let solved = self.solve_again(col);
+            let solved = self.solve_factored(col, false);
             if let Err(e) = solved {
                 self.contact_cols = cols;
                 return Err(e);

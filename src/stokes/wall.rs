@@ -381,6 +381,21 @@ impl PlateObstacle {
         p[0].abs() <= self.half_length && p[1] >= self.lower_surface(p[0]) && p[1] <= self.height + self.thickness
     }
 
+    /// Whether a body point at `p` has reached the plate: on or inside it, or not a number
+    /// (the contact test, as [`PlaneWall::reached`] is the wall's).
+    pub fn reached(&self, p: [f64; 2]) -> bool {
+        !(p[0].is_finite() && p[1].is_finite()) || self.contains(p)
+    }
+
+    /// Distance from `p` to the plate's bounding box (`|x| <= X`, from the bump's tip to the
+    /// top): a lower bound of [`Self::distance`] outside the plate, for cheap rejections.
+    pub fn box_distance(&self, p: [f64; 2]) -> f64 {
+        let bx = (p[0].abs() - self.half_length).max(0.0);
+        let lo = self.height - 2.0 * self.bump_amplitude;
+        let by = (lo - p[1]).max(p[1] - self.height - self.thickness).max(0.0);
+        bx.hypot(by)
+    }
+
     /// The nearest point of the plate's outline to `p`.
     pub fn nearest(&self, p: [f64; 2]) -> [f64; 2] {
         let (xl, w, top) = (self.half_length, self.bump_half_width, self.height + self.thickness);

@@ -1,10 +1,10 @@
 //! Criterion benches of the Stokes core: one solve and one RL step (20 solves for the chain,
 //! 40 for the ring), paper discretization, one thread.
 
-use chemoswim::dynamics::{State, Stepper, TimeConfig};
-use chemoswim::stokes::solver::SolveInput;
-use chemoswim::stokes::{DiscretizationConfig, Solver};
-use chemoswim::swimmer::{BoundKind, Pose, Swimmer};
+use chemoswim::sim::dynamics::{State, Stepper, TimeConfig};
+use chemoswim::sim::stokes::solver::SolveInput;
+use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
+use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 

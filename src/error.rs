@@ -80,7 +80,7 @@ pub enum Error {
     #[error("solve failed: {0}")]
     SolveFailed(String),
     /// A vertex of a swimmer reached a wall or an obstacle; the message names which. A step
-    /// that brings a body into contact is refused ([`crate::dynamics::StepReport::contact`]).
+    /// that brings a body into contact is refused ([`crate::sim::dynamics::StepReport::contact`]).
     #[error("contact: {0}")]
     Contact(String),
 }

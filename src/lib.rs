@@ -1,31 +1,22 @@
 //! chemoswim: articulated microswimmers (chain and ring) in Stokes flow, simulated with 3D
 //! regularized Stokeslets, learning to swim and to do chemotaxis with hierarchical PPO.
 //!
-//! Layers, each looking only down: [`stokes`] (kernels, discretization, solve) and
-//! [`swimmer`] (geometry), then [`dynamics`] (time stepping), [`batch`] and [`gpu`] (many swimmers at once), [`env`](mod@env)
-//! (sensors and rewards), [`rl`] (PPO), then the command-line tools.
+//! Floors, each importing only from those below it (see ARCHITECTURE.md):
+//! [`util`] and [`error`]; [`sim`] (one swimmer's physics); [`batch`] and [`gpu`] (many
+//! swimmers at once, CPU and GPU); [`env`](mod@env) (sensors, rewards, scenarios); [`rl`]
+//! (generic PPO over any [`rl::env::RlEnv`]); [`hierarchy`] (primitive skills and the upper
+//! level); [`tools`] (what the command line runs).
 #![warn(missing_docs)]
 
 pub mod batch;
-pub mod bench;
-pub mod channel;
-pub mod chemotaxis;
-pub mod config;
-pub mod dynamics;
 pub mod env;
 pub mod error;
-pub mod evaluate;
-pub mod field;
-pub mod gait;
 pub mod gpu;
-pub mod plot;
-pub mod primitives;
-pub mod progress;
+pub mod hierarchy;
 pub mod rl;
-pub mod simulate;
-pub mod skill;
-pub mod stokes;
-pub mod swimmer;
+pub mod sim;
+pub mod tools;
+pub mod util;
 
 pub use error::{Error, Result};
-pub use swimmer::{Pose, Swimmer, Topology};
+pub use sim::swimmer::{Pose, Swimmer, Topology};

@@ -2,19 +2,19 @@
 
 use anyhow::{Context, Result, bail};
 use chemoswim::batch::SolveChoice;
-use chemoswim::bench::{self, BenchBackend, BenchConfig};
-use chemoswim::config::SimulateConfig;
+use chemoswim::tools::bench::{self, BenchBackend, BenchConfig};
+use chemoswim::sim::config::SimulateConfig;
 use chemoswim::env::{EnvBackend, Scenario};
-use chemoswim::evaluate::EvalOptions;
+use chemoswim::tools::evaluate::EvalOptions;
 use chemoswim::gpu::{GpuContext, GpuSolve};
-use chemoswim::plot::Panel;
+use chemoswim::tools::plot::Panel;
 use chemoswim::rl::config::TrainConfig;
 use chemoswim::rl::train::{Metrics, Policy, RunOptions, read_metrics, train};
-use chemoswim::simulate;
-use chemoswim::stokes::krylov::GmresConfig;
-use chemoswim::stokes::solver::SolveInput;
-use chemoswim::stokes::{DiscretizationConfig, Method, Solver};
-use chemoswim::swimmer::{BoundKind, Pose, Swimmer, Topology};
+use chemoswim::tools::simulate;
+use chemoswim::sim::stokes::krylov::GmresConfig;
+use chemoswim::sim::stokes::solver::SolveInput;
+use chemoswim::sim::stokes::{DiscretizationConfig, Method, Solver};
+use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer, Topology};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 use std::path::PathBuf;
@@ -296,17 +296,17 @@ struct EvalArgs {
 
 impl EvalArgs {
     /// The controller and the options of an evaluation.
-    fn resolve(&self) -> Result<(chemoswim::evaluate::Controller, EvalOptions)> {
+    fn resolve(&self) -> Result<(chemoswim::tools::evaluate::Controller, EvalOptions)> {
         if self.deterministic && self.policy.is_none() {
             bail!("--deterministic needs --policy (the baseline has no actions to choose)");
         }
         let controller = match &self.policy {
-            Some(dir) => chemoswim::evaluate::Controller::Learned {
+            Some(dir) => chemoswim::tools::evaluate::Controller::Learned {
                 policy: Box::new(Policy::load(dir)?),
                 dir: dir.clone(),
                 sampled: !self.deterministic,
             },
-            None => chemoswim::evaluate::Controller::Baseline { reselect_every: self.reselect_every },
+            None => chemoswim::tools::evaluate::Controller::Baseline { reselect_every: self.reselect_every },
         };
         let gpu = choose_backend(self.backend)?;
         Ok((
@@ -316,9 +316,9 @@ impl EvalArgs {
     }
 
     /// The primitives of `topology`: `--primitives` or the shipped ones.
-    fn primitives(&self, topology: Topology) -> chemoswim::error::Result<chemoswim::chemotaxis::Primitives> {
-        let dirs = self.primitives.clone().unwrap_or_else(|| chemoswim::evaluate::default_primitives(topology));
-        chemoswim::evaluate::load_primitives(topology, &dirs)
+    fn primitives(&self, topology: Topology) -> chemoswim::error::Result<chemoswim::hierarchy::chemotaxis::Primitives> {
+        let dirs = self.primitives.clone().unwrap_or_else(|| chemoswim::tools::evaluate::default_primitives(topology));
+        chemoswim::tools::evaluate::load_primitives(topology, &dirs)
     }
 }
 
@@ -563,33 +563,33 @@ fn run(cli: Cli) -> Result<()> {
                 ]
             };
             let name = run.file_name().map_or("run".into(), |n| n.to_string_lossy().to_string());
-            let files = chemoswim::plot::curves(&run.join("learning-curves"), &name, "iteration", &panels)?;
+            let files = chemoswim::tools::plot::curves(&run.join("learning-curves"), &name, "iteration", &panels)?;
             for f in files {
                 println!("{}", f.display());
             }
         }
         Command::EvalSkill { policy, steps, warmup, picture, gif, stochastic, format } => {
             let p = Policy::load(&policy)?;
-            let (report, rec) = chemoswim::skill::evaluate(&p, warmup, steps, stochastic)?;
+            let (report, rec) = chemoswim::tools::skill::evaluate(&p, warmup, steps, stochastic)?;
             let name = p.meta.config.name.clone();
             if let Some(stem) = picture {
-                let mut frames = chemoswim::skill::stroke_frames(&p, &rec, warmup, report.period_steps, 6)?;
+                let mut frames = chemoswim::tools::skill::stroke_frames(&p, &rec, warmup, report.period_steps, 6)?;
                 let last = frames.len() - 1;
                 frames.iter_mut().take(last).for_each(|f| f.arrows.clear());
                 let title = format!("{name}: one stroke ({} steps), flow of the last snapshot", report.period_steps);
-                for f in chemoswim::plot::snapshots(&stem, &title, &frames)? {
+                for f in chemoswim::tools::plot::snapshots(&stem, &title, &frames)? {
                     eprintln!("wrote {}", f.display());
                 }
             }
             if let Some(path) = gif {
-                let frames = chemoswim::skill::stroke_frames(
+                let frames = chemoswim::tools::skill::stroke_frames(
                     &p,
                     &rec,
                     warmup,
                     2 * report.period_steps,
                     2 * report.period_steps,
                 )?;
-                chemoswim::plot::gif(&path, &name, &frames, 100)?;
+                chemoswim::tools::plot::gif(&path, &name, &frames, 100)?;
                 eprintln!("wrote {}", path.display());
             }
             match format {
@@ -611,9 +611,9 @@ fn run(cli: Cli) -> Result<()> {
             let (_, sc) = read_scenario(&scenario)?;
             let prims = eval.primitives(sc.swimmer.topology)?;
             let (controller, opts) = eval.resolve()?;
-            let (report, traj) = chemoswim::evaluate::run(&sc, prims, &opts, &controller)?;
+            let (report, traj) = chemoswim::tools::evaluate::run(&sc, prims, &opts, &controller)?;
             let dir = output.unwrap_or_else(|| PathBuf::from("runs").join(format!("eval-{}", sc.name)));
-            let files = chemoswim::evaluate::write_outputs(&dir, &sc, &report, &traj)?;
+            let files = chemoswim::tools::evaluate::write_outputs(&dir, &sc, &report, &traj)?;
             for f in &files {
                 eprintln!("wrote {}", f.display());
             }
@@ -627,11 +627,11 @@ fn run(cli: Cli) -> Result<()> {
             let (controller, opts) = eval.resolve()?;
             // The x axis in units of the swimming speed when the swept value is a speed.
             let speed = speed.or_else(|| {
-                param.ends_with("speed").then(|| chemoswim::evaluate::reference_speed(sc.swimmer.topology))
+                param.ends_with("speed").then(|| chemoswim::tools::evaluate::reference_speed(sc.swimmer.topology))
             });
             let load = |topology: Topology| eval.primitives(topology);
             let dir = output.unwrap_or_else(|| PathBuf::from("runs").join(format!("sweep-{}-{param}", sc.name)));
-            let rows = chemoswim::evaluate::sweep(&text, &param, &values, speed, &load, &opts, &controller, &dir)?;
+            let rows = chemoswim::tools::evaluate::sweep(&text, &param, &values, speed, &load, &opts, &controller, &dir)?;
             eprintln!("wrote {}/sweep.csv, sweep.json, sweep.png, sweep.svg", dir.display());
             match format {
                 Format::Json => println!("{}", serde_json::to_string_pretty(&rows)?),
@@ -750,7 +750,7 @@ fn read_scenario(path: &std::path::Path) -> anyhow::Result<(String, Scenario)> {
 }
 
 /// Prints an evaluation as text: the summary line, then one line per sample.
-fn print_eval(report: &chemoswim::evaluate::EvalReport) {
+fn print_eval(report: &chemoswim::tools::evaluate::EvalReport) {
     println!(
         "{} ({}): success {}/{} = {:.0} %, mean time to target {}, {:.1} s",
         report.scenario,

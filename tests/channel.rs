@@ -1,4 +1,4 @@
-//! The concentration in the constriction channel, solved on a grid (`chemoswim::channel`):
+//! The concentration in the constriction channel, solved on a grid (`chemoswim::sim::channel`):
 //! the method of images when the plate is gone or far, a flat plate against its mirror image,
 //! the free field near the source, no flux through the plate, refinement, bad settings.
 //!
@@ -6,8 +6,8 @@
 //! each test prints what it measured (`cargo test --release --test channel -- --nocapture`).
 
 use chemoswim::Error;
-use chemoswim::channel::{ChannelField, ChannelGeometry, ChannelSettings, FarField, GridSettings};
-use chemoswim::field::{ChemicalField, PointSource, PointSources, SourcePath};
+use chemoswim::sim::channel::{ChannelField, ChannelGeometry, ChannelSettings, FarField, GridSettings};
+use chemoswim::sim::field::{ChemicalField, PointSource, PointSources, SourcePath};
 use std::f64::consts::PI;
 
 fn source(x: f64, y: f64) -> PointSources {

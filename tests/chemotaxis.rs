@@ -1,9 +1,9 @@
 //! The high level: the coarse step's candidates, and the coarse step alone (no learning)
 //! bringing chains up the gradient with the shipped primitives.
 
-use chemoswim::chemotaxis::{HighLevelConfig, HighLevelEnv, Primitives, candidates};
+use chemoswim::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv, Primitives, candidates};
 use chemoswim::env::Scenario;
-use chemoswim::primitives::ChainPrimitives;
+use chemoswim::hierarchy::primitives::ChainPrimitives;
 use chemoswim::rl::env::RlEnv;
 use chemoswim::rl::train::Policy;
 use std::path::Path;
@@ -63,7 +63,7 @@ fn the_coarse_step_alone_climbs_the_gradient() {
 
 #[test]
 fn eval_reports_successes_disturbances_and_writes_its_files() {
-    use chemoswim::evaluate::{EvalOptions, default_primitives, load_primitives, run_baseline, write_outputs};
+    use chemoswim::tools::evaluate::{EvalOptions, default_primitives, load_primitives, run_baseline, write_outputs};
     // A strong disturbing source right in front of the start captures the chains first.
     let text = r#"
 name = "trap"
@@ -165,27 +165,27 @@ hidden = [16]
     assert!(ma.iter().all(|m| m.distance_to_target > 1.0));
     assert_eq!(ma, mb, "a resumed upper level repeats the uninterrupted one");
     // The trained upper level drives an evaluation; a skill policy is refused there.
-    use chemoswim::evaluate::{Controller, default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{Controller, default_primitives, load_primitives};
     let mut sc = cfg.scenario().unwrap().clone();
     sc.success.time_limit = 20.0;
     let prims =
         || load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
     let dir = a.join("high/policy");
-    let opts = chemoswim::evaluate::EvalOptions { samples: 2, seed: 3, threads: 1, gpu: None, progress: false };
+    let opts = chemoswim::tools::evaluate::EvalOptions { samples: 2, seed: 3, threads: 1, gpu: None, progress: false };
     let learned =
         |sampled| Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir: dir.clone(), sampled };
-    let (report, traj) = chemoswim::evaluate::run(&sc, prims(), &opts, &learned(false)).unwrap();
+    let (report, traj) = chemoswim::tools::evaluate::run(&sc, prims(), &opts, &learned(false)).unwrap();
     assert_eq!(report.controller, "high (deterministic)");
     assert_eq!(report.outcomes.len(), 2);
     assert!(traj.iter().all(|t| t.len() > 5));
     // Sampled adjustments: seeded, so a second evaluation repeats the first.
-    let (r1, t1) = chemoswim::evaluate::run(&sc, prims(), &opts, &learned(true)).unwrap();
-    let (_, t2) = chemoswim::evaluate::run(&sc, prims(), &opts, &learned(true)).unwrap();
+    let (r1, t1) = chemoswim::tools::evaluate::run(&sc, prims(), &opts, &learned(true)).unwrap();
+    let (_, t2) = chemoswim::tools::evaluate::run(&sc, prims(), &opts, &learned(true)).unwrap();
     assert_eq!(r1.controller, "high (sampled)");
     assert_eq!(t1, t2);
     let skill = root().join("policies/chain-forward");
     let wrong = Controller::Learned { policy: Box::new(Policy::load(&skill).unwrap()), dir: skill, sampled: false };
-    let err = chemoswim::evaluate::run(&sc, prims(), &opts, &wrong).err().unwrap().to_string();
+    let err = chemoswim::tools::evaluate::run(&sc, prims(), &opts, &wrong).err().unwrap().to_string();
     assert!(err.contains("[high]"), "{err}");
     std::fs::remove_dir_all(a).unwrap();
     std::fs::remove_dir_all(b).unwrap();
@@ -195,7 +195,7 @@ hidden = [16]
 /// followed to the time limit with a tracking error; the trajectories run to the limit.
 #[test]
 fn a_moving_target_is_followed_after_capture() {
-    use chemoswim::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
     let text = r#"
 name = "chase"
 [swimmer]
@@ -229,10 +229,10 @@ time_limit = 30.0
 
 #[test]
 fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
-    use chemoswim::evaluate::{Controller, EvalOptions, load_primitives, scenario_with, sweep};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, load_primitives, scenario_with, sweep};
     let text = std::fs::read_to_string(root().join("configs/scenarios/vortex-chain.toml")).unwrap();
     let s = scenario_with(&text, "flow.speed", 0.07).unwrap();
-    assert!(matches!(s.flow, Some(chemoswim::stokes::flow::FlowConfig::Vortices { speed, .. }) if speed == 0.07));
+    assert!(matches!(s.flow, Some(chemoswim::sim::stokes::flow::FlowConfig::Vortices { speed, .. }) if speed == 0.07));
     let s = scenario_with(&text, "env.field.sources.0.strength", 2.0).unwrap();
     assert_eq!(s.env.field.unwrap().sources[0].strength, 2.0);
     for (key, why) in [
@@ -249,14 +249,14 @@ fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
     // Two speeds, two samples each, a short time limit: the table, the JSON and the figure.
     let text = text.replace("[flow]", "[success]\nradius = 0.25\ntime_limit = 4.0\n[flow]");
     let dir = std::env::temp_dir().join(format!("chemoswim-sweep-{}", std::process::id()));
-    let prims = |t| load_primitives(t, &chemoswim::evaluate::default_primitives(t));
+    let prims = |t| load_primitives(t, &chemoswim::tools::evaluate::default_primitives(t));
     let opts = EvalOptions { samples: 2, seed: 1, threads: 1, gpu: None, progress: false };
     let base = Controller::Baseline { reselect_every: 20 };
     let rows = sweep(&text, "flow.speed", &[0.0, 0.1], Some(0.02), &prims, &opts, &base, &dir).unwrap();
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[1].ratio, Some(5.0));
     // The fast flow carries the chains farther in the same time than no flow.
-    let moved = |r: &chemoswim::evaluate::SweepRow| r.report.outcomes.iter().map(|o| o.final_distance).sum::<f64>();
+    let moved = |r: &chemoswim::tools::evaluate::SweepRow| r.report.outcomes.iter().map(|o| o.final_distance).sum::<f64>();
     assert!((moved(&rows[0]) - moved(&rows[1])).abs() > 1e-3);
     let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "{csv}");
@@ -271,7 +271,7 @@ fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
 /// faster than the coarse step alone: mean distance after 150 time units, 6 chains.
 #[test]
 fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
-    use chemoswim::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
     let text = std::fs::read_to_string(root().join("configs/scenarios/static-source-chain.toml")).unwrap();
     let mut s = Scenario::from_toml(&text).unwrap();
     s.success.time_limit = 150.0;
@@ -293,7 +293,7 @@ fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
 /// reason and the others run on: the evaluation does not lose the batch.
 #[test]
 fn a_failed_sample_is_recorded_and_the_others_run_on() {
-    use chemoswim::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
     let text = r#"
 name = "wall-start"
 start = { x = 0.0, y = 0.1, heading = 0.0 }

@@ -3,12 +3,12 @@
 //! and starts outside the fluid are refused with a message.
 
 use chemoswim::batch::{Backend, BatchObstacle, BatchState, StepOutput};
-use chemoswim::channel::{ChannelField, GridSettings};
+use chemoswim::sim::channel::{ChannelField, GridSettings};
 use chemoswim::env::{EnvBackend, Scenario, VecEnv};
-use chemoswim::field::ChemicalField;
-use chemoswim::stokes::flow::FlowConfig;
-use chemoswim::stokes::wall::{PlateHydrodynamics, PlateObstacle, Steric};
-use chemoswim::swimmer::Pose;
+use chemoswim::sim::field::ChemicalField;
+use chemoswim::sim::stokes::flow::FlowConfig;
+use chemoswim::sim::stokes::wall::{PlateHydrodynamics, PlateObstacle, Steric};
+use chemoswim::sim::swimmer::Pose;
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::time::Instant;
 
@@ -181,7 +181,7 @@ fn under_hard_contact_a_chain_in_the_gap_never_jumps() {
     s.channel.as_mut().unwrap().grid = GridSettings::default().scaled(2.0);
     s.batch = 2;
     s.jitter.heading = 0.0;
-    s.null_rule.at_contact = chemoswim::dynamics::AtContact::Constrain;
+    s.null_rule.at_contact = chemoswim::sim::dynamics::AtContact::Constrain;
     s.start = Pose { x: -0.9, y: 0.12, heading: 0.0 };
     s.flow = Some(FlowConfig::Uniform { ux: 0.05, uy: 0.0 });
     let plate = s.obstacle().unwrap().plate;
@@ -357,7 +357,7 @@ fn the_plate_distance_is_the_euclidean_one() {
 #[test]
 fn the_figure_shows_the_channel_field() {
     let s = shipped("constriction-chain-0.3");
-    let shown = chemoswim::evaluate::figure_concentration(&s, 0.0).unwrap();
+    let shown = chemoswim::tools::evaluate::figure_concentration(&s, 0.0).unwrap();
     let ch = s.channel.clone().unwrap();
     let sources = s.env.field.clone().unwrap();
     let field = ChannelField::solve(&ch, &sources).unwrap();
@@ -378,7 +378,7 @@ fn the_figure_shows_the_channel_field() {
 /// walls none.
 #[test]
 fn the_solid_outlines_follow_the_floor_and_the_plate() {
-    use chemoswim::evaluate::solid_outlines;
+    use chemoswim::tools::evaluate::solid_outlines;
     let s = shipped("constriction-chain-0.3");
     let g = s.channel.clone().unwrap().geometry;
     let bounds = ((-8.0, 8.0), (-0.6, 2.8));
@@ -415,7 +415,7 @@ fn the_solid_outlines_follow_the_floor_and_the_plate() {
 /// with equal axis scales and about square heatmap cells.
 #[test]
 fn the_figure_view_shows_the_channel_with_equal_scales() {
-    use chemoswim::plot::{Background, FieldFigure, field_view};
+    use chemoswim::tools::plot::{Background, FieldFigure, field_view};
     let one = |_: f64, _: f64| 1.0;
     let paths = vec![vec![(-3.0, 1.0), (-1.0, 0.4), (0.5, 0.2)]];
     let fig = |extent, paths: &[Vec<(f64, f64)>]| {
@@ -450,7 +450,7 @@ fn the_figure_view_shows_the_channel_with_equal_scales() {
 /// `eval` on the channel: the figure shows the walls (gray polygons) in a wide picture.
 #[test]
 fn the_channel_eval_figure_draws_the_walls() {
-    use chemoswim::evaluate::{EvalOptions, default_primitives, load_primitives, run_baseline, scenario_with};
+    use chemoswim::tools::evaluate::{EvalOptions, default_primitives, load_primitives, run_baseline, scenario_with};
     let text = std::fs::read_to_string(
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/constriction-chain-0.3.toml"),
     )
@@ -463,14 +463,14 @@ fn the_channel_eval_figure_draws_the_walls() {
     let (report, traj) = run_baseline(&s, prims, &opts, 20).unwrap();
     assert!(traj[0].len() > 1 && report.outcomes[0].failure.is_none(), "{report:?}");
     let dir = std::env::temp_dir().join(format!("chemoswim-channel-figure-{}", std::process::id()));
-    chemoswim::evaluate::write_outputs(&dir, &s, &report, &traj).unwrap();
+    chemoswim::tools::evaluate::write_outputs(&dir, &s, &report, &traj).unwrap();
     eprintln!("eval and figure in {:.1} s", t.elapsed().as_secs_f64());
     let png = std::fs::read(dir.join("trajectories.png")).unwrap();
     // The PNG header's width and height (big-endian at bytes 16 and 20): a wide picture.
     let dim = |k: usize| u32::from_be_bytes(png[k..k + 4].try_into().unwrap());
     assert!(png.len() > 1000 && dim(16) == 1400 && dim(20) < 500, "{} x {}", dim(16), dim(20));
     let svg = std::fs::read_to_string(dir.join("trajectories.svg")).unwrap();
-    let c = chemoswim::plot::SOLID_FILL;
+    let c = chemoswim::tools::plot::SOLID_FILL;
     let fill = format!("<polygon opacity=\"1\" fill=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);
     assert_eq!(svg.matches(&fill).count(), 2, "the floor and the plate");
     assert!(svg.contains("log10 C"));
@@ -490,7 +490,7 @@ fn cost_of_a_step_in_the_channel() {
     channel.jitter.heading = 0.5;
     let free = Scenario { channel: None, wall: None, ..channel.clone() };
     let mut hard = channel.clone();
-    hard.null_rule.at_contact = chemoswim::dynamics::AtContact::Constrain;
+    hard.null_rule.at_contact = chemoswim::sim::dynamics::AtContact::Constrain;
     let mut envs = [channel.build_cpu(2).unwrap(), hard.build_cpu(2).unwrap(), free.build_cpu(2).unwrap()];
     let n = envs[0].swimmer().hinges();
     let mut times = [Vec::new(), Vec::new(), Vec::new()];

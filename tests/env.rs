@@ -2,8 +2,8 @@
 
 use chemoswim::batch::{BatchConfig, BatchState, CpuBackend};
 use chemoswim::env::{EnvConfig, RingHalves, Sensor, VecEnv};
-use chemoswim::field::{ChemicalField, PointSource, PointSources, SourcePath};
-use chemoswim::swimmer::{Pose, Swimmer};
+use chemoswim::sim::field::{ChemicalField, PointSource, PointSources, SourcePath};
+use chemoswim::sim::swimmer::{Pose, Swimmer};
 use std::f64::consts::PI;
 
 fn env(sw: Swimmer, b: usize, cfg: EnvConfig, state: Option<BatchState>) -> VecEnv {
@@ -296,7 +296,7 @@ fn a_restored_snapshot_continues_exactly() {
 
 #[test]
 fn the_stop_rule_holds_hinges_at_their_bound_instead_of_freezing_the_swimmer() {
-    use chemoswim::dynamics::AtBound;
+    use chemoswim::sim::dynamics::AtBound;
     use rand::{RngExt, SeedableRng, rngs::StdRng};
     let mut s = shipped("skill-ring-forward");
     s.batch = 1;

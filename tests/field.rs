@@ -1,7 +1,7 @@
 //! Chemical fields: the point-source formula, its gradient, superposition and the paper's
 //! moving-source trajectories.
 
-use chemoswim::field::{ChemicalField, PointSource, PointSources, SourcePath};
+use chemoswim::sim::field::{ChemicalField, PointSource, PointSources, SourcePath};
 use std::f64::consts::PI;
 
 fn one(strength: f64, path: SourcePath) -> PointSources {

@@ -5,9 +5,9 @@
 mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
-use chemoswim::stokes::krylov::GmresConfig;
-use chemoswim::stokes::{DiscretizationConfig, Solver};
-use chemoswim::swimmer::Swimmer;
+use chemoswim::sim::stokes::krylov::GmresConfig;
+use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
+use chemoswim::sim::swimmer::Swimmer;
 use common::*;
 use rand::RngExt;
 
@@ -46,7 +46,7 @@ fn kernel_parity(sw: Swimmer, matrix_free: bool) {
     let n = l.n;
     let flags = g.flags().unwrap();
     let mut cpu = Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap();
-    let mut stepper = chemoswim::dynamics::Stepper::new(
+    let mut stepper = chemoswim::sim::dynamics::Stepper::new(
         Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap(),
         cfg.time,
         cfg.bounds().unwrap(),
@@ -270,7 +270,7 @@ fn environment_steps_agree_on_both_backends() {
         let mut s = Scenario::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
         s.batch = 6;
         // The GPU has the paper's bound rule only.
-        s.null_rule.at_bound = chemoswim::dynamics::AtBound::Null;
+        s.null_rule.at_bound = chemoswim::sim::dynamics::AtBound::Null;
         s.jitter.position = 0.5;
         s.jitter.heading = 3.0;
         let mut cpu = s.build(&EnvBackend::Cpu { threads: 2 }).unwrap();
@@ -305,7 +305,7 @@ fn the_gpu_refuses_the_stop_rule_it_does_not_implement() {
     let Some(ctx) = gpu() else { return };
     let sw = Swimmer::ring(20).unwrap();
     let mut cfg = BatchConfig::new(sw);
-    cfg.null_rule.at_bound = chemoswim::dynamics::AtBound::Stop;
+    cfg.null_rule.at_bound = chemoswim::sim::dynamics::AtBound::Stop;
     let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &BatchState::rest(&sw, 2)).err().unwrap().to_string();
     assert!(err.contains("null_rule.at_bound") && err.contains("CPU"), "{err}");
 }
@@ -315,7 +315,7 @@ fn the_gpu_refuses_the_stop_rule_it_does_not_implement() {
 #[test]
 fn chemotaxis_evaluation_agrees_on_both_backends() {
     use chemoswim::env::Scenario;
-    use chemoswim::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
     let Some(ctx) = gpu() else { return };
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut s =

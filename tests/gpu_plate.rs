@@ -9,11 +9,11 @@
 
 mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend, SolveChoice};
-use chemoswim::channel::ChannelGeometry;
+use chemoswim::sim::channel::ChannelGeometry;
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
-use chemoswim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
-use chemoswim::stokes::{DiscretizationConfig, Solver};
-use chemoswim::swimmer::{Pose, Swimmer, Topology};
+use chemoswim::sim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
+use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
+use chemoswim::sim::swimmer::{Pose, Swimmer, Topology};
 use common::*;
 use rand::RngExt;
 
@@ -92,7 +92,7 @@ fn random_actions(r: &mut rand::rngs::StdRng, len: usize) -> Vec<f64> {
 
 /// The body-frame solution's rigid motion in the lab against the CPU's, relative to its scale
 /// (as tests/gpu_wall.rs).
-fn motion_error(gx: &[f32], pose: Pose, cpu: &chemoswim::stokes::solver::RigidMotion) -> f64 {
+fn motion_error(gx: &[f32], pose: Pose, cpu: &chemoswim::sim::stokes::solver::RigidMotion) -> f64 {
     let n = gx.len();
     let (cu, cw) = (cpu.velocity, cpu.rotation_rate);
     let (c, s) = (pose.heading.cos(), pose.heading.sin());
@@ -149,7 +149,7 @@ fn plate_kernel_parity(
     }
     let mut cpu = cpu.with_obstacle(ob.plate, ob.steric, hydrodynamics).unwrap();
     let mut stepper =
-        chemoswim::dynamics::Stepper::new(Solver::new(sw, &dc, 1.0).unwrap(), cfg.time, cfg.bounds().unwrap(), 1.0)
+        chemoswim::sim::dynamics::Stepper::new(Solver::new(sw, &dc, 1.0).unwrap(), cfg.time, cfg.bounds().unwrap(), 1.0)
             .unwrap();
     let mut worst = Worst::default();
     let mut pushed = 0;
@@ -555,7 +555,7 @@ fn channel_scenarios_run_on_the_gpu_backend() {
     let Some(ctx) = gpu() else { return };
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/constriction-chain-0.3.toml");
     let mut s = chemoswim::env::Scenario::from_toml(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    s.channel.as_mut().unwrap().grid = chemoswim::channel::GridSettings::default().scaled(2.0);
+    s.channel.as_mut().unwrap().grid = chemoswim::sim::channel::GridSettings::default().scaled(2.0);
     s.batch = 2;
     let backend = chemoswim::env::EnvBackend::Gpu(ctx, GpuSolve::default());
     let mut env = s.build(&backend).unwrap();
@@ -564,7 +564,7 @@ fn channel_scenarios_run_on_the_gpu_backend() {
     assert!(out.failures.is_empty(), "{:?}", out.failures);
     let c = out.info[0].centroid;
     assert!((c[0] + 3.0).abs() < 0.05 && (c[1] - 1.0).abs() < 0.05, "centroid {c:?}");
-    s.null_rule.at_contact = chemoswim::dynamics::AtContact::Yield;
+    s.null_rule.at_contact = chemoswim::sim::dynamics::AtContact::Yield;
     let err = s.build(&backend).err().unwrap().to_string();
     assert!(err.contains("null_rule.at_contact"), "{err}");
 }

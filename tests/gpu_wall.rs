@@ -8,9 +8,9 @@
 mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchState, BatchWall, CpuBackend, SolveChoice};
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
-use chemoswim::stokes::wall::{PlaneWall, Steric};
-use chemoswim::stokes::{DiscretizationConfig, Solver};
-use chemoswim::swimmer::{Pose, Swimmer};
+use chemoswim::sim::stokes::wall::{PlaneWall, Steric};
+use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
+use chemoswim::sim::swimmer::{Pose, Swimmer};
 use common::*;
 use rand::RngExt;
 use std::time::Instant;
@@ -61,7 +61,7 @@ struct Worst {
 }
 
 /// The body-frame solution's rigid motion in the lab against the CPU's, relative to its scale.
-fn motion_error(gx: &[f32], pose: Pose, cpu: &chemoswim::stokes::solver::RigidMotion) -> f64 {
+fn motion_error(gx: &[f32], pose: Pose, cpu: &chemoswim::sim::stokes::solver::RigidMotion) -> f64 {
     let n = gx.len();
     let (cu, cw) = (cpu.velocity, cpu.rotation_rate);
     let (c, s) = (pose.heading.cos(), pose.heading.sin());
@@ -98,7 +98,7 @@ fn wall_kernel_parity(sw: Swimmer, matrix_free: bool, seed: u64) -> Worst {
     let w = wall(true);
     let mut cpu = Solver::new(sw, &dc, 1.0).unwrap().with_wall(w.wall, w.steric).unwrap();
     let mut stepper =
-        chemoswim::dynamics::Stepper::new(Solver::new(sw, &dc, 1.0).unwrap(), cfg.time, cfg.bounds().unwrap(), 1.0)
+        chemoswim::sim::dynamics::Stepper::new(Solver::new(sw, &dc, 1.0).unwrap(), cfg.time, cfg.bounds().unwrap(), 1.0)
             .unwrap();
     let nh = sw.hinges();
     let mut worst = Worst::default();
@@ -382,7 +382,7 @@ fn a_refused_stroke_drifts_with_the_flow_on_the_cpu() {
         state.pose[3 * i..3 * i + 3].copy_from_slice(&[2.0 * i as f64, WALL_Y + 0.01, 0.0]);
     }
     let uy = 0.05;
-    state.flow = vec![Some(chemoswim::stokes::flow::FlowConfig::Uniform { ux: 0.0, uy }), None];
+    state.flow = vec![Some(chemoswim::sim::stokes::flow::FlowConfig::Uniform { ux: 0.0, uy }), None];
     let cfg = BatchConfig::new(sw);
     let mut cpu = CpuBackend::new(cfg, 1, &state).unwrap().with_wall(Some(wall(false))).unwrap();
     let out = cpu.step(&vec![-1.0; 2 * n]).unwrap();
@@ -408,7 +408,7 @@ fn a_yielding_stroke_bends_less_and_stays_in_the_fluid() {
     let mut cfg = BatchConfig::new(sw);
     let mut refuse = CpuBackend::new(cfg, 1, &state).unwrap().with_wall(Some(wall(false))).unwrap();
     assert_eq!(refuse.step(&vec![-1.0; n]).unwrap().null, vec![true]);
-    cfg.null_rule.at_contact = chemoswim::dynamics::AtContact::Yield;
+    cfg.null_rule.at_contact = chemoswim::sim::dynamics::AtContact::Yield;
     let mut free = CpuBackend::new(cfg, 1, &state).unwrap();
     free.step(&vec![-1.0; n]).unwrap();
     let full = free.state().unwrap().theta[0] - state.theta[0];

@@ -1,13 +1,13 @@
 //! Physics of the Stokes core against analytic results, symmetries and invariants.
 
 mod common;
-use chemoswim::dynamics::{Integrator, State, Stepper, TimeConfig};
-use chemoswim::gait::Gait;
-use chemoswim::stokes::flow::FlowConfig;
-use chemoswim::stokes::kernel::{plane_pressure_row, plane_velocity_block, pressure_3d, velocity_3d};
-use chemoswim::stokes::solver::SolveInput;
-use chemoswim::stokes::{DiscretizationConfig, Method, SolveMode, Solver};
-use chemoswim::swimmer::{BoundKind, Pose, Swimmer};
+use chemoswim::sim::dynamics::{Integrator, State, Stepper, TimeConfig};
+use chemoswim::sim::gait::Gait;
+use chemoswim::sim::stokes::flow::FlowConfig;
+use chemoswim::sim::stokes::kernel::{plane_pressure_row, plane_velocity_block, pressure_3d, velocity_3d};
+use chemoswim::sim::stokes::solver::SolveInput;
+use chemoswim::sim::stokes::{DiscretizationConfig, Method, SolveMode, Solver};
+use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer};
 use common::*;
 use std::f64::consts::PI;
 
@@ -405,7 +405,7 @@ fn vortex_tracking_error(cell: f64) -> f64 {
     st.advance(&mut state, duration, &still).unwrap();
     let c1 = sw.centroid(state.pose, &state.theta);
     // The tracer: RK4 on the flow itself from the initial centroid.
-    let u = |x: [f64; 2]| chemoswim::stokes::AmbientFlow::velocity(&flow, x, 0.0);
+    let u = |x: [f64; 2]| chemoswim::sim::stokes::AmbientFlow::velocity(&flow, x, 0.0);
     let (mut x, h) = (c0, 1e-3 * cell);
     for _ in 0..(duration / h).round() as usize {
         let k1 = u(x);
@@ -432,7 +432,7 @@ fn small_rigid_swimmer_follows_the_vortex_streamlines() {
 
 #[test]
 fn vortex_vorticity_is_the_curl_of_the_velocity() {
-    use chemoswim::stokes::AmbientFlow;
+    use chemoswim::sim::stokes::AmbientFlow;
     let flow = FlowConfig::Vortices { speed: 0.05, cell: 1.3 };
     let h = 1e-5;
     for &(x, y) in &[(0.1, 0.2), (0.7, -0.4), (2.3, 1.9), (-1.1, 0.65)] {

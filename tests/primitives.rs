@@ -2,7 +2,7 @@
 //! and exactly as the symmetry predicts from the trained skill it comes from.
 
 use chemoswim::env::Scenario;
-use chemoswim::primitives::{ChainPrimitive, ChainPrimitives};
+use chemoswim::hierarchy::primitives::{ChainPrimitive, ChainPrimitives};
 use chemoswim::rl::train::Policy;
 use std::path::Path;
 
@@ -97,7 +97,7 @@ fn the_six_chain_primitives_follow_their_symmetries() {
 
 #[test]
 fn ring_primitive_k_swims_along_polarity_k() {
-    use chemoswim::primitives::RingPrimitives;
+    use chemoswim::hierarchy::primitives::RingPrimitives;
     let skill = Policy::load(&root().join("policies/ring-forward")).unwrap();
     let prims = RingPrimitives::new(skill).unwrap();
     let n = prims.len();

@@ -194,10 +194,10 @@ fn the_shipped_skill_configs_parse() {
 fn the_shipped_chain_policies_swim_and_turn() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("policies");
     let fwd = Policy::load(&root.join("chain-forward")).unwrap();
-    let (r, _) = chemoswim::skill::evaluate(&fwd, 100, 200, None).unwrap();
+    let (r, _) = chemoswim::tools::skill::evaluate(&fwd, 100, 200, None).unwrap();
     assert!(r.speed >= 0.017 && r.null_fraction == 0.0, "chain-forward: {r:?}");
     let left = Policy::load(&root.join("chain-left-forward")).unwrap();
-    let (r, _) = chemoswim::skill::evaluate(&left, 100, 200, None).unwrap();
+    let (r, _) = chemoswim::tools::skill::evaluate(&left, 100, 200, None).unwrap();
     assert!(r.rotation_rate > 0.05 && r.path_speed > 0.01, "chain-left-forward turns left: {r:?}");
 }
 
@@ -205,7 +205,7 @@ fn the_shipped_chain_policies_swim_and_turn() {
 fn the_shipped_ring_policy_swims() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("policies");
     let ring = Policy::load(&root.join("ring-forward")).unwrap();
-    let (r, _) = chemoswim::skill::evaluate(&ring, 100, 400, Some(2)).unwrap();
+    let (r, _) = chemoswim::tools::skill::evaluate(&ring, 100, 400, Some(2)).unwrap();
     // The paper's ring: ~0.0013 Omega_hat d.
     assert!(r.speed >= 0.0013, "ring-forward: {r:?}");
 }

@@ -2,8 +2,8 @@
 //! properties (no slip, incompressibility, the in-plane reduction) and against Blake's (1971)
 //! singular image solution, written here independently in Blake's own coordinates.
 
-use chemoswim::stokes::kernel::*;
-use chemoswim::stokes::wall::*;
+use chemoswim::sim::stokes::kernel::*;
+use chemoswim::sim::stokes::wall::*;
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::f64::consts::PI;
 

@@ -4,14 +4,14 @@
 //! into the wall.
 
 mod common;
-use chemoswim::dynamics::{AtContact, Integrator, NullRule, State, Stepper, TimeConfig};
-use chemoswim::gait::Gait;
-use chemoswim::stokes::flow::FlowConfig;
-use chemoswim::stokes::krylov::GmresConfig;
-use chemoswim::stokes::solver::{RigidMotion, SolveInput};
-use chemoswim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
-use chemoswim::stokes::{DiscretizationConfig, HardContact, SolveMode, Solver};
-use chemoswim::swimmer::{BoundKind, Pose, Swimmer};
+use chemoswim::sim::dynamics::{AtContact, Integrator, NullRule, State, Stepper, TimeConfig};
+use chemoswim::sim::gait::Gait;
+use chemoswim::sim::stokes::flow::FlowConfig;
+use chemoswim::sim::stokes::krylov::GmresConfig;
+use chemoswim::sim::stokes::solver::{RigidMotion, SolveInput};
+use chemoswim::sim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
+use chemoswim::sim::stokes::{DiscretizationConfig, HardContact, SolveMode, Solver};
+use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer};
 use common::*;
 use rand::RngExt;
 use std::f64::consts::PI;
@@ -362,7 +362,7 @@ fn lowest_over_run(
     mut st: Stepper,
     mut state: State,
     duration: f64,
-    law: &dyn chemoswim::dynamics::RateLaw,
+    law: &dyn chemoswim::sim::dynamics::RateLaw,
 ) -> (f64, State, Option<chemoswim::Error>) {
     let sw = *st.swimmer();
     let dt = st.substep();

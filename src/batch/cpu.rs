@@ -4,10 +4,10 @@
 use super::{
     Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, SolveChoice, StepOutput, check_actions,
 };
-use crate::dynamics::{State, Stepper};
+use crate::sim::dynamics::{State, Stepper};
 use crate::error::{Error, Result, invalid};
-use crate::stokes::{SolveMode, Solver};
-use crate::swimmer::Pose;
+use crate::sim::stokes::{SolveMode, Solver};
+use crate::sim::swimmer::Pose;
 use rayon::prelude::*;
 
 /// One swimmer's stepper and state.
@@ -22,7 +22,7 @@ pub struct CpuBackend {
     pool: rayon::ThreadPool,
     threads: usize,
     lanes: Vec<Lane>,
-    flows: Vec<Option<crate::stokes::flow::FlowConfig>>,
+    flows: Vec<Option<crate::sim::stokes::flow::FlowConfig>>,
     time: f64,
     wall: Option<BatchWall>,
     obstacle: Option<BatchObstacle>,
@@ -65,7 +65,7 @@ impl CpuBackend {
         cfg: &BatchConfig,
         wall: Option<BatchWall>,
         obstacle: Option<BatchObstacle>,
-        flow: Option<crate::stokes::flow::FlowConfig>,
+        flow: Option<crate::sim::stokes::flow::FlowConfig>,
     ) -> Result<Stepper> {
         let mode = match cfg.solve {
             SolveChoice::Direct => SolveMode::Fast,
@@ -133,7 +133,7 @@ impl Backend for CpuBackend {
         let n = self.cfg.swimmer.hinges();
         let b = self.lanes.len();
         check_actions(actions, b, n)?;
-        let results: Vec<std::result::Result<crate::dynamics::StepReport, Error>> = self.pool.install(|| {
+        let results: Vec<std::result::Result<crate::sim::dynamics::StepReport, Error>> = self.pool.install(|| {
             self.lanes
                 .par_iter_mut()
                 .zip(actions.par_chunks(n))

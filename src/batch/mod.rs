@@ -15,13 +15,13 @@ pub mod cpu;
 
 pub use cpu::CpuBackend;
 
-use crate::dynamics::{NullRule, TimeConfig};
+use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::error::{Error, Result, check_len, invalid};
-use crate::stokes::DiscretizationConfig;
-use crate::stokes::flow::FlowConfig;
-use crate::stokes::krylov::GmresConfig;
-use crate::stokes::wall::{PlaneWall, PlateObstacle, Steric};
-use crate::swimmer::{BoundKind, JointBounds, Swimmer};
+use crate::sim::stokes::DiscretizationConfig;
+use crate::sim::stokes::flow::FlowConfig;
+use crate::sim::stokes::krylov::GmresConfig;
+use crate::sim::stokes::wall::{PlaneWall, PlateObstacle, Steric};
+use crate::sim::swimmer::{BoundKind, JointBounds, Swimmer};
 
 /// How every swimmer's Stokes system is solved.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,7 +75,7 @@ impl BatchConfig {
 }
 
 /// The no-slip plane wall every swimmer of a batch swims above, and its steric contact force:
-/// the CPU's [`crate::stokes::Solver::with_wall`] setting, honoured by both backends.
+/// the CPU's [`crate::sim::stokes::Solver::with_wall`] setting, honoured by both backends.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BatchWall {
@@ -99,7 +99,7 @@ impl BatchWall {
 }
 
 /// A steric obstacle every swimmer of a batch meets (the constriction's plate) and its contact
-/// law and how the flow sees it: the CPU's [`crate::stokes::Solver::with_obstacle`] setting,
+/// law and how the flow sees it: the CPU's [`crate::sim::stokes::Solver::with_obstacle`] setting,
 /// honoured by both backends.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -111,7 +111,7 @@ pub struct BatchObstacle {
     pub steric: Steric,
     /// How the flow sees it (default: the image system of its tangent plane).
     #[serde(default)]
-    pub hydrodynamics: crate::stokes::wall::PlateHydrodynamics,
+    pub hydrodynamics: crate::sim::stokes::wall::PlateHydrodynamics,
 }
 
 impl BatchObstacle {

@@ -7,10 +7,10 @@ pub mod scenario;
 pub use scenario::{EnvBackend, Scenario, StartJitter, swimmer_seed};
 
 use crate::batch::{Backend, BatchState};
-use crate::config::one;
+use crate::sim::config::one;
 use crate::error::{Result, check_len, invalid};
-use crate::field::{ChemicalField, PointSources};
-use crate::swimmer::{Pose, Swimmer, Topology};
+use crate::sim::field::{ChemicalField, PointSources};
+use crate::sim::swimmer::{Pose, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 

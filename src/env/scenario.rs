@@ -3,14 +3,14 @@
 
 use super::{EnvConfig, SharedField, VecEnv};
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend, SolveChoice};
-use crate::channel::{ChannelField, ChannelSettings};
-use crate::config::{SwimmerConfig, one, validate_physics};
-use crate::dynamics::{NullRule, TimeConfig};
+use crate::sim::channel::{ChannelField, ChannelSettings};
+use crate::sim::config::{SwimmerConfig, one, validate_physics};
+use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::error::{Result, invalid};
 use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
-use crate::stokes::DiscretizationConfig;
-use crate::stokes::flow::FlowConfig;
-use crate::swimmer::Pose;
+use crate::sim::stokes::DiscretizationConfig;
+use crate::sim::stokes::flow::FlowConfig;
+use crate::sim::swimmer::Pose;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -104,7 +104,7 @@ pub struct Scenario {
     /// concentration of the sources solved in the channel ([`ChannelField`], once per build)
     /// instead of the free-space one. Every start must lie in the fluid, below the plate.
     ///
-    /// [`Steric`]: crate::stokes::wall::Steric
+    /// [`Steric`]: crate::sim::stokes::wall::Steric
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub channel: Option<ChannelSettings>,
     /// Sensors, reward, sources.
@@ -202,8 +202,8 @@ impl Scenario {
         match (&self.wall, &self.channel) {
             (Some(w), _) => Some(*w),
             (None, Some(_)) => Some(BatchWall {
-                wall: crate::stokes::wall::PlaneWall { y: 0.0 },
-                steric: Some(crate::stokes::wall::Steric::default()),
+                wall: crate::sim::stokes::wall::PlaneWall { y: 0.0 },
+                steric: Some(crate::sim::stokes::wall::Steric::default()),
             }),
             (None, None) => None,
         }
@@ -319,7 +319,7 @@ impl Scenario {
             }
         }
         let cfg = first.batch_config()?;
-        let mut solved: Vec<(crate::field::PointSources, SharedField)> = Vec::new();
+        let mut solved: Vec<(crate::sim::field::PointSources, SharedField)> = Vec::new();
         let mut state = BatchState { pose: vec![], theta: vec![], flow: vec![], time: 0.0 };
         let (mut fields, mut owner) = (Vec::new(), Vec::new());
         for (k, s) in scenarios.iter().enumerate() {

@@ -53,10 +53,10 @@ pub mod layout;
 
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, StepOutput, check_actions};
 use crate::error::{Error, Result, invalid};
-use crate::stokes::Discretization;
-use crate::stokes::flow::FlowConfig;
-use crate::stokes::wall::PlateHydrodynamics;
-use crate::swimmer::Topology;
+use crate::sim::stokes::Discretization;
+use crate::sim::stokes::flow::FlowConfig;
+use crate::sim::stokes::wall::PlateHydrodynamics;
+use crate::sim::swimmer::Topology;
 use layout::{Layout, Params};
 use std::sync::Arc;
 use wgpu::util::DeviceExt;
@@ -179,14 +179,14 @@ impl GpuBackend {
     /// A GPU simulator for `cfg` holding `state`; the iterative solve is set by `solve`
     /// (`cfg.solve` is the CPU's choice and is not used here).
     pub fn new(ctx: Arc<GpuContext>, cfg: BatchConfig, solve: GpuSolve, state: &BatchState) -> Result<Self> {
-        if cfg.null_rule.at_contact != crate::dynamics::AtContact::Refuse {
+        if cfg.null_rule.at_contact != crate::sim::dynamics::AtContact::Refuse {
             return Err(invalid(
                 "null_rule.at_contact",
                 format!("{:?}", cfg.null_rule.at_contact).to_lowercase(),
                 "the GPU backend refuses strokes into the wall or the plate only (`refuse`); use the CPU backend",
             ));
         }
-        if cfg.null_rule.at_bound != crate::dynamics::AtBound::Null {
+        if cfg.null_rule.at_bound != crate::sim::dynamics::AtBound::Null {
             return Err(invalid(
                 "null_rule.at_bound",
                 "stop",
@@ -487,7 +487,7 @@ impl GpuBackend {
         if self.wall.is_none() && self.obstacle.is_none() {
             return None;
         }
-        let pose = crate::swimmer::Pose { x: pose[0], y: pose[1], heading: pose[2] };
+        let pose = crate::sim::swimmer::Pose { x: pose[0], y: pose[1], heading: pose[2] };
         self.cfg.swimmer.vertices(pose, theta).iter().find_map(|&p| {
             if let Some(w) = self.wall
                 && w.wall.reached(p)

@@ -156,7 +156,7 @@ pub struct TrainConfig {
     pub net: NetConfig,
     /// Train the upper level (chemotaxis over the primitives) instead of a skill.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub high: Option<crate::chemotaxis::HighLevelConfig>,
+    pub high: Option<crate::hierarchy::chemotaxis::HighLevelConfig>,
 }
 
 fn two() -> usize {

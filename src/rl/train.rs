@@ -9,10 +9,10 @@ use super::env::{ActionSpace, RlEnv};
 use super::normalize::RunningNorm;
 use super::policy::{ActorCritic, sample};
 use super::ppo::{Learner, UpdateStats, iteration_rng};
-use crate::chemotaxis::{HighLevelEnv, HighState};
+use crate::hierarchy::chemotaxis::{HighLevelEnv, HighState};
 use crate::env::{EnvBackend, EnvSnapshot, VecEnv};
 use crate::error::{Error, Result, invalid};
-use crate::simulate::write_atomic;
+use crate::tools::simulate::write_atomic;
 use burn::module::Module;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
@@ -137,8 +137,8 @@ impl TrainEnv {
         let env = build_env(cfg, backend)?;
         let Some(high) = &cfg.high else { return Ok(TrainEnv::Low(Box::new(env))) };
         let topology = env.swimmer().topology();
-        let dirs = high.primitives.clone().unwrap_or_else(|| crate::evaluate::default_primitives(topology));
-        let prims = crate::evaluate::load_primitives(topology, &dirs)?;
+        let dirs = high.primitives.clone().unwrap_or_else(|| crate::tools::evaluate::default_primitives(topology));
+        let prims = crate::tools::evaluate::load_primitives(topology, &dirs)?;
         let h = HighLevelEnv::new(env, prims, high.clone())?;
         Ok(TrainEnv::High(Box::new(h)))
     }
@@ -319,7 +319,7 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
     let mut metrics_file =
         std::fs::OpenOptions::new().create(true).append(true).open(&metrics_path).map_err(|e| io(&metrics_path, e))?;
     let end = opts.max_iterations.map_or(cfg.iterations, |m| (start + m).min(cfg.iterations));
-    let bar = crate::progress::bar(opts.progress, start as u64, cfg.iterations as u64, "it");
+    let bar = crate::util::progress::bar(opts.progress, start as u64, cfg.iterations as u64, "it");
     let t0 = Instant::now();
     let mut last = None;
     let checkpoint = |learner: &Learner, env: &TrainEnv, iteration: usize, env_steps: u64| {

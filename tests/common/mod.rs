@@ -1,8 +1,8 @@
 //! Helpers shared by the integration tests: random valid configurations.
 #![allow(dead_code)]
 
-use chemoswim::stokes::solver::SolveInput;
-use chemoswim::swimmer::{BoundKind, Pose, Swimmer, Topology};
+use chemoswim::sim::stokes::solver::SolveInput;
+use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer, Topology};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 
 pub fn rng(seed: u64) -> StdRng {
@@ -67,7 +67,7 @@ pub fn gpu() -> Option<std::sync::Arc<chemoswim::gpu::GpuContext>> {
 /// the step is null (the shape path leaves the bounds or crosses links).
 pub fn cpu_step_of(
     sw: &Swimmer,
-    stepper: &mut chemoswim::dynamics::Stepper,
+    stepper: &mut chemoswim::sim::dynamics::Stepper,
     state: &chemoswim::batch::BatchState,
     actions: &[f64],
     i: usize,
@@ -79,7 +79,7 @@ pub fn cpu_step_of(
     let raw = &actions[i * nh..(i + 1) * nh];
     let mut rates = vec![0.0; nh];
     sw.admissible_rates(&theta, raw, 1.0, &mut rates);
-    let st = chemoswim::dynamics::State { pose, theta: theta.clone(), time: 0.0 };
+    let st = chemoswim::sim::dynamics::State { pose, theta: theta.clone(), time: 0.0 };
     let law = |_t: f64, th: &[f64], out: &mut [f64]| sw.admissible_rates(th, raw, 1.0, out);
     let null = !stepper.shape_path_admissible(&st, rl_step, &law);
     if null {

@@ -3,12 +3,12 @@
 //! the stroke (snapshots with the flow as arrows, a GIF).
 
 use crate::error::{Result, invalid};
-use crate::plot::Frame;
+use crate::tools::plot::Frame;
 use crate::rl::env::RlEnv;
 use crate::rl::train::{Policy, build_env};
-use crate::stokes::Solver;
-use crate::stokes::solver::SolveInput;
-use crate::swimmer::{Pose, Topology};
+use crate::sim::stokes::Solver;
+use crate::sim::stokes::solver::SolveInput;
+use crate::sim::swimmer::{Pose, Topology};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::Serialize;

@@ -1,8 +1,8 @@
 //! Prescribed gaits: hinge rates as functions of time, for `chemoswim simulate` and the tests.
 
-use crate::dynamics::RateLaw;
+use crate::sim::dynamics::RateLaw;
 use crate::error::{Result, invalid};
-use crate::swimmer::{Swimmer, Topology};
+use crate::sim::swimmer::{Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 

@@ -2,16 +2,16 @@
 //! target, reaches a disturbing source, or runs out of time; success rate, time to target,
 //! per-sample outcomes, trajectories, and a figure of the trajectories over the field.
 
-use crate::chemotaxis::{HighLevelConfig, HighLevelEnv, Primitives};
+use crate::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv, Primitives};
 use crate::env::{EnvBackend, Scenario};
 use crate::error::{Result, invalid};
-use crate::field::{ChemicalField, SourcePath};
-use crate::plot::{Background, FieldFigure};
-use crate::primitives::{ChainPrimitives, RingPrimitives};
+use crate::sim::field::{ChemicalField, SourcePath};
+use crate::tools::plot::{Background, FieldFigure};
+use crate::hierarchy::primitives::{ChainPrimitives, RingPrimitives};
 use crate::rl::env::RlEnv;
 use crate::rl::train::Policy;
-use crate::stokes::flow::FlowConfig;
-use crate::swimmer::Topology;
+use crate::sim::stokes::flow::FlowConfig;
+use crate::sim::swimmer::Topology;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::Serialize;
@@ -222,7 +222,7 @@ pub fn run(
     let mut tracked = vec![(0.0f64, 0usize); samples];
     let mut traj: Trajectories = h.positions().iter().map(|c| vec![(0.0, c[0], c[1])]).collect();
     let steps = (limit / dt).ceil() as u64;
-    let bar = crate::progress::bar(progress, 0, steps, "steps");
+    let bar = crate::util::progress::bar(progress, 0, steps, "steps");
     let mut t = 0.0;
     while t < limit && done.iter().any(|d| !d) {
         let actions = match controller {
@@ -328,9 +328,9 @@ pub fn write_outputs(
             csv.push_str(&format!("{i},{t},{x},{y}\n"));
         }
     }
-    crate::simulate::write_atomic(&dir.join("trajectories.csv"), csv.as_bytes()).map_err(io)?;
+    crate::tools::simulate::write_atomic(&dir.join("trajectories.csv"), csv.as_bytes()).map_err(io)?;
     let json = serde_json::to_vec_pretty(report).map_err(|e| invalid("report", &report.scenario, e.to_string()))?;
-    crate::simulate::write_atomic(&dir.join("report.json"), &json).map_err(io)?;
+    crate::tools::simulate::write_atomic(&dir.join("report.json"), &json).map_err(io)?;
     let mut files = vec![dir.join("trajectories.csv"), dir.join("report.json")];
     let field = scenario.env.field.clone().unwrap_or_default();
     let t_end = traj.iter().flat_map(|t| t.last()).map(|p| p.0).fold(0.0, f64::max);
@@ -385,10 +385,10 @@ pub fn write_outputs(
         extent,
     };
     // The floor's band spans the view, so the view comes first.
-    let view = crate::plot::field_view(&fig)?;
+    let view = crate::tools::plot::field_view(&fig)?;
     let solids = solid_outlines(scenario, (view.x, view.y));
     fig.solids = &solids;
-    files.extend(crate::plot::field_trajectories(&dir.join("trajectories"), &fig)?);
+    files.extend(crate::tools::plot::field_trajectories(&dir.join("trajectories"), &fig)?);
     Ok(files)
 }
 
@@ -401,13 +401,13 @@ fn solid_mask(scenario: &Scenario) -> impl Fn(f64, f64) -> bool + Send + Sync + 
 }
 
 /// The concentration the evaluation figure shows at time `t`: in a channel the sources' field
-/// solved in it ([`ChannelField`](crate::channel::ChannelField), the one the swimmers sense;
+/// solved in it ([`ChannelField`](crate::sim::channel::ChannelField), the one the swimmers sense;
 /// one solve, a few seconds), else the free-space field (zero without sources). NaN inside the
 /// solids (below the wall, in the plate), which the figure paints as walls.
 pub fn figure_concentration(scenario: &Scenario, t: f64) -> Result<Box<dyn Fn(f64, f64) -> f64 + Send + Sync>> {
     let free = scenario.env.field.clone().unwrap_or_default();
     let field: Box<dyn ChemicalField> = match &scenario.channel {
-        Some(ch) if !free.sources.is_empty() => Box::new(crate::channel::ChannelField::solve(ch, &free)?),
+        Some(ch) if !free.sources.is_empty() => Box::new(crate::sim::channel::ChannelField::solve(ch, &free)?),
         _ => Box::new(free),
     };
     let solid = solid_mask(scenario);
@@ -536,12 +536,12 @@ pub fn sweep(
             r.report.seed
         ));
     }
-    crate::simulate::write_atomic(&dir.join("sweep.csv"), csv.as_bytes()).map_err(io)?;
+    crate::tools::simulate::write_atomic(&dir.join("sweep.csv"), csv.as_bytes()).map_err(io)?;
     let json = serde_json::to_vec_pretty(&rows).map_err(|e| invalid("sweep", key, e.to_string()))?;
-    crate::simulate::write_atomic(&dir.join("sweep.json"), &json).map_err(io)?;
+    crate::tools::simulate::write_atomic(&dir.join("sweep.json"), &json).map_err(io)?;
     let x = |r: &SweepRow| r.ratio.unwrap_or(r.value);
     let xlabel = if speed.is_some() { format!("{key} / U") } else { key.to_string() };
-    let mut panels = vec![crate::plot::Panel {
+    let mut panels = vec![crate::tools::plot::Panel {
         label: "success rate",
         points: rows.iter().map(|r| (x(r), r.report.success_rate)).collect(),
         y_range: Some((0.0, 1.0)),
@@ -550,11 +550,11 @@ pub fn sweep(
         rows.iter().filter_map(|r| r.report.mean_tracking_error.map(|e| (x(r), e))).collect();
     let times: Vec<(f64, f64)> = rows.iter().filter_map(|r| r.report.mean_time_to_target.map(|e| (x(r), e))).collect();
     if !tracking.is_empty() {
-        panels.push(crate::plot::Panel { label: "tracking error", points: tracking, y_range: None });
+        panels.push(crate::tools::plot::Panel { label: "tracking error", points: tracking, y_range: None });
     } else if !times.is_empty() {
-        panels.push(crate::plot::Panel { label: "time to target", points: times, y_range: None });
+        panels.push(crate::tools::plot::Panel { label: "time to target", points: times, y_range: None });
     }
     let title = format!("{}: {} ({} samples each)", rows[0].report.scenario, rows[0].report.controller, opts.samples);
-    crate::plot::curves(&dir.join("sweep"), &title, &xlabel, &panels)?;
+    crate::tools::plot::curves(&dir.join("sweep"), &title, &xlabel, &panels)?;
     Ok(rows)
 }

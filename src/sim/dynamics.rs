@@ -9,9 +9,9 @@
 //! substep, so the polygon stays closed to round-off however long the run.
 
 use crate::error::{Error, Result, check_finite, check_len, invalid};
-use crate::stokes::solver::{HardContact, SolveInput};
-use crate::stokes::{AmbientFlow, Solver};
-use crate::swimmer::{JointBounds, Pose, Swimmer, Topology};
+use crate::sim::stokes::solver::{HardContact, SolveInput};
+use crate::sim::stokes::{AmbientFlow, Solver};
+use crate::sim::swimmer::{JointBounds, Pose, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 
 /// The Runge-Kutta scheme of a substep.
@@ -149,7 +149,7 @@ pub enum AtContact {
     /// A setting of ours (CPU backend only): hard contact. The stroke goes on; a vertex within
     /// `contact_reach` of a wall may not move into it, the body's rigid motion taking the
     /// normal contact forces that stop it (a complementarity problem per solve, see
-    /// [`crate::stokes::Solver::set_hard_contact`]), so a body can slide along a wall and push
+    /// [`crate::sim::stokes::Solver::set_hard_contact`]), so a body can slide along a wall and push
     /// off it with its stroke. A stroke that no rigid motion keeps out of the walls with at
     /// most `contact_force` per vertex (one that wedges the body between them: in a nearly
     /// parallel gap the unbounded forces would shoot the body out like a squeezed seed), or

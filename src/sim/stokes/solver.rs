@@ -61,7 +61,7 @@
 //! far enough off in practice.
 //!
 //! # Hard contact ([`Solver::set_hard_contact`])
-//! Optionally (the `constrain` contact rule, [`crate::dynamics::AtContact::Constrain`]), after
+//! Optionally (the `constrain` contact rule, [`crate::sim::dynamics::AtContact::Constrain`]), after
 //! the solve the vertices within a reach of the wall or the obstacle whose velocity points
 //! into it get frictionless normal contact forces `lambda_i >= 0`, with the complementarity
 //! conditions of rigid contact: each such vertex's normal velocity `w_i >= 0`, and
@@ -85,7 +85,7 @@ use super::wall::{
     PlaneWall, PlateHydrodynamics, PlateObstacle, Steric, TiltedWall, VertexNear, plane_wall_image_block,
 };
 use crate::error::{Error, Result, check_finite, check_len};
-use crate::swimmer::{Pose, Swimmer};
+use crate::sim::swimmer::{Pose, Swimmer};
 
 /// How the dense system is solved.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -18,7 +18,7 @@
 //! Quadrature weights are the trapezoid rule along the body (half weight at the chain tips).
 
 use crate::error::{Result, invalid};
-use crate::swimmer::{Swimmer, Topology};
+use crate::sim::swimmer::{Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 
 /// Which regularized Stokeslet discretization to use.

@@ -254,7 +254,7 @@ pub enum PlateHydrodynamics {
 /// `alpha1 / (e^0.05 - 1) = 19.5 alpha1`: the divergence is stiffer than any explicit substep
 /// (a vertex that came within ~1e-5 L of the plate launched its ring across the channel in one
 /// step), and what keeps bodies out of the walls is the refusal of strokes that would reach
-/// them ([`crate::dynamics::AtContact`]), not the force.
+/// them ([`crate::sim::dynamics::AtContact`]), not the force.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Steric {
@@ -328,7 +328,7 @@ pub type VertexNear = ([f64; 2], (f64, [f64; 2]));
 /// the swimmers' plane the plate's cross-section `{|x| <= half_length, l(x) <= y <= height +
 /// thickness}` with the lower surface `l(x) = height - bump_amplitude (1 + cos(pi x /
 /// bump_half_width))` for `|x| < bump_half_width` and `height` elsewhere (the bump is filled,
-/// the top flat), [`crate::channel::ChannelGeometry`]'s plate.
+/// the top flat), [`crate::sim::channel::ChannelGeometry`]'s plate.
 ///
 /// It acts on a swimmer through the steric force ([`Steric`], along the normal at the nearest
 /// point of the plate's outline) and, with [`PlateHydrodynamics::TangentPlane`], in the flow

@@ -1,11 +1,11 @@
 //! Typed, validated configs for the command-line tools (TOML; unknown keys are refused).
 
-use crate::dynamics::{NullRule, TimeConfig};
+use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::error::{Result, invalid};
-use crate::gait::Gait;
-use crate::stokes::DiscretizationConfig;
-use crate::stokes::flow::FlowConfig;
-use crate::swimmer::{BoundKind, Swimmer, Topology};
+use crate::sim::gait::Gait;
+use crate::sim::stokes::DiscretizationConfig;
+use crate::sim::stokes::flow::FlowConfig;
+use crate::sim::swimmer::{BoundKind, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 
 /// The swimmer's body plan and joint bound.

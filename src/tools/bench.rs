@@ -4,8 +4,8 @@ use crate::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
 use crate::env::{EnvBackend, Scenario};
 use crate::error::{Result, invalid};
 use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
-use crate::stokes::DiscretizationConfig;
-use crate::swimmer::Swimmer;
+use crate::sim::stokes::DiscretizationConfig;
+use crate::sim::swimmer::Swimmer;
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;
@@ -99,8 +99,8 @@ fn actions(step: usize, batch: usize, n: usize, waves: f64, amplitude: f64) -> V
 fn wave_settings(sw: &Swimmer) -> (f64, f64, f64) {
     let wave = 0.8 * sw.default_theta_hat().min(0.625);
     match sw.topology() {
-        crate::swimmer::Topology::Ring => (2.0, 0.5, wave),
-        crate::swimmer::Topology::Chain => (1.0, 1.6 * wave, wave),
+        crate::sim::swimmer::Topology::Ring => (2.0, 0.5, wave),
+        crate::sim::swimmer::Topology::Chain => (1.0, 1.6 * wave, wave),
     }
 }
 
@@ -119,7 +119,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
     let n = sw.hinges();
     let mut bc = BatchConfig::new(sw);
     bc.discretization = cfg.discretization;
-    let ring = sw.topology() == crate::swimmer::Topology::Ring;
+    let ring = sw.topology() == crate::sim::swimmer::Topology::Ring;
     let (waves, amplitude, wave) = wave_settings(&sw);
     let mut state = BatchState::rest(&sw, cfg.batch);
     if !ring {

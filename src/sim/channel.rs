@@ -64,7 +64,7 @@
 //! 10 beyond the plate changes `C` by 6e-5 (relative) against a box 40 beyond it.
 
 use crate::error::{Error, Result, invalid};
-use crate::field::{CORE_RADIUS, ChemicalField, PointSources, SourcePath};
+use crate::sim::field::{CORE_RADIUS, ChemicalField, PointSources, SourcePath};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -147,8 +147,8 @@ impl ChannelGeometry {
     }
 
     /// The plate as a steric obstacle for the swimmers' solver (`None` without a plate).
-    pub fn obstacle(&self) -> Option<crate::stokes::wall::PlateObstacle> {
-        self.plate.then(|| crate::stokes::wall::PlateObstacle {
+    pub fn obstacle(&self) -> Option<crate::sim::stokes::wall::PlateObstacle> {
+        self.plate.then(|| crate::sim::stokes::wall::PlateObstacle {
             height: self.height,
             half_length: self.half_length,
             bump_amplitude: self.bump_amplitude(),
@@ -396,7 +396,7 @@ pub struct ChannelSettings {
     /// How the swimmers' flow sees the plate (`channel.plate_hydrodynamics`): `tangent-plane`
     /// (default, the image system of its tangent plane nearest each swimmer) or `none`
     /// (contact only). Not used by the field.
-    pub plate_hydrodynamics: crate::stokes::wall::PlateHydrodynamics,
+    pub plate_hydrodynamics: crate::sim::stokes::wall::PlateHydrodynamics,
 }
 
 impl ChannelSettings {

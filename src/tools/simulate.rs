@@ -1,10 +1,10 @@
 //! Prescribed-gait runs: integrate a swimmer under a gait, write its trajectory and a summary.
 
-use crate::config::SimulateConfig;
-use crate::dynamics::{State, Stepper};
+use crate::sim::config::SimulateConfig;
+use crate::sim::dynamics::{State, Stepper};
 use crate::error::{Error, Result};
-use crate::stokes::Solver;
-use crate::swimmer::Pose;
+use crate::sim::stokes::Solver;
+use crate::sim::swimmer::Pose;
 use serde::Serialize;
 use std::io::Write;
 

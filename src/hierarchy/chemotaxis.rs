@@ -7,7 +7,7 @@
 
 use crate::env::{VecEnv, swimmer_seed};
 use crate::error::{Error, Result, invalid};
-use crate::primitives::{ChainPrimitive, ChainPrimitives, RingPrimitives};
+use crate::hierarchy::primitives::{ChainPrimitive, ChainPrimitives, RingPrimitives};
 use crate::rl::env::{ActionSpace, RlEnv, Transition};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -59,10 +59,10 @@ fn hundred() -> f64 {
 
 impl HighLevelConfig {
     /// The authors' settings for a topology.
-    pub fn paper(topology: crate::swimmer::Topology) -> Self {
+    pub fn paper(topology: crate::sim::swimmer::Topology) -> Self {
         let interval = match topology {
-            crate::swimmer::Topology::Chain => 5,
-            crate::swimmer::Topology::Ring => 20,
+            crate::sim::swimmer::Topology::Chain => 5,
+            crate::sim::swimmer::Topology::Ring => 20,
         };
         Self {
             interval,
@@ -172,8 +172,8 @@ impl HighLevelEnv {
         cfg.validate()?;
         let topo_ok = matches!(
             (&prims, env.swimmer().topology()),
-            (Primitives::Chain(_), crate::swimmer::Topology::Chain)
-                | (Primitives::Ring(_), crate::swimmer::Topology::Ring)
+            (Primitives::Chain(_), crate::sim::swimmer::Topology::Chain)
+                | (Primitives::Ring(_), crate::sim::swimmer::Topology::Ring)
         );
         if !topo_ok || (matches!(prims, Primitives::Ring(_)) && prims.len() != env.swimmer().hinges()) {
             return Err(invalid("primitives", prims.len(), "do not match the scenario's swimmer"));

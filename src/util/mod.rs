@@ -1,0 +1,3 @@
+//! Small helpers every floor may use: progress bars.
+
+pub mod progress;

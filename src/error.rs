@@ -79,6 +79,30 @@ pub enum Error {
     /// problem); the message names which and why.
     #[error("solve failed: {0}")]
     SolveFailed(String),
+    /// Reading or writing a file or folder failed.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file or folder.
+        path: String,
+        /// What the operating system said.
+        message: String,
+    },
+    /// A config file that does not parse or does not validate; the message names the key.
+    #[error("{file}: {message}")]
+    Config {
+        /// The file.
+        file: String,
+        /// What is wrong, with the key.
+        message: String,
+    },
+    /// The GPU backend could not be set up or run (no adapter, a refused device or buffer, a
+    /// lost device).
+    #[error("GPU: {0}")]
+    Gpu(String),
+    /// Training could not go on (a non-finite loss, a model or optimizer that cannot be written
+    /// or read).
+    #[error("training: {0}")]
+    Training(String),
     /// A vertex of a swimmer reached a wall or an obstacle; the message names which. A step
     /// that brings a body into contact is refused ([`crate::sim::dynamics::StepReport::contact`]).
     #[error("contact: {0}")]
@@ -104,6 +128,11 @@ pub fn check_positive(key: &str, value: f64) -> Result<()> {
 /// Checks the length of `values`.
 pub fn check_len(what: &'static str, values: &[f64], expected: usize) -> Result<()> {
     if values.len() == expected { Ok(()) } else { Err(Error::WrongLength { what, expected, got: values.len() }) }
+}
+
+/// Builds an [`Error::Io`] for `path`.
+pub fn io_error(path: impl AsRef<std::path::Path>, e: &std::io::Error) -> Error {
+    Error::Io { path: path.as_ref().display().to_string(), message: e.to_string() }
 }
 
 /// Builds an [`Error::InvalidSetting`].

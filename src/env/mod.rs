@@ -4,7 +4,7 @@
 
 pub mod scenario;
 
-pub use scenario::{EnvBackend, Scenario, StartJitter, swimmer_seed};
+pub use scenario::{EnvBackend, Scenario, StartJitter};
 
 use crate::batch::{Backend, BatchState};
 use crate::sim::config::one;

@@ -11,6 +11,7 @@ use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
 use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::flow::FlowConfig;
 use crate::sim::swimmer::Pose;
+use crate::util::seed::indexed_seed;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -38,15 +39,6 @@ pub enum EnvBackend {
     },
     /// The GPU backend (f32) on this device.
     Gpu(Arc<GpuContext>, GpuSolve),
-}
-
-/// The seed of swimmer `index` of a batch seeded with `seed` (SplitMix64 of both), so that
-/// each swimmer's draws do not depend on the batch size or on the other swimmers.
-pub fn swimmer_seed(seed: u64, index: usize) -> u64 {
-    let mut z = seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x632B_E59B_D9B4_E019);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 fn one_swimmer() -> usize {
@@ -85,7 +77,7 @@ pub struct Scenario {
     /// Random spread of the start per swimmer.
     #[serde(default)]
     pub jitter: StartJitter,
-    /// Seed of the scenario; swimmer `i` draws from [`swimmer_seed`]`(seed, i)`.
+    /// Seed of the scenario; swimmer `i` draws from [`indexed_seed`]`(seed, i)`.
     #[serde(default)]
     pub seed: u64,
     /// Ambient flow.
@@ -258,7 +250,7 @@ impl Scenario {
 
     /// The start pose of swimmer `index`: `start` plus its jitter.
     pub fn start_pose(&self, index: usize) -> Pose {
-        let mut rng = StdRng::seed_from_u64(swimmer_seed(self.seed, index));
+        let mut rng = StdRng::seed_from_u64(indexed_seed(self.seed, index));
         let r = self.jitter.position * rng.random::<f64>().sqrt();
         let a = std::f64::consts::TAU * rng.random::<f64>();
         let h = self.jitter.heading * (2.0 * rng.random::<f64>() - 1.0);

@@ -5,7 +5,8 @@
 //! order; the primitive then runs for an interval of low-level steps; the reward is the change
 //! of the hinge-summed concentration over the interval.
 
-use crate::env::{VecEnv, swimmer_seed};
+use crate::env::VecEnv;
+use crate::util::seed::indexed_seed;
 use crate::error::{Error, Result, invalid};
 use crate::hierarchy::primitives::{ChainPrimitive, ChainPrimitives, RingPrimitives};
 use crate::rl::env::{ActionSpace, RlEnv, Transition};
@@ -253,7 +254,7 @@ impl HighLevelEnv {
     fn coarse(&mut self, i: usize) {
         let cands = candidates(&self.prims, &self.env, i);
         // A stateless draw (seed, swimmer, draw count): a resumed run draws the same.
-        let mut rng = StdRng::seed_from_u64(swimmer_seed(self.cfg.seed.wrapping_add(self.draws[i]), i));
+        let mut rng = StdRng::seed_from_u64(indexed_seed(self.cfg.seed.wrapping_add(self.draws[i]), i));
         self.draws[i] += 1;
         self.current[i] = cands[rng.random_range(0..cands.len())];
         self.since_coarse[i] = 0;
@@ -310,7 +311,7 @@ impl RlEnv for HighLevelEnv {
         for _ in 0..self.cfg.interval {
             let mut low = Vec::with_capacity(b * n);
             // Stateless sampling (seed, low-level step): a resumed run samples the same.
-            let mut rng = self.sample_seed.map(|s| StdRng::seed_from_u64(swimmer_seed(s, self.low_steps as usize)));
+            let mut rng = self.sample_seed.map(|s| StdRng::seed_from_u64(indexed_seed(s, self.low_steps as usize)));
             self.low_steps += 1;
             for i in 0..b {
                 let theta = self.env.angles(i);

@@ -335,5 +335,5 @@ pub fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
 /// A seeded generator for one purpose of one iteration, so a resumed run draws what the
 /// uninterrupted one would have.
 pub fn iteration_rng(seed: u64, iteration: usize, purpose: u64) -> StdRng {
-    StdRng::seed_from_u64(crate::env::swimmer_seed(seed ^ purpose.wrapping_mul(0xA24B_AED4_963E_E407), iteration))
+    StdRng::seed_from_u64(crate::util::seed::indexed_seed(seed ^ purpose.wrapping_mul(0xA24B_AED4_963E_E407), iteration))
 }

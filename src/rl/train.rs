@@ -12,7 +12,7 @@ use super::ppo::{Learner, UpdateStats, iteration_rng};
 use crate::hierarchy::chemotaxis::{HighLevelEnv, HighState};
 use crate::env::{EnvBackend, EnvSnapshot, VecEnv};
 use crate::error::{Error, Result, invalid};
-use crate::tools::simulate::write_atomic;
+use crate::util::fs::write_atomic;
 use burn::module::Module;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};

@@ -229,7 +229,7 @@ pub fn run(
             Controller::Baseline { .. } => vec![1.0; samples],
             Controller::Learned { policy, sampled: false, .. } => policy.act(&h.observe(), samples),
             Controller::Learned { policy, sampled: true, .. } => {
-                let mut rng = StdRng::seed_from_u64(crate::env::swimmer_seed(seed ^ 0xAC7, (t / dt).round() as usize));
+                let mut rng = StdRng::seed_from_u64(crate::util::seed::indexed_seed(seed ^ 0xAC7, (t / dt).round() as usize));
                 policy.sample(&h.observe(), samples, &mut rng, false)
             }
         };
@@ -328,9 +328,9 @@ pub fn write_outputs(
             csv.push_str(&format!("{i},{t},{x},{y}\n"));
         }
     }
-    crate::tools::simulate::write_atomic(&dir.join("trajectories.csv"), csv.as_bytes()).map_err(io)?;
+    crate::util::fs::write_atomic(&dir.join("trajectories.csv"), csv.as_bytes()).map_err(io)?;
     let json = serde_json::to_vec_pretty(report).map_err(|e| invalid("report", &report.scenario, e.to_string()))?;
-    crate::tools::simulate::write_atomic(&dir.join("report.json"), &json).map_err(io)?;
+    crate::util::fs::write_atomic(&dir.join("report.json"), &json).map_err(io)?;
     let mut files = vec![dir.join("trajectories.csv"), dir.join("report.json")];
     let field = scenario.env.field.clone().unwrap_or_default();
     let t_end = traj.iter().flat_map(|t| t.last()).map(|p| p.0).fold(0.0, f64::max);
@@ -536,9 +536,9 @@ pub fn sweep(
             r.report.seed
         ));
     }
-    crate::tools::simulate::write_atomic(&dir.join("sweep.csv"), csv.as_bytes()).map_err(io)?;
+    crate::util::fs::write_atomic(&dir.join("sweep.csv"), csv.as_bytes()).map_err(io)?;
     let json = serde_json::to_vec_pretty(&rows).map_err(|e| invalid("sweep", key, e.to_string()))?;
-    crate::tools::simulate::write_atomic(&dir.join("sweep.json"), &json).map_err(io)?;
+    crate::util::fs::write_atomic(&dir.join("sweep.json"), &json).map_err(io)?;
     let x = |r: &SweepRow| r.ratio.unwrap_or(r.value);
     let xlabel = if speed.is_some() { format!("{key} / U") } else { key.to_string() };
     let mut panels = vec![crate::tools::plot::Panel {

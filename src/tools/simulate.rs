@@ -6,7 +6,7 @@ use crate::error::{Error, Result};
 use crate::sim::stokes::Solver;
 use crate::sim::swimmer::Pose;
 use serde::Serialize;
-use std::io::Write;
+use crate::util::fs::write_atomic;
 
 /// One trajectory sample.
 #[derive(Debug, Clone, Serialize)]
@@ -144,15 +144,4 @@ pub fn write_outputs(dir: &std::path::Path, samples: &[Sample], summary: &Summar
     write_atomic(&dir.join("trajectory.csv"), csv.as_bytes())?;
     let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
     write_atomic(&dir.join("summary.json"), json.as_bytes())
-}
-
-/// Writes `bytes` to `path` via a temporary file in the same folder and a rename.
-pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
 }

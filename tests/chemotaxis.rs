@@ -1,11 +1,12 @@
 //! The high level: the coarse step's candidates, and the coarse step alone (no learning)
 //! bringing chains up the gradient with the shipped primitives.
 
-use chemoswim::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv, Primitives, candidates};
 use chemoswim::env::Scenario;
+use chemoswim::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv, candidates};
 use chemoswim::hierarchy::primitives::ChainPrimitives;
+use chemoswim::hierarchy::primitives::Primitives;
+use chemoswim::hierarchy::train::Policy;
 use chemoswim::rl::env::RlEnv;
-use chemoswim::rl::train::Policy;
 use std::path::Path;
 
 fn root() -> &'static Path {
@@ -63,7 +64,8 @@ fn the_coarse_step_alone_climbs_the_gradient() {
 
 #[test]
 fn eval_reports_successes_disturbances_and_writes_its_files() {
-    use chemoswim::tools::evaluate::{EvalOptions, default_primitives, load_primitives, run_baseline, write_outputs};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{EvalOptions, run_baseline, write_outputs};
     // A strong disturbing source right in front of the start captures the chains first.
     let text = r#"
 name = "trap"
@@ -106,8 +108,8 @@ time_limit = 120.0
 #[test]
 fn the_upper_level_trains_and_resumes_exactly() {
     use chemoswim::env::EnvBackend;
-    use chemoswim::rl::config::TrainConfig;
-    use chemoswim::rl::train::{Metrics, RunOptions, read_metrics, train};
+    use chemoswim::hierarchy::train::TrainConfig;
+    use chemoswim::hierarchy::train::{Metrics, RunOptions, read_metrics, train};
     let text = r#"
 name = "high"
 iterations = 3
@@ -162,10 +164,11 @@ hidden = [16]
     };
     let (ma, mb) = (strip(read_metrics(&a.join("high")).unwrap()), strip(read_metrics(&b.join("high")).unwrap()));
     assert_eq!(ma.len(), 3);
-    assert!(ma.iter().all(|m| m.distance_to_target > 1.0));
+    assert!(ma.iter().all(|m| m.stat("distance_to_target").is_some_and(|d| d > 1.0)));
     assert_eq!(ma, mb, "a resumed upper level repeats the uninterrupted one");
     // The trained upper level drives an evaluation; a skill policy is refused there.
-    use chemoswim::tools::evaluate::{Controller, default_primitives, load_primitives};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::Controller;
     let mut sc = cfg.scenario().unwrap().clone();
     sc.success.time_limit = 20.0;
     let prims =
@@ -195,7 +198,8 @@ hidden = [16]
 /// followed to the time limit with a tracking error; the trajectories run to the limit.
 #[test]
 fn a_moving_target_is_followed_after_capture() {
-    use chemoswim::tools::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, run};
     let text = r#"
 name = "chase"
 [swimmer]
@@ -229,7 +233,8 @@ time_limit = 30.0
 
 #[test]
 fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
-    use chemoswim::tools::evaluate::{Controller, EvalOptions, load_primitives, scenario_with, sweep};
+    use chemoswim::hierarchy::primitives::load_primitives;
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, scenario_with, sweep};
     let text = std::fs::read_to_string(root().join("configs/scenarios/vortex-chain.toml")).unwrap();
     let s = scenario_with(&text, "flow.speed", 0.07).unwrap();
     assert!(matches!(s.flow, Some(chemoswim::sim::stokes::flow::FlowConfig::Vortices { speed, .. }) if speed == 0.07));
@@ -244,19 +249,20 @@ fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
     ] {
         let value = if key == "flow.cell" { -1.0 } else { 1.0 };
         let err = scenario_with(&text, key, value).err().unwrap().to_string();
-        assert!(err.contains(why) && err.contains("--param"), "{key}: {err}");
+        assert!(err.contains(why) && err.contains("`param`"), "{key}: {err}");
     }
     // Two speeds, two samples each, a short time limit: the table, the JSON and the figure.
     let text = text.replace("[flow]", "[success]\nradius = 0.25\ntime_limit = 4.0\n[flow]");
     let dir = std::env::temp_dir().join(format!("chemoswim-sweep-{}", std::process::id()));
-    let prims = |t| load_primitives(t, &chemoswim::tools::evaluate::default_primitives(t));
+    let prims = |t| load_primitives(t, &chemoswim::hierarchy::primitives::default_primitives(t));
     let opts = EvalOptions { samples: 2, seed: 1, threads: 1, gpu: None, progress: false };
     let base = Controller::Baseline { reselect_every: 20 };
     let rows = sweep(&text, "flow.speed", &[0.0, 0.1], Some(0.02), &prims, &opts, &base, &dir).unwrap();
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[1].ratio, Some(5.0));
     // The fast flow carries the chains farther in the same time than no flow.
-    let moved = |r: &chemoswim::tools::evaluate::SweepRow| r.report.outcomes.iter().map(|o| o.final_distance).sum::<f64>();
+    let moved =
+        |r: &chemoswim::tools::evaluate::SweepRow| r.report.outcomes.iter().map(|o| o.final_distance).sum::<f64>();
     assert!((moved(&rows[0]) - moved(&rows[1])).abs() > 1e-3);
     let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "{csv}");
@@ -271,7 +277,8 @@ fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
 /// faster than the coarse step alone: mean distance after 150 time units, 6 chains.
 #[test]
 fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
-    use chemoswim::tools::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, run};
     let text = std::fs::read_to_string(root().join("configs/scenarios/static-source-chain.toml")).unwrap();
     let mut s = Scenario::from_toml(&text).unwrap();
     s.success.time_limit = 150.0;
@@ -293,7 +300,8 @@ fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
 /// reason and the others run on: the evaluation does not lose the batch.
 #[test]
 fn a_failed_sample_is_recorded_and_the_others_run_on() {
-    use chemoswim::tools::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, run};
     let text = r#"
 name = "wall-start"
 start = { x = 0.0, y = 0.1, heading = 0.0 }

@@ -3,8 +3,8 @@
 //! and starts outside the fluid are refused with a message.
 
 use chemoswim::batch::{Backend, BatchObstacle, BatchState, StepOutput};
-use chemoswim::sim::channel::{ChannelField, GridSettings};
 use chemoswim::env::{EnvBackend, Scenario, VecEnv};
+use chemoswim::sim::channel::{ChannelField, GridSettings};
 use chemoswim::sim::field::ChemicalField;
 use chemoswim::sim::stokes::flow::FlowConfig;
 use chemoswim::sim::stokes::wall::{PlateHydrodynamics, PlateObstacle, Steric};
@@ -450,7 +450,8 @@ fn the_figure_view_shows_the_channel_with_equal_scales() {
 /// `eval` on the channel: the figure shows the walls (gray polygons) in a wide picture.
 #[test]
 fn the_channel_eval_figure_draws_the_walls() {
-    use chemoswim::tools::evaluate::{EvalOptions, default_primitives, load_primitives, run_baseline, scenario_with};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{EvalOptions, run_baseline, scenario_with};
     let text = std::fs::read_to_string(
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/constriction-chain-0.3.toml"),
     )

@@ -315,7 +315,8 @@ fn the_gpu_refuses_the_stop_rule_it_does_not_implement() {
 #[test]
 fn chemotaxis_evaluation_agrees_on_both_backends() {
     use chemoswim::env::Scenario;
-    use chemoswim::tools::evaluate::{Controller, EvalOptions, default_primitives, load_primitives, run};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, run};
     let Some(ctx) = gpu() else { return };
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut s =

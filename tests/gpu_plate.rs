@@ -9,8 +9,8 @@
 
 mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend, SolveChoice};
-use chemoswim::sim::channel::ChannelGeometry;
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
+use chemoswim::sim::channel::ChannelGeometry;
 use chemoswim::sim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
 use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
 use chemoswim::sim::swimmer::{Pose, Swimmer, Topology};
@@ -148,9 +148,13 @@ fn plate_kernel_parity(
         cpu = cpu.with_wall(w.wall, w.steric).unwrap();
     }
     let mut cpu = cpu.with_obstacle(ob.plate, ob.steric, hydrodynamics).unwrap();
-    let mut stepper =
-        chemoswim::sim::dynamics::Stepper::new(Solver::new(sw, &dc, 1.0).unwrap(), cfg.time, cfg.bounds().unwrap(), 1.0)
-            .unwrap();
+    let mut stepper = chemoswim::sim::dynamics::Stepper::new(
+        Solver::new(sw, &dc, 1.0).unwrap(),
+        cfg.time,
+        cfg.bounds().unwrap(),
+        1.0,
+    )
+    .unwrap();
     let mut worst = Worst::default();
     let mut pushed = 0;
     for i in 0..b {

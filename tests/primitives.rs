@@ -3,7 +3,7 @@
 
 use chemoswim::env::Scenario;
 use chemoswim::hierarchy::primitives::{ChainPrimitive, ChainPrimitives};
-use chemoswim::rl::train::Policy;
+use chemoswim::hierarchy::train::Policy;
 use std::path::Path;
 
 fn root() -> &'static Path {

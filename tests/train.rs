@@ -1,8 +1,8 @@
 //! Training runs on disk: exact resume, kill -9 at any moment, refused configs.
 
 use chemoswim::env::EnvBackend;
-use chemoswim::rl::config::TrainConfig;
-use chemoswim::rl::train::{Metrics, Policy, RunOptions, read_metrics, train};
+use chemoswim::hierarchy::train::TrainConfig;
+use chemoswim::hierarchy::train::{Metrics, Policy, RunOptions, read_metrics, train};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;

@@ -4,8 +4,8 @@
 use super::{
     Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, SolveChoice, StepOutput, check_actions,
 };
-use crate::sim::dynamics::{State, Stepper};
 use crate::error::{Error, Result, invalid};
+use crate::sim::dynamics::{State, Stepper};
 use crate::sim::stokes::{SolveMode, Solver};
 use crate::sim::swimmer::Pose;
 use rayon::prelude::*;

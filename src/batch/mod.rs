@@ -15,8 +15,8 @@ pub mod cpu;
 
 pub use cpu::CpuBackend;
 
-use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::error::{Error, Result, check_len, invalid};
+use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::flow::FlowConfig;
 use crate::sim::stokes::krylov::GmresConfig;

@@ -7,8 +7,8 @@ pub mod scenario;
 pub use scenario::{EnvBackend, Scenario, StartJitter};
 
 use crate::batch::{Backend, BatchState};
-use crate::sim::config::one;
 use crate::error::{Result, check_len, invalid};
+use crate::sim::config::one;
 use crate::sim::field::{ChemicalField, PointSources};
 use crate::sim::swimmer::{Pose, Swimmer, Topology};
 use serde::{Deserialize, Serialize};

@@ -3,11 +3,11 @@
 
 use super::{EnvConfig, SharedField, VecEnv};
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend, SolveChoice};
+use crate::error::{Error, Result, invalid, io_error};
+use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
 use crate::sim::channel::{ChannelField, ChannelSettings};
 use crate::sim::config::{SwimmerConfig, one, validate_physics};
 use crate::sim::dynamics::{NullRule, TimeConfig};
-use crate::error::{Result, invalid};
-use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
 use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::flow::FlowConfig;
 use crate::sim::swimmer::Pose;
@@ -130,6 +130,14 @@ impl Scenario {
         let s: Self = toml::from_str(text).map_err(|e| e.to_string())?;
         s.validate().map_err(|e| e.to_string())?;
         Ok(s)
+    }
+
+    /// Reads and validates a scenario file; returns its text too (a sweep edits the text).
+    pub fn read(path: &std::path::Path) -> Result<(String, Self)> {
+        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
+        let s =
+            Self::from_toml(&text).map_err(|message| Error::Config { file: path.display().to_string(), message })?;
+        Ok((text, s))
     }
 
     /// Checks the values serde cannot.

@@ -1,4 +1,4 @@
-//! The upper level of the hierarchy (MODEL.md): swimmers sequence their primitives up a
+//! The upper level of the hierarchy (docs/model.md): swimmers sequence their primitives up a
 //! chemical gradient. A coarse step picks candidate primitives from the concentrations at the
 //! body (chain: front tip against rear tip; ring: the hinge of highest concentration) and draws
 //! one at random; the learned level adjusts it by -1, 0 or +1 in the primitives' circular
@@ -6,10 +6,11 @@
 //! of the hinge-summed concentration over the interval.
 
 use crate::env::VecEnv;
-use crate::util::seed::indexed_seed;
 use crate::error::{Error, Result, invalid};
-use crate::hierarchy::primitives::{ChainPrimitive, ChainPrimitives, RingPrimitives};
-use crate::rl::env::{ActionSpace, RlEnv, Transition};
+use crate::hierarchy::low_level::env_snapshot;
+use crate::hierarchy::primitives::Primitives;
+use crate::rl::env::{ActionSpace, RlEnv, StateMap, Transition};
+use crate::util::seed::indexed_seed;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -87,38 +88,6 @@ impl HighLevelConfig {
             return Err(invalid("high.reward_scale", self.reward_scale, "must be positive and finite"));
         }
         Ok(())
-    }
-}
-
-/// The primitives of one body plan.
-pub enum Primitives {
-    /// The chain's six.
-    Chain(Box<ChainPrimitives>),
-    /// The ring's N.
-    Ring(Box<RingPrimitives>),
-}
-
-impl Primitives {
-    /// How many.
-    pub fn len(&self) -> usize {
-        match self {
-            Primitives::Chain(_) => 6,
-            Primitives::Ring(r) => r.len(),
-        }
-    }
-
-    /// Whether there are none (never).
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// The low-level action of primitive `index` (0-based in circular order) at `theta`,
-    /// sampled from the skill's policy when `rng` is given.
-    pub fn act(&self, index: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Result<Vec<f32>> {
-        Ok(match self {
-            Primitives::Chain(c) => c.act_with(ChainPrimitive::from_index(index + 1)?, theta, rng),
-            Primitives::Ring(r) => r.act_with(index, theta, rng),
-        })
     }
 }
 
@@ -215,8 +184,8 @@ impl HighLevelEnv {
         }
     }
 
-    /// Continues from a saved state.
-    pub fn restore(&mut self, env: &crate::env::EnvSnapshot, high: &HighState) -> Result<()> {
+    /// Continues from a saved state: the swimmers' and the high level's.
+    pub fn restore_parts(&mut self, env: &crate::env::EnvSnapshot, high: &HighState) -> Result<()> {
         let b = self.batch();
         if high.current.len() != b || high.since_coarse.len() != b || high.draws.len() != b {
             return Err(invalid("checkpoint.high", high.current.len(), format!("the environment has {b} swimmers")));
@@ -346,6 +315,24 @@ impl RlEnv for HighLevelEnv {
 
     fn positions(&self) -> Vec<[f64; 2]> {
         (0..self.batch()).map(|i| self.env.centroid(i)).collect()
+    }
+
+    fn snapshot(&self) -> Result<StateMap> {
+        let mut state = RlEnv::snapshot(&self.env)?;
+        let high =
+            serde_json::to_value(self.high_state()).map_err(|e| invalid("checkpoint.high", "", e.to_string()))?;
+        state.insert("high".into(), high);
+        Ok(state)
+    }
+
+    fn restore(&mut self, state: &StateMap) -> Result<()> {
+        let high = match state.get("high") {
+            Some(h) if !h.is_null() => h,
+            _ => return Err(invalid("checkpoint.high", "", "the checkpoint and the config disagree on [high]")),
+        };
+        let high: HighState =
+            serde_json::from_value(high.clone()).map_err(|e| invalid("checkpoint.high", "", e.to_string()))?;
+        self.restore_parts(&env_snapshot(state)?, &high)
     }
 
     fn step_duration(&self) -> f64 {

@@ -1,4 +1,4 @@
-//! The symmetry-encoded primitives of the hierarchy (MODEL.md): the chain's six from its two
+//! The symmetry-encoded primitives of the hierarchy (docs/model.md): the chain's six from its two
 //! trained skills by mirror and fore-aft flip, the ring's N from one by cyclic rotation.
 //!
 //! - Mirror (reflection across the body axis): angles and rates change sign, `M(x) = -x`.
@@ -10,10 +10,12 @@
 //! Observations are the joint angles (offsets from the rest shape), the skills' only sensor.
 
 use crate::error::{Result, invalid};
-use crate::rl::train::Policy;
+use crate::hierarchy::train::Policy;
+use crate::sim::swimmer::Topology;
 use rand::rngs::StdRng;
+use std::path::{Path, PathBuf};
 
-/// The chain's primitives in their circular order (MODEL.md).
+/// The chain's primitives in their circular order (docs/model.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ChainPrimitive {
     /// 1: forward.
@@ -152,5 +154,68 @@ impl RingPrimitives {
             None => self.skill.act(&rotated, 1),
         };
         (0..n).map(|i| a[(i + n - k % n) % n]).collect()
+    }
+}
+
+/// The primitives of one body plan.
+pub enum Primitives {
+    /// The chain's six.
+    Chain(Box<ChainPrimitives>),
+    /// The ring's N.
+    Ring(Box<RingPrimitives>),
+}
+
+impl Primitives {
+    /// How many.
+    pub fn len(&self) -> usize {
+        match self {
+            Primitives::Chain(_) => 6,
+            Primitives::Ring(r) => r.len(),
+        }
+    }
+
+    /// Whether there are none (never).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The low-level action of primitive `index` (0-based in circular order) at `theta`,
+    /// sampled from the skill's policy when `rng` is given.
+    pub fn act(&self, index: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Result<Vec<f32>> {
+        Ok(match self {
+            Primitives::Chain(c) => c.act_with(ChainPrimitive::from_index(index + 1)?, theta, rng),
+            Primitives::Ring(r) => r.act_with(index, theta, rng),
+        })
+    }
+}
+
+/// The primitives' policy folders shipped in `policies/`, found from the working directory or
+/// the source tree.
+pub fn default_primitives(topology: Topology) -> Vec<PathBuf> {
+    let names: &[&str] = match topology {
+        Topology::Chain => &["chain-forward", "chain-left-forward"],
+        Topology::Ring => &["ring-forward"],
+    };
+    let base = if Path::new("policies").is_dir() {
+        PathBuf::from("policies")
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("policies")
+    };
+    names.iter().map(|n| base.join(n)).collect()
+}
+
+/// Loads the primitives of `topology` from policy folders (chain: forward, left-forward;
+/// ring: the polarity-0 skill).
+pub fn load_primitives(topology: Topology, dirs: &[PathBuf]) -> Result<Primitives> {
+    match (topology, dirs) {
+        (Topology::Chain, [f, l]) => {
+            Ok(Primitives::Chain(Box::new(ChainPrimitives::new(Policy::load(f)?, Policy::load(l)?)?)))
+        }
+        (Topology::Ring, [r]) => Ok(Primitives::Ring(Box::new(RingPrimitives::new(Policy::load(r)?)?))),
+        _ => Err(invalid(
+            "primitives",
+            dirs.len(),
+            "the chain takes two policy folders (forward, left-forward), the ring one",
+        )),
     }
 }

@@ -1,12 +1,10 @@
-//! Training settings (TOML, validated with errors that name the key): which scenario, the PPO
-//! hyperparameters, the networks, and how long and how often to checkpoint.
+//! Learning settings (TOML sections, validated with errors that name the key): the PPO
+//! hyperparameters and the networks.
 
-use crate::env::Scenario;
 use crate::error::{Result, invalid};
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
 
-/// PPO hyperparameters. Defaults follow the authors' chain runs (MODEL.md) except the
+/// PPO hyperparameters. Defaults follow the authors' chain runs (docs/model.md) except the
 /// rollout shape, which fills one train batch from B swimmers side by side.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -125,109 +123,12 @@ impl Default for NetConfig {
     }
 }
 
-/// A training run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TrainConfig {
-    /// Run name: the folder under `runs/`.
-    pub name: String,
-    /// The scenario file (relative to this config's folder), or
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub scenario_file: Option<PathBuf>,
-    /// the scenario itself (a run's frozen config holds it inline).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub scenario: Option<Scenario>,
-    /// PPO iterations.
-    pub iterations: usize,
-    /// Seed of the policy's initialization, sampling and minibatch order.
-    #[serde(default)]
-    pub seed: u64,
-    /// CPU threads of the environment.
-    #[serde(default = "two")]
-    pub threads: usize,
-    /// Write a checkpoint every this many iterations.
-    #[serde(default = "ten")]
-    pub checkpoint_every: usize,
-    /// PPO.
-    #[serde(default)]
-    pub ppo: PpoConfig,
-    /// Networks.
-    #[serde(default)]
-    pub net: NetConfig,
-    /// Train the upper level (chemotaxis over the primitives) instead of a skill.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub high: Option<crate::hierarchy::chemotaxis::HighLevelConfig>,
-}
-
-fn two() -> usize {
-    2
-}
-
-fn ten() -> usize {
-    10
-}
-
-impl TrainConfig {
-    /// Reads, resolves the scenario file and validates.
-    pub fn from_file(path: &Path) -> std::result::Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
-        Self::from_toml(&text, path.parent().unwrap_or(Path::new("."))).map_err(|e| format!("{}: {e}", path.display()))
-    }
-
-    /// Parses `text`, reading a `scenario_file` relative to `base`, and validates.
-    pub fn from_toml(text: &str, base: &Path) -> std::result::Result<Self, String> {
-        let mut c: Self = toml::from_str(text).map_err(|e| e.to_string())?;
-        if let Some(file) = c.scenario_file.take() {
-            if c.scenario.is_some() {
-                return Err("give either `scenario_file` or `[scenario]`, not both".into());
-            }
-            let path = if file.is_absolute() { file } else { base.join(file) };
-            let s = std::fs::read_to_string(&path).map_err(|e| format!("scenario_file {}: {e}", path.display()))?;
-            c.scenario = Some(Scenario::from_toml(&s).map_err(|e| format!("scenario_file {}: {e}", path.display()))?);
-        }
-        c.validate().map_err(|e| e.to_string())?;
-        Ok(c)
-    }
-
-    /// The built-in default: the N = 9 chain's forward skill (configs/skills/chain-forward.toml
-    /// with its scenario), so `chemoswim train` runs from a fresh clone with no file.
-    pub fn builtin() -> Self {
-        let mut c: Self = toml::from_str(include_str!("../../configs/skills/chain-forward.toml"))
-            .expect("the shipped chain-forward config parses (tested)");
-        c.scenario_file = None;
-        c.scenario = Some(
-            Scenario::from_toml(include_str!("../../configs/scenarios/skill-chain-forward.toml"))
-                .expect("the shipped skill scenario parses (tested)"),
-        );
-        c
-    }
-
-    /// The scenario (present after [`TrainConfig::from_toml`]).
-    pub fn scenario(&self) -> Result<&Scenario> {
-        self.scenario.as_ref().ok_or_else(|| invalid("scenario", "none", "give `scenario_file` or `[scenario]`"))
-    }
-
-    /// Checks every value.
+impl NetConfig {
+    /// Checks the widths.
     pub fn validate(&self) -> Result<()> {
-        if self.name.is_empty() || self.name.contains(['/', '\\']) || self.name.starts_with('.') {
-            return Err(invalid("name", &self.name, "must be a plain folder name"));
+        if self.hidden.is_empty() || self.hidden.iter().any(|&h| !(1..=4096).contains(&h)) {
+            return Err(invalid("net.hidden", format!("{:?}", self.hidden), "one or more widths in 1..=4096"));
         }
-        self.scenario()?.validate()?;
-        if !(1..=10_000_000).contains(&self.iterations) {
-            return Err(invalid("iterations", self.iterations, "must lie in 1..=10000000"));
-        }
-        if !(1..=1024).contains(&self.threads) {
-            return Err(invalid("threads", self.threads, "must lie in 1..=1024"));
-        }
-        if self.checkpoint_every == 0 {
-            return Err(invalid("checkpoint_every", 0, "must be at least 1"));
-        }
-        if self.net.hidden.is_empty() || self.net.hidden.iter().any(|&h| !(1..=4096).contains(&h)) {
-            return Err(invalid("net.hidden", format!("{:?}", self.net.hidden), "one or more widths in 1..=4096"));
-        }
-        if let Some(h) = &self.high {
-            h.validate()?;
-        }
-        self.ppo.validate()
+        Ok(())
     }
 }

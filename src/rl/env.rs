@@ -1,8 +1,7 @@
-//! What PPO trains on: a batch of never-reset environments behind one small trait, the swimmer
-//! environment adapted to it, and two toy tasks that tests learn in seconds.
+//! What PPO trains on: a batch of never-reset environments behind one small trait, and two toy
+//! tasks that tests learn in seconds.
 
-use crate::env::VecEnv;
-use crate::error::{Error, Result};
+use crate::error::{Result, invalid};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
@@ -66,57 +65,22 @@ pub trait RlEnv {
     fn step_duration(&self) -> f64 {
         1.0
     }
-}
-
-impl RlEnv for VecEnv {
-    fn batch(&self) -> usize {
-        self.len()
+    /// The environment's state for a checkpoint, as named entries of the checkpoint's
+    /// `state.json` (none for a task without state worth keeping).
+    fn snapshot(&self) -> Result<StateMap> {
+        Ok(StateMap::new())
     }
-
-    fn observation_len(&self) -> usize {
-        VecEnv::observation_len(self)
-    }
-
-    fn action_space(&self) -> ActionSpace {
-        ActionSpace::Continuous { dim: self.swimmer().hinges() }
-    }
-
-    fn observe(&self) -> Vec<f32> {
-        self.observations()
-    }
-
-    fn step(&mut self, actions: &[f32]) -> Result<Transition> {
-        let a: Vec<f64> = actions.iter().map(|&x| f64::from(x).clamp(-1.0, 1.0)).collect();
-        let out = VecEnv::step(self, &a)?;
-        if let Some(f) = out.failures.first() {
-            return Err(Error::SolveFailed(format!(
-                "swimmer {} of the batch was flagged at step {} ({}; residual {:.2e}); {} of {} swimmers frozen",
-                f.index,
-                self.steps(),
-                f.reason,
-                f.residual,
-                out.frozen_count,
-                self.len()
-            )));
+    /// Restores what [`RlEnv::snapshot`] gave, refusing a state of another environment.
+    fn restore(&mut self, state: &StateMap) -> Result<()> {
+        match state.keys().next() {
+            None => Ok(()),
+            Some(key) => Err(invalid(&format!("checkpoint.{key}"), "present", "this environment keeps no state")),
         }
-        let b = out.info.len().max(1) as f64;
-        let mean = |f: &dyn Fn(&crate::env::SwimmerInfo) -> f64| out.info.iter().map(f).sum::<f64>() / b;
-        let stats = vec![
-            ("pressure_difference", mean(&|i| i.pressure_difference)),
-            ("rotation_rate", mean(&|i| i.rotation_rate)),
-            ("null_fraction", mean(&|i| f64::from(u8::from(i.null)))),
-        ];
-        Ok(Transition { observations: out.observations, rewards: out.rewards, truncated: out.truncated, stats })
-    }
-
-    fn positions(&self) -> Vec<[f64; 2]> {
-        (0..self.len()).map(|i| self.centroid(i)).collect()
-    }
-
-    fn step_duration(&self) -> f64 {
-        self.rl_step()
     }
 }
+
+/// An environment's checkpointed state: named JSON entries.
+pub type StateMap = serde_json::Map<String, serde_json::Value>;
 
 /// Toy continuous task: observe a random point `x in [-1, 1]^dim`, earn `-|a - x|^2 / dim`; a
 /// learned policy copies its input (mean reward -> 0 from about -0.67).

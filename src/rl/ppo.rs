@@ -116,16 +116,14 @@ impl Learner {
 
     /// Writes the networks and the optimizer state into `dir` (`model.bpk`, `optim.bpk`).
     pub fn save(&self, dir: &std::path::Path) -> Result<()> {
-        let fail = |what: &str, e: String| Error::SolveFailed(format!("writing {what} in {}: {e}", dir.display()));
+        let fail = |what: &str, e: String| Error::Training(format!("writing {what} in {}: {e}", dir.display()));
         self.model.clone().save_file(dir.join("model.bpk")).map_err(|e| fail("model.bpk", e.to_string()))?;
         self.optim.save(dir.join("optim.bpk")).map_err(|e| fail("optim.bpk", e.to_string()))
     }
 
     /// Reads what [`Learner::save`] wrote (the learner must have been built with the same settings).
     pub fn load(&mut self, dir: &std::path::Path, with_optimizer: bool) -> Result<()> {
-        let fail = |what: &str, e: String| {
-            crate::error::invalid("checkpoint", dir.join(what).display(), format!("cannot be read: {e}"))
-        };
+        let fail = |what: &str, e: String| Error::Training(format!("{} cannot be read: {e}", dir.join(what).display()));
         let model =
             self.model.clone().try_load_file(dir.join("model.bpk")).map_err(|e| fail("model.bpk", e.to_string()))?;
         self.model = model;
@@ -187,7 +185,7 @@ impl Learner {
             }
         }
         if r.rewards.iter().any(|x| !x.is_finite()) {
-            return Err(Error::SolveFailed("a reward is not a finite number: the update is skipped".into()));
+            return Err(Error::Training("a reward is not a finite number: the update is skipped".into()));
         }
         // V(s_{t+1}): the next step's value, and the final state's value for the last step.
         r.next_values = r.values[b..].iter().copied().chain(last_values).collect();
@@ -221,7 +219,7 @@ impl Learner {
         let mut advantages = adv.advantages.clone();
         normalize(&mut advantages);
         let returns = adv.returns;
-        let old = rollout.old.as_ref().ok_or_else(|| Error::SolveFailed("rollout without its policy".into()))?;
+        let old = rollout.old.as_ref().ok_or_else(|| Error::Training("rollout without its policy".into()))?;
         let n = rollout.rewards.len();
         let obs_dim = rollout.obs.len() / n;
         let w = self.space.width();
@@ -271,7 +269,7 @@ impl Learner {
                 let (pl, vl): (f32, f32) = (policy_loss.clone().into_scalar(), value_loss.clone().into_scalar());
                 if !pl.is_finite() || !vl.is_finite() {
                     let which = if pl.is_finite() { "value" } else { "policy" };
-                    return Err(Error::SolveFailed(format!(
+                    return Err(Error::Training(format!(
                         "the {which} loss is not a finite number (epoch {epoch}, minibatch {}): update stopped, the last checkpoint is kept",
                         minibatches
                     )));
@@ -335,5 +333,8 @@ pub fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
 /// A seeded generator for one purpose of one iteration, so a resumed run draws what the
 /// uninterrupted one would have.
 pub fn iteration_rng(seed: u64, iteration: usize, purpose: u64) -> StdRng {
-    StdRng::seed_from_u64(crate::util::seed::indexed_seed(seed ^ purpose.wrapping_mul(0xA24B_AED4_963E_E407), iteration))
+    StdRng::seed_from_u64(crate::util::seed::indexed_seed(
+        seed ^ purpose.wrapping_mul(0xA24B_AED4_963E_E407),
+        iteration,
+    ))
 }

@@ -1,7 +1,7 @@
 //! Prescribed gaits: hinge rates as functions of time, for `chemoswim simulate` and the tests.
 
-use crate::sim::dynamics::RateLaw;
 use crate::error::{Result, invalid};
+use crate::sim::dynamics::RateLaw;
 use crate::sim::swimmer::{Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;

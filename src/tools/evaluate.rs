@@ -2,51 +2,20 @@
 //! target, reaches a disturbing source, or runs out of time; success rate, time to target,
 //! per-sample outcomes, trajectories, and a figure of the trajectories over the field.
 
-use crate::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv, Primitives};
 use crate::env::{EnvBackend, Scenario};
 use crate::error::{Result, invalid};
-use crate::sim::field::{ChemicalField, SourcePath};
-use crate::tools::plot::{Background, FieldFigure};
-use crate::hierarchy::primitives::{ChainPrimitives, RingPrimitives};
+use crate::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv};
+use crate::hierarchy::primitives::Primitives;
+use crate::hierarchy::train::Policy;
 use crate::rl::env::RlEnv;
-use crate::rl::train::Policy;
+use crate::sim::field::{ChemicalField, SourcePath};
 use crate::sim::stokes::flow::FlowConfig;
 use crate::sim::swimmer::Topology;
+use crate::tools::plot::{Background, FieldFigure};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-
-/// The primitives' policy folders shipped in `policies/`, found from the working directory or
-/// the source tree.
-pub fn default_primitives(topology: Topology) -> Vec<PathBuf> {
-    let names: &[&str] = match topology {
-        Topology::Chain => &["chain-forward", "chain-left-forward"],
-        Topology::Ring => &["ring-forward"],
-    };
-    let base = if Path::new("policies").is_dir() {
-        PathBuf::from("policies")
-    } else {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("policies")
-    };
-    names.iter().map(|n| base.join(n)).collect()
-}
-
-/// Loads the primitives of `topology` from policy folders (chain: forward, left-forward;
-/// ring: the polarity-0 skill).
-pub fn load_primitives(topology: Topology, dirs: &[PathBuf]) -> Result<Primitives> {
-    match (topology, dirs) {
-        (Topology::Chain, [f, l]) => {
-            Ok(Primitives::Chain(Box::new(ChainPrimitives::new(Policy::load(f)?, Policy::load(l)?)?)))
-        }
-        (Topology::Ring, [r]) => Ok(Primitives::Ring(Box::new(RingPrimitives::new(Policy::load(r)?)?))),
-        _ => Err(invalid(
-            "--primitives",
-            dirs.len(),
-            "the chain takes two policy folders (forward, left-forward), the ring one",
-        )),
-    }
-}
 
 /// How one sample ended.
 #[derive(Debug, Clone, Serialize)]
@@ -172,7 +141,7 @@ pub fn run(
 ) -> Result<(EvalReport, Trajectories)> {
     let EvalOptions { samples, seed, threads, ref gpu, progress } = *opts;
     if samples == 0 {
-        return Err(invalid("--samples", 0, "must be at least 1"));
+        return Err(invalid("samples", 0, "must be at least 1"));
     }
     let t0 = std::time::Instant::now();
     let mut s = scenario.clone();
@@ -194,7 +163,7 @@ pub fn run(
         }
         Controller::Learned { policy, dir, sampled } => {
             let c = policy.meta.config.high.clone().ok_or_else(|| {
-                invalid("--policy", dir.display(), "is not an upper-level policy (its config has no [high])")
+                invalid("policy", dir.display(), "is not an upper-level policy (its config has no [high])")
             })?;
             let kind = if *sampled { "sampled" } else { "deterministic" };
             (c, format!("{} ({kind})", short_name(dir)))
@@ -207,7 +176,7 @@ pub fn run(
         && policy.meta.observation_len != h.observation_len()
     {
         return Err(invalid(
-            "--policy",
+            "policy",
             dir.display(),
             format!("observes {} values, this scenario gives {}", policy.meta.observation_len, h.observation_len()),
         ));
@@ -229,7 +198,8 @@ pub fn run(
             Controller::Baseline { .. } => vec![1.0; samples],
             Controller::Learned { policy, sampled: false, .. } => policy.act(&h.observe(), samples),
             Controller::Learned { policy, sampled: true, .. } => {
-                let mut rng = StdRng::seed_from_u64(crate::util::seed::indexed_seed(seed ^ 0xAC7, (t / dt).round() as usize));
+                let mut rng =
+                    StdRng::seed_from_u64(crate::util::seed::indexed_seed(seed ^ 0xAC7, (t / dt).round() as usize));
                 policy.sample(&h.observe(), samples, &mut rng, false)
             }
         };
@@ -320,7 +290,7 @@ pub fn write_outputs(
     report: &EvalReport,
     traj: &Trajectories,
 ) -> Result<Vec<PathBuf>> {
-    let io = |e: std::io::Error| invalid("--output", dir.display(), e.to_string());
+    let io = |e: std::io::Error| crate::error::io_error(dir, &e);
     std::fs::create_dir_all(dir).map_err(io)?;
     let mut csv = String::from("sample,t,x,y\n");
     for (i, tr) in traj.iter().enumerate() {
@@ -450,7 +420,7 @@ pub fn solid_outlines(scenario: &Scenario, bounds: ((f64, f64), (f64, f64))) -> 
 /// arrays by index: `flow.speed`, `env.field.sources.1.strength`). The key must exist, so a
 /// typo is an error, not a silently unchanged sweep.
 pub fn scenario_with(text: &str, key: &str, value: f64) -> Result<Scenario> {
-    let bad = |why: String| invalid("--param", key, why);
+    let bad = |why: String| invalid("param", key, why);
     let mut doc: toml::Value = toml::from_str(text).map_err(|e| bad(format!("the scenario does not parse: {e}")))?;
     let mut slot = &mut doc;
     for part in key.split('.') {
@@ -510,7 +480,7 @@ pub fn sweep(
     dir: &Path,
 ) -> Result<Vec<SweepRow>> {
     if values.is_empty() {
-        return Err(invalid("--values", "", "give at least one value"));
+        return Err(invalid("values", "", "give at least one value"));
     }
     // All scenarios first: a bad value fails before hours of evaluation.
     let scenarios: Vec<Scenario> = values.iter().map(|&v| scenario_with(text, key, v)).collect::<Result<_>>()?;
@@ -521,7 +491,7 @@ pub fn sweep(
         eprintln!("{key} = {value}: success {:.0} % ({:.0} s)", 100.0 * report.success_rate, report.wall_seconds);
         rows.push(SweepRow { value, ratio: speed.map(|u| value / u), report });
     }
-    let io = |e: std::io::Error| invalid("--output", dir.display(), e.to_string());
+    let io = |e: std::io::Error| crate::error::io_error(dir, &e);
     let mut csv = String::from("value,ratio,success_rate,mean_time_to_target,mean_tracking_error,samples,seed\n");
     let opt = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
     for r in &rows {

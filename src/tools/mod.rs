@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod evaluate;
+pub mod kinematics;
 pub mod plot;
 pub mod simulate;
 pub mod skill;

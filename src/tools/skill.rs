@@ -3,12 +3,12 @@
 //! the stroke (snapshots with the flow as arrows, a GIF).
 
 use crate::error::{Result, invalid};
-use crate::tools::plot::Frame;
+use crate::hierarchy::train::{Policy, build_env};
 use crate::rl::env::RlEnv;
-use crate::rl::train::{Policy, build_env};
 use crate::sim::stokes::Solver;
 use crate::sim::stokes::solver::SolveInput;
 use crate::sim::swimmer::{Pose, Topology};
+use crate::tools::plot::Frame;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::Serialize;
@@ -134,7 +134,7 @@ pub fn evaluate(
     stochastic: Option<u64>,
 ) -> Result<(SkillReport, Recording)> {
     if steps < 12 {
-        return Err(invalid("--steps", steps, "must be at least 12"));
+        return Err(invalid("steps", steps, "must be at least 12"));
     }
     let (rec, env) = record(policy, warmup + steps, stochastic)?;
     let period = stroke_period(&rec.thetas[warmup..]);

@@ -1,0 +1,121 @@
+//! `chemoswim bench`: RL steps per second of a batch, on the CPU or the GPU.
+
+use crate::args::{BackendArg, Format, SwimmerArg, choose_backend};
+use anyhow::Result;
+use chemoswim::batch::SolveChoice;
+use chemoswim::env::{EnvBackend, Scenario};
+use chemoswim::gpu::GpuSolve;
+use chemoswim::sim::stokes::DiscretizationConfig;
+use chemoswim::sim::stokes::krylov::GmresConfig;
+use chemoswim::sim::swimmer::{Swimmer, Topology};
+use chemoswim::tools::bench::{self, BenchBackend, BenchConfig};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Swimmer topology.
+    #[arg(long, value_enum, default_value = "chain")]
+    swimmer: SwimmerArg,
+    /// Number of hinges (default 9 for the chain, 20 for the ring).
+    #[arg(long)]
+    hinges: Option<usize>,
+    /// Swimmers in the batch.
+    #[arg(long, default_value_t = 1)]
+    batch: usize,
+    /// Worker threads.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// RL steps per repeat.
+    #[arg(long, default_value_t = 50)]
+    steps: usize,
+    /// Timed repeats (median reported).
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// Backend: auto takes the GPU when an adapter exists.
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: BackendArg,
+    /// Sweep B over 1, 16, 256, 4096, 16384 (GPU) or threads over 1, 2 (CPU).
+    #[arg(long)]
+    sweep: bool,
+    /// CPU backend: time the iterative (GMRES) solve instead of the direct one.
+    #[arg(long)]
+    iterative: bool,
+    /// GPU backend: recompute the no-slip rows in every product instead of storing them.
+    #[arg(long)]
+    matrix_free: bool,
+    /// Time environment steps of this scenario (sensors, rewards, info on top of the
+    /// simulator) instead of the bare simulator; its swimmer replaces --swimmer/--hinges.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Output format (json: one object per line).
+    #[arg(long, value_enum, default_value = "text")]
+    format: Format,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let scenario = match &a.scenario {
+        Some(path) => Some(Scenario::read(path)?.1),
+        None => None,
+    };
+    let topology: Topology = a.swimmer.into();
+    let n = a.hinges.unwrap_or(match topology {
+        Topology::Chain => 9,
+        Topology::Ring => 20,
+    });
+    let cpu_solve = if a.iterative {
+        SolveChoice::Gmres(GmresConfig { tolerance: 1e-10, ..GmresConfig::default() })
+    } else {
+        SolveChoice::Direct
+    };
+    let gpu = choose_backend(a.backend)?;
+    let base = BenchConfig {
+        swimmer: Swimmer::new(topology, n, 1.0)?,
+        batch: a.batch,
+        threads: a.threads,
+        steps: a.steps,
+        repeats: a.repeats,
+        discretization: DiscretizationConfig::default(),
+        backend: match &gpu {
+            Some(ctx) => BenchBackend::Gpu(ctx.clone(), GpuSolve { matrix_free: a.matrix_free, ..GpuSolve::default() }),
+            None => BenchBackend::Cpu(cpu_solve),
+        },
+    };
+    let runs: Vec<BenchConfig> = match (a.sweep, &gpu) {
+        (false, _) => vec![base],
+        (true, Some(_)) => {
+            [1, 16, 256, 4096, 16384].iter().map(|&b| BenchConfig { batch: b, ..base.clone() }).collect()
+        }
+        (true, None) => {
+            [1, 2].iter().map(|&t| BenchConfig { threads: t, batch: a.batch.max(16), ..base.clone() }).collect()
+        }
+    };
+    if matches!(a.format, Format::Text) {
+        println!("{}", bench::table_header());
+    }
+    for cfg in runs {
+        let measured = match &scenario {
+            Some(sc) => {
+                let backend = match &cfg.backend {
+                    BenchBackend::Gpu(ctx, solve) => EnvBackend::Gpu(ctx.clone(), *solve),
+                    BenchBackend::Cpu(_) => EnvBackend::Cpu { threads: cfg.threads },
+                };
+                bench::run_env(sc, &backend, cfg.batch, cfg.steps, cfg.repeats)
+            }
+            None => bench::run(&cfg),
+        };
+        let r = match measured {
+            Ok(r) => r,
+            // A sweep goes on past a batch that does not fit the device.
+            Err(e) if a.sweep => {
+                eprintln!("B = {}: not measured: {e}", cfg.batch);
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        match a.format {
+            Format::Json => println!("{}", serde_json::to_string(&r)?),
+            Format::Text => println!("{}", bench::format_row(&r)),
+        }
+    }
+    Ok(())
+}

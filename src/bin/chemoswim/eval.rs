@@ -1,0 +1,206 @@
+//! `chemoswim eval` and `chemoswim sweep`: chemotaxis scenarios under the learned upper level
+//! or the coarse baseline, one evaluation or one per value of a parameter.
+
+use crate::args::{BackendArg, Format, choose_backend, print_json};
+use anyhow::{Context, Result, bail};
+use chemoswim::env::Scenario;
+use chemoswim::hierarchy::primitives::{Primitives, default_primitives, load_primitives};
+use chemoswim::hierarchy::train::Policy;
+use chemoswim::sim::swimmer::Topology;
+use chemoswim::tools::evaluate::{self, Controller, EvalOptions, EvalReport};
+use std::path::PathBuf;
+
+/// What `eval` and `sweep` share: the controller, the primitives, the samples and where they run.
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// A trained upper-level policy (runs/<name>/policy of a `[high]` training run, or
+    /// policies/*-chemotaxis); without it the coarse baseline runs.
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Take the learned level's most probable adjustment instead of drawing it from the
+    /// policy's distribution (seeded by --seed), the default: the argmax policy tends to
+    /// orbit the source (README).
+    #[arg(long)]
+    deterministic: bool,
+    /// The primitives' policy folders (chain: forward,left-forward; ring: one); default the
+    /// shipped ones in policies/.
+    #[arg(long, value_delimiter = ',')]
+    primitives: Option<Vec<PathBuf>>,
+    /// Samples (swimmers side by side; per value in a sweep).
+    #[arg(long, default_value_t = 30)]
+    samples: usize,
+    /// Seed of the starts (with the scenario's jitter) and the draws (the same for every
+    /// value of a sweep).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// CPU threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Where the swimmers run: cpu, gpu, or auto (the GPU when there is an adapter; chains
+    /// only: the ring's `stop` bound rule and the `yield` and `constrain` contact rules are
+    /// CPU only).
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: BackendArg,
+    /// Baseline: rerun the coarse step every this many high-level steps (the authors' code
+    /// reruns it every 20; 1 = every step).
+    #[arg(long, default_value_t = 20)]
+    reselect_every: usize,
+}
+
+impl EvalArgs {
+    /// The controller and the options of an evaluation.
+    fn resolve(&self) -> Result<(Controller, EvalOptions)> {
+        if self.deterministic && self.policy.is_none() {
+            bail!("--deterministic needs --policy (the baseline has no actions to choose)");
+        }
+        let controller = match &self.policy {
+            Some(dir) => Controller::Learned {
+                policy: Box::new(Policy::load(dir).context("--policy")?),
+                dir: dir.clone(),
+                sampled: !self.deterministic,
+            },
+            None => Controller::Baseline { reselect_every: self.reselect_every },
+        };
+        let gpu = choose_backend(self.backend)?;
+        if self.samples == 0 {
+            bail!("--samples must be at least 1");
+        }
+        let opts = EvalOptions { samples: self.samples, seed: self.seed, threads: self.threads, gpu, progress: true };
+        Ok((controller, opts))
+    }
+
+    /// The primitives of `topology`: `--primitives` or the shipped ones.
+    fn primitives(&self, topology: Topology) -> chemoswim::Result<Primitives> {
+        let dirs = self.primitives.clone().unwrap_or_else(|| default_primitives(topology));
+        load_primitives(topology, &dirs)
+    }
+}
+
+#[derive(clap::Args)]
+pub struct EvalCmd {
+    /// The scenario (configs/scenarios/*.toml).
+    #[arg(long)]
+    scenario: PathBuf,
+    #[command(flatten)]
+    eval: EvalArgs,
+    /// Output folder (default runs/eval-<scenario>).
+    #[arg(long)]
+    output: Option<PathBuf>,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "json")]
+    format: Format,
+}
+
+pub fn run(a: EvalCmd) -> Result<()> {
+    let (_, sc) = Scenario::read(&a.scenario)?;
+    let prims = a.eval.primitives(sc.swimmer.topology).context("--primitives")?;
+    let (controller, opts) = a.eval.resolve()?;
+    let (report, traj) = evaluate::run(&sc, prims, &opts, &controller)?;
+    let dir = a.output.unwrap_or_else(|| PathBuf::from("runs").join(format!("eval-{}", sc.name)));
+    for f in evaluate::write_outputs(&dir, &sc, &report, &traj).context("--output")? {
+        eprintln!("wrote {}", f.display());
+    }
+    match a.format {
+        Format::Json => print_json(&report),
+        Format::Text => {
+            print_eval(&report);
+            Ok(())
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct SweepCmd {
+    /// The scenario (configs/scenarios/*.toml).
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Dotted key into the scenario file: `flow.speed`, `env.field.sources.1.strength`,
+    /// `env.field.sources.0.path.omega`.
+    #[arg(long)]
+    param: String,
+    /// The values (comma separated).
+    #[arg(long, value_delimiter = ',', required = true)]
+    values: Vec<f64>,
+    /// Swimming speed U for the x axis (value / U); default for keys ending in `speed`:
+    /// the shipped primitive's measured speed (chain 0.0233, ring 0.0075).
+    #[arg(long)]
+    speed: Option<f64>,
+    #[command(flatten)]
+    eval: EvalArgs,
+    /// Output folder (default runs/sweep-<scenario>-<param>).
+    #[arg(long)]
+    output: Option<PathBuf>,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "json")]
+    format: Format,
+}
+
+pub fn run_sweep(a: SweepCmd) -> Result<()> {
+    let (text, sc) = Scenario::read(&a.scenario)?;
+    let (controller, opts) = a.eval.resolve()?;
+    // The x axis in units of the swimming speed when the swept value is a speed.
+    let speed = a.speed.or_else(|| a.param.ends_with("speed").then(|| evaluate::reference_speed(sc.swimmer.topology)));
+    let load = |topology: Topology| a.eval.primitives(topology);
+    let param = &a.param;
+    let dir = a.output.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("sweep-{}-{param}", sc.name)));
+    let rows = evaluate::sweep(&text, param, &a.values, speed, &load, &opts, &controller, &dir)
+        .with_context(|| format!("--param {param}"))?;
+    eprintln!("wrote {}/sweep.csv, sweep.json, sweep.png, sweep.svg", dir.display());
+    match a.format {
+        Format::Json => print_json(&rows)?,
+        Format::Text => {
+            println!("{:>10} {:>8} {:>8} {:>10} {:>10}", param, "ratio", "success", "time", "tracking");
+            let opt = |v: Option<f64>, p: usize| v.map_or("-".into(), |x| format!("{x:.p$}"));
+            for r in &rows {
+                println!(
+                    "{:>10} {:>8} {:>7.0}% {:>10} {:>10}",
+                    r.value,
+                    opt(r.ratio, 2),
+                    100.0 * r.report.success_rate,
+                    opt(r.report.mean_time_to_target, 1),
+                    opt(r.report.mean_tracking_error, 3)
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Prints an evaluation as text: the summary line, then one line per sample.
+fn print_eval(report: &EvalReport) {
+    println!(
+        "{} ({}): success {}/{} = {:.0} %, mean time to target {}, {:.1} s",
+        report.scenario,
+        report.controller,
+        report.outcomes.iter().filter(|o| o.success).count(),
+        report.samples,
+        100.0 * report.success_rate,
+        report.mean_time_to_target.map_or("-".into(), |t| format!("{t:.1}")),
+        report.wall_seconds
+    );
+    for o in &report.outcomes {
+        let end = if o.success {
+            "target"
+        } else if o.captured_by_disturbance {
+            "disturbed"
+        } else if o.failure.is_some() {
+            "failed"
+        } else {
+            "timeout"
+        };
+        println!(
+            "  sample {:>2}: {:<9} time {:>7}  closest {:.3}  final {:.3}",
+            o.sample,
+            end,
+            o.time_to_target.map_or("-".into(), |t| format!("{t:.1}")),
+            o.min_distance,
+            o.final_distance
+        );
+    }
+    for o in report.outcomes.iter().filter(|o| o.failure.is_some()) {
+        println!("  sample {} stopped: {}", o.sample, o.failure.as_deref().unwrap_or_default());
+    }
+    if let (Some(e), Some(u)) = (report.mean_tracking_error, report.source_speed) {
+        println!("  moving target at {u:.2e} L Omega_hat: mean tracking error {e:.3} after capture");
+    }
+}

@@ -1,0 +1,62 @@
+//! The `chemoswim` command line: one file per subcommand, each parsing its arguments and
+//! calling the library.
+
+mod args;
+mod bench;
+mod eval;
+mod eval_skill;
+mod kinematics;
+mod plot;
+mod simulate;
+mod train;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "chemoswim", version, about = "Articulated microswimmers in Stokes flow (3D regularized Stokeslets)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Instantaneous rigid motion, pressures and residuals of one configuration.
+    Kinematics(kinematics::Args),
+    /// Runs a prescribed gait and writes the trajectory (CSV) and a summary (JSON).
+    Simulate(simulate::Args),
+    /// Trains a skill with PPO (without --config: the N = 9 chain's forward skill).
+    Train(train::Args),
+    /// Draws a run's learning curves (pressure difference, rotation rate, centroid speed,
+    /// reward against iteration) to RUN_DIR/learning-curves.png and .svg.
+    Plot(plot::Args),
+    /// Evaluates a trained skill: deterministic policy from the straight start.
+    EvalSkill(eval_skill::Args),
+    /// Runs a chemotaxis scenario: all samples as one batch; prints the success rate, the
+    /// mean time to target and the outcomes; writes trajectories.csv, report.json and a
+    /// figure of the trajectories over the field. Without --policy: the coarse step alone.
+    Eval(eval::EvalCmd),
+    /// Sweeps one scenario parameter (e.g. the vortex speed `flow.speed`, Fig. 5c, f): an
+    /// evaluation per value (outputs in <output>/<param>=<value>/), then sweep.csv, sweep.json
+    /// and a figure of the success rate against the value (against value / U for speeds).
+    Sweep(eval::SweepCmd),
+    /// Times RL steps of a batch of swimmers on the CPU.
+    Bench(bench::Args),
+}
+
+fn main() {
+    let result = match Cli::parse().command {
+        Command::Kinematics(a) => kinematics::run(a),
+        Command::Simulate(a) => simulate::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Plot(a) => plot::run(a),
+        Command::EvalSkill(a) => eval_skill::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Sweep(a) => eval::run_sweep(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,276 @@
+//! Training either level from one config file: a skill (the swimmers' environment) or, with a
+//! `[high]` section, the upper level over the primitives. This module decides which
+//! environment a config trains, keeps the run folder (`runs/<name>/`, never overwritten, the
+//! frozen `config.toml` a resumed run reads back) and hands the loop to [`crate::rl::train`].
+
+use crate::env::{EnvBackend, Scenario, VecEnv};
+use crate::error::{Error, Result, invalid, io_error};
+use crate::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv};
+use crate::hierarchy::primitives::{default_primitives, load_primitives};
+use crate::rl::config::{NetConfig, PpoConfig};
+use crate::rl::env::RlEnv;
+use crate::rl::train::{RunControl, TrainSettings};
+use crate::util::fs::write_atomic;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+pub use crate::rl::train::{Metrics, RunSummary, read_metrics};
+
+/// A trained policy of either level, with the config that trained it.
+pub type Policy = crate::rl::artifact::Policy<TrainConfig>;
+
+/// A training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Run name: the folder under `runs/`.
+    pub name: String,
+    /// The scenario file (relative to this config's folder), or
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenario_file: Option<PathBuf>,
+    /// the scenario itself (a run's frozen config holds it inline).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenario: Option<Scenario>,
+    /// PPO iterations.
+    pub iterations: usize,
+    /// Seed of the policy's initialization, sampling and minibatch order.
+    #[serde(default)]
+    pub seed: u64,
+    /// CPU threads of the environment.
+    #[serde(default = "two")]
+    pub threads: usize,
+    /// Write a checkpoint every this many iterations.
+    #[serde(default = "ten")]
+    pub checkpoint_every: usize,
+    /// PPO.
+    #[serde(default)]
+    pub ppo: PpoConfig,
+    /// Networks.
+    #[serde(default)]
+    pub net: NetConfig,
+    /// Train the upper level (chemotaxis over the primitives) instead of a skill.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub high: Option<HighLevelConfig>,
+}
+
+fn two() -> usize {
+    2
+}
+
+fn ten() -> usize {
+    10
+}
+
+impl TrainConfig {
+    /// Reads, resolves the scenario file and validates.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
+        Self::from_toml(&text, path.parent().unwrap_or(Path::new(".")))
+            .map_err(|message| Error::Config { file: path.display().to_string(), message })
+    }
+
+    /// Parses `text`, reading a `scenario_file` relative to `base`, and validates.
+    pub fn from_toml(text: &str, base: &Path) -> std::result::Result<Self, String> {
+        let mut c: Self = toml::from_str(text).map_err(|e| e.to_string())?;
+        if let Some(file) = c.scenario_file.take() {
+            if c.scenario.is_some() {
+                return Err("give either `scenario_file` or `[scenario]`, not both".into());
+            }
+            let path = if file.is_absolute() { file } else { base.join(file) };
+            let s = std::fs::read_to_string(&path).map_err(|e| format!("scenario_file {}: {e}", path.display()))?;
+            c.scenario = Some(Scenario::from_toml(&s).map_err(|e| format!("scenario_file {}: {e}", path.display()))?);
+        }
+        c.validate().map_err(|e| e.to_string())?;
+        Ok(c)
+    }
+
+    /// The built-in default: the N = 9 chain's forward skill (configs/skills/chain-forward.toml
+    /// with its scenario), so `chemoswim train` runs from a fresh clone with no file.
+    pub fn builtin() -> Self {
+        let mut c: Self = toml::from_str(include_str!("../../configs/skills/chain-forward.toml"))
+            .expect("the shipped chain-forward config parses (tested)");
+        c.scenario_file = None;
+        c.scenario = Some(
+            Scenario::from_toml(include_str!("../../configs/scenarios/skill-chain-forward.toml"))
+                .expect("the shipped skill scenario parses (tested)"),
+        );
+        c
+    }
+
+    /// The scenario (present after [`TrainConfig::from_toml`]).
+    pub fn scenario(&self) -> Result<&Scenario> {
+        self.scenario.as_ref().ok_or_else(|| invalid("scenario", "none", "give `scenario_file` or `[scenario]`"))
+    }
+
+    /// Checks every value.
+    pub fn validate(&self) -> Result<()> {
+        if self.name.is_empty() || self.name.contains(['/', '\\']) || self.name.starts_with('.') {
+            return Err(invalid("name", &self.name, "must be a plain folder name"));
+        }
+        self.scenario()?.validate()?;
+        if !(1..=1024).contains(&self.threads) {
+            return Err(invalid("threads", self.threads, "must lie in 1..=1024"));
+        }
+        if let Some(h) = &self.high {
+            h.validate()?;
+        }
+        self.settings().validate()
+    }
+
+    /// What the training loop needs of it.
+    pub fn settings(&self) -> TrainSettings {
+        TrainSettings {
+            iterations: self.iterations,
+            seed: self.seed,
+            checkpoint_every: self.checkpoint_every,
+            ppo: self.ppo.clone(),
+            net: self.net.clone(),
+        }
+    }
+}
+
+/// Options of [`train`] beyond the config.
+#[derive(Clone)]
+pub struct RunOptions {
+    /// Where runs live (`runs/`).
+    pub runs_dir: PathBuf,
+    /// Continue this run folder from its last checkpoint (its frozen config wins).
+    pub resume: Option<PathBuf>,
+    /// Where the swimmers run.
+    pub backend: EnvBackend,
+    /// Set to stop after the current iteration, with a checkpoint.
+    pub stop: Arc<AtomicBool>,
+    /// Draw a progress bar (stderr).
+    pub progress: bool,
+    /// Stop after this many iterations of this invocation (tests of resume; None: run to the end).
+    pub max_iterations: Option<usize>,
+}
+
+/// The swimmers' environment of a training config.
+pub fn build_env(cfg: &TrainConfig, backend: &EnvBackend) -> Result<VecEnv> {
+    let backend = match backend {
+        EnvBackend::Cpu { .. } => EnvBackend::Cpu { threads: cfg.threads },
+        other => other.clone(),
+    };
+    cfg.scenario()?.build(&backend)
+}
+
+/// What a run trains on: a skill's environment, or the upper level over the primitives.
+pub enum TrainEnv {
+    /// A skill.
+    Low(Box<VecEnv>),
+    /// Chemotaxis.
+    High(Box<HighLevelEnv>),
+}
+
+impl TrainEnv {
+    /// From a training config (the upper level when it has a `[high]` section).
+    pub fn build(cfg: &TrainConfig, backend: &EnvBackend) -> Result<Self> {
+        let env = build_env(cfg, backend)?;
+        let Some(high) = &cfg.high else { return Ok(TrainEnv::Low(Box::new(env))) };
+        let topology = env.swimmer().topology();
+        let dirs = high.primitives.clone().unwrap_or_else(|| default_primitives(topology));
+        let prims = load_primitives(topology, &dirs)?;
+        let h = HighLevelEnv::new(env, prims, high.clone())?;
+        Ok(TrainEnv::High(Box::new(h)))
+    }
+
+    /// The environment as PPO sees it.
+    pub fn rl(&mut self) -> &mut dyn RlEnv {
+        match self {
+            TrainEnv::Low(e) => e.as_mut(),
+            TrainEnv::High(h) => h.as_mut(),
+        }
+    }
+
+    /// Environments side by side.
+    pub fn len(&self) -> usize {
+        match self {
+            TrainEnv::Low(e) => e.len(),
+            TrainEnv::High(h) => h.batch(),
+        }
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Trains (or resumes) a run: `runs/<name>/` gets the frozen config, `metrics.jsonl`,
+/// checkpoints and at the end the policy (see [`crate::rl::train`]).
+pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
+    let (dir, cfg, resume) = match &opts.resume {
+        Some(dir) => {
+            let path = dir.join("config.toml");
+            let frozen = TrainConfig::from_file(&path)?;
+            (dir.clone(), frozen, true)
+        }
+        None => {
+            cfg.validate()?;
+            // An existing run is never overwritten: this one gets the next free name.
+            let mut cfg = cfg.clone();
+            let base = cfg.name.clone();
+            let mut dir = opts.runs_dir.join(&cfg.name);
+            let mut k = 2;
+            while dir.exists() {
+                cfg.name = format!("{base}-{k}");
+                dir = opts.runs_dir.join(&cfg.name);
+                k += 1;
+            }
+            if cfg.name != base {
+                eprintln!(
+                    "{} already holds a run (continue it with --resume {}); this run is {}",
+                    opts.runs_dir.join(&base).display(),
+                    opts.runs_dir.join(&base).display(),
+                    dir.display()
+                );
+            }
+            std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| io_error(&dir, &e))?;
+            let text = toml::to_string(&cfg).map_err(|e| invalid("config", &cfg.name, e.to_string()))?;
+            write_atomic(&dir.join("config.toml"), text.as_bytes()).map_err(|e| io_error(&dir, &e))?;
+            (dir, cfg, false)
+        }
+    };
+    let mut env = TrainEnv::build(&cfg, &opts.backend)?;
+    let control = RunControl { stop: opts.stop.clone(), progress: opts.progress, max_iterations: opts.max_iterations };
+    crate::rl::train::train(&dir, resume, env.rl(), &cfg.settings(), &cfg, &control)
+}
+
+/// What `chemoswim train` prints when a run stops.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrainReport {
+    /// The run folder.
+    pub run: PathBuf,
+    /// Iterations completed.
+    pub iterations: usize,
+    /// Environment steps.
+    pub env_steps: u64,
+    /// Stopped by a request before the configured iterations.
+    pub interrupted: bool,
+    /// The last iteration's mean reward.
+    pub mean_reward: Option<f64>,
+    /// The last iteration's named statistics (e.g. `centroid_speed`, `rotation_rate`).
+    #[serde(flatten)]
+    pub stats: std::collections::BTreeMap<String, f64>,
+    /// The trained policy, once the run is complete.
+    pub policy: Option<PathBuf>,
+}
+
+impl TrainReport {
+    /// From a run's summary and its config.
+    pub fn new(summary: &RunSummary, cfg: &TrainConfig) -> Self {
+        let last = summary.last.as_ref();
+        Self {
+            run: summary.dir.clone(),
+            iterations: summary.iterations,
+            env_steps: summary.env_steps,
+            interrupted: summary.interrupted,
+            mean_reward: last.map(|m| m.mean_reward),
+            stats: last.map(|m| m.stats.clone()).unwrap_or_default(),
+            policy: (summary.iterations == cfg.iterations).then(|| summary.dir.join("policy")),
+        }
+    }
+}

@@ -1,4 +1,4 @@
-//! The constriction scenario (paper Fig. 6, issue 7): the shipped channel configs build, the
+//! The constriction scenario (paper Fig. 6): the shipped channel configs build, the
 //! swimmers sense the channel's field, the plate's steric contact keeps every vertex out of it,
 //! and starts outside the fluid are refused with a message.
 

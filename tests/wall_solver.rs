@@ -465,7 +465,7 @@ fn wall_settings_are_validated_and_parsed() {
     let w: PlaneWall = toml::from_str("y = -1.5").unwrap();
     assert_eq!(w, PlaneWall { y: -1.5 });
     assert_eq!(toml::from_str::<PlaneWall>("").unwrap(), PlaneWall { y: 0.0 });
-    // The force: 0 at and beyond the cutoff, the MODEL.md form inside, infinite at contact.
+    // The force: 0 at and beyond the cutoff, the form of docs/model.md inside, infinite at contact.
     let st = Steric::default();
     assert_eq!(st.force(0.5), 0.0);
     assert!(rel(st.force(0.1), 0.05 * (-2.0f64).exp() / (1.0 - (-2.0f64).exp())) < 1e-14);

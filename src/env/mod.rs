@@ -89,12 +89,20 @@ pub struct EnvConfig {
     /// Mark a segment boundary every this many steps (none when absent).
     #[serde(default)]
     pub segment: Option<usize>,
-    /// Viscosity and maximum rate used to scale the reward.
-    #[serde(default = "one")]
+    /// Viscosity that scales the reward: the scenario's `mu`, set when the scenario builds the
+    /// environment (not a key of `[env]`).
+    #[serde(skip, default = "one")]
     pub mu: f64,
-    /// Maximum hinge rate.
-    #[serde(default = "one")]
+    /// Maximum hinge rate that scales the reward: the scenario's `omega_hat`, set likewise.
+    #[serde(skip, default = "one")]
     pub omega_hat: f64,
+    /// `env.mu` as a file states it: files written before the scales moved to the scenario's
+    /// top level carry it; a scenario accepts it only when it agrees with its `mu`.
+    #[serde(default, rename = "mu", skip_serializing)]
+    pub stated_mu: Option<f64>,
+    /// `env.omega_hat` as a file states it (see `stated_mu`).
+    #[serde(default, rename = "omega_hat", skip_serializing)]
+    pub stated_omega_hat: Option<f64>,
 }
 
 fn angles() -> Vec<Sensor> {
@@ -103,7 +111,16 @@ fn angles() -> Vec<Sensor> {
 
 impl Default for EnvConfig {
     fn default() -> Self {
-        Self { sensors: angles(), reward: RewardConfig::default(), field: None, segment: None, mu: 1.0, omega_hat: 1.0 }
+        Self {
+            sensors: angles(),
+            reward: RewardConfig::default(),
+            field: None,
+            segment: None,
+            mu: 1.0,
+            omega_hat: 1.0,
+            stated_mu: None,
+            stated_omega_hat: None,
+        }
     }
 }
 

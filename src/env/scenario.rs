@@ -187,6 +187,22 @@ impl Scenario {
         if let Some(f) = &self.env.field {
             f.validate()?;
         }
+        for (key, stated, used) in
+            [("env.mu", self.env.stated_mu, self.mu), ("env.omega_hat", self.env.stated_omega_hat, self.omega_hat)]
+        {
+            if let Some(v) = stated
+                && v != used
+            {
+                let top = &key[4..];
+                return Err(invalid(
+                    key,
+                    v,
+                    format!(
+                        "differs from the scenario's `{top}` = {used}, which scales the reward; set `{top}` at the top level and remove `{key}`"
+                    ),
+                ));
+            }
+        }
         if !(self.success.radius.is_finite() && self.success.radius > 0.0) {
             return Err(invalid("success.radius", self.success.radius, "must be positive"));
         }
@@ -352,7 +368,13 @@ impl Scenario {
         let mut boxed = boxed;
         boxed.set_wall(first.effective_wall())?;
         boxed.set_obstacle(first.obstacle())?;
-        let env = EnvConfig { mu: first.mu, omega_hat: first.omega_hat, ..first.env.clone() };
+        let env = EnvConfig {
+            mu: first.mu,
+            omega_hat: first.omega_hat,
+            stated_mu: None,
+            stated_omega_hat: None,
+            ..first.env.clone()
+        };
         let mut venv = VecEnv::new(boxed, cfg.swimmer, first.time.rl_step, env)?;
         venv.set_fields(fields)?;
         Ok((venv, owner))

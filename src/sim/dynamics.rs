@@ -51,6 +51,14 @@ impl Default for TimeConfig {
 }
 
 impl TimeConfig {
+    /// How `duration` is cut into substeps: the whole number of substeps nearest to
+    /// `duration / substep` (at least one) and their common length. The one rule for both
+    /// backends.
+    pub fn substeps(&self, topology: Topology, duration: f64) -> (usize, f64) {
+        let steps = (duration / self.substep_for(topology)).round().max(1.0) as usize;
+        (steps, duration / steps as f64)
+    }
+
     /// The substep for a topology, with the paper's default.
     pub fn substep_for(&self, topology: Topology) -> f64 {
         self.substep.unwrap_or(match topology {
@@ -504,9 +512,7 @@ impl Stepper {
     }
 
     fn substeps(&self, duration: f64) -> (usize, f64) {
-        let dt = self.substep();
-        let steps = (duration / dt).round().max(1.0) as usize;
-        (steps, duration / steps as f64)
+        self.time.substeps(self.swimmer().topology(), duration)
     }
 
     /// Evaluates `dy/dt` at `(t, y)` into `out`; returns the number of solves.

@@ -444,7 +444,7 @@ pub fn scenario_with(text: &str, key: &str, value: f64) -> Result<Scenario> {
 }
 
 /// The swimming speed the sweep's x axis is scaled by (`U` in `U_v / U`): the shipped
-/// primitives' speeds measured on this code (README, issue 5): the chain's forward skill
+/// primitives' speeds measured on this code (README): the chain's forward skill
 /// 0.0233 Omega_hat L, the ring's (sampled) 0.0075 Omega_hat d.
 pub fn reference_speed(topology: Topology) -> f64 {
     match topology {

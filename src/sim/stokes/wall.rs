@@ -233,7 +233,7 @@ pub enum PlateHydrodynamics {
     None,
 }
 
-/// Steric wall contact (MODEL.md, the constriction): a body point at distance `d` from a wall,
+/// Steric wall contact (docs/model.md, the constriction): a body point at distance `d` from a wall,
 /// `0 < d < cutoff`, feels the external force `alpha1 e^(-alpha2 d) / (1 - e^(-alpha2 d))
 /// = alpha1 / (e^(alpha2 d) - 1)` along the wall normal, into the fluid. Units: `alpha1` is a
 /// force (`mu Omega_hat L^2`), `alpha2` an inverse length (`1 / L`), `cutoff` a length (`L`).
@@ -242,7 +242,7 @@ pub enum PlateHydrodynamics {
 /// available). The defaults, `alpha1 = 0.05`, `alpha2 = 20`:
 /// - range `1 / alpha2 = 0.05 L` (20 eps), well inside the narrowest gap of the constriction
 ///   scenarios (0.2 L): the force is short-ranged, and at the cutoff it has fallen to
-///   `alpha1 / (e^10 - 1) = 2.3e-6`, so the jump there (MODEL.md's form is cut, not shifted)
+///   `alpha1 / (e^10 - 1) = 2.3e-6`, so the jump there (the model's form is cut, not shifted)
 ///   is negligible against the swimmer's hydrodynamic forces (~1e-2);
 /// - strength: `F(0.05 L) = 0.029` per point, the scale of the forces a link exerts when it
 ///   moves at a hinge-driven speed `~0.1 Omega_hat L` (about `2 mu` per length times a link
@@ -264,7 +264,7 @@ pub struct Steric {
     /// Inverse range `alpha2` (units of `1 / L`); default 20.
     #[serde(default = "default_alpha2")]
     pub alpha2: f64,
-    /// Distance `d0` below which the force acts (units of L); default 0.5 (MODEL.md).
+    /// Distance `d0` below which the force acts (units of L); default 0.5 (docs/model.md).
     #[serde(default = "default_cutoff")]
     pub cutoff: f64,
 }

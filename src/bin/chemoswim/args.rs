@@ -62,8 +62,12 @@ pub fn choose_backend(arg: BackendArg) -> Result<Option<Arc<GpuContext>>> {
     }
 }
 
-/// Prints `report` as pretty JSON.
+/// Prints `report` as pretty JSON; a closed pipe (`| head`) ends the output quietly.
 pub fn print_json(report: &impl serde::Serialize) -> Result<()> {
-    println!("{}", serde_json::to_string_pretty(report)?);
-    Ok(())
+    use std::io::Write;
+    let text = serde_json::to_string_pretty(report)?;
+    match writeln!(std::io::stdout().lock(), "{text}") {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }

@@ -190,7 +190,7 @@ impl RateLaw for ResolvedGait {
 
 /// Reads a rate table `t, r_1, .., r_N` (a header line of non-numbers is skipped).
 fn read_rate_table(path: &str, n: usize) -> Result<Vec<(f64, Vec<f64>)>> {
-    let text = std::fs::read_to_string(path).map_err(|e| invalid("gait.path", path, format!("cannot read: {e}")))?;
+    let text = std::fs::read_to_string(path).map_err(|e| crate::error::io_error(path, &e))?;
     let mut rows: Vec<(f64, Vec<f64>)> = Vec::new();
     for (lineno, line) in text.lines().enumerate() {
         let line = line.trim();

@@ -1,7 +1,7 @@
 //! Figures as PNG and SVG (plotters): learning curves (the paper's Fig. 2d-f), sweep curves
 //! (Fig. 5c, f), swimmer snapshots and GIFs, trajectories over a field (Figs. 3-5). Text is drawn with a bundled font, so no system font libraries are needed.
 
-use crate::error::{Result, invalid};
+use crate::error::{Error, Result, invalid};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -15,10 +15,15 @@ macro_rules! png_and_svg {
     ($stem:expr, $size:expr, $draw:expr) => {{
         let png = $stem.with_extension("png");
         let svg = $stem.with_extension("svg");
-        ($draw)(BitMapBackend::new(&png, $size).into_drawing_area()).map_err(|e| invalid("plot", png.display(), e))?;
-        ($draw)(SVGBackend::new(&svg, $size).into_drawing_area()).map_err(|e| invalid("plot", svg.display(), e))?;
+        ($draw)(BitMapBackend::new(&png, $size).into_drawing_area()).map_err(|e| drawing(&png, e))?;
+        ($draw)(SVGBackend::new(&svg, $size).into_drawing_area()).map_err(|e| drawing(&svg, e))?;
         vec![png, svg]
     }};
+}
+
+/// A figure that could not be drawn or written (plotters reports both the same way).
+fn drawing(path: &Path, message: String) -> Error {
+    Error::Io { path: path.display().to_string(), message: format!("drawing the figure: {message}") }
 }
 
 /// Registers the bundled DejaVu Sans as plotters' `sans-serif`.
@@ -197,13 +202,13 @@ pub fn gif(path: &Path, title: &str, frames: &[Frame], delay_ms: u32) -> Result<
     let bounds = frame_bounds(frames, 0.15);
     let scale = arrow_scale(frames, bounds);
     let root = BitMapBackend::gif(path, (600, 420), delay_ms)
-        .map_err(|e| invalid("plot", path.display(), e.to_string()))?
+        .map_err(|e| drawing(path, e.to_string()))?
         .into_drawing_area();
     for f in frames {
         let one = Frame { vertices: f.vertices.clone(), closed: f.closed, arrows: f.arrows.clone() };
         draw_frames(&root, title, std::slice::from_ref(&one), bounds, scale)
-            .map_err(|e| invalid("plot", path.display(), e))?;
-        root.present().map_err(|e| invalid("plot", path.display(), e.to_string()))?;
+            .map_err(|e| drawing(path, e))?;
+        root.present().map_err(|e| drawing(path, e.to_string()))?;
     }
     Ok(())
 }

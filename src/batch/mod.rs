@@ -16,6 +16,7 @@ pub mod cpu;
 pub use cpu::CpuBackend;
 
 use crate::error::{Error, Result, check_len, invalid};
+use crate::sim::config::PhysicsConfig;
 use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::flow::FlowConfig;
@@ -54,6 +55,21 @@ pub struct BatchConfig {
 }
 
 impl BatchConfig {
+    /// From a run's physics (validated here) and the solver to use.
+    pub fn from_physics(physics: &PhysicsConfig, solve: SolveChoice) -> Result<Self> {
+        let swimmer = physics.validate()?;
+        Ok(Self {
+            swimmer,
+            bound: physics.swimmer.bound,
+            discretization: physics.discretization,
+            time: physics.time,
+            null_rule: physics.null_rule,
+            omega_hat: physics.omega_hat,
+            mu: physics.mu,
+            solve,
+        })
+    }
+
     /// The paper's defaults for a swimmer, direct solves.
     pub fn new(swimmer: Swimmer) -> Self {
         Self {

@@ -6,7 +6,7 @@ use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, C
 use crate::error::{Error, Result, invalid, io_error};
 use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
 use crate::sim::channel::{ChannelField, ChannelSettings};
-use crate::sim::config::{SwimmerConfig, one, validate_physics};
+use crate::sim::config::{PhysicsConfig, SwimmerConfig, one};
 use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::flow::FlowConfig;
@@ -140,9 +140,21 @@ impl Scenario {
         Ok((text, s))
     }
 
+    /// The physics this file states.
+    pub fn physics(&self) -> PhysicsConfig {
+        PhysicsConfig {
+            swimmer: self.swimmer,
+            discretization: self.discretization,
+            time: self.time,
+            null_rule: self.null_rule,
+            omega_hat: self.omega_hat,
+            mu: self.mu,
+        }
+    }
+
     /// Checks the values serde cannot.
     pub fn validate(&self) -> Result<()> {
-        validate_physics(&self.swimmer, &self.time, self.omega_hat, self.mu)?;
+        self.physics().validate()?;
         if let Some(w) = &self.wall {
             w.validate()?;
         }
@@ -259,17 +271,7 @@ impl Scenario {
 
     /// The batch settings (direct solves).
     pub fn batch_config(&self) -> Result<BatchConfig> {
-        let sw = self.swimmer.build()?;
-        Ok(BatchConfig {
-            swimmer: sw,
-            bound: self.swimmer.bound,
-            discretization: self.discretization,
-            time: self.time,
-            null_rule: self.null_rule,
-            omega_hat: self.omega_hat,
-            mu: self.mu,
-            solve: SolveChoice::Direct,
-        })
+        BatchConfig::from_physics(&self.physics(), SolveChoice::Direct)
     }
 
     /// The start pose of swimmer `index`: `start` plus its jitter.

@@ -2,7 +2,8 @@
 //! swimmer's body plan and bound, and their joint validation with the time stepping and scales.
 
 use crate::error::{Result, invalid};
-use crate::sim::dynamics::TimeConfig;
+use crate::sim::dynamics::{NullRule, TimeConfig};
+use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::swimmer::{BoundKind, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 
@@ -27,19 +28,41 @@ pub(crate) fn one() -> f64 {
     1.0
 }
 
-/// The checks every run config shares: the swimmer and its bound, the time stepping, and
-/// positive finite `omega_hat` and `mu`. Returns the swimmer.
-pub(crate) fn validate_physics(swimmer: &SwimmerConfig, time: &TimeConfig, omega_hat: f64, mu: f64) -> Result<Swimmer> {
-    let sw = swimmer.build()?;
-    sw.bounds(swimmer.bound)?;
-    time.validate(sw.topology())?;
-    if !(omega_hat.is_finite() && omega_hat > 0.0) {
-        return Err(invalid("omega_hat", omega_hat, "must be a positive finite number"));
+/// The physics a run states, whatever file it comes from: the body, its discretization, the
+/// time stepping, the null rule and the two scales. Scenario files and simulate configs keep
+/// these keys at their top level (the format the shipped configs and policies use) and read
+/// them into this one type, which validates them once.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhysicsConfig {
+    /// The swimmer and its bound.
+    pub swimmer: SwimmerConfig,
+    /// The discretization.
+    pub discretization: DiscretizationConfig,
+    /// Time stepping.
+    pub time: TimeConfig,
+    /// Null-action rule.
+    pub null_rule: NullRule,
+    /// Maximum hinge rate `Omega_hat`.
+    pub omega_hat: f64,
+    /// Viscosity.
+    pub mu: f64,
+}
+
+impl PhysicsConfig {
+    /// The checks every run config shares: the swimmer and its bound, the time stepping, and
+    /// positive finite `omega_hat` and `mu`. Returns the swimmer.
+    pub fn validate(&self) -> Result<Swimmer> {
+        let sw = self.swimmer.build()?;
+        sw.bounds(self.swimmer.bound)?;
+        self.time.validate(sw.topology())?;
+        if !(self.omega_hat.is_finite() && self.omega_hat > 0.0) {
+            return Err(invalid("omega_hat", self.omega_hat, "must be a positive finite number"));
+        }
+        if !(self.mu.is_finite() && self.mu > 0.0) {
+            return Err(invalid("mu", self.mu, "must be a positive finite number"));
+        }
+        Ok(sw)
     }
-    if !(mu.is_finite() && mu > 0.0) {
-        return Err(invalid("mu", mu, "must be a positive finite number"));
-    }
-    Ok(sw)
 }
 
 impl SwimmerConfig {

@@ -201,13 +201,11 @@ pub fn gif(path: &Path, title: &str, frames: &[Frame], delay_ms: u32) -> Result<
     register_font();
     let bounds = frame_bounds(frames, 0.15);
     let scale = arrow_scale(frames, bounds);
-    let root = BitMapBackend::gif(path, (600, 420), delay_ms)
-        .map_err(|e| drawing(path, e.to_string()))?
-        .into_drawing_area();
+    let root =
+        BitMapBackend::gif(path, (600, 420), delay_ms).map_err(|e| drawing(path, e.to_string()))?.into_drawing_area();
     for f in frames {
         let one = Frame { vertices: f.vertices.clone(), closed: f.closed, arrows: f.arrows.clone() };
-        draw_frames(&root, title, std::slice::from_ref(&one), bounds, scale)
-            .map_err(|e| drawing(path, e))?;
+        draw_frames(&root, title, std::slice::from_ref(&one), bounds, scale).map_err(|e| drawing(path, e))?;
         root.present().map_err(|e| drawing(path, e.to_string()))?;
     }
     Ok(())

@@ -1,7 +1,7 @@
 //! Prescribed-gait runs: integrate a swimmer under a gait, write its trajectory and a summary.
 
 use crate::error::{Error, Result, invalid, io_error};
-use crate::sim::config::{SwimmerConfig, one, validate_physics};
+use crate::sim::config::{PhysicsConfig, SwimmerConfig, one};
 use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::dynamics::{State, Stepper};
 use crate::sim::gait::Gait;
@@ -81,9 +81,21 @@ impl SimulateConfig {
         Ok(cfg)
     }
 
+    /// The physics this file states.
+    pub fn physics(&self) -> PhysicsConfig {
+        PhysicsConfig {
+            swimmer: self.swimmer,
+            discretization: self.discretization,
+            time: self.time,
+            null_rule: self.null_rule,
+            omega_hat: self.omega_hat,
+            mu: self.mu,
+        }
+    }
+
     /// Checks the values that serde cannot.
     pub fn validate(&self) -> Result<()> {
-        let sw = validate_physics(&self.swimmer, &self.time, self.omega_hat, self.mu)?;
+        let sw = self.physics().validate()?;
         if !(self.duration.is_finite() && self.duration > 0.0) {
             return Err(invalid("duration", self.duration, "must be a positive finite number"));
         }

@@ -59,3 +59,31 @@ fn ring_skill_with_its_stop_rule_is_bitwise_the_same_on_one_and_two_threads() {
 fn chain_in_the_channel_is_bitwise_the_same_on_one_and_two_threads() {
     same_on_one_and_two_threads("constriction-chain-0.3", 3, 10);
 }
+
+/// The channel's Laplace solve (parallel products and sums inside its conjugate gradients)
+/// gives the same field on a pool of 1 and of 2 threads.
+#[test]
+fn the_channel_field_is_bitwise_the_same_on_one_and_two_threads() {
+    use chemoswim::sim::channel::{ChannelField, ChannelSettings};
+    use chemoswim::sim::field::{ChemicalField, PointSource, PointSources, SourcePath};
+    let mut settings = ChannelSettings::default();
+    settings.grid = settings.grid.scaled(2.0);
+    let sources =
+        PointSources { sources: vec![PointSource { strength: 1.0, path: SourcePath::Static { x: 4.0, y: 1.0 } }] };
+    let solve = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let field = pool.install(|| ChannelField::solve(&settings, &sources)).unwrap();
+        let mut bits = Vec::new();
+        for i in 0..=60 {
+            let p = [-6.0 + 0.2 * i as f64, 0.05 + 0.03 * i as f64 % 1.0];
+            let (c, g) = (field.concentration(p, 0.0), field.gradient(p, 0.0));
+            bits.extend([c.to_bits(), g[0].to_bits(), g[1].to_bits()]);
+        }
+        (bits, field.stats().iterations)
+    };
+    let (one, it1) = solve(1);
+    let (two, it2) = solve(2);
+    eprintln!("channel field: {it1} and {it2} iterations on 1 and 2 threads");
+    assert_eq!(it1, it2);
+    assert!(one == two, "the channel field differs between 1 and 2 threads");
+}

@@ -29,7 +29,13 @@ pub(super) enum PcgFailure {
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.par_iter().zip(b).map(|(x, y)| x * y).sum()
+    // Partial sums over fixed blocks, added in order: the same bits on any number of threads
+    // (a plain parallel sum splits where the work-stealing happens to, and its last digits
+    // vary from run to run).
+    const BLOCK: usize = 4096;
+    let partial: Vec<f64> =
+        a.par_chunks(BLOCK).zip(b.par_chunks(BLOCK)).map(|(a, b)| a.iter().zip(b).map(|(x, y)| x * y).sum()).collect();
+    partial.iter().sum()
 }
 
 /// Solves `A x = b` from `x = 0` by preconditioned conjugate gradients, stopping when

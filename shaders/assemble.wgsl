@@ -48,8 +48,8 @@ fn wall_external(b: u32, fr: vec4<f32>) -> vec4<f32> {
 fn ambient(b: u32, x: vec2<f32>) -> vec2<f32> {
     let f = off_flow(b);
     let kind = u32(sw[f]);
-    if (kind == 1u) { return vec2<f32>(sw[f + 1u], sw[f + 2u]); }
-    if (kind == 2u) {
+    if (kind == FLOW_UNIFORM) { return vec2<f32>(sw[f + 1u], sw[f + 2u]); }
+    if (kind == FLOW_VORTICES) {
         let u = sw[f + 1u];
         let c = PI / sw[f + 2u];
         return u * vec2<f32>(sin(c * x.x) * cos(c * x.y), -cos(c * x.x) * sin(c * x.y));
@@ -57,13 +57,13 @@ fn ambient(b: u32, x: vec2<f32>) -> vec2<f32> {
     return vec2<f32>(0.0);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
     let b = swimmer_of(wid);
     if (b >= P.batch) { return; }
     let nf = P.nf;
     let n = P.n;
-    for (var p = tid; p < nf; p += WG) {
+    for (var p = tid; p < nf; p += WORKGROUP_SIZE) {
         let link = tab_u[t_force_link() + p];
         let s = tab_f[tf_force_s() + p];
         let x = point(b, link, s);
@@ -73,7 +73,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         geo[off_vdef(b) + 2u * p] = v.x;
         geo[off_vdef(b) + 2u * p + 1u] = v.y;
     }
-    for (var q = tid; q < P.nq; q += WG) {
+    for (var q = tid; q < P.nq; q += WORKGROUP_SIZE) {
         let x = point(b, tab_u[t_quad_link() + q], tab_f[tf_quad_s() + q]);
         geo[off_xq(b) + 2u * q] = x.x;
         geo[off_xq(b) + 2u * q + 1u] = x.y;
@@ -85,7 +85,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let sn = sin(sw[y + 2u]);
     let km = off_mat(b);
     let fr = wall_frame(b);
-    for (var i = tid; i < nf; i += WG) {
+    for (var i = tid; i < nf; i += WORKGROUP_SIZE) {
         let xi = vec2<f32>(geo[off_xf(b) + 2u * i], geo[off_xf(b) + 2u * i + 1u]);
         if (P.matrix_free == 1u) {
             // Only the diagonal is kept: the self block of force point i.
@@ -148,7 +148,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
     // Force and torque balance rows.
     let r0 = off_balance(b);
-    for (var j = tid; j < nf; j += WG) {
+    for (var j = tid; j < nf; j += WORKGROUP_SIZE) {
         var w = 0.0;
         var t = vec2<f32>(0.0);
         for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
@@ -187,6 +187,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         vecs[off_rhs(b) + 2u * nf] = select(0.0, e.x, ok);
         vecs[off_rhs(b) + 2u * nf + 1u] = select(0.0, e.y, ok);
         vecs[off_rhs(b) + 2u * nf + 2u] = select(0.0, e.z, ok);
-        if (!ok) { swu[4u * b + 3u] = 1u; }
+        if (!ok) { swu[off_flags(b) + FLAG_CONTACT] = 1u; }
     }
 }

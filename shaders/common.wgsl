@@ -1,6 +1,7 @@
 // Shared by every kernel (prepended on load): parameters, buffer layout, helpers.
-// All per-swimmer arrays are flat; the offsets below are the one definition of the layout
-// (mirrored by src/gpu/layout.rs).
+// All per-swimmer arrays are flat; the offset functions below are the one definition of the
+// layout on the device. src/gpu/layout.rs mirrors Params, the named constants and the offset
+// functions, and tests/gpu_layout.rs checks the two against each other.
 
 struct Params {
     batch: u32, hinges: u32, links: u32, ring: u32,
@@ -24,8 +25,9 @@ struct Params {
 // Per swimmer, f32: y0 | ytmp | k1 | ystart | rates | flow(4) | pressure(V) |
 // residual of the last solve | largest residual of the step. y = (x, y, heading, theta).
 @group(0) @binding(1) var<storage, read_write> sw: array<f32>;
-// Per swimmer, u32: null, iterations, failed, wall contact (a vertex at or below the wall in
-// some solve of the step; the swimmer is failed with it).
+// Per swimmer, FLAGS_LEN u32 at off_flags(b) + FLAG_*: null, iterations, failed, contact (a
+// vertex at or below the wall, or on or inside the plate, in some solve of the step; the
+// swimmer is failed with it).
 @group(0) @binding(2) var<storage, read_write> swu: array<u32>;
 // Per swimmer geometry: links (8 each) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf) |
 // plate (8: the image plane as (height of vertex 0 above it, body-frame normal), 1 when there
@@ -45,7 +47,28 @@ struct Params {
 
 const PI: f32 = 3.14159265358979;
 const INV_8PI: f32 = 0.0397887357729738;
-const WG: u32 = 64u;
+
+// ---- Named constants shared with the host (src/gpu/layout.rs, same names) ----
+
+// Invocations per workgroup of every kernel.
+const WORKGROUP_SIZE: u32 = 64u;
+// Workgroups per row of a dispatch with one workgroup per swimmer.
+const GROUPS_PER_ROW: u32 = 65535u;
+// The per-swimmer flags in swu.
+const FLAGS_LEN: u32 = 4u;
+const FLAG_NULL: u32 = 0u;
+const FLAG_ITERATIONS: u32 = 1u;
+const FLAG_FAILED: u32 = 2u;
+const FLAG_CONTACT: u32 = 3u;
+// Kinds of the ambient flow, the first value of a swimmer's flow block (stored as f32).
+const FLOW_NONE: u32 = 0u;
+const FLOW_UNIFORM: u32 = 1u;
+const FLOW_VORTICES: u32 = 2u;
+// Most hinges (per-invocation angle arrays), unknowns of a system and Krylov vectors per
+// restart cycle (GMRES's workgroup arrays).
+const MAX_HINGES: u32 = 64u;
+const MAX_SYSTEM: u32 = 512u;
+const MAX_RESTART: u32 = 32u;
 
 fn state_len() -> u32 { return 3u + P.hinges; }
 fn sw_stride() -> u32 { return 4u * state_len() + P.hinges + 4u + P.vertices + 2u; }
@@ -59,8 +82,10 @@ fn off_pressure(b: u32) -> u32 { return off_flow(b) + 4u; }
 fn off_residual(b: u32) -> u32 { return off_pressure(b) + P.vertices; }
 fn off_residual_max(b: u32) -> u32 { return off_residual(b) + 1u; }
 
-// Swimmer index of a workgroup: batches beyond 65535 are dispatched in rows of 65535.
-fn swimmer_of(wid: vec3<u32>) -> u32 { return wid.x + wid.y * 65535u; }
+// Swimmer index of a workgroup: larger batches are dispatched in rows of GROUPS_PER_ROW.
+fn swimmer_of(wid: vec3<u32>) -> u32 { return wid.x + wid.y * GROUPS_PER_ROW; }
+
+fn off_flags(b: u32) -> u32 { return b * FLAGS_LEN; }
 
 fn geo_stride() -> u32 { return 8u * P.links + 4u * P.nf + 4u * P.nq + 8u; }
 fn off_links(b: u32) -> u32 { return b * geo_stride(); }
@@ -262,12 +287,11 @@ fn pressure_row(d: vec2<f32>) -> vec2<f32> {
 }
 
 // ---- Swimmer kinematics on one invocation (shape path, rates, closure) ----
-const MAXH: u32 = 64u;
 
 // Ring closure Jacobian rows: d gap / d theta_j = l sum_{k > j} (-sin phi_k, cos phi_k).
-fn ring_jacobian(th: ptr<function, array<f32, MAXH>>, j0: ptr<function, array<f32, MAXH>>, j1: ptr<function, array<f32, MAXH>>) {
+fn ring_jacobian(th: ptr<function, array<f32, MAX_HINGES>>, j0: ptr<function, array<f32, MAX_HINGES>>, j1: ptr<function, array<f32, MAX_HINGES>>) {
     let n = P.hinges;
-    var phi: array<f32, MAXH>;
+    var phi: array<f32, MAX_HINGES>;
     var acc = 0.0;
     for (var k = 0u; k < n; k++) {
         phi[k] = acc;
@@ -287,7 +311,7 @@ fn ring_jacobian(th: ptr<function, array<f32, MAXH>>, j0: ptr<function, array<f3
 fn det3(a: mat3x3<f32>) -> f32 { return determinant(a); }
 
 // lambda = (J J^T)^-1 r for the 3-row Jacobian (j0, j1, ones).
-fn normal_solve(j0: ptr<function, array<f32, MAXH>>, j1: ptr<function, array<f32, MAXH>>, r: vec3<f32>) -> vec3<f32> {
+fn normal_solve(j0: ptr<function, array<f32, MAX_HINGES>>, j1: ptr<function, array<f32, MAX_HINGES>>, r: vec3<f32>) -> vec3<f32> {
     let n = P.hinges;
     var g00 = 0.0; var g01 = 0.0; var g02 = 0.0; var g11 = 0.0; var g12 = 0.0;
     for (var j = 0u; j < n; j++) {
@@ -310,12 +334,12 @@ fn inverse3(m: mat3x3<f32>) -> mat3x3<f32> {
 
 // Admissible hinge rates for the scaled action `a`: chain unchanged; ring projected onto the
 // closure-preserving rates and rescaled to max |rate| <= omega_hat.
-fn admissible_rates(th: ptr<function, array<f32, MAXH>>, a: ptr<function, array<f32, MAXH>>, out: ptr<function, array<f32, MAXH>>) {
+fn admissible_rates(th: ptr<function, array<f32, MAX_HINGES>>, a: ptr<function, array<f32, MAX_HINGES>>, out: ptr<function, array<f32, MAX_HINGES>>) {
     let n = P.hinges;
     for (var j = 0u; j < n; j++) { (*out)[j] = (*a)[j]; }
     if (P.ring == 0u) { return; }
-    var j0: array<f32, MAXH>;
-    var j1: array<f32, MAXH>;
+    var j0: array<f32, MAX_HINGES>;
+    var j1: array<f32, MAX_HINGES>;
     ring_jacobian(th, &j0, &j1);
     var r = vec3<f32>(0.0);
     for (var j = 0u; j < n; j++) { r += vec3<f32>(j0[j], j1[j], 1.0) * (*a)[j]; }
@@ -332,7 +356,7 @@ fn admissible_rates(th: ptr<function, array<f32, MAXH>>, a: ptr<function, array<
     }
 }
 
-fn closure_residual(th: ptr<function, array<f32, MAXH>>) -> vec3<f32> {
+fn closure_residual(th: ptr<function, array<f32, MAX_HINGES>>) -> vec3<f32> {
     var g = vec2<f32>(0.0);
     var dir = 0.0;
     for (var k = 0u; k < P.hinges; k++) {
@@ -343,10 +367,10 @@ fn closure_residual(th: ptr<function, array<f32, MAXH>>) -> vec3<f32> {
 }
 
 // Pulls ring angles back onto the closure manifold (minimal-norm Gauss-Newton steps).
-fn project_closed(th: ptr<function, array<f32, MAXH>>) {
+fn project_closed(th: ptr<function, array<f32, MAX_HINGES>>) {
     if (P.ring == 0u) { return; }
-    var j0: array<f32, MAXH>;
-    var j1: array<f32, MAXH>;
+    var j0: array<f32, MAX_HINGES>;
+    var j1: array<f32, MAX_HINGES>;
     for (var it = 0u; it < 3u; it++) {
         let g = closure_residual(th);
         if (length(g) < 1e-7 * P.length) { break; }
@@ -359,7 +383,7 @@ fn project_closed(th: ptr<function, array<f32, MAXH>>) {
 }
 
 // Vertex k of the shape in the body frame (vertex 0 at the origin, link 1 along x).
-fn vertices(th: ptr<function, array<f32, MAXH>>, v: ptr<function, array<vec2<f32>, 72>>) -> u32 {
+fn vertices(th: ptr<function, array<f32, MAX_HINGES>>, v: ptr<function, array<vec2<f32>, 72>>) -> u32 {
     let count = select(P.hinges + 2u, P.hinges, P.ring == 1u);
     var p = vec2<f32>(0.0);
     var dir = 0.0;
@@ -385,7 +409,7 @@ fn segments_cross(p1: vec2<f32>, p2: vec2<f32>, q1: vec2<f32>, q2: vec2<f32>) ->
 }
 
 // The null-action test of a shape: bounds, link crossing, optional smallest vertex distance.
-fn shape_admissible(th: ptr<function, array<f32, MAXH>>) -> bool {
+fn shape_admissible(th: ptr<function, array<f32, MAX_HINGES>>) -> bool {
     for (var j = 0u; j < P.hinges; j++) {
         if ((*th)[j] < P.lower || (*th)[j] > P.upper || abs((*th)[j]) > PI - 1e-6) { return false; }
     }
@@ -409,10 +433,10 @@ fn shape_admissible(th: ptr<function, array<f32, MAXH>>) -> bool {
     return true;
 }
 
-fn load_theta(off: u32, th: ptr<function, array<f32, MAXH>>) {
+fn load_theta(off: u32, th: ptr<function, array<f32, MAX_HINGES>>) {
     for (var j = 0u; j < P.hinges; j++) { (*th)[j] = sw[off + 3u + j]; }
 }
 
-fn load_action(b: u32, a: ptr<function, array<f32, MAXH>>) {
+fn load_action(b: u32, a: ptr<function, array<f32, MAX_HINGES>>) {
     for (var j = 0u; j < P.hinges; j++) { (*a)[j] = act[b * P.hinges + j]; }
 }

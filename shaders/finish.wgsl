@@ -4,12 +4,12 @@
 // stage 0 writes k1 and the midpoint state, stage 1 advances y0 (unless the step is null or
 // the swimmer failed) and pulls ring angles back onto the closure manifold.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
     let b = swimmer_of(wid);
     if (b >= P.batch) { return; }
     let xo = off_x(b);
-    for (var q = tid; q < P.nq; q += WG) {
+    for (var q = tid; q < P.nq; q += WORKGROUP_SIZE) {
         var f = vec2<f32>(0.0);
         for (var o = tab_u[t_owner_start() + q]; o < tab_u[t_owner_start() + q + 1u]; o++) {
             let j = tab_u[t_owner_j() + o];
@@ -20,7 +20,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
     storageBarrier();
     if (P.stage == 0u) {
-        for (var v = tid; v < P.vertices; v += WG) {
+        for (var v = tid; v < P.vertices; v += WORKGROUP_SIZE) {
             let i = tab_u[t_vertex_point() + v];
             let xi = vec2<f32>(geo[off_xf(b) + 2u * i], geo[off_xf(b) + 2u * i + 1u]);
             var p = 0.0;
@@ -41,17 +41,17 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     sw[off_residual_max(b)] = max(sw[off_residual_max(b)], res);
     // Failed: a non-finite motion, a missed tolerance, or a vertex at or below the wall.
     let bad = !(abs(body.x) < 1e30 && abs(body.y) < 1e30 && abs(body.z) < 1e30) || !(res <= 10.0 * P.tol)
-        || swu[4u * b + 3u] == 1u;
-    if (bad && swu[4u * b + 2u] == 0u) {
-        swu[4u * b + 2u] = 1u;
+        || swu[off_flags(b) + FLAG_CONTACT] == 1u;
+    if (bad && swu[off_flags(b) + FLAG_FAILED] == 0u) {
+        swu[off_flags(b) + FLAG_FAILED] = 1u;
         // Back to the state at the start of the step; the swimmer stays there.
         for (var k = 0u; k < state_len(); k++) { sw[off_y0(b) + k] = sw[off_ystart(b) + k]; }
     }
-    if (swu[4u * b + 2u] == 1u) {
+    if (swu[off_flags(b) + FLAG_FAILED] == 1u) {
         for (var k = 0u; k < state_len(); k++) { sw[off_ytmp(b) + k] = sw[off_y0(b) + k]; }
         return;
     }
-    var dy: array<f32, 67>;
+    var dy: array<f32, 3u + MAX_HINGES>;
     dy[0] = c * body.x - s * body.y;
     dy[1] = s * body.x + c * body.y;
     dy[2] = body.z;
@@ -62,9 +62,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             sw[off_k1(b) + k] = dy[k];
             sw[off_ytmp(b) + k] = sw[off_y0(b) + k] + 0.5 * P.dt * dy[k];
         }
-    } else if (swu[4u * b] == 0u) {
+    } else if (swu[off_flags(b) + FLAG_NULL] == 0u) {
         for (var k = 0u; k < len; k++) { sw[off_y0(b) + k] += P.dt * dy[k]; }
-        var th: array<f32, MAXH>;
+        var th: array<f32, MAX_HINGES>;
         load_theta(off_y0(b), &th);
         project_closed(&th);
         for (var j = 0u; j < P.hinges; j++) { sw[off_y0(b) + 3u + j] = th[j]; }

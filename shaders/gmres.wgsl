@@ -3,23 +3,21 @@
 // the residual already below tolerance returns at once, so the host can dispatch a fixed
 // number of cycles per solve. Loop counts per invocation stay far below lavapipe's 65,535.
 
-const MAXN: u32 = 512u;
-const MAXM: u32 = 32u;
-
-var<workgroup> red: array<f32, 64>;
-var<workgroup> w: array<f32, MAXN>;
-var<workgroup> dinv: array<f32, MAXN>;
-var<workgroup> h: array<f32, 1056>;
-var<workgroup> g: array<f32, 33>;
-var<workgroup> cs: array<f32, 32>;
-var<workgroup> sn: array<f32, 32>;
-var<workgroup> yv: array<f32, 32>;
+var<workgroup> red: array<f32, WORKGROUP_SIZE>;
+var<workgroup> w: array<f32, MAX_SYSTEM>;
+var<workgroup> dinv: array<f32, MAX_SYSTEM>;
+// The Hessenberg matrix ((restart + 1) x restart, row stride restart) and the Givens data.
+var<workgroup> h: array<f32, (MAX_RESTART + 1u) * MAX_RESTART>;
+var<workgroup> g: array<f32, MAX_RESTART + 1u>;
+var<workgroup> cs: array<f32, MAX_RESTART>;
+var<workgroup> sn: array<f32, MAX_RESTART>;
+var<workgroup> yv: array<f32, MAX_RESTART>;
 var<workgroup> stop_flag: u32;
 
 fn reduce_sum(tid: u32, v: f32) -> f32 {
     red[tid] = v;
     workgroupBarrier();
-    for (var s = 32u; s > 0u; s >>= 1u) {
+    for (var s = WORKGROUP_SIZE / 2u; s > 0u; s >>= 1u) {
         if (tid < s) { red[tid] += red[tid + s]; }
         workgroupBarrier();
     }
@@ -40,7 +38,7 @@ fn apply(b: u32, tid: u32, src: u32, pre: bool) {
     let nf = P.nf;
     if (P.matrix_free == 0u) {
         let km = off_mat(b);
-        for (var i = tid; i < n; i += WG) {
+        for (var i = tid; i < n; i += WORKGROUP_SIZE) {
             var s = 0.0;
             for (var k = 0u; k < n; k++) { s += mat[km + i * n + k] * z(src, k, pre); }
             w[i] = s;
@@ -48,7 +46,7 @@ fn apply(b: u32, tid: u32, src: u32, pre: bool) {
     } else {
         let rigid = vec3<f32>(z(src, 2u * nf, pre), z(src, 2u * nf + 1u, pre), z(src, 2u * nf + 2u, pre));
         let fr = wall_frame(b);
-        for (var p = tid; p < nf; p += WG) {
+        for (var p = tid; p < nf; p += WORKGROUP_SIZE) {
             let xp = vec2<f32>(geo[off_xf(b) + 2u * p], geo[off_xf(b) + 2u * p + 1u]);
             var u = vec2<f32>(0.0);
             if (P.plate_images == 1u) {
@@ -78,7 +76,7 @@ fn apply(b: u32, tid: u32, src: u32, pre: bool) {
             w[2u * p + 1u] = u.y - rigid.y - xp.x * rigid.z;
         }
         let bo = off_balance(b);
-        for (var r = tid; r < 3u; r += WG) {
+        for (var r = tid; r < 3u; r += WORKGROUP_SIZE) {
             var s = 0.0;
             for (var k = 0u; k < n; k++) { s += mat[bo + r * n + k] * z(src, k, pre); }
             w[2u * nf + r] = s;
@@ -93,7 +91,7 @@ fn residual(b: u32, tid: u32) -> vec2<f32> {
     apply(b, tid, off_x(b), false);
     var pr = 0.0;
     var pb = 0.0;
-    for (var i = tid; i < n; i += WG) {
+    for (var i = tid; i < n; i += WORKGROUP_SIZE) {
         let bi = vecs[off_rhs(b) + i];
         pb += bi * bi;
         let s = bi - w[i];
@@ -103,13 +101,13 @@ fn residual(b: u32, tid: u32) -> vec2<f32> {
     return vec2<f32>(reduce_sum(tid, pr), reduce_sum(tid, pb));
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
     let b = swimmer_of(wid);
     if (b >= P.batch) { return; }
     let n = P.n;
     let m = P.restart;
-    for (var i = tid; i < n; i += WG) {
+    for (var i = tid; i < n; i += WORKGROUP_SIZE) {
         let d = diagonal(b, i);
         dinv[i] = select(1.0, 1.0 / d, abs(d) > 1e-30);
     }
@@ -120,7 +118,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     // A zero right-hand side (a null step without flow) has the solution zero, whatever the
     // warm start was.
     if (sqrt(r0.y) < 1e-30) {
-        for (var i = tid; i < n; i += WG) { vecs[off_x(b) + i] = 0.0; }
+        for (var i = tid; i < n; i += WORKGROUP_SIZE) { vecs[off_x(b) + i] = 0.0; }
         beta = 0.0;
     }
     if (tid == 0u) {
@@ -128,8 +126,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         sw[off_residual(b)] = beta / bnorm;
     }
     if (workgroupUniformLoad(&stop_flag) == 1u) { return; }
-    for (var i = tid; i < n; i += WG) { vecs[off_v(b, 0u) + i] /= beta; }
-    if (tid < 33u) { g[tid] = 0.0; }
+    for (var i = tid; i < n; i += WORKGROUP_SIZE) { vecs[off_v(b, 0u) + i] /= beta; }
+    if (tid < MAX_RESTART + 1u) { g[tid] = 0.0; }
     workgroupBarrier();
     if (tid == 0u) { g[0] = beta; }
     storageBarrier();
@@ -140,17 +138,17 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         // Modified Gram-Schmidt against the basis so far.
         for (var i2 = 0u; i2 <= j; i2++) {
             var p = 0.0;
-            for (var e = tid; e < n; e += WG) { p += w[e] * vecs[off_v(b, i2) + e]; }
+            for (var e = tid; e < n; e += WORKGROUP_SIZE) { p += w[e] * vecs[off_v(b, i2) + e]; }
             let hij = reduce_sum(tid, p);
-            for (var e = tid; e < n; e += WG) { w[e] -= hij * vecs[off_v(b, i2) + e]; }
+            for (var e = tid; e < n; e += WORKGROUP_SIZE) { w[e] -= hij * vecs[off_v(b, i2) + e]; }
             if (tid == 0u) { h[i2 * m + j] = hij; }
             workgroupBarrier();
         }
         var p2 = 0.0;
-        for (var e = tid; e < n; e += WG) { p2 += w[e] * w[e]; }
+        for (var e = tid; e < n; e += WORKGROUP_SIZE) { p2 += w[e] * w[e]; }
         let hn = sqrt(reduce_sum(tid, p2));
         if (hn > 0.0) {
-            for (var e = tid; e < n; e += WG) { vecs[off_v(b, j + 1u) + e] = w[e] / hn; }
+            for (var e = tid; e < n; e += WORKGROUP_SIZE) { vecs[off_v(b, j + 1u) + e] = w[e] / hn; }
         }
         if (tid == 0u) {
             h[(j + 1u) * m + j] = hn;
@@ -184,7 +182,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         }
     }
     workgroupBarrier();
-    for (var e = tid; e < n; e += WG) {
+    for (var e = tid; e < n; e += WORKGROUP_SIZE) {
         var s = 0.0;
         for (var i = 0u; i < done; i++) { s += yv[i] * vecs[off_v(b, i) + e]; }
         vecs[off_x(b) + e] += dinv[e] * s;
@@ -192,7 +190,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     storageBarrier();
     let r1 = residual(b, tid);
     if (tid == 0u) {
-        swu[4u * b + 1u] += done;
+        swu[off_flags(b) + FLAG_ITERATIONS] += done;
         sw[off_residual(b)] = sqrt(r1.x) / bnorm;
     }
 }

@@ -111,7 +111,7 @@ fn plate_distance(p: vec2<f32>) -> vec3<f32> {
     return vec3<f32>(0.0, 0.0, -1.0);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
     let b = swimmer_of(wid);
     if (b >= P.batch) { return; }
@@ -119,7 +119,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let pos = vec2<f32>(sw[y], sw[y + 1u]);
     let c = cos(sw[y + 2u]);
     let s = sin(sw[y + 2u]);
-    for (var k = tid; k < P.vertices; k += WG) {
+    for (var k = tid; k < P.vertices; k += WORKGROUP_SIZE) {
         let v = vertex_body(b, k);
         let p = pos + vec2<f32>(c * v.x - s * v.y, s * v.x + c * v.y);
         let finite = abs(p.x) < 1e30 && abs(p.y) < 1e30;

@@ -2,17 +2,17 @@
 // stage state (zero for a null step) and the body-frame link geometry: direction, start,
 // accumulated rate psi and deformation velocity of the start of every link.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = gid.x;
     if (b >= P.batch) { return; }
     let y = select(off_ytmp(b), off_y0(b), P.stage == 0u);
-    var th: array<f32, MAXH>;
-    var a: array<f32, MAXH>;
-    var r: array<f32, MAXH>;
+    var th: array<f32, MAX_HINGES>;
+    var a: array<f32, MAX_HINGES>;
+    var r: array<f32, MAX_HINGES>;
     load_theta(y, &th);
     load_action(b, &a);
-    if (swu[4u * b] == 1u || swu[4u * b + 2u] == 1u) {
+    if (swu[off_flags(b) + FLAG_NULL] == 1u || swu[off_flags(b) + FLAG_FAILED] == 1u) {
         for (var j = 0u; j < P.hinges; j++) { r[j] = 0.0; }
     } else {
         admissible_rates(&th, &a, &r);

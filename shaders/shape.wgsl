@@ -2,14 +2,14 @@
 // alone over the step with the same RK2 and rate law as the hydrodynamics, checks every
 // substep, writes the null flag and resets the step's accumulators.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = gid.x;
     if (b >= P.batch) { return; }
-    var th: array<f32, MAXH>;
-    var a: array<f32, MAXH>;
-    var r: array<f32, MAXH>;
-    var mid: array<f32, MAXH>;
+    var th: array<f32, MAX_HINGES>;
+    var a: array<f32, MAX_HINGES>;
+    var r: array<f32, MAX_HINGES>;
+    var mid: array<f32, MAX_HINGES>;
     load_theta(off_y0(b), &th);
     load_action(b, &a);
     var ok = true;
@@ -21,10 +21,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         project_closed(&th);
         if (!shape_admissible(&th)) { ok = false; break; }
     }
-    swu[4u * b] = select(1u, 0u, ok);
-    swu[4u * b + 1u] = 0u;
-    swu[4u * b + 2u] = 0u;
-    swu[4u * b + 3u] = 0u;
+    swu[off_flags(b) + FLAG_NULL] = select(1u, 0u, ok);
+    swu[off_flags(b) + FLAG_ITERATIONS] = 0u;
+    swu[off_flags(b) + FLAG_FAILED] = 0u;
+    swu[off_flags(b) + FLAG_CONTACT] = 0u;
     for (var v = 0u; v < P.vertices; v++) { sw[off_pressure(b) + v] = 0.0; }
     sw[off_residual(b)] = 0.0;
     sw[off_residual_max(b)] = 0.0;

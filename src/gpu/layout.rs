@@ -1,63 +1,133 @@
-//! Host mirrors of the WGSL structs and of the per-swimmer buffer layout of
-//! `shaders/common.wgsl` (the one definition of it on the host side).
+//! Host mirrors of what the kernels and the host must agree on: the WGSL structs, the named
+//! constants of `shaders/common.wgsl` and the per-swimmer buffer layout. `tests/gpu_layout.rs`
+//! checks every item here against the WGSL, so a change on one side alone fails there.
 
 use bytemuck::{Pod, Zeroable};
 
-/// Mirrors `struct Params` of `shaders/common.wgsl`, field for field (the fields are the
-/// sizes and constants described there).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
-#[allow(missing_docs)]
-pub struct Params {
-    pub batch: u32,
-    pub hinges: u32,
-    pub links: u32,
-    pub ring: u32,
-    pub nf: u32,
-    pub nq: u32,
-    pub n: u32,
-    pub vertices: u32,
-    pub restart: u32,
-    pub stage: u32,
-    pub substeps: u32,
-    pub nm: u32,
-    pub no: u32,
-    pub min_dist_on: u32,
-    pub matrix_free: u32,
-    pub wall: u32,
-    pub link_length: f32,
-    pub eps2: f32,
-    pub inv_mu: f32,
-    pub dt: f32,
-    pub omega_hat: f32,
-    pub tol: f32,
-    pub lower: f32,
-    pub upper: f32,
-    pub min_dist: f32,
-    pub length: f32,
-    pub wall_y: f32,
-    pub pad2: f32,
-    pub alpha1: f32,
-    pub alpha2: f32,
-    pub cutoff: f32,
-    pub steric: u32,
-    pub plate: u32,
-    pub plate_images: u32,
-    pub plate_height: f32,
-    pub plate_half_length: f32,
-    pub plate_amplitude: f32,
-    pub plate_half_width: f32,
-    pub plate_thickness: f32,
-    pub plate_alpha1: f32,
-    pub plate_alpha2: f32,
-    pub plate_cutoff: f32,
-    pub pad3: f32,
-    pub pad4: f32,
+/// The members of a host mirror of a WGSL struct: name, byte offset and scalar type, in
+/// declaration order.
+pub type Members = &'static [(&'static str, usize, &'static str)];
+
+/// Declares a `#[repr(C)]` host mirror of a WGSL struct and lists its members as `MEMBERS`,
+/// taken from the declaration itself so that the list cannot miss a field.
+macro_rules! wgsl_mirror {
+    ($(#[$meta:meta])* pub struct $name:ident { $(pub $field:ident: $ty:ident,)* }) => {
+        $(#[$meta])*
+        #[repr(C)]
+        #[derive(Debug, Clone, Copy, Pod, Zeroable)]
+        pub struct $name {
+            $(pub $field: $ty,)*
+        }
+
+        impl $name {
+            /// The members in declaration order: name, byte offset and scalar type.
+            pub const MEMBERS: Members =
+                &[$((stringify!($field), std::mem::offset_of!($name, $field), stringify!($ty)),)*];
+        }
+    };
 }
 
-const _: () = assert!(std::mem::size_of::<Params>() == 176);
+wgsl_mirror! {
+    /// Mirrors `struct Params` of `shaders/common.wgsl`, field for field (the fields are the
+    /// sizes and constants described there).
+    #[allow(missing_docs)]
+    pub struct Params {
+        pub batch: u32,
+        pub hinges: u32,
+        pub links: u32,
+        pub ring: u32,
+        pub nf: u32,
+        pub nq: u32,
+        pub n: u32,
+        pub vertices: u32,
+        pub restart: u32,
+        pub stage: u32,
+        pub substeps: u32,
+        pub nm: u32,
+        pub no: u32,
+        pub min_dist_on: u32,
+        pub matrix_free: u32,
+        pub wall: u32,
+        pub link_length: f32,
+        pub eps2: f32,
+        pub inv_mu: f32,
+        pub dt: f32,
+        pub omega_hat: f32,
+        pub tol: f32,
+        pub lower: f32,
+        pub upper: f32,
+        pub min_dist: f32,
+        pub length: f32,
+        pub wall_y: f32,
+        pub pad2: f32,
+        pub alpha1: f32,
+        pub alpha2: f32,
+        pub cutoff: f32,
+        pub steric: u32,
+        pub plate: u32,
+        pub plate_images: u32,
+        pub plate_height: f32,
+        pub plate_half_length: f32,
+        pub plate_amplitude: f32,
+        pub plate_half_width: f32,
+        pub plate_thickness: f32,
+        pub plate_alpha1: f32,
+        pub plate_alpha2: f32,
+        pub plate_cutoff: f32,
+        pub pad3: f32,
+        pub pad4: f32,
+    }
+}
 
-/// Offsets (in f32 elements) of the per-swimmer blocks, as in `shaders/common.wgsl`.
+/// u32 per swimmer in `swu`: the flags below.
+pub const FLAGS_LEN: u32 = 4;
+/// Flag: the step is null (the shape path leaves the bounds or crosses links).
+pub const FLAG_NULL: u32 = 0;
+/// Flag: GMRES iterations of the step.
+pub const FLAG_ITERATIONS: u32 = 1;
+/// Flag: the swimmer failed in some solve of the step and was put back where it began.
+pub const FLAG_FAILED: u32 = 2;
+/// Flag: a vertex was at or below the wall, or on or inside the plate, in some solve of the
+/// step (the swimmer is failed with it).
+pub const FLAG_CONTACT: u32 = 3;
+/// Kind of the ambient flow (first value of the swimmer's flow block): none.
+pub const FLOW_NONE: u32 = 0;
+/// Kind of the ambient flow: uniform `(kind, ux, uy, 0)`.
+pub const FLOW_UNIFORM: u32 = 1;
+/// Kind of the ambient flow: cellular vortices `(kind, speed, cell, 0)`.
+pub const FLOW_VORTICES: u32 = 2;
+/// Most hinges the kernels support (the size of their per-invocation angle arrays).
+pub const MAX_HINGES: u32 = 64;
+/// Most unknowns of a swimmer's system (the size of GMRES's workgroup vectors).
+pub const MAX_SYSTEM: u32 = 512;
+/// Most Krylov vectors per GMRES restart cycle.
+pub const MAX_RESTART: u32 = 32;
+/// Invocations per workgroup of every kernel.
+pub const WORKGROUP_SIZE: u32 = 64;
+/// Workgroups per row of a dispatch with one workgroup per swimmer (larger batches take more
+/// rows; the limit of a dispatch's dimension).
+pub const GROUPS_PER_ROW: u32 = 65535;
+
+/// Every named constant above with its WGSL name (the same), for the layout test.
+pub const SHARED_CONSTANTS: [(&str, u32); 13] = [
+    ("FLAGS_LEN", FLAGS_LEN),
+    ("FLAG_NULL", FLAG_NULL),
+    ("FLAG_ITERATIONS", FLAG_ITERATIONS),
+    ("FLAG_FAILED", FLAG_FAILED),
+    ("FLAG_CONTACT", FLAG_CONTACT),
+    ("FLOW_NONE", FLOW_NONE),
+    ("FLOW_UNIFORM", FLOW_UNIFORM),
+    ("FLOW_VORTICES", FLOW_VORTICES),
+    ("MAX_HINGES", MAX_HINGES),
+    ("MAX_SYSTEM", MAX_SYSTEM),
+    ("MAX_RESTART", MAX_RESTART),
+    ("WORKGROUP_SIZE", WORKGROUP_SIZE),
+    ("GROUPS_PER_ROW", GROUPS_PER_ROW),
+];
+
+/// Offsets (in elements) of the per-swimmer blocks and of the discretization tables, as the
+/// offset functions of `shaders/common.wgsl` compute them. Offsets are within a swimmer's
+/// block; swimmer `b`'s block starts at `b` times the buffer's stride.
 #[derive(Debug, Clone, Copy)]
 pub struct Layout {
     /// Hinges.
@@ -76,10 +146,29 @@ pub struct Layout {
     pub restart: usize,
     /// Whether the no-slip rows are recomputed in every product instead of stored.
     pub matrix_free: bool,
+    /// Quadrature members of the force points (entries of `member_q`).
+    pub members: usize,
+    /// Force-point owners of the quadrature points (entries of `owner_j`).
+    pub owners: usize,
 }
 
 impl Layout {
-    /// `3 + N`.
+    /// Sets the size fields of `params` (those the offset functions read) from this layout:
+    /// the one place they are filled.
+    pub fn write_sizes(&self, params: &mut Params) {
+        params.hinges = self.hinges as u32;
+        params.vertices = self.vertices as u32;
+        params.links = self.links as u32;
+        params.nf = self.nf as u32;
+        params.nq = self.nq as u32;
+        params.n = self.n as u32;
+        params.restart = self.restart as u32;
+        params.nm = self.members as u32;
+        params.no = self.owners as u32;
+        params.matrix_free = u32::from(self.matrix_free);
+    }
+
+    /// `3 + N`: pose `(x, y, heading)` and angles.
     pub fn state_len(&self) -> usize {
         3 + self.hinges
     }
@@ -91,9 +180,25 @@ impl Layout {
     pub fn y0(&self) -> usize {
         0
     }
-    /// Ambient flow `(kind, a, b, 0)`.
+    /// Midpoint state of a substep (the stage-1 state).
+    pub fn ytmp(&self) -> usize {
+        self.state_len()
+    }
+    /// Rate of the state at stage 0.
+    pub fn k1(&self) -> usize {
+        2 * self.state_len()
+    }
+    /// State at the start of the step (where a refused or failed swimmer is put back).
+    pub fn ystart(&self) -> usize {
+        3 * self.state_len()
+    }
+    /// Hinge rates of the stage.
+    pub fn rates(&self) -> usize {
+        4 * self.state_len()
+    }
+    /// Ambient flow `(kind, a, b, 0)`, `kind` one of the `FLOW_` constants.
     pub fn flow(&self) -> usize {
-        4 * self.state_len() + self.hinges
+        self.rates() + self.hinges
     }
     /// Mean vertex pressures of the step.
     pub fn pressure(&self) -> usize {
@@ -111,32 +216,108 @@ impl Layout {
     pub fn geo_stride(&self) -> usize {
         8 * self.links + 4 * self.nf + 4 * self.nq + 8
     }
+    /// Links in `geo` (8 values each: direction, start, psi, deformation velocity, 0).
+    pub fn links(&self) -> usize {
+        0
+    }
     /// Force points in `geo`.
     pub fn xf(&self) -> usize {
-        8 * self.links
+        self.links() + 8 * self.links
     }
     /// Quadrature points in `geo`.
     pub fn xq(&self) -> usize {
         self.xf() + 2 * self.nf
+    }
+    /// Densities at the quadrature points in `geo`.
+    pub fn fq(&self) -> usize {
+        self.xq() + 2 * self.nq
+    }
+    /// Deformation velocities of the force points in `geo`.
+    pub fn vdef(&self) -> usize {
+        self.fq() + 2 * self.nq
     }
     /// The plate's block in `geo` (8 values, written by `plate.wgsl` when there is an
     /// obstacle): the image plane as the height of vertex 0 above it and its body-frame normal
     /// `(h0, nx, ny)`, whether there is one, the plate's steric force (body frame) and torque
     /// about vertex 0, and whether a vertex is on or inside the plate.
     pub fn plate(&self) -> usize {
-        self.xq() + 4 * self.nq + 2 * self.nf
+        self.vdef() + 2 * self.nf
     }
     /// f32 per swimmer in `mat`: the whole system, or (matrix-free) the balance rows and the
     /// diagonal.
     pub fn mat_stride(&self) -> usize {
         if self.matrix_free { 4 * self.n } else { self.n * self.n }
     }
+    /// First balance row in `mat` (zero force in x); the other two follow, `n` apart.
+    pub fn balance(&self) -> usize {
+        if self.matrix_free { 0 } else { 2 * self.nf * self.n }
+    }
     /// f32 per swimmer in `vecs`.
     pub fn vec_stride(&self) -> usize {
         (self.restart + 3) * self.n
     }
+    /// Right-hand side in `vecs`.
+    pub fn rhs(&self) -> usize {
+        0
+    }
     /// Solution in `vecs`.
     pub fn x(&self) -> usize {
-        self.n
+        self.rhs() + self.n
+    }
+    /// Krylov basis vector `j` in `vecs`.
+    pub fn v(&self, j: usize) -> usize {
+        self.rhs() + (2 + j) * self.n
+    }
+    /// Link of every force point in `tab_u`.
+    pub fn force_link(&self) -> usize {
+        0
+    }
+    /// Link of every quadrature point in `tab_u`.
+    pub fn quad_link(&self) -> usize {
+        self.nf
+    }
+    /// Start of every force point's members in `tab_u` (`nf + 1` values).
+    pub fn member_start(&self) -> usize {
+        self.nf + self.nq
+    }
+    /// Quadrature point of every member in `tab_u`.
+    pub fn member_q(&self) -> usize {
+        self.member_start() + self.nf + 1
+    }
+    /// Start of every quadrature point's owners in `tab_u` (`nq + 1` values).
+    pub fn owner_start(&self) -> usize {
+        self.member_q() + self.members
+    }
+    /// Force point of every owner in `tab_u`.
+    pub fn owner_j(&self) -> usize {
+        self.owner_start() + self.nq + 1
+    }
+    /// Force point at every vertex in `tab_u`.
+    pub fn vertex_point(&self) -> usize {
+        self.owner_j() + self.owners
+    }
+    /// u32 in `tab_u`.
+    pub fn tab_u_len(&self) -> usize {
+        self.vertex_point() + self.vertices
+    }
+    /// Arc length of every force point in `tab_f`.
+    pub fn force_s(&self) -> usize {
+        0
+    }
+    /// Arc length of every quadrature point in `tab_f`.
+    pub fn quad_s(&self) -> usize {
+        self.nf
+    }
+    /// Weight of every member in `tab_f`.
+    pub fn member_w(&self) -> usize {
+        self.nf + self.nq
+    }
+    /// Weight of every owner in `tab_f`.
+    pub fn owner_w(&self) -> usize {
+        self.member_w() + self.members
+    }
+    /// f32 in `tab_f`.
+    pub fn tab_f_len(&self) -> usize {
+        self.owner_w() + self.owners
     }
 }

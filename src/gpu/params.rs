@@ -1,0 +1,202 @@
+//! The settings of the GPU's solve and the `Params` uniform of the kernels, built from the
+//! batch's config: what the GPU supports is checked here, and the wall and the plate enter
+//! the uniform here.
+
+use super::layout::{Layout, MAX_HINGES, MAX_RESTART, MAX_SYSTEM, Params};
+use crate::batch::{BatchConfig, BatchObstacle, BatchWall};
+use crate::error::{Result, invalid};
+use crate::sim::dynamics::{AtBound, AtContact};
+use crate::sim::stokes::Discretization;
+use crate::sim::stokes::wall::PlateHydrodynamics;
+use crate::sim::swimmer::Topology;
+use bytemuck::Zeroable;
+
+/// Settings of the GPU's iterative solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpuSolve {
+    /// Relative residual to reach (f32 reaches 1e-6 on the paper's systems).
+    pub tolerance: f64,
+    /// Krylov vectors per restart cycle (at most 32).
+    pub restart: usize,
+    /// Restart cycles dispatched per solve.
+    pub cycles: usize,
+    /// Recompute the no-slip rows in every matrix-vector product instead of storing the
+    /// system: 7x the arithmetic, but 4n instead of n^2 values per swimmer.
+    pub matrix_free: bool,
+}
+
+impl Default for GpuSolve {
+    fn default() -> Self {
+        Self { tolerance: 1e-6, restart: 20, cycles: 3, matrix_free: false }
+    }
+}
+
+/// Refuses what the kernels do not implement or cannot hold: the CPU's other null rules,
+/// too many hinges, and solve settings out of range.
+pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()> {
+    if cfg.null_rule.at_contact != AtContact::Refuse {
+        return Err(invalid(
+            "null_rule.at_contact",
+            format!("{:?}", cfg.null_rule.at_contact).to_lowercase(),
+            "the GPU backend refuses strokes into the wall or the plate only (`refuse`); use the CPU backend",
+        ));
+    }
+    if cfg.null_rule.at_bound != AtBound::Null {
+        return Err(invalid(
+            "null_rule.at_bound",
+            "stop",
+            "is implemented on the CPU backend only; use the paper's `null` on the GPU",
+        ));
+    }
+    let hinges = cfg.swimmer.hinges();
+    if hinges > MAX_HINGES as usize {
+        return Err(invalid("hinges", hinges, format!("the GPU kernels support at most {MAX_HINGES}")));
+    }
+    if !(solve.tolerance.is_finite() && solve.tolerance > 0.0) {
+        return Err(invalid("gpu.tolerance", solve.tolerance, "must be positive"));
+    }
+    if !(1..=MAX_RESTART as usize).contains(&solve.restart) {
+        return Err(invalid("gpu.restart", solve.restart, format!("must lie in 1..={MAX_RESTART}")));
+    }
+    if !(1..=64).contains(&solve.cycles) {
+        return Err(invalid("gpu.cycles", solve.cycles, "must lie in 1..=64"));
+    }
+    Ok(())
+}
+
+/// The buffer layout of `cfg`'s swimmer under `disc`, or an error when its system is larger
+/// than the kernels hold.
+pub(super) fn layout_of(cfg: &BatchConfig, solve: &GpuSolve, disc: &Discretization) -> Result<Layout> {
+    let sw = cfg.swimmer;
+    let (nf, nq) = (disc.force.len(), disc.quad.len());
+    let n = 2 * nf + 3;
+    let max_system = MAX_SYSTEM as usize;
+    if n > max_system {
+        return Err(invalid(
+            "discretization",
+            format!("{nf} force points"),
+            format!(
+                "the GPU kernels support systems up to {max_system} unknowns ({} force points)",
+                (max_system - 3) / 2
+            ),
+        ));
+    }
+    Ok(Layout {
+        hinges: sw.hinges(),
+        vertices: sw.vertices_count(),
+        links: sw.links(),
+        nf,
+        nq,
+        n,
+        restart: solve.restart,
+        matrix_free: solve.matrix_free,
+        members: disc.members.len(),
+        owners: disc.owners.len(),
+    })
+}
+
+/// Substeps per RL step and their length: the topology's substep, rounded so that a whole
+/// number of them fills the step.
+pub(super) fn substeps_of(cfg: &BatchConfig) -> (usize, f64) {
+    let dt = cfg.time.substep_for(cfg.swimmer.topology());
+    let substeps = (cfg.time.rl_step / dt).round().max(1.0) as usize;
+    (substeps, cfg.time.rl_step / substeps as f64)
+}
+
+impl Params {
+    /// The uniform of stage 0 for `batch` swimmers of `cfg` without a wall or an obstacle
+    /// ([`Params::set_wall`] and [`Params::set_obstacle`] add them).
+    pub(super) fn for_batch(
+        cfg: &BatchConfig,
+        solve: &GpuSolve,
+        disc: &Discretization,
+        layout: &Layout,
+        batch: usize,
+    ) -> Result<Self> {
+        let sw = cfg.swimmer;
+        let (substeps, dt) = substeps_of(cfg);
+        let bounds = cfg.bounds()?;
+        let mut p = Self::zeroed();
+        layout.write_sizes(&mut p);
+        p.batch = batch as u32;
+        p.ring = u32::from(sw.topology() == Topology::Ring);
+        p.stage = 0;
+        p.substeps = substeps as u32;
+        p.min_dist_on = u32::from(cfg.null_rule.min_vertex_distance.is_some());
+        p.link_length = sw.link_length() as f32;
+        p.eps2 = (disc.eps * disc.eps) as f32;
+        p.inv_mu = (1.0 / cfg.mu) as f32;
+        p.dt = dt as f32;
+        p.omega_hat = cfg.omega_hat as f32;
+        p.tol = solve.tolerance as f32;
+        p.lower = bounds.lower as f32;
+        p.upper = bounds.upper as f32;
+        p.min_dist = cfg.null_rule.min_vertex_distance.unwrap_or(0.0) as f32;
+        p.length = sw.length() as f32;
+        Ok(p)
+    }
+
+    /// The same uniform for RK stage `stage` (the stages differ in `stage` only).
+    pub(super) fn at_stage(&self, stage: u32) -> Self {
+        Self { stage, ..*self }
+    }
+
+    /// Puts the wall's height and its steric law in (or, with `None`, takes them out).
+    pub(super) fn set_wall(&mut self, wall: Option<&BatchWall>) -> Result<()> {
+        match wall {
+            None => {
+                (self.wall, self.wall_y, self.steric, self.alpha1, self.alpha2, self.cutoff) =
+                    (0, 0.0, 0, 0.0, 0.0, 0.0);
+            }
+            Some(w) => {
+                w.validate()?;
+                (self.wall, self.wall_y) = (1, w.wall.y as f32);
+                (self.steric, self.alpha1, self.alpha2, self.cutoff) = match w.steric {
+                    None => (0, 0.0, 0.0, 0.0),
+                    Some(st) => (1, st.alpha1 as f32, st.alpha2 as f32, st.cutoff as f32),
+                };
+            }
+        }
+        Ok(())
+    }
+
+    /// Puts the plate's outline, its steric law and whether its image plane is on in (or,
+    /// with `None`, takes them out).
+    pub(super) fn set_obstacle(&mut self, obstacle: Option<&BatchObstacle>) -> Result<()> {
+        match obstacle {
+            None => {
+                (self.plate, self.plate_images) = (0, 0);
+                (
+                    self.plate_height,
+                    self.plate_half_length,
+                    self.plate_amplitude,
+                    self.plate_half_width,
+                    self.plate_thickness,
+                ) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                (self.plate_alpha1, self.plate_alpha2, self.plate_cutoff) = (0.0, 0.0, 0.0);
+            }
+            Some(o) => {
+                o.validate()?;
+                let pl = &o.plate;
+                self.plate = 1;
+                self.plate_images = u32::from(o.hydrodynamics == PlateHydrodynamics::TangentPlane);
+                (
+                    self.plate_height,
+                    self.plate_half_length,
+                    self.plate_amplitude,
+                    self.plate_half_width,
+                    self.plate_thickness,
+                ) = (
+                    pl.height as f32,
+                    pl.half_length as f32,
+                    pl.bump_amplitude as f32,
+                    pl.bump_half_width as f32,
+                    pl.thickness as f32,
+                );
+                (self.plate_alpha1, self.plate_alpha2, self.plate_cutoff) =
+                    (o.steric.alpha1 as f32, o.steric.alpha2 as f32, o.steric.cutoff as f32);
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,174 @@
+//! The WGSL kernels by name, their compute pipelines and the order they are dispatched in
+//! within an RL step.
+
+use super::layout::{GROUPS_PER_ROW, WORKGROUP_SIZE};
+
+/// The WGSL prelude every kernel is loaded with (parameters, buffer layout, helpers).
+pub const COMMON_WGSL: &str = include_str!("../../shaders/common.wgsl");
+
+/// One WGSL compute kernel (a file of `shaders/`, entry point [`Kernel::ENTRY_POINT`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// The null-action check of the step's shape path, once per RL step; one invocation per
+    /// swimmer.
+    Shape,
+    /// The stage's hinge rates and link geometry; one invocation per swimmer.
+    Prepare,
+    /// The plate's nearest points, steric load, contact and image plane (only with an
+    /// obstacle); one workgroup per swimmer.
+    Plate,
+    /// Force and quadrature points and the bordered system; one workgroup per swimmer.
+    Assemble,
+    /// One GMRES restart cycle; one workgroup per swimmer.
+    Gmres,
+    /// Densities, pressures, the rigid motion and the RK2 stage; one workgroup per swimmer.
+    Finish,
+}
+
+impl Kernel {
+    /// Every kernel, in the order of a stage (`Shape` runs once per step before the first).
+    pub const ALL: [Kernel; 6] =
+        [Kernel::Shape, Kernel::Prepare, Kernel::Plate, Kernel::Assemble, Kernel::Gmres, Kernel::Finish];
+
+    /// The entry point of every kernel.
+    pub const ENTRY_POINT: &str = "main";
+
+    /// The kernel's name (its file in `shaders/` without `.wgsl`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Shape => "shape",
+            Kernel::Prepare => "prepare",
+            Kernel::Plate => "plate",
+            Kernel::Assemble => "assemble",
+            Kernel::Gmres => "gmres",
+            Kernel::Finish => "finish",
+        }
+    }
+
+    /// The kernel's own WGSL, without the prelude.
+    pub fn own_wgsl(self) -> &'static str {
+        match self {
+            Kernel::Shape => include_str!("../../shaders/shape.wgsl"),
+            Kernel::Prepare => include_str!("../../shaders/prepare.wgsl"),
+            Kernel::Plate => include_str!("../../shaders/plate.wgsl"),
+            Kernel::Assemble => include_str!("../../shaders/assemble.wgsl"),
+            Kernel::Gmres => include_str!("../../shaders/gmres.wgsl"),
+            Kernel::Finish => include_str!("../../shaders/finish.wgsl"),
+        }
+    }
+
+    /// The WGSL the device compiles: the prelude, then the kernel.
+    pub fn wgsl(self) -> String {
+        format!("{COMMON_WGSL}\n{}", self.own_wgsl())
+    }
+
+    /// Workgroups `(x, y)` of a dispatch over `batch` swimmers: one invocation per swimmer
+    /// for the per-swimmer kernels, otherwise one workgroup per swimmer in rows of
+    /// [`GROUPS_PER_ROW`].
+    pub fn workgroups(self, batch: usize) -> (u32, u32) {
+        let b = batch as u32;
+        match self {
+            Kernel::Shape | Kernel::Prepare => (b.div_ceil(WORKGROUP_SIZE), 1),
+            Kernel::Plate | Kernel::Assemble | Kernel::Gmres | Kernel::Finish => {
+                (b.min(GROUPS_PER_ROW), b.div_ceil(GROUPS_PER_ROW))
+            }
+        }
+    }
+}
+
+/// A compute pipeline for every kernel.
+pub(super) struct Pipelines {
+    shape: wgpu::ComputePipeline,
+    prepare: wgpu::ComputePipeline,
+    plate: wgpu::ComputePipeline,
+    assemble: wgpu::ComputePipeline,
+    gmres: wgpu::ComputePipeline,
+    finish: wgpu::ComputePipeline,
+}
+
+/// What one RL step dispatches.
+pub(super) struct StepPlan {
+    /// Swimmers.
+    pub batch: usize,
+    /// RK2 substeps.
+    pub substeps: usize,
+    /// GMRES restart cycles per solve.
+    pub cycles: usize,
+    /// Whether the plate kernel runs (there is an obstacle).
+    pub plate: bool,
+    /// Only the first stage of the first substep (what the kernel parity tests inspect).
+    pub solve_only: bool,
+}
+
+impl Pipelines {
+    /// Compiles every kernel with the prelude for bindings laid out as `bind_group_layout`.
+    pub fn new(device: &wgpu::Device, bind_group_layout: &wgpu::BindGroupLayout) -> Self {
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("chemoswim"),
+            bind_group_layouts: &[Some(bind_group_layout)],
+            immediate_size: 0,
+        });
+        let compile = |kernel: Kernel| {
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(kernel.name()),
+                source: wgpu::ShaderSource::Wgsl(kernel.wgsl().into()),
+            });
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(kernel.name()),
+                layout: Some(&layout),
+                module: &module,
+                entry_point: Some(Kernel::ENTRY_POINT),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        Self {
+            shape: compile(Kernel::Shape),
+            prepare: compile(Kernel::Prepare),
+            plate: compile(Kernel::Plate),
+            assemble: compile(Kernel::Assemble),
+            gmres: compile(Kernel::Gmres),
+            finish: compile(Kernel::Finish),
+        }
+    }
+
+    /// The pipeline of `kernel`.
+    pub fn get(&self, kernel: Kernel) -> &wgpu::ComputePipeline {
+        match kernel {
+            Kernel::Shape => &self.shape,
+            Kernel::Prepare => &self.prepare,
+            Kernel::Plate => &self.plate,
+            Kernel::Assemble => &self.assemble,
+            Kernel::Gmres => &self.gmres,
+            Kernel::Finish => &self.finish,
+        }
+    }
+
+    /// Records an RL step into `pass`: `Shape` once, then for every substep and RK stage
+    /// (bound to that stage's uniform) `Prepare`, `Plate` (with an obstacle only),
+    /// `Assemble`, `cycles` of `Gmres` and `Finish`.
+    pub fn record_step(&self, pass: &mut wgpu::ComputePass<'_>, bind_groups: &[wgpu::BindGroup; 2], plan: &StepPlan) {
+        let dispatch = |pass: &mut wgpu::ComputePass<'_>, kernel: Kernel, times: usize| {
+            let (x, y) = kernel.workgroups(plan.batch);
+            pass.set_pipeline(self.get(kernel));
+            for _ in 0..times {
+                pass.dispatch_workgroups(x, y, 1);
+            }
+        };
+        pass.set_bind_group(0, &bind_groups[0], &[]);
+        dispatch(pass, Kernel::Shape, 1);
+        let (substeps, stages) = if plan.solve_only { (1, 1) } else { (plan.substeps, 2) };
+        for _ in 0..substeps {
+            for bind_group in &bind_groups[..stages] {
+                pass.set_bind_group(0, bind_group, &[]);
+                dispatch(pass, Kernel::Prepare, 1);
+                if plan.plate {
+                    dispatch(pass, Kernel::Plate, 1);
+                }
+                dispatch(pass, Kernel::Assemble, 1);
+                dispatch(pass, Kernel::Gmres, plan.cycles);
+                dispatch(pass, Kernel::Finish, 1);
+            }
+        }
+    }
+}

@@ -159,8 +159,7 @@ impl Backend for CpuBackend {
             pose: Vec::with_capacity(3 * b),
             theta: Vec::with_capacity(n * b),
         };
-        let substeps =
-            (self.cfg.time.rl_step / self.cfg.time.substep_for(self.cfg.swimmer.topology())).round() as usize;
+        let (substeps, _) = self.cfg.time.substeps(self.cfg.swimmer.topology(), self.cfg.time.rl_step);
         for (i, r) in results.into_iter().enumerate() {
             match r {
                 Ok(rep) => {

@@ -98,9 +98,7 @@ pub(super) fn layout_of(cfg: &BatchConfig, solve: &GpuSolve, disc: &Discretizati
 /// Substeps per RL step and their length: the topology's substep, rounded so that a whole
 /// number of them fills the step.
 pub(super) fn substeps_of(cfg: &BatchConfig) -> (usize, f64) {
-    let dt = cfg.time.substep_for(cfg.swimmer.topology());
-    let substeps = (cfg.time.rl_step / dt).round().max(1.0) as usize;
-    (substeps, cfg.time.rl_step / substeps as f64)
+    cfg.time.substeps(cfg.swimmer.topology(), cfg.time.rl_step)
 }
 
 impl Params {

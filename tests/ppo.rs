@@ -167,3 +167,50 @@ fn a_nan_reward_stops_the_update_with_a_message() {
     let err = learner.collect(&mut env, &mut iteration_rng(1, 0, 1)).unwrap_err().to_string();
     assert!(err.contains("not a finite number"), "{err}");
 }
+
+/// The training loop knows only `RlEnv`: a toy task trains in a run folder, writes no
+/// swimmer statistics, checkpoints, and leaves a policy that carries the caller's own config.
+#[test]
+fn the_training_loop_runs_any_environment_in_its_folder() {
+    use chemoswim::rl::artifact::Policy;
+    use chemoswim::rl::train::{RunControl, TrainSettings, read_metrics, train};
+    #[derive(Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+    struct ToyConfig {
+        task: String,
+        dim: usize,
+    }
+    let dir = std::env::temp_dir().join(format!("chemoswim-ppo-loop-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let ppo = PpoConfig {
+        lr: 3e-3,
+        rollout_steps: 16,
+        minibatch: 64,
+        epochs: 4,
+        kl_coeff: 0.0,
+        gamma: 0.0,
+        initial_log_std: -1.0,
+        normalize_observations: false,
+        ..PpoConfig::default()
+    };
+    let settings =
+        TrainSettings { iterations: 30, seed: 5, checkpoint_every: 10, ppo, net: NetConfig { hidden: vec![32] } };
+    let cfg = ToyConfig { task: "copy".into(), dim: 2 };
+    let mut env = CopyTask::new(16, 2, 3);
+    let summary = train(&dir, false, &mut env, &settings, &cfg, &RunControl::default()).unwrap();
+    assert_eq!((summary.iterations, summary.env_steps), (30, 30 * 16 * 16));
+    let m = read_metrics(&dir).unwrap();
+    assert_eq!(m.len(), 30);
+    assert!(m.iter().all(|x| x.stats.is_empty()), "a toy task reports no statistics: {:?}", m[0].stats);
+    let (first, last) = (m[0].mean_reward, m[29].mean_reward);
+    eprintln!("copy task through the training loop: mean reward {first:.3} -> {last:.3}");
+    assert!(last > first + 0.1, "{first} -> {last}");
+    assert!(dir.join("checkpoints/iter-0000030/state.json").is_file());
+    let policy: Policy<ToyConfig> = Policy::load(&dir.join("policy")).unwrap();
+    assert_eq!(policy.meta.config, cfg);
+    // A stateless task refuses a checkpoint that holds an environment's state.
+    let mut state = chemoswim::rl::env::StateMap::new();
+    state.insert("env".into(), serde_json::json!({}));
+    assert!(env.restore(&state).unwrap_err().to_string().contains("checkpoint.env"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

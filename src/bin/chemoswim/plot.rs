@@ -1,7 +1,7 @@
 //! `chemoswim plot`: a run's learning curves as PNG and SVG.
 
 use anyhow::{Result, bail};
-use chemoswim::hierarchy::train::{Metrics, read_metrics};
+use chemoswim::hierarchy::train::{Metrics, TrainConfig, read_metrics};
 use chemoswim::tools::plot::{Panel, curves};
 use std::path::PathBuf;
 
@@ -18,9 +18,13 @@ pub fn run(a: Args) -> Result<()> {
     }
     let series = |f: &dyn Fn(&Metrics) -> f64| m.iter().map(|x| (x.iteration as f64, f(x))).collect::<Vec<_>>();
     let stat = |name: &'static str| move |x: &Metrics| x.stat(name).unwrap_or(0.0);
-    // An upper-level run (chemotaxis) reports its distance to the target instead of the
-    // skills' pressure difference and rotation.
-    let high = m.iter().any(|x| x.stat("distance_to_target").is_some_and(|d| d > 0.0));
+    // An upper-level run (its frozen config has `[high]`) reports its distance to the target
+    // instead of the skills' pressure difference and rotation. Without a readable config,
+    // the statistics tell (runs written before skills stopped reporting a zero distance).
+    let high = match TrainConfig::from_file(&a.run.join("config.toml")) {
+        Ok(cfg) => cfg.high.is_some(),
+        Err(_) => m.iter().any(|x| x.stat("distance_to_target").is_some_and(|d| d > 0.0)),
+    };
     let panels = if high {
         vec![
             Panel { label: "mean distance to target", points: series(&stat("distance_to_target")), y_range: None },

@@ -332,6 +332,7 @@ fn velocities_converge_under_refinement() {
                 force_per_link: Some(f),
                 quadrature_per_link: Some(q),
                 epsilon: 0.0025,
+                ..DiscretizationConfig::default()
             };
             let mut s = Solver::new(sw, &dc, 1.0).unwrap();
             let m = s.solve(&input(Pose::default(), &theta, &rates)).unwrap().motion;
@@ -351,8 +352,13 @@ fn plain_and_nearest_neighbour_agree_when_refined() {
     let theta = vec![0.3, -0.2, 0.5, 0.1, -0.4];
     let rates = vec![0.5, -1.0, 0.3, 0.8, -0.2];
     let solve = |method, f, q| {
-        let dc =
-            DiscretizationConfig { method, force_per_link: Some(f), quadrature_per_link: Some(q), epsilon: 0.0025 };
+        let dc = DiscretizationConfig {
+            method,
+            force_per_link: Some(f),
+            quadrature_per_link: Some(q),
+            epsilon: 0.0025,
+            ..DiscretizationConfig::default()
+        };
         Solver::new(sw, &dc, 1.0).unwrap().solve(&input(Pose::default(), &theta, &rates)).unwrap().motion
     };
     let nn = solve(Method::Nn, 16, 64);
@@ -443,4 +449,47 @@ fn vortex_vorticity_is_the_curl_of_the_velocity() {
         assert!((w - (dvdx - dudy)).abs() < 1e-8, "vorticity {w} against {} at ({x}, {y})", dvdx - dudy);
     }
     assert_eq!(FlowConfig::Uniform { ux: 1.0, uy: 2.0 }.vorticity([0.3, 0.4]), 0.0);
+}
+
+/// The authors' solver weighs every quadrature point the same, the chain's tips included; on
+/// the bent, deforming chain theta_i = 0.3 sin(-2 pi i / 9), rates cos(-2 pi i / 9), it gives
+/// p_front - p_rear = -1.967 (their unbounded flagellar swimmer, the paper's discretization).
+/// Uniform weights reproduce that to 1 %; the trapezoid rule (half weight at the tips) gives
+/// -2.51, while the motion moves by a few per cent. A ring has no tips: both rules agree.
+#[test]
+fn uniform_quadrature_weights_reproduce_the_authors_tip_pressure() {
+    use chemoswim::sim::stokes::QuadratureWeights;
+    let sw = Swimmer::chain(9).unwrap();
+    let k = -2.0 * std::f64::consts::PI / 9.0;
+    let theta: Vec<f64> = (0..9).map(|i| 0.3 * (k * i as f64).sin()).collect();
+    let rates: Vec<f64> = (0..9).map(|i| (k * i as f64).cos()).collect();
+    let solve = |weights| {
+        let dc = DiscretizationConfig { quadrature_weights: weights, ..DiscretizationConfig::default() };
+        Solver::new(sw, &dc, 1.0).unwrap().solve(&input(Pose::default(), &theta, &rates)).unwrap()
+    };
+    let (uniform, trapezoid) = (solve(QuadratureWeights::Uniform), solve(QuadratureWeights::Trapezoid));
+    let dp = |s: &chemoswim::sim::stokes::Solution| s.pressure[s.pressure.len() - 1] - s.pressure[0];
+    let (du, dt) = (dp(&uniform), dp(&trapezoid));
+    let speed = |s: &chemoswim::sim::stokes::Solution| s.centroid_velocity[0].hypot(s.centroid_velocity[1]);
+    let dv = (speed(&uniform) - speed(&trapezoid)).abs() / speed(&trapezoid);
+    eprintln!(
+        "p_front - p_rear: uniform {du:.4}, trapezoid {dt:.4} (authors -1.967); centroid speeds differ by {dv:.2e}"
+    );
+    assert!((du + 1.967).abs() < 0.01 * 1.967, "uniform weights: {du}");
+    assert!((dt + 2.509).abs() < 0.005 * 2.509, "trapezoid weights: {dt}");
+    assert!(dv < 0.1, "the motion depends on the weights far less than the tip pressure: {dv}");
+    assert!(uniform.force_residual < 1e-10 && uniform.torque_residual < 1e-10);
+    let ring = Swimmer::ring(12).unwrap();
+    let ring_solve = |weights| {
+        let dc = DiscretizationConfig { quadrature_weights: weights, ..DiscretizationConfig::default() };
+        let shape = ring.rest_shape();
+        let raw: Vec<f64> = (0..12).map(|i| (0.7 * i as f64).sin()).collect();
+        let mut rates = vec![0.0; 12];
+        ring.admissible_rates(&shape, &raw, 1.0, &mut rates);
+        Solver::new(ring, &dc, 1.0).unwrap().solve(&input(Pose::default(), &shape, &rates)).unwrap()
+    };
+    let (a, b) = (ring_solve(QuadratureWeights::Uniform), ring_solve(QuadratureWeights::Trapezoid));
+    assert!(a.motion.velocity[0].abs() + a.motion.rotation_rate.abs() > 1e-4, "the ring moves");
+    assert_eq!(a.pressure, b.pressure);
+    assert_eq!(a.motion.velocity, b.motion.velocity);
 }

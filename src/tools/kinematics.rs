@@ -3,7 +3,7 @@
 
 use crate::error::{Result, invalid};
 use crate::sim::stokes::solver::SolveInput;
-use crate::sim::stokes::{DiscretizationConfig, Method, Solver};
+use crate::sim::stokes::{DiscretizationConfig, Method, QuadratureWeights, Solver};
 use crate::sim::swimmer::{BoundKind, Pose, Swimmer, Topology};
 use serde::Serialize;
 
@@ -37,6 +37,8 @@ pub struct DiscretizationReport {
     pub quadrature_per_link: usize,
     /// Regularization length in units of L.
     pub epsilon: f64,
+    /// `trapezoid` or `uniform`.
+    pub quadrature_weights: QuadratureWeights,
     /// Force points in all.
     pub force_points: usize,
     /// Quadrature points in all.
@@ -111,6 +113,7 @@ pub fn solve(req: &KinematicsRequest) -> Result<KinematicsReport> {
             force_per_link: d.force_per_link,
             quadrature_per_link: d.quadrature_per_link,
             epsilon: req.discretization.epsilon,
+            quadrature_weights: req.discretization.quadrature_weights,
             force_points: d.force.len(),
             quadrature_points: d.quad.len(),
         },

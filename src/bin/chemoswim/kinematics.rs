@@ -2,7 +2,7 @@
 
 use crate::args::{Format, SwimmerArg, print_json};
 use anyhow::{Context, Result};
-use chemoswim::sim::stokes::{DiscretizationConfig, Method};
+use chemoswim::sim::stokes::{DiscretizationConfig, Method, QuadratureWeights};
 use chemoswim::sim::swimmer::BoundKind;
 use chemoswim::tools::kinematics::{KinematicsRequest, solve};
 use clap::ValueEnum;
@@ -11,6 +11,12 @@ use clap::ValueEnum;
 pub enum DiscArg {
     Nn,
     Plain,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum WeightsArg {
+    Trapezoid,
+    Uniform,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -48,6 +54,10 @@ pub struct Args {
     /// Regularization eps in units of L.
     #[arg(long, default_value_t = 0.0025, allow_hyphen_values = true)]
     epsilon: f64,
+    /// Quadrature weights along a chain: trapezoid (half weight at the tips) or uniform
+    /// (every point the same, the tips included: the authors' code).
+    #[arg(long, value_enum, default_value = "trapezoid")]
+    quadrature_weights: WeightsArg,
     /// Joint bound the angles are checked against.
     #[arg(long, value_enum, default_value = "symmetric")]
     bound: BoundArg,
@@ -75,6 +85,10 @@ pub fn run(a: Args) -> Result<()> {
             force_per_link: a.force_per_link,
             quadrature_per_link: a.quadrature_per_link,
             epsilon: a.epsilon,
+            quadrature_weights: match a.quadrature_weights {
+                WeightsArg::Trapezoid => QuadratureWeights::Trapezoid,
+                WeightsArg::Uniform => QuadratureWeights::Uniform,
+            },
         },
         bound: match a.bound {
             BoundArg::Symmetric => BoundKind::Symmetric { theta_hat: None },

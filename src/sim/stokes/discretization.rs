@@ -15,7 +15,11 @@
 //!   configurations give exactly mirror-symmetric systems.
 //! - **Plain**: force points are the quadrature points (`force_per_link` of them per link).
 //!
-//! Quadrature weights are the trapezoid rule along the body (half weight at the chain tips).
+//! Quadrature weights (`quadrature_weights`): the trapezoid rule along the body, half weight
+//! at the chain's tips (the default for now), or uniform, every quadrature point weighing the
+//! same with the tips included, as in the authors' code. Velocities barely notice the choice
+//! (about 1 %); the tip pressure, which the reward reads, is dominated by the quadrature points
+//! nearest the tips and moves by about 25 % for a bent chain.
 
 use crate::error::{Result, invalid};
 use crate::sim::swimmer::{Swimmer, Topology};
@@ -30,6 +34,17 @@ pub enum Method {
     Nn,
     /// Plain: every point is both a force and a quadrature point.
     Plain,
+}
+
+/// How the quadrature points along a chain weigh (a ring has no ends: both rules agree there).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum QuadratureWeights {
+    /// The trapezoid rule: the two tip points carry half the spacing.
+    #[default]
+    Trapezoid,
+    /// Every point carries the spacing, the tips included (the authors' code).
+    Uniform,
 }
 
 /// User settings of the discretization; absent counts take the paper's defaults.
@@ -48,6 +63,9 @@ pub struct DiscretizationConfig {
     /// Regularization `eps` in units of the contour length `L`; default 0.0025.
     #[serde(default = "default_epsilon")]
     pub epsilon: f64,
+    /// Quadrature weights along a chain: `trapezoid` (default) or `uniform`.
+    #[serde(default)]
+    pub quadrature_weights: QuadratureWeights,
 }
 
 fn default_epsilon() -> f64 {
@@ -56,7 +74,13 @@ fn default_epsilon() -> f64 {
 
 impl Default for DiscretizationConfig {
     fn default() -> Self {
-        Self { method: Method::Nn, force_per_link: None, quadrature_per_link: None, epsilon: default_epsilon() }
+        Self {
+            method: Method::Nn,
+            force_per_link: None,
+            quadrature_per_link: None,
+            epsilon: default_epsilon(),
+            quadrature_weights: QuadratureWeights::default(),
+        }
     }
 }
 
@@ -134,8 +158,9 @@ impl Discretization {
         let hq = l / kq as f64;
         let closed = swimmer.topology() == Topology::Ring;
         let nq = quad.len();
+        let half_tips = !closed && config.quadrature_weights == QuadratureWeights::Trapezoid;
         let quad_weight: Vec<f64> =
-            (0..nq).map(|q| if !closed && (q == 0 || q == nq - 1) { 0.5 * hq } else { hq }).collect();
+            (0..nq).map(|q| if half_tips && (q == 0 || q == nq - 1) { 0.5 * hq } else { hq }).collect();
 
         // Arc positions along the whole body; the ring's distance wraps around.
         let total = swimmer.length();

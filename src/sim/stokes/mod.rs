@@ -8,6 +8,6 @@ pub mod krylov;
 pub mod solver;
 pub mod wall;
 
-pub use discretization::{Discretization, DiscretizationConfig, Method};
+pub use discretization::{Discretization, DiscretizationConfig, Method, QuadratureWeights};
 pub use flow::AmbientFlow;
 pub use solver::{HardContact, Solution, SolveMode, Solver};

@@ -30,10 +30,14 @@ fn random_actions(r: &mut rand::rngs::StdRng, len: usize) -> Vec<f64> {
 /// Placement, kernel sums (the assembled matrix), the iterative solve (matrix-vector products
 /// inside GMRES) and the vertex pressures of the first solve of a step, swimmer by swimmer.
 fn kernel_parity(sw: Swimmer, matrix_free: bool) {
+    kernel_parity_with(sw, matrix_free, DiscretizationConfig::default());
+}
+
+fn kernel_parity_with(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig) {
     let Some(ctx) = gpu() else { return };
     let b = 8;
     let state = random_batch(&sw, b, 11);
-    let cfg = BatchConfig::new(sw);
+    let cfg = BatchConfig { discretization: disc, ..BatchConfig::new(sw) };
     let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free };
     let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
     let mut r = rng(12);
@@ -45,9 +49,9 @@ fn kernel_parity(sw: Swimmer, matrix_free: bool) {
     let swb = g.read_buffer(DebugBuffer::Swimmers).unwrap();
     let n = l.n;
     let flags = g.flags().unwrap();
-    let mut cpu = Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap();
+    let mut cpu = Solver::new(sw, &disc, 1.0).unwrap();
     let mut stepper = chemoswim::sim::dynamics::Stepper::new(
-        Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap(),
+        Solver::new(sw, &disc, 1.0).unwrap(),
         cfg.time,
         cfg.bounds().unwrap(),
         1.0,
@@ -120,6 +124,15 @@ fn kernel_parity(sw: Swimmer, matrix_free: bool) {
 #[test]
 fn kernels_match_the_cpu_chain() {
     kernel_parity(Swimmer::chain(9).unwrap(), false);
+}
+
+/// The quadrature weights reach the GPU through the same owner table as the trapezoid ones.
+#[test]
+fn kernels_match_the_cpu_chain_with_uniform_weights() {
+    use chemoswim::sim::stokes::QuadratureWeights;
+    let disc =
+        DiscretizationConfig { quadrature_weights: QuadratureWeights::Uniform, ..DiscretizationConfig::default() };
+    kernel_parity_with(Swimmer::chain(9).unwrap(), false, disc);
 }
 
 #[test]

@@ -62,9 +62,6 @@ impl EvalArgs {
             None => Controller::Baseline { reselect_every: self.reselect_every },
         };
         let gpu = choose_backend(self.backend)?;
-        if self.samples == 0 {
-            bail!("--samples must be at least 1");
-        }
         let opts = EvalOptions { samples: self.samples, seed: self.seed, threads: self.threads, gpu, progress: true };
         Ok((controller, opts))
     }

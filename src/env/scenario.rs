@@ -3,7 +3,7 @@
 
 use super::{EnvConfig, SharedField, VecEnv};
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend, SolveChoice};
-use crate::error::{Error, Result, invalid, io_error};
+use crate::error::{Result, invalid};
 use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
 use crate::sim::channel::{ChannelField, ChannelSettings};
 use crate::sim::config::{PhysicsConfig, SwimmerConfig, one};
@@ -134,10 +134,7 @@ impl Scenario {
 
     /// Reads and validates a scenario file; returns its text too (a sweep edits the text).
     pub fn read(path: &std::path::Path) -> Result<(String, Self)> {
-        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
-        let s =
-            Self::from_toml(&text).map_err(|message| Error::Config { file: path.display().to_string(), message })?;
-        Ok((text, s))
+        crate::util::fs::read_config(path, Self::from_toml)
     }
 
     /// The physics this file states.

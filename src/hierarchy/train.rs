@@ -4,7 +4,7 @@
 //! frozen `config.toml` a resumed run reads back) and hands the loop to [`crate::rl::train`].
 
 use crate::env::{EnvBackend, Scenario, VecEnv};
-use crate::error::{Error, Result, invalid, io_error};
+use crate::error::{Result, invalid, io_error};
 use crate::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv};
 use crate::hierarchy::primitives::{default_primitives, load_primitives};
 use crate::rl::config::{NetConfig, PpoConfig};
@@ -66,9 +66,8 @@ fn ten() -> usize {
 impl TrainConfig {
     /// Reads, resolves the scenario file and validates.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
-        Self::from_toml(&text, path.parent().unwrap_or(Path::new(".")))
-            .map_err(|message| Error::Config { file: path.display().to_string(), message })
+        let base = path.parent().unwrap_or(Path::new("."));
+        Ok(crate::util::fs::read_config(path, |text| Self::from_toml(text, base))?.1)
     }
 
     /// Parses `text`, reading a `scenario_file` relative to `base`, and validates.
@@ -183,19 +182,6 @@ impl TrainEnv {
             TrainEnv::Low(e) => e.as_mut(),
             TrainEnv::High(h) => h.as_mut(),
         }
-    }
-
-    /// Environments side by side.
-    pub fn len(&self) -> usize {
-        match self {
-            TrainEnv::Low(e) => e.len(),
-            TrainEnv::High(h) => h.batch(),
-        }
-    }
-
-    /// Whether there are none.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
     }
 }
 

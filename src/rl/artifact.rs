@@ -2,7 +2,7 @@
 //! (format version, observation statistics, action space and the config that trained it),
 //! written atomically and read back with a clear refusal of another format.
 
-use super::env::{ActionSpace, RlEnv, Transition};
+use super::env::ActionSpace;
 use super::normalize::RunningNorm;
 use super::policy::{ActorCritic, sample};
 use super::ppo::Learner;
@@ -135,15 +135,5 @@ impl<C> Policy<C> {
         let (out, _) = self.model.act_values(&obs, batch, &Device::flex());
         let log_std = self.model.log_std_values();
         sample(&out, &log_std, self.meta.action_space, rng, deterministic).0
-    }
-
-    /// Runs `env` under this policy for `steps` steps (deterministic actions).
-    pub fn rollout(&self, env: &mut dyn RlEnv, steps: usize) -> Result<Vec<Transition>> {
-        let mut out = Vec::with_capacity(steps);
-        for _ in 0..steps {
-            let a = self.act(&env.observe(), env.batch());
-            out.push(env.step(&a)?);
-        }
-        Ok(out)
     }
 }

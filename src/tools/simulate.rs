@@ -1,6 +1,6 @@
 //! Prescribed-gait runs: integrate a swimmer under a gait, write its trajectory and a summary.
 
-use crate::error::{Error, Result, invalid, io_error};
+use crate::error::{Error, Result, invalid};
 use crate::sim::config::{PhysicsConfig, SwimmerConfig, one};
 use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::dynamics::{State, Stepper};
@@ -70,8 +70,7 @@ impl SimulateConfig {
 
     /// Reads and validates a config file.
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
-        Self::from_toml(&text).map_err(|message| Error::Config { file: path.display().to_string(), message })
+        Ok(crate::util::fs::read_config(path, Self::from_toml)?.1)
     }
 
     /// Parses and validates a TOML config; errors name the key.

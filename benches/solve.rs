@@ -3,7 +3,7 @@
 
 use chemoswim::sim::dynamics::{State, Stepper, TimeConfig};
 use chemoswim::sim::stokes::solver::SolveInput;
-use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
+use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind, LaneSolver, Solver};
 use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -34,6 +34,44 @@ fn bench_solve(c: &mut Criterion) {
     }
 }
 
+/// One lane solve of `W` swimmers at once (divide by `W` for the time per swimmer), beside
+/// the scalar solve above.
+fn bench_lane_solve(c: &mut Criterion) {
+    let Some(kind) = LaneKind::detect() else {
+        eprintln!("no AVX2+FMA or AVX-512 on this CPU: no lane solve to time");
+        return;
+    };
+    for (name, sw) in cases() {
+        let w = kind.lanes();
+        let mut solvers: Vec<Solver> =
+            (0..w).map(|_| Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap()).collect();
+        let mut lanes = LaneSolver::new(&solvers[0], kind).unwrap();
+        let shapes: Vec<(Vec<f64>, Vec<f64>)> = (0..w)
+            .map(|l| {
+                let raw: Vec<f64> = (0..sw.hinges()).map(|i| 0.3 * (i as f64 + l as f64).sin()).collect();
+                let theta = match sw.topology() {
+                    chemoswim::Topology::Chain => raw,
+                    chemoswim::Topology::Ring => sw.closed_shape_near(&raw).unwrap(),
+                };
+                let a: Vec<f64> = (0..sw.hinges()).map(|i| (i as f64 - l as f64).cos()).collect();
+                let mut rates = vec![0.0; sw.hinges()];
+                sw.admissible_rates(&theta, &a, 1.0, &mut rates);
+                (theta, rates)
+            })
+            .collect();
+        c.bench_function(&format!("lane solve {name} x{w} ({})", kind.name()), |b| {
+            b.iter(|| {
+                let inputs: Vec<SolveInput> = shapes
+                    .iter()
+                    .map(|(theta, rates)| SolveInput { pose: Pose::default(), theta, rates, flow: None, time: 0.0 })
+                    .collect();
+                let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
+                black_box(lanes.solve_motions(&mut refs, black_box(&inputs)))
+            })
+        });
+    }
+}
+
 fn bench_rl_step(c: &mut Criterion) {
     for (name, sw) in cases() {
         let bounds = sw.bounds(BoundKind::default()).unwrap();
@@ -56,5 +94,5 @@ fn bench_rl_step(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_solve, bench_rl_step);
+criterion_group!(benches, bench_solve, bench_lane_solve, bench_rl_step);
 criterion_main!(benches);

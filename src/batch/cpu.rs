@@ -1,12 +1,19 @@
 //! The CPU backend: the f64 reference, one [`Stepper`] per swimmer, swimmers spread over a
 //! rayon pool of a set number of threads.
+//!
+//! Where the CPU has the vector units ([`LaneKind::detect`]), the swimmers that advance in a
+//! step do so in groups of one [`LaneSolver`]'s width, their solves side by side in SIMD lanes
+//! ([`advance_in_lanes`]); the null-action rule, resting swimmers and strokes that reach a wall
+//! stay with each swimmer's own stepper. Every swimmer's result is the same function of its own
+//! state whichever group it falls in (lanes do not mix), so a batch's trajectories do not depend
+//! on its size, on the thread count, or on which swimmers rest.
 
 use super::{
     Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, SolveChoice, StepOutput, check_actions,
 };
 use crate::error::{Error, Result, invalid};
-use crate::sim::dynamics::{State, Stepper};
-use crate::sim::stokes::{SolveMode, Solver};
+use crate::sim::dynamics::{LaneMember, State, StepPlan, StepReport, Stepper, advance_in_lanes};
+use crate::sim::stokes::{LaneKind, LaneSolver, SolveMode, Solver};
 use crate::sim::swimmer::Pose;
 use rayon::prelude::*;
 
@@ -26,6 +33,16 @@ pub struct CpuBackend {
     time: f64,
     wall: Option<BatchWall>,
     obstacle: Option<BatchObstacle>,
+    /// The lane kernel of the lane solves, `None`: every solve scalar.
+    lane_kind: Option<LaneKind>,
+    /// One lane solver per group of a step (made as needed).
+    lane_solvers: Vec<LaneSolver>,
+}
+
+/// One parallel task of a lane step: a group of advancing swimmers, or one swimmer alone.
+enum Task<'a> {
+    Group(Vec<(usize, &'a mut Lane, crate::sim::dynamics::HeldRates)>, &'a mut LaneSolver),
+    Alone(usize, &'a mut Lane, Result<StepPlan>),
 }
 
 impl CpuBackend {
@@ -38,10 +55,120 @@ impl CpuBackend {
             .num_threads(threads)
             .build()
             .map_err(|e| invalid("threads", threads, e.to_string()))?;
-        let mut backend =
-            Self { cfg, pool, threads, lanes: Vec::new(), flows: Vec::new(), time: 0.0, wall: None, obstacle: None };
+        let mut backend = Self {
+            cfg,
+            pool,
+            threads,
+            lanes: Vec::new(),
+            flows: Vec::new(),
+            time: 0.0,
+            wall: None,
+            obstacle: None,
+            lane_kind: LaneKind::detect(),
+            lane_solvers: Vec::new(),
+        };
         backend.load(state)?;
         Ok(backend)
+    }
+
+    /// The same backend with its solves in lanes of `kind` (`None`: all scalar, the reference
+    /// path). The default is the widest kind the CPU runs ([`LaneKind::detect`]).
+    pub fn with_lanes(mut self, kind: Option<LaneKind>) -> Result<Self> {
+        if let Some(k) = kind
+            && !k.supported()
+        {
+            return Err(invalid("lanes", k.name(), "is not supported by this CPU"));
+        }
+        self.lane_kind = kind;
+        self.lane_solvers.clear();
+        Ok(self)
+    }
+
+    /// The lane kernel in use, if any: `None` also when the settings need the scalar path
+    /// (iterative solves, hard contact).
+    pub fn lanes(&self) -> Option<LaneKind> {
+        let kind = self.lane_kind?;
+        LaneSolver::solves(self.lanes.first()?.stepper.solver()).then_some(kind)
+    }
+
+    /// One RL step with the advancing swimmers in lane groups (see the module doc).
+    fn step_in_lanes(&mut self, kind: LaneKind, actions: &[f64]) -> Result<Vec<Result<StepReport>>> {
+        let n = self.cfg.swimmer.hinges();
+        let plans: Vec<Result<StepPlan>> = self.pool.install(|| {
+            self.lanes
+                .par_iter_mut()
+                .zip(actions.par_chunks(n))
+                .map(|(lane, a)| lane.stepper.plan_rl_step(&lane.state, a))
+                .collect()
+        });
+        let w = kind.lanes();
+        let advancing = plans.iter().filter(|p| matches!(p, Ok(StepPlan::Advance(_)))).count();
+        while self.lane_solvers.len() < advancing.div_ceil(w) {
+            self.lane_solvers.push(LaneSolver::new(self.lanes[0].stepper.solver(), kind)?);
+        }
+        let mut tasks: Vec<Task> = Vec::new();
+        let mut solvers = self.lane_solvers.iter_mut();
+        let mut group = Vec::with_capacity(w);
+        for (i, (lane, plan)) in self.lanes.iter_mut().zip(plans).enumerate() {
+            match plan {
+                Ok(StepPlan::Advance(law)) => group.push((i, lane, law)),
+                other => tasks.push(Task::Alone(i, lane, other)),
+            }
+            if group.len() == w {
+                let solver = solvers.next().expect("a lane solver per group");
+                tasks.push(Task::Group(std::mem::replace(&mut group, Vec::with_capacity(w)), solver));
+            }
+        }
+        if !group.is_empty() {
+            tasks.push(Task::Group(group, solvers.next().expect("a lane solver per group")));
+        }
+        let duration = self.cfg.time.rl_step;
+        let done: Vec<Vec<(usize, Result<StepReport>)>> = self.pool.install(|| {
+            tasks
+                .into_par_iter()
+                .map(|task| match task {
+                    Task::Alone(i, lane, plan) => {
+                        let before = lane.state.clone();
+                        let r = plan.and_then(|p| lane.stepper.execute_plan(&mut lane.state, &p));
+                        if r.is_err() {
+                            lane.state = before;
+                        }
+                        vec![(i, r)]
+                    }
+                    Task::Group(mut group, solver) => {
+                        let starts: Vec<State> = group.iter().map(|(_, lane, _)| lane.state.clone()).collect();
+                        let mut members: Vec<LaneMember> = group
+                            .iter_mut()
+                            .map(|(_, lane, law)| LaneMember {
+                                stepper: &mut lane.stepper,
+                                state: &mut lane.state,
+                                law: &*law,
+                            })
+                            .collect();
+                        let advanced = advance_in_lanes(&mut members, solver, duration);
+                        drop(members);
+                        group
+                            .into_iter()
+                            .zip(starts)
+                            .zip(advanced)
+                            .map(|(((i, lane, _), start), r)| {
+                                let a = &actions[i * n..(i + 1) * n];
+                                let r = lane.stepper.finish_rl_step(&mut lane.state, &start, a, r);
+                                if r.is_err() {
+                                    lane.state = start;
+                                }
+                                (i, r)
+                            })
+                            .collect()
+                    }
+                })
+                .collect()
+        });
+        let mut results: Vec<Option<Result<StepReport>>> = (0..self.lanes.len()).map(|_| None).collect();
+        for (i, r) in done.into_iter().flatten() {
+            results[i] = Some(r);
+        }
+        Ok(results.into_iter().map(|r| r.expect("every swimmer stepped")).collect())
     }
 
     /// New solvers for every lane (the iterative solves' warm starts begin again), the same
@@ -90,7 +217,8 @@ impl CpuBackend {
 
 impl Backend for CpuBackend {
     fn describe(&self) -> String {
-        format!("cpu ({} thread{})", self.threads, if self.threads == 1 { "" } else { "s" })
+        let lanes = self.lanes().map_or_else(|| "scalar".to_string(), |k| format!("{} lanes", k.name()));
+        format!("cpu ({} thread{}, {lanes})", self.threads, if self.threads == 1 { "" } else { "s" })
     }
 
     fn load(&mut self, state: &BatchState) -> Result<()> {
@@ -133,20 +261,23 @@ impl Backend for CpuBackend {
         let n = self.cfg.swimmer.hinges();
         let b = self.lanes.len();
         check_actions(actions, b, n)?;
-        let results: Vec<std::result::Result<crate::sim::dynamics::StepReport, Error>> = self.pool.install(|| {
-            self.lanes
-                .par_iter_mut()
-                .zip(actions.par_chunks(n))
-                .map(|(lane, a)| {
-                    let before = lane.state.clone();
-                    let r = lane.stepper.rl_step(&mut lane.state, a);
-                    if r.is_err() {
-                        lane.state = before;
-                    }
-                    r
-                })
-                .collect()
-        });
+        let results: Vec<std::result::Result<StepReport, Error>> = match self.lanes() {
+            Some(kind) => self.step_in_lanes(kind, actions)?,
+            None => self.pool.install(|| {
+                self.lanes
+                    .par_iter_mut()
+                    .zip(actions.par_chunks(n))
+                    .map(|(lane, a)| {
+                        let before = lane.state.clone();
+                        let r = lane.stepper.rl_step(&mut lane.state, a);
+                        if r.is_err() {
+                            lane.state = before;
+                        }
+                        r
+                    })
+                    .collect()
+            }),
+        };
         let vertices = self.cfg.swimmer.vertices_count();
         let mut out = StepOutput {
             null: vec![false; b],

@@ -9,7 +9,7 @@
 //! substep, so the polygon stays closed to round-off however long the run.
 
 use crate::error::{Error, Result, check_finite, check_len, invalid};
-use crate::sim::stokes::solver::{HardContact, SolveInput};
+use crate::sim::stokes::solver::{HardContact, LaneSolver, RigidMotion, SolveInput};
 use crate::sim::stokes::{AmbientFlow, Solver};
 use crate::sim::swimmer::{JointBounds, Pose, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
@@ -282,6 +282,11 @@ impl Stepper {
     }
 
     /// The solver.
+    pub fn solver(&self) -> &Solver {
+        &self.solver
+    }
+
+    /// The solver.
     pub fn solver_mut(&mut self) -> &mut Solver {
         &mut self.solver
     }
@@ -310,29 +315,62 @@ impl Stepper {
     /// One RL step of length `rl_step` with the action `a` (in `[-1, 1]^N`, clipped) held:
     /// chain rates `Omega_hat a`; ring rates from the closure projection of `Omega_hat a`.
     pub fn rl_step(&mut self, state: &mut State, action: &[f64]) -> Result<StepReport> {
+        let plan = self.plan_rl_step(state, action)?;
+        self.execute_plan(state, &plan)
+    }
+
+    /// Carries out an RL step's plan ([`Self::plan_rl_step`]) from `state`.
+    pub fn execute_plan(&mut self, state: &mut State, plan: &StepPlan) -> Result<StepReport> {
+        let duration = self.time.rl_step;
+        match plan {
+            StepPlan::Rest => self.rest(state, duration, false),
+            StepPlan::Advance(law) => self.advance_unless_contact(state, duration, law),
+        }
+    }
+
+    /// What [`Self::rl_step`] will do with `action` from `state`, decided from the shape alone
+    /// (no solves): rest (the null action) or advance with the held rates.
+    pub fn plan_rl_step(&mut self, state: &State, action: &[f64]) -> Result<StepPlan> {
         let n = self.swimmer().hinges();
         check_len("action", action, n)?;
         check_finite("action", action)?;
         let scaled: Vec<f64> = action.iter().map(|a| a.clamp(-1.0, 1.0) * self.omega_hat).collect();
-        let swimmer = *self.swimmer();
-        let omega_hat = self.omega_hat;
-        let held_action = scaled.clone();
-        let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
-            swimmer.admissible_rates(theta, &held_action, omega_hat, out);
-        };
+        let mut law = HeldRates { swimmer: *self.swimmer(), scaled, omega_hat: self.omega_hat, frozen: None };
         let duration = self.time.rl_step;
-        if !self.shape_path_admissible(state, duration, &law) {
-            if self.null_rule.at_bound == AtBound::Stop
-                && let Some(frozen) = self.hinges_to_hold(state, duration, &scaled)
-            {
-                let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
-                    swimmer.admissible_rates_frozen(theta, &scaled, omega_hat, &frozen, out);
-                };
-                return self.advance_unless_contact(state, duration, &law);
-            }
-            return self.rest(state, duration, false);
+        if self.shape_path_admissible(state, duration, &law) {
+            return Ok(StepPlan::Advance(law));
         }
-        self.advance_unless_contact(state, duration, &law)
+        if self.null_rule.at_bound == AtBound::Stop
+            && let Some(frozen) = self.hinges_to_hold(state, duration, &law.scaled)
+        {
+            law.frozen = Some(frozen);
+            return Ok(StepPlan::Advance(law));
+        }
+        Ok(StepPlan::Rest)
+    }
+
+    /// Finishes an RL step whose [`StepPlan::Advance`] was integrated elsewhere (in lanes,
+    /// [`advance_in_lanes`]) with the outcome `advanced`, from `start`: a step that reached a
+    /// wall or the obstacle is done again here from `start`, with the contact rule (the lanes
+    /// have none), so the outcome is [`Self::rl_step`]'s.
+    pub fn finish_rl_step(
+        &mut self,
+        state: &mut State,
+        start: &State,
+        action: &[f64],
+        advanced: Result<StepReport>,
+    ) -> Result<StepReport> {
+        let advanced = advanced.and_then(|report| match self.solver.contact(state.pose, &state.theta) {
+            Some(why) => Err(Error::Contact(why)),
+            None => Ok(report),
+        });
+        match advanced {
+            Err(Error::Contact(_)) => {
+                *state = start.clone();
+                self.rl_step(state, action)
+            }
+            other => other,
+        }
     }
 
     /// [`Self::advance`], except that a step which brings a vertex into contact with the wall
@@ -432,10 +470,7 @@ impl Stepper {
         let (omega_hat, n) = (self.omega_hat, swimmer.hinges());
         let mut frozen: Vec<usize> = Vec::new();
         for _ in 0..n {
-            let (held, a) = (frozen.clone(), scaled.to_vec());
-            let law = move |_t: f64, theta: &[f64], out: &mut [f64]| {
-                swimmer.admissible_rates_frozen(theta, &a, omega_hat, &held, out);
-            };
+            let law = HeldRates { swimmer, scaled: scaled.to_vec(), omega_hat, frozen: Some(frozen.clone()) };
             let bad = self.first_inadmissible_shape(state, duration, &law);
             let Some(theta) = bad else { return Some(frozen) };
             let out: Vec<usize> = (0..n).filter(|&i| !self.bounds.contains(theta[i]) && !frozen.contains(&i)).collect();
@@ -515,92 +550,220 @@ impl Stepper {
         self.time.substeps(self.swimmer().topology(), duration)
     }
 
-    /// Evaluates `dy/dt` at `(t, y)` into `out`; returns the number of solves.
-    fn rate(
-        &mut self,
-        t: f64,
-        y: &[f64],
-        out: &mut [f64],
-        law: &dyn RateLaw,
-        hydro: bool,
-        first: bool,
-    ) -> Result<usize> {
-        let theta = &y[3..];
-        law.rates(t, theta, &mut self.rates);
-        out[3..].copy_from_slice(&self.rates);
-        if !hydro {
-            out[..3].iter_mut().for_each(|v| *v = 0.0);
-            return Ok(0);
+    /// The integrator's stage `stage` of the substep `(t, dt)` from `self.y`: its point in
+    /// `self.tmp` and its hinge rates (from `law`) in `self.rates` and `self.k[stage]`; returns
+    /// the stage's time.
+    fn begin_stage(&mut self, stage: usize, t: f64, dt: f64, law: &dyn RateLaw) -> f64 {
+        // (time fraction, the earlier stage it steps along, step); the first stage is `y`.
+        let (c, from, h) = match (self.time.integrator, stage) {
+            (_, 0) => (0.0, None, 0.0),
+            (Integrator::Rk2, _) | (Integrator::Rk4, 1) => (0.5, Some(0), 0.5 * dt),
+            (Integrator::Rk4, 2) => (0.5, Some(1), 0.5 * dt),
+            (Integrator::Rk4, _) => (1.0, Some(2), dt),
+        };
+        match from {
+            None => self.tmp.copy_from_slice(&self.y),
+            Some(j) => {
+                for ((o, a), b) in self.tmp.iter_mut().zip(&self.y).zip(&self.k[j]) {
+                    *o = a + h * b;
+                }
+            }
         }
+        let ts = if stage == 0 { t } else { t + c * dt };
+        law.rates(ts, &self.tmp[3..], &mut self.rates);
+        self.k[stage][3..].copy_from_slice(&self.rates);
+        ts
+    }
+
+    /// The solver and the solve of the current stage (see [`Self::begin_stage`]) at time `ts`.
+    fn stage_solve(&mut self, ts: f64) -> (&mut Solver, SolveInput<'_>) {
         let input = SolveInput {
-            pose: Pose { x: y[0], y: y[1], heading: y[2] },
-            theta,
+            pose: Pose { x: self.tmp[0], y: self.tmp[1], heading: self.tmp[2] },
+            theta: &self.tmp[3..],
             rates: &self.rates,
             flow: self.flow.as_deref(),
-            time: t,
+            time: ts,
         };
-        let m = self.solver.solve_motion(&input)?;
-        if let Some(r) = self.solver.last_gmres() {
-            self.iterations.0 += r.iterations;
-            self.iterations.1 = self.iterations.1.max(r.residual);
-        }
-        if first && self.record_pressure {
+        (&mut self.solver, input)
+    }
+
+    /// Takes the stage's rigid motion (`None`: a shape-only stage) into `self.k[stage]` and,
+    /// at the first stage, the vertex pressures when they are recorded.
+    fn end_stage(&mut self, stage: usize, motion: Option<RigidMotion>) {
+        let m = motion.unwrap_or_default();
+        self.k[stage][..3].copy_from_slice(&[m.velocity[0], m.velocity[1], m.rotation_rate]);
+        if stage == 0 && motion.is_some() && self.record_pressure {
             self.solver.vertex_pressures(&mut self.pressure);
         }
-        out[0] = m.velocity[0];
-        out[1] = m.velocity[1];
-        out[2] = m.rotation_rate;
-        Ok(1)
+    }
+
+    /// Combines the stages into the new state (time `t + dt`) and pulls a ring back onto its
+    /// closure manifold.
+    fn finish_substep(&mut self, state: &mut State, t: f64, dt: f64) {
+        let (y, k) = (&self.y, &self.k);
+        let next: Vec<f64> = match self.time.integrator {
+            Integrator::Rk2 => y.iter().zip(&k[1]).map(|(a, b)| a + dt * b).collect(),
+            Integrator::Rk4 => {
+                (0..y.len()).map(|i| y[i] + dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i])).collect()
+            }
+        };
+        state.pose = Pose { x: next[0], y: next[1], heading: next[2] };
+        state.theta.copy_from_slice(&next[3..]);
+        self.solver.swimmer().project_closed(&mut state.theta);
+        state.time = t + dt;
+    }
+
+    /// Loads `state` as the start `self.y` of a substep.
+    fn begin_substep(&mut self, state: &State) {
+        self.y[0] = state.pose.x;
+        self.y[1] = state.pose.y;
+        self.y[2] = state.pose.heading;
+        self.y[3..].copy_from_slice(&state.theta);
     }
 
     /// One Runge-Kutta substep; returns the number of solves.
     fn rk_step(&mut self, state: &mut State, dt: f64, law: &dyn RateLaw, hydro: bool) -> Result<usize> {
         let t = state.time;
-        self.y[0] = state.pose.x;
-        self.y[1] = state.pose.y;
-        self.y[2] = state.pose.heading;
-        self.y[3..].copy_from_slice(&state.theta);
-        let y = std::mem::take(&mut self.y);
-        let mut tmp = std::mem::take(&mut self.tmp);
-        let mut k = std::mem::take(&mut self.k);
-        let mut solves = 0;
-        let axpy = |out: &mut [f64], y: &[f64], h: f64, k: &[f64]| {
-            for ((o, a), b) in out.iter_mut().zip(y).zip(k) {
-                *o = a + h * b;
-            }
-        };
-        let result = (|| -> Result<Vec<f64>> {
-            let mut next = y.clone();
-            match self.time.integrator {
-                Integrator::Rk2 => {
-                    solves += self.rate(t, &y, &mut k[0], law, hydro, true)?;
-                    axpy(&mut tmp, &y, 0.5 * dt, &k[0]);
-                    solves += self.rate(t + 0.5 * dt, &tmp, &mut k[1], law, hydro, false)?;
-                    axpy(&mut next, &y, dt, &k[1]);
+        self.begin_substep(state);
+        let stages = self.time.integrator.stages();
+        for stage in 0..stages {
+            let ts = self.begin_stage(stage, t, dt, law);
+            let motion = if hydro {
+                let (solver, input) = self.stage_solve(ts);
+                let m = solver.solve_motion(&input)?;
+                if let Some(r) = self.solver.last_gmres() {
+                    self.iterations.0 += r.iterations;
+                    self.iterations.1 = self.iterations.1.max(r.residual);
                 }
-                Integrator::Rk4 => {
-                    solves += self.rate(t, &y, &mut k[0], law, hydro, true)?;
-                    axpy(&mut tmp, &y, 0.5 * dt, &k[0]);
-                    solves += self.rate(t + 0.5 * dt, &tmp, &mut k[1], law, hydro, false)?;
-                    axpy(&mut tmp, &y, 0.5 * dt, &k[1]);
-                    solves += self.rate(t + 0.5 * dt, &tmp, &mut k[2], law, hydro, false)?;
-                    axpy(&mut tmp, &y, dt, &k[2]);
-                    solves += self.rate(t + dt, &tmp, &mut k[3], law, hydro, false)?;
-                    for i in 0..next.len() {
-                        next[i] = y[i] + dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+                Some(m)
+            } else {
+                None
+            };
+            self.end_stage(stage, motion);
+        }
+        self.finish_substep(state, t, dt);
+        Ok(if hydro { stages } else { 0 })
+    }
+}
+
+/// What an RL step does, decided from the shape alone ([`Stepper::plan_rl_step`]).
+pub enum StepPlan {
+    /// The null action: the swimmer keeps its pose and shape.
+    Rest,
+    /// Integrate pose and shape with these rates held.
+    Advance(HeldRates),
+}
+
+/// The hinge rates of a held action: the swimmer's admissible rates for `Omega_hat a`, with
+/// some hinges held still (the `stop` rule) when `frozen` is set.
+pub struct HeldRates {
+    swimmer: Swimmer,
+    scaled: Vec<f64>,
+    omega_hat: f64,
+    frozen: Option<Vec<usize>>,
+}
+
+impl RateLaw for HeldRates {
+    fn rates(&self, _t: f64, theta: &[f64], out: &mut [f64]) {
+        match &self.frozen {
+            None => self.swimmer.admissible_rates(theta, &self.scaled, self.omega_hat, out),
+            Some(f) => self.swimmer.admissible_rates_frozen(theta, &self.scaled, self.omega_hat, f, out),
+        }
+    }
+}
+
+impl Integrator {
+    /// Solves (stages) per substep.
+    pub fn stages(self) -> usize {
+        match self {
+            Integrator::Rk2 => 2,
+            Integrator::Rk4 => 4,
+        }
+    }
+}
+
+/// One swimmer of a group advanced in lanes: its stepper, its state and its rates.
+pub struct LaneMember<'a> {
+    /// The swimmer's stepper (its own solver does the per-swimmer parts of each solve).
+    pub stepper: &'a mut Stepper,
+    /// Its state, advanced in place (left part-way when its result is an error).
+    pub state: &'a mut State,
+    /// The rates it holds.
+    pub law: &'a dyn RateLaw,
+}
+
+/// [`Stepper::advance`] over `duration` for up to [`LaneSolver::lanes`] swimmers at once, in
+/// step: at every stage of every substep their solves run together in `lanes`. A swimmer whose
+/// solve fails drops out with its error (its state part-way); the others go on. Members must
+/// share one batch's settings (body plan, discretization, time stepping).
+pub fn advance_in_lanes(
+    group: &mut [LaneMember<'_>],
+    lanes: &mut LaneSolver,
+    duration: f64,
+) -> Vec<Result<StepReport>> {
+    let mut results: Vec<Option<Result<StepReport>>> = (0..group.len()).map(|_| None).collect();
+    let Some(first) = group.first() else { return Vec::new() };
+    let (steps, dt) = first.stepper.substeps(duration);
+    let stages = first.stepper.time.integrator.stages();
+    let mut mean_pressure: Vec<Vec<f64>> =
+        group.iter().map(|m| vec![0.0; if m.stepper.record_pressure { m.stepper.pressure.len() } else { 0 }]).collect();
+    let mut alive: Vec<usize> = Vec::with_capacity(group.len());
+    for _ in 0..steps {
+        alive.clear();
+        alive.extend((0..group.len()).filter(|&i| results[i].is_none()));
+        for &i in &alive {
+            let m = &mut group[i];
+            m.stepper.begin_substep(m.state);
+        }
+        for stage in 0..stages {
+            let mut times = Vec::with_capacity(alive.len());
+            for &i in &alive {
+                let m = &mut group[i];
+                times.push(m.stepper.begin_stage(stage, m.state.time, dt, m.law));
+            }
+            let motions = {
+                let mut solvers = Vec::with_capacity(alive.len());
+                let mut inputs = Vec::with_capacity(alive.len());
+                let mut live = alive.iter().peekable();
+                for (i, m) in group.iter_mut().enumerate() {
+                    if live.peek() == Some(&&i) {
+                        live.next();
+                        let (solver, input) = m.stepper.stage_solve(times[solvers.len()]);
+                        solvers.push(solver);
+                        inputs.push(input);
                     }
                 }
+                lanes.solve_motions(&mut solvers, &inputs)
+            };
+            for (&i, motion) in alive.iter().zip(motions) {
+                match motion {
+                    Ok(mo) => group[i].stepper.end_stage(stage, Some(mo)),
+                    Err(e) => results[i] = Some(Err(e)),
+                }
             }
-            Ok(next)
-        })();
-        self.y = y;
-        self.tmp = tmp;
-        self.k = k;
-        let next = result?;
-        state.pose = Pose { x: next[0], y: next[1], heading: next[2] };
-        state.theta.copy_from_slice(&next[3..]);
-        self.solver.swimmer().project_closed(&mut state.theta);
-        state.time = t + dt;
-        Ok(solves)
+            alive.retain(|&i| results[i].is_none());
+        }
+        for &i in &alive {
+            let m = &mut group[i];
+            let t = m.state.time;
+            m.stepper.finish_substep(m.state, t, dt);
+            for (acc, p) in mean_pressure[i].iter_mut().zip(&m.stepper.pressure) {
+                *acc += p / steps as f64;
+            }
+        }
     }
+    results
+        .into_iter()
+        .zip(mean_pressure)
+        .map(|(r, mean_pressure)| {
+            r.unwrap_or(Ok(StepReport {
+                null: false,
+                contact: false,
+                solves: steps * stages,
+                mean_pressure,
+                iterations: 0,
+                max_residual: 0.0,
+            }))
+        })
+        .collect()
 }

@@ -4,7 +4,7 @@ use crate::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
 use crate::env::{EnvBackend, Scenario};
 use crate::error::{Result, invalid};
 use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
-use crate::sim::stokes::DiscretizationConfig;
+use crate::sim::stokes::{DiscretizationConfig, LaneKind};
 use crate::sim::swimmer::Swimmer;
 use serde::Serialize;
 use std::sync::Arc;
@@ -13,8 +13,8 @@ use std::time::Instant;
 /// Which backend to time.
 #[derive(Clone)]
 pub enum BenchBackend {
-    /// The CPU backend with this solver.
-    Cpu(SolveChoice),
+    /// The CPU backend with this solver and lane kernel (`None`: scalar solves).
+    Cpu(SolveChoice, Option<LaneKind>),
     /// The GPU backend on this device.
     Gpu(Arc<GpuContext>, GpuSolve),
 }
@@ -48,7 +48,8 @@ pub struct BenchResult {
     pub backend: String,
     /// The adapter (GPU) or `-`.
     pub adapter: String,
-    /// `lu`, `gmres` (CPU) or `gmres-stored`, `gmres-matrix-free` (GPU).
+    /// `lu` (scalar), `lu-avx2x4` and the like (in SIMD lanes), `gmres` (CPU) or
+    /// `gmres-stored`, `gmres-matrix-free` (GPU).
     pub solver: String,
     /// Chain or ring.
     pub swimmer: String,
@@ -129,21 +130,22 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
             *th = wave * (0.1 * b as f64 - 2.0 * std::f64::consts::PI * i as f64 / n as f64).sin();
         }
     }
-    let solver = match &cfg.backend {
-        BenchBackend::Cpu(SolveChoice::Direct) => "lu",
-        BenchBackend::Cpu(SolveChoice::Gmres(_)) => "gmres",
-        BenchBackend::Gpu(_, s) if s.matrix_free => "gmres-matrix-free",
-        BenchBackend::Gpu(..) => "gmres-stored",
-    };
-    let (mut backend, kind, adapter): (Box<dyn Backend>, &str, String) = match &cfg.backend {
-        BenchBackend::Cpu(solve) => {
+    let (mut backend, kind, adapter, solver): (Box<dyn Backend>, &str, String, String) = match &cfg.backend {
+        BenchBackend::Cpu(solve, lanes) => {
             bc.solve = *solve;
-            (Box::new(CpuBackend::new(bc, cfg.threads, &state)?), "cpu", "-".into())
+            let cpu = CpuBackend::new(bc, cfg.threads, &state)?.with_lanes(*lanes)?;
+            let solver = match (solve, cpu.lanes()) {
+                (SolveChoice::Gmres(_), _) => "gmres".to_string(),
+                (SolveChoice::Direct, Some(k)) => format!("lu-{}", k.name()),
+                (SolveChoice::Direct, None) => "lu".to_string(),
+            };
+            (Box::new(cpu), "cpu", "-".into(), solver)
         }
         BenchBackend::Gpu(ctx, solve) => {
             let g = GpuBackend::new(ctx.clone(), bc, *solve, &state)?;
             let name = g.adapter().to_string();
-            (Box::new(g), "gpu", name)
+            let solver = if solve.matrix_free { "gmres-matrix-free" } else { "gmres-stored" };
+            (Box::new(g), "gpu", name, solver.to_string())
         }
     };
     // One untimed step: pipelines, caches and warm starts.
@@ -174,7 +176,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
         layer: "sim".into(),
         backend: kind.into(),
         adapter,
-        solver: solver.into(),
+        solver,
         swimmer: sw.topology().name().into(),
         hinges: n,
         batch: cfg.batch,

@@ -5,8 +5,8 @@ use anyhow::Result;
 use chemoswim::batch::SolveChoice;
 use chemoswim::env::{EnvBackend, Scenario};
 use chemoswim::gpu::GpuSolve;
-use chemoswim::sim::stokes::DiscretizationConfig;
 use chemoswim::sim::stokes::krylov::GmresConfig;
+use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind};
 use chemoswim::sim::swimmer::{Swimmer, Topology};
 use chemoswim::tools::bench::{self, BenchBackend, BenchConfig};
 use std::path::PathBuf;
@@ -34,12 +34,17 @@ pub struct Args {
     /// Backend: auto takes the GPU when an adapter exists.
     #[arg(long, value_enum, default_value = "cpu")]
     backend: BackendArg,
-    /// Sweep B over 1, 16, 256, 4096, 16384 (GPU) or threads over 1, 2 (CPU).
+    /// Sweep B over 1, 16, 256, 4096, 16384 (GPU) or B over 1, 8, 16, 64 and threads over
+    /// 1, 2 (CPU).
     #[arg(long)]
     sweep: bool,
     /// CPU backend: time the iterative (GMRES) solve instead of the direct one.
     #[arg(long)]
     iterative: bool,
+    /// CPU backend: the solves in SIMD lanes (auto: the widest kind this CPU runs), all
+    /// scalar (off), or both side by side.
+    #[arg(long, value_enum, default_value = "auto")]
+    lanes: LanesArg,
     /// GPU backend: recompute the no-slip rows in every product instead of storing them.
     #[arg(long)]
     matrix_free: bool,
@@ -50,6 +55,40 @@ pub struct Args {
     /// Output format (json: one object per line).
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
+}
+
+/// The CPU backend's lane solves.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum LanesArg {
+    /// The widest lane kernel this CPU runs (scalar when it has none).
+    Auto,
+    /// All solves scalar (the reference path).
+    Off,
+    /// Each configuration twice: scalar, then in lanes.
+    Both,
+    /// 4 lanes with AVX2 and FMA.
+    Avx2,
+    /// 8 lanes with AVX-512.
+    Avx512,
+    /// 4 lanes, baseline instruction set.
+    Portable4,
+    /// 8 lanes, baseline instruction set.
+    Portable8,
+}
+
+impl LanesArg {
+    /// The lane kernels to time, in order.
+    fn kinds(self) -> Vec<Option<LaneKind>> {
+        match self {
+            Self::Auto => vec![LaneKind::detect()],
+            Self::Off => vec![None],
+            Self::Both => vec![None, LaneKind::detect()],
+            Self::Avx2 => vec![Some(LaneKind::Avx2)],
+            Self::Avx512 => vec![Some(LaneKind::Avx512)],
+            Self::Portable4 => vec![Some(LaneKind::Portable(4))],
+            Self::Portable8 => vec![Some(LaneKind::Portable(8))],
+        }
+    }
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -77,18 +116,32 @@ pub fn run(a: Args) -> Result<()> {
         discretization: DiscretizationConfig::default(),
         backend: match &gpu {
             Some(ctx) => BenchBackend::Gpu(ctx.clone(), GpuSolve { matrix_free: a.matrix_free, ..GpuSolve::default() }),
-            None => BenchBackend::Cpu(cpu_solve),
+            None => BenchBackend::Cpu(cpu_solve, None),
         },
     };
-    let runs: Vec<BenchConfig> = match (a.sweep, &gpu) {
+    let shapes: Vec<BenchConfig> = match (a.sweep, &gpu) {
         (false, _) => vec![base],
         (true, Some(_)) => {
             [1, 16, 256, 4096, 16384].iter().map(|&b| BenchConfig { batch: b, ..base.clone() }).collect()
         }
-        (true, None) => {
-            [1, 2].iter().map(|&t| BenchConfig { threads: t, batch: a.batch.max(16), ..base.clone() }).collect()
-        }
+        (true, None) => [1, 8, 16, 64]
+            .iter()
+            .flat_map(|&b| [1, 2].map(|t| BenchConfig { threads: t, batch: b, ..base.clone() }))
+            .collect(),
     };
+    // Each CPU configuration once per lane kernel asked for.
+    let runs: Vec<BenchConfig> = shapes
+        .into_iter()
+        .flat_map(|cfg| match cfg.backend {
+            BenchBackend::Cpu(solve, _) => a
+                .lanes
+                .kinds()
+                .into_iter()
+                .map(|k| BenchConfig { backend: BenchBackend::Cpu(solve, k), ..cfg.clone() })
+                .collect(),
+            BenchBackend::Gpu(..) => vec![cfg],
+        })
+        .collect();
     if matches!(a.format, Format::Text) {
         println!("{}", bench::table_header());
     }
@@ -97,7 +150,7 @@ pub fn run(a: Args) -> Result<()> {
             Some(sc) => {
                 let backend = match &cfg.backend {
                     BenchBackend::Gpu(ctx, solve) => EnvBackend::Gpu(ctx.clone(), *solve),
-                    BenchBackend::Cpu(_) => EnvBackend::Cpu { threads: cfg.threads },
+                    BenchBackend::Cpu(..) => EnvBackend::Cpu { threads: cfg.threads },
                 };
                 bench::run_env(sc, &backend, cfg.batch, cfg.steps, cfg.repeats)
             }

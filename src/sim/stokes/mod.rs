@@ -10,4 +10,4 @@ pub mod wall;
 
 pub use discretization::{Discretization, DiscretizationConfig, Method, QuadratureWeights};
 pub use flow::AmbientFlow;
-pub use solver::{HardContact, Solution, SolveMode, Solver};
+pub use solver::{HardContact, LaneKind, LaneSolver, Solution, SolveMode, Solver};

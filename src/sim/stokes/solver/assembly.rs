@@ -93,15 +93,12 @@ impl Solver {
         let n = 2 * m + 3;
         let e2 = self.disc.eps * self.disc.eps;
         let inv_mu = 1.0 / self.mu;
-        // Velocity rows are overwritten below; only the balance rows accumulate.
-        self.system.matrix[2 * m * n..].iter_mut().for_each(|v| *v = 0.0);
         let disc = &self.disc;
         let g = &self.geometry;
         let nq = g.xq.len();
         let (kxx, rest) = self.system.kernel_row.split_at_mut(nq);
         let (kxy, kyy) = rest.split_at_mut(nq);
-        let (c, s) = (input.pose.heading.cos(), input.pose.heading.sin());
-        let rows = VelocityRows {
+        VelocityRows {
             matrix: &mut self.system.matrix,
             xf: &g.xf,
             qx: &g.qx,
@@ -113,18 +110,15 @@ impl Solver {
             kyy,
             member_start: &disc.member_start,
             members: &disc.members,
-        };
-        let im = &mut self.images;
-        if im.planes.is_empty() {
-            rows.fill();
-        } else {
-            let (origin, planes, image) = ([input.pose.x, input.pose.y], &im.planes, &mut im.image);
-            let (src_x, src_y) = (&im.src_x, &im.src_y);
-            rows.fill_with_images(ImageRows { origin, cos: c, sin: s, planes, src_x, src_y, image });
         }
+        .fill();
+        let mut k = std::mem::take(&mut self.system.matrix);
+        if let Some(images) = self.image_rows(input) {
+            images.add_to(&mut k, n);
+        }
+        // Force and torque balance rows: only these accumulate.
         let disc = &self.disc;
-        let k = &mut self.system.matrix;
-        // Force and torque balance rows.
+        k[2 * m * n..].iter_mut().for_each(|v| *v = 0.0);
         for (q, xq) in self.geometry.xq.iter().enumerate() {
             for &(j, w) in &disc.owners[disc.owner_start[q]..disc.owner_start[q + 1]] {
                 k[2 * m * n + 2 * j] += w;
@@ -133,7 +127,61 @@ impl Solver {
                 k[(2 * m + 2) * n + 2 * j + 1] += w * xq[0];
             }
         }
-        // Right-hand side: deformation velocity minus the ambient flow, in the body frame.
+        self.system.matrix = k;
+        self.assemble_rhs(input);
+    }
+
+    /// The image planes' part of the no-slip rows for `input`, or `None` without planes.
+    /// Needs [`Self::set_image_planes`] first.
+    fn image_rows(&mut self, input: &SolveInput) -> Option<ImageRows<'_>> {
+        let im = &mut self.images;
+        if im.planes.is_empty() {
+            return None;
+        }
+        Some(ImageRows {
+            origin: [input.pose.x, input.pose.y],
+            cos: input.pose.heading.cos(),
+            sin: input.pose.heading.sin(),
+            xf: &self.geometry.xf,
+            e2: self.disc.eps * self.disc.eps,
+            inv_mu: 1.0 / self.mu,
+            member_start: &self.disc.member_start,
+            members: &self.disc.members,
+            planes: &im.planes,
+            src_x: &im.src_x,
+            src_y: &im.src_y,
+            image: &mut im.image,
+        })
+    }
+
+    /// What a solve in SIMD lanes takes from this swimmer's own solver ([`super::lanes`]):
+    /// the right-hand side in `self.system.rhs` and, when the solve has image planes, their
+    /// part of the no-slip rows in the force columns of `self.system.matrix` (the rest of
+    /// those rows zero); returns whether there are image planes. Needs [`Self::place`] first.
+    pub(super) fn assemble_for_lanes(&mut self, input: &SolveInput) -> bool {
+        self.set_image_planes(input.pose);
+        let n = self.system_size();
+        let m = self.disc.force.len();
+        let has_images = !self.images.planes.is_empty();
+        if has_images {
+            for row in self.system.matrix[..2 * m * n].chunks_exact_mut(n) {
+                row[..2 * m].iter_mut().for_each(|v| *v = 0.0);
+            }
+            let mut matrix = std::mem::take(&mut self.system.matrix);
+            if let Some(images) = self.image_rows(input) {
+                images.add_to(&mut matrix, n);
+            }
+            self.system.matrix = matrix;
+        }
+        self.assemble_rhs(input);
+        has_images
+    }
+
+    /// The right-hand side: deformation velocity minus the ambient flow in the no-slip rows,
+    /// the external load (body frame) in the balance rows.
+    fn assemble_rhs(&mut self, input: &SolveInput) {
+        let m = self.disc.force.len();
+        let (c, s) = (input.pose.heading.cos(), input.pose.heading.sin());
         for i in 0..m {
             let p = self.disc.force[i];
             let mut u = self.deformation_velocity(p.link, p.s);

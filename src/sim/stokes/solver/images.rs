@@ -2,8 +2,8 @@
 //! uses, and their image blocks added to the no-slip rows.
 
 use super::Solver;
+#[cfg(doc)]
 use super::assembly::VelocityRows;
-use crate::sim::stokes::kernel::plane_velocity_block;
 use crate::sim::stokes::wall::{PlateHydrodynamics, PlateObstacle, TiltedWall, VertexNear, plane_wall_image_block};
 use crate::sim::swimmer::Pose;
 
@@ -35,12 +35,18 @@ impl ImageScratch {
     }
 }
 
-/// What the no-slip rows need besides [`VelocityRows`] when there are image planes.
+/// The image planes' part of the no-slip rows and what computing it needs.
 pub(super) struct ImageRows<'a> {
     /// Lab position of vertex 0.
     pub(super) origin: [f64; 2],
     pub(super) cos: f64,
     pub(super) sin: f64,
+    /// The force (collocation) points, body frame.
+    pub(super) xf: &'a [[f64; 2]],
+    pub(super) e2: f64,
+    pub(super) inv_mu: f64,
+    pub(super) member_start: &'a [usize],
+    pub(super) members: &'a [(usize, f64)],
     /// The planes of this solve (the floor first, then the plate's tangent plane).
     pub(super) planes: &'a [TiltedWall],
     /// The quadrature points in each plane's wall frame (along it, height), `nq` per plane.
@@ -50,35 +56,27 @@ pub(super) struct ImageRows<'a> {
     pub(super) image: &'a mut [f64],
 }
 
-impl VelocityRows<'_> {
-    /// [`Self::fill`] with image planes: the free block from body-frame offsets as there, plus
-    /// the planes' image blocks at the lab positions (each in its wall frame, turned into the
-    /// lab frame), summed over each force point's members and rotated into the body frame
-    /// (`R^T I R`).
-    pub(super) fn fill_with_images(self, w: ImageRows) {
+impl ImageRows<'_> {
+    /// Adds the planes' image blocks to the force columns of the no-slip rows of the row-major
+    /// `n x n` `matrix`: each plane's block at the lab positions (in its wall frame, turned
+    /// into the lab frame), summed over each force point's members and rotated into the body
+    /// frame (`R^T I R`). The free block ([`VelocityRows::fill`]) comes from body-frame
+    /// offsets, so the near-singular part keeps its accuracy wherever the swimmer is.
+    pub(super) fn add_to(self, matrix: &mut [f64], n: usize) {
         let m = self.xf.len();
-        let n = 2 * m + 3;
         let (e2, inv_mu) = (self.e2, self.inv_mu);
-        let (c, s) = (w.cos, w.sin);
-        let nq = self.qx.len();
-        let (ixx, rest) = w.image.split_at_mut(nq);
+        let (c, s) = (self.cos, self.sin);
+        let nq = self.src_x.len() / self.planes.len().max(1);
+        let (ixx, rest) = self.image.split_at_mut(nq);
         let (ixy, rest) = rest.split_at_mut(nq);
         let (iyx, iyy) = rest.split_at_mut(nq);
         for (i, xi) in self.xf.iter().enumerate() {
             // Lab position of the collocation point.
-            let xl = w.origin[0] + c * xi[0] - s * xi[1];
-            let yl = w.origin[1] + s * xi[0] + c * xi[1];
-            for ((((&qx, &qy), kxx), kxy), kyy) in
-                self.qx.iter().zip(self.qy).zip(self.kxx.iter_mut()).zip(self.kxy.iter_mut()).zip(self.kyy.iter_mut())
-            {
-                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - qx, xi[1] - qy, e2);
-                *kxx = sxx * inv_mu;
-                *kxy = sxy * inv_mu;
-                *kyy = syy * inv_mu;
-            }
-            for (k, plane) in w.planes.iter().enumerate() {
+            let xl = self.origin[0] + c * xi[0] - s * xi[1];
+            let yl = self.origin[1] + s * xi[0] + c * xi[1];
+            for (k, plane) in self.planes.iter().enumerate() {
                 let [tx, ty] = plane.to_frame([xl, yl]);
-                let (sx, sy) = (&w.src_x[k * nq..(k + 1) * nq], &w.src_y[k * nq..(k + 1) * nq]);
+                let (sx, sy) = (&self.src_x[k * nq..(k + 1) * nq], &self.src_y[k * nq..(k + 1) * nq]);
                 // One branch-free loop per case: an upright plane (the floor) needs no turn into
                 // the lab frame, and the first plane overwrites.
                 let rows = (&mut *ixx, &mut *ixy, &mut *iyx, &mut *iyy);
@@ -89,15 +87,11 @@ impl VelocityRows<'_> {
                     (false, false) => image_row::<false, false>(plane, [tx, ty], sx, sy, e2, inv_mu, rows),
                 }
             }
-            let (row_x, rest) = self.matrix[2 * i * n..].split_at_mut(n);
+            let (row_x, rest) = matrix[2 * i * n..].split_at_mut(n);
             let row_y = &mut rest[..n];
             for j in 0..m {
-                let (mut axx, mut axy, mut ayy) = (0.0, 0.0, 0.0);
                 let (mut bxx, mut bxy, mut byx, mut byy) = (0.0, 0.0, 0.0, 0.0);
                 for &(q, wq) in &self.members[self.member_start[j]..self.member_start[j + 1]] {
-                    axx += self.kxx[q] * wq;
-                    axy += self.kxy[q] * wq;
-                    ayy += self.kyy[q] * wq;
                     bxx += ixx[q] * wq;
                     bxy += ixy[q] * wq;
                     byx += iyx[q] * wq;
@@ -106,13 +100,11 @@ impl VelocityRows<'_> {
                 // R^T B R with R = [[c, -s], [s, c]]: first B R, then R^T.
                 let (m00, m01) = (bxx * c + bxy * s, bxy * c - bxx * s);
                 let (m10, m11) = (byx * c + byy * s, byy * c - byx * s);
-                row_x[2 * j] = axx + (c * m00 + s * m10);
-                row_x[2 * j + 1] = axy + (c * m01 + s * m11);
-                row_y[2 * j] = axy + (c * m10 - s * m00);
-                row_y[2 * j + 1] = ayy + (c * m11 - s * m01);
+                row_x[2 * j] += c * m00 + s * m10;
+                row_x[2 * j + 1] += c * m01 + s * m11;
+                row_y[2 * j] += c * m10 - s * m00;
+                row_y[2 * j + 1] += c * m11 - s * m01;
             }
-            row_x[2 * m..].copy_from_slice(&[-1.0, 0.0, xi[1]]);
-            row_y[2 * m..].copy_from_slice(&[0.0, -1.0, -xi[0]]);
         }
     }
 }

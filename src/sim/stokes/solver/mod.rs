@@ -89,10 +89,12 @@ mod assembly;
 mod contact;
 mod geometry;
 mod images;
+mod lanes;
 mod linear;
 mod solution;
 
 pub use contact::HardContact;
+pub use lanes::{LaneKind, LaneSolver};
 pub use solution::Solution;
 
 use super::discretization::{Discretization, DiscretizationConfig};
@@ -359,6 +361,14 @@ impl Solver {
     /// checked; call [`Self::check_input`] first where they come from outside. With a wall or an
     /// obstacle, a vertex on or below the wall or inside the obstacle is an [`Error::Contact`].
     pub fn solve_motion(&mut self, input: &SolveInput) -> Result<RigidMotion> {
+        self.begin_solve(input)?;
+        self.assemble(input);
+        self.factor_and_solve()?;
+        self.end_solve(input)
+    }
+
+    /// The first step of a solve: places the body and refuses a vertex in contact.
+    pub(super) fn begin_solve(&mut self, input: &SolveInput) -> Result<()> {
         self.place(input.theta, input.rates);
         if self.surroundings.wall.is_some() || self.surroundings.obstacle.is_some() {
             for (k, (_, p)) in self.lab_vertices(input.pose).enumerate() {
@@ -367,8 +377,13 @@ impl Solver {
                 }
             }
         }
-        self.assemble(input);
-        self.factor_and_solve()?;
+        Ok(())
+    }
+
+    /// The last step of a solve, once `self.system.rhs` holds the solution: refuses a solution
+    /// that is not finite, applies the hard contact, spreads the forces onto the quadrature
+    /// points and returns the lab-frame rigid motion.
+    pub(super) fn end_solve(&mut self, input: &SolveInput) -> Result<RigidMotion> {
         let m = self.disc.force.len();
         let (u, v, om) = (self.system.rhs[2 * m], self.system.rhs[2 * m + 1], self.system.rhs[2 * m + 2]);
         if !(u.is_finite() && v.is_finite() && om.is_finite()) {

@@ -160,7 +160,9 @@ hidden = [16]
     let b = run("split", Some(2), false);
     run("split", None, true);
     let strip = |m: Vec<Metrics>| -> Vec<Metrics> {
-        m.into_iter().map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, ..x }).collect()
+        m.into_iter()
+            .map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, collect_seconds: 0.0, update_seconds: 0.0, ..x })
+            .collect()
     };
     let (ma, mb) = (strip(read_metrics(&a.join("high")).unwrap()), strip(read_metrics(&b.join("high")).unwrap()));
     assert_eq!(ma.len(), 3);

@@ -48,7 +48,15 @@ fn opts(runs: &Path, resume: Option<PathBuf>, max: Option<usize>) -> RunOptions 
 
 /// The metrics without the wall-clock fields.
 fn strip(m: &[Metrics]) -> Vec<Metrics> {
-    m.iter().map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, ..x.clone() }).collect()
+    m.iter()
+        .map(|x| Metrics {
+            steps_per_second: 0.0,
+            seconds: 0.0,
+            collect_seconds: 0.0,
+            update_seconds: 0.0,
+            ..x.clone()
+        })
+        .collect()
 }
 
 #[test]

@@ -7,12 +7,20 @@ use super::env::ActionSpace;
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::nn::Linear;
 use burn::optim::GradientsParams;
-use burn::tensor::activation::{log_softmax, tanh};
+use burn::tensor::activation::{log_softmax, sigmoid};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
 const LOG_2PI: f32 = 1.837_877_1;
+
+/// `tanh(x) = 2 sigmoid(2 x) - 1`: the same function to f32 round-off (absolute error below
+/// 2e-7), at half the cost of the whole PPO update on the CPU backend, whose `tanh` is a
+/// scalar library call per element (its `exp`, behind `sigmoid`, is about three times cheaper),
+/// and with one cheap backward node.
+pub fn tanh(x: Tensor<2>) -> Tensor<2> {
+    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
+}
 
 /// A tanh MLP; the last layer is linear.
 #[derive(Module, Debug)]
@@ -281,4 +289,20 @@ pub fn clip_actor_critic(model: &ActorCritic, grads: &mut GradientsParams, max_n
         model.critic.visit(&mut Scale(grads, max_norm / (critic + 1e-6)));
     }
     (actor, critic)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sigmoid_form_of_tanh_is_tanh_to_f32_round_off() {
+        let xs: Vec<f32> = (-4000..=4000).map(|i| i as f32 * 2.5e-3).chain([-60.0, -1e-6, 1e-6, 60.0]).collect();
+        let n = xs.len();
+        let device = crate::rl::ppo::training_device();
+        let t = Tensor::<2>::from_data(TensorData::new(xs.clone(), [1, n]), &device);
+        let got = tanh(t).into_data().try_into_vec::<f32>().unwrap();
+        let worst = xs.iter().zip(&got).map(|(x, y)| (f64::from(*x).tanh() - f64::from(*y)).abs()).fold(0.0, f64::max);
+        assert!(worst < 2e-7, "largest difference from tanh: {worst:e}");
+    }
 }

@@ -66,6 +66,12 @@ pub struct Metrics {
     pub steps_per_second: f64,
     /// Wall-clock seconds since the run (or its last resume) started.
     pub seconds: f64,
+    /// Seconds of this iteration spent collecting the rollout (absent in older runs: 0).
+    #[serde(default)]
+    pub collect_seconds: f64,
+    /// Seconds of this iteration spent in the PPO update (absent in older runs: 0).
+    #[serde(default)]
+    pub update_seconds: f64,
     /// The environment's named statistics, means over the rollout (e.g. the swimmers'
     /// `pressure_difference`), and `centroid_speed`, the bodies' mean net speed over the
     /// rollout, when the environment has positions. Declared after `update` so that reading a
@@ -177,7 +183,9 @@ pub fn train<C: Serialize>(
         let ppo = &settings.ppo;
         let lr = ppo.lr * (1.0 - (1.0 - ppo.lr_final_fraction) * frac);
         let roll = learner.collect(env, &mut iteration_rng(settings.seed, it, 1))?;
+        let collect_seconds = ti.elapsed().as_secs_f64();
         let update = learner.update(&roll, env.batch(), lr, &mut iteration_rng(settings.seed, it, 2))?;
+        let update_seconds = ti.elapsed().as_secs_f64() - collect_seconds;
         let steps = roll.rewards.len() as u64;
         env_steps += steps;
         let mut stats: BTreeMap<String, f64> = roll.stats.iter().map(|(n, v)| (n.to_string(), *v)).collect();
@@ -192,6 +200,8 @@ pub fn train<C: Serialize>(
             update,
             steps_per_second: steps as f64 / ti.elapsed().as_secs_f64(),
             seconds: t0.elapsed().as_secs_f64(),
+            collect_seconds,
+            update_seconds,
             stats,
         };
         let line = serde_json::to_string(&m).map_err(|e| invalid("metrics", it, e.to_string()))?;

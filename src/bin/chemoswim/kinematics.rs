@@ -54,9 +54,9 @@ pub struct Args {
     /// Regularization eps in units of L.
     #[arg(long, default_value_t = 0.0025, allow_hyphen_values = true)]
     epsilon: f64,
-    /// Quadrature weights along a chain: trapezoid (half weight at the tips) or uniform
-    /// (every point the same, the tips included: the authors' code).
-    #[arg(long, value_enum, default_value = "trapezoid")]
+    /// Quadrature weights along a chain: uniform (every point the same, the tips included:
+    /// the authors' code) or trapezoid (half weight at the tips).
+    #[arg(long, value_enum, default_value = "uniform")]
     quadrature_weights: WeightsArg,
     /// Joint bound the angles are checked against.
     #[arg(long, value_enum, default_value = "symmetric")]

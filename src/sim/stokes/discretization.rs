@@ -15,9 +15,9 @@
 //!   configurations give exactly mirror-symmetric systems.
 //! - **Plain**: force points are the quadrature points (`force_per_link` of them per link).
 //!
-//! Quadrature weights (`quadrature_weights`): the trapezoid rule along the body, half weight
-//! at the chain's tips (the default for now), or uniform, every quadrature point weighing the
-//! same with the tips included, as in the authors' code. Velocities barely notice the choice
+//! Quadrature weights (`quadrature_weights`): uniform (the default), every quadrature point
+//! weighing the same with the tips included, as in the authors' code, or the trapezoid rule
+//! along the body, half weight at the chain's tips. Velocities barely notice the choice
 //! (about 1 %); the tip pressure, which the reward reads, is dominated by the quadrature points
 //! nearest the tips and moves by about 25 % for a bent chain.
 
@@ -41,9 +41,9 @@ pub enum Method {
 #[serde(rename_all = "lowercase")]
 pub enum QuadratureWeights {
     /// The trapezoid rule: the two tip points carry half the spacing.
-    #[default]
     Trapezoid,
-    /// Every point carries the spacing, the tips included (the authors' code).
+    /// Every point carries the spacing, the tips included (the authors' code; the default).
+    #[default]
     Uniform,
 }
 

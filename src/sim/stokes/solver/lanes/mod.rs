@@ -41,7 +41,7 @@ impl LaneKind {
     pub fn detect() -> Option<Self> {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx512f") {
+            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
                 return Some(Self::Avx512);
             }
             if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
@@ -58,7 +58,9 @@ impl LaneKind {
             #[cfg(target_arch = "x86_64")]
             Self::Avx2 => std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
             #[cfg(target_arch = "x86_64")]
-            Self::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            Self::Avx512 => {
+                std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
+            }
             #[cfg(not(target_arch = "x86_64"))]
             _ => false,
         }
@@ -138,9 +140,12 @@ pub struct LaneSolver {
     m: usize,
     nq: usize,
     work: LaneWork,
-    /// Which swimmer each lane holds in the current solve (lanes past the swimmers, and those
-    /// of swimmers whose solve failed before the lanes, repeat a healthy one).
+    /// Which swimmer each lane holds in the current solve (lanes past the swimmers whose solve
+    /// reached the lanes repeat the first of them).
     source: Vec<usize>,
+    /// Lanes of the current solve: the narrowest power of two up to [`Self::lanes`] that holds
+    /// its swimmers.
+    width: usize,
     /// Which lanes carry image planes' blocks.
     images: Vec<bool>,
 }
@@ -164,7 +169,8 @@ impl LaneSolver {
                 kernel: LaneBuf::new(3 * nq, w),
                 points: LaneBuf::new(2 * (m + nq), w),
             },
-            source: vec![0; w],
+            source: Vec::with_capacity(w),
+            width: w,
             images: vec![false; w],
         })
     }
@@ -207,47 +213,64 @@ impl LaneSolver {
                 Err(Error::SolveFailed("a lane solve needs the direct solve without hard contact".into()))
             });
         }
+        // The healthy swimmers fill the first lanes of the narrowest width that holds them; the
+        // lanes past them repeat the first. Each lane's arithmetic is the same at any width, so
+        // a swimmer's result does not depend on how many share its solve.
         let healthy: Vec<usize> = (0..solvers.len()).filter(|&i| results[i].is_ok()).collect();
         let Some(&first) = healthy.first() else { return results };
-        for (lane, src) in self.source.iter_mut().enumerate() {
-            *src = if lane < solvers.len() && results[lane].is_ok() { lane } else { first };
-        }
+        self.width = (0..).map(|k| 1 << k).find(|&w| w >= healthy.len()).expect("a power of two").min(w);
+        self.source.clear();
+        self.source.extend(&healthy);
+        self.source.resize(self.width, first);
         for &i in &healthy {
             self.images[i] = solvers[i].assemble_for_lanes(&inputs[i]);
         }
         let shared: Vec<&Solver> = solvers.iter().map(|s| &**s).collect();
         let pivots = self.run(&shared);
         let n = 2 * self.m + 3;
-        for &i in &healthy {
-            if !(pivots[i] > 0.0 && pivots[i].is_finite()) {
+        for (lane, &i) in healthy.iter().enumerate() {
+            if !(pivots[lane] > 0.0 && pivots[lane].is_finite()) {
                 results[i] =
-                    Err(Error::SolveFailed(format!("the Stokeslet matrix is singular (pivot {:e})", pivots[i])));
+                    Err(Error::SolveFailed(format!("the Stokeslet matrix is singular (pivot {:e})", pivots[lane])));
                 continue;
             }
-            self.read_solution(i, &mut solvers[i].system.rhs[..n]);
+            self.read_solution(lane, &mut solvers[i].system.rhs[..n]);
             results[i] = solvers[i].end_solve(&inputs[i]);
         }
         results
     }
 
-    /// Assembles, factors and solves every lane; returns each lane's smallest pivot.
+    /// Assembles, factors and solves the lanes of the current width; returns each lane's
+    /// smallest pivot.
     fn run(&mut self, solvers: &[&Solver]) -> Vec<f64> {
-        match self.kind {
+        match (self.kind, self.width) {
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `new` admits these kinds only where the CPU has their features.
-            LaneKind::Avx2 => unsafe { run_avx2(self, solvers) }.to_vec(),
+            // SAFETY (this arm and the next seven): `new` admits these kinds only where the CPU
+            // has their features.
+            (LaneKind::Avx2, 1) => unsafe { run_avx2::<1>(self, solvers) }.to_vec(),
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: as above.
-            LaneKind::Avx512 => unsafe { run_avx512(self, solvers) }.to_vec(),
-            LaneKind::Portable(8) => run_lanes::<8>(self, solvers).to_vec(),
-            _ => run_lanes::<4>(self, solvers).to_vec(),
+            (LaneKind::Avx2, 2) => unsafe { run_avx2::<2>(self, solvers) }.to_vec(),
+            #[cfg(target_arch = "x86_64")]
+            (LaneKind::Avx2, _) => unsafe { run_avx2::<4>(self, solvers) }.to_vec(),
+            #[cfg(target_arch = "x86_64")]
+            (LaneKind::Avx512, 1) => unsafe { run_avx512::<1>(self, solvers) }.to_vec(),
+            #[cfg(target_arch = "x86_64")]
+            (LaneKind::Avx512, 2) => unsafe { run_avx512::<2>(self, solvers) }.to_vec(),
+            #[cfg(target_arch = "x86_64")]
+            (LaneKind::Avx512, 4) => unsafe { run_avx512::<4>(self, solvers) }.to_vec(),
+            #[cfg(target_arch = "x86_64")]
+            (LaneKind::Avx512, _) => unsafe { run_avx512::<8>(self, solvers) }.to_vec(),
+            (_, 1) => run_lanes::<1>(self, solvers).to_vec(),
+            (_, 2) => run_lanes::<2>(self, solvers).to_vec(),
+            (_, 4) => run_lanes::<4>(self, solvers).to_vec(),
+            _ => run_lanes::<8>(self, solvers).to_vec(),
         }
     }
 
     /// Copies lane `lane`'s solution into `out` (length `n`).
     fn read_solution(&mut self, lane: usize, out: &mut [f64]) {
         let n = out.len();
-        let w = self.lanes();
+        let w = self.width;
         let flat: &[f64] = bytemuck::cast_slice(&self.work.system.blocks);
         for (i, o) in out.iter_mut().enumerate() {
             *o = flat[(i * (n + 1) + n) * w + lane];
@@ -257,14 +280,14 @@ impl LaneSolver {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn run_avx2(lanes: &mut LaneSolver, solvers: &[&Solver]) -> [f64; 4] {
-    run_lanes::<4>(lanes, solvers)
+fn run_avx2<const W: usize>(lanes: &mut LaneSolver, solvers: &[&Solver]) -> [f64; W] {
+    run_lanes::<W>(lanes, solvers)
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn run_avx512(lanes: &mut LaneSolver, solvers: &[&Solver]) -> [f64; 8] {
-    run_lanes::<8>(lanes, solvers)
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn run_avx512<const W: usize>(lanes: &mut LaneSolver, solvers: &[&Solver]) -> [f64; W] {
+    run_lanes::<W>(lanes, solvers)
 }
 
 /// Assembles the lanes' systems and solves them; each lane's smallest pivot. Inlined into each

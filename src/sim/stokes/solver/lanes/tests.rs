@@ -36,8 +36,9 @@ fn assembly_is_bitwise<const W: usize>(make: &dyn Fn() -> Solver) {
     for (i, (s, input)) in solvers.iter_mut().zip(&inputs).enumerate() {
         s.begin_solve(input).unwrap();
         lanes.images[i] = s.assemble_for_lanes(input);
-        lanes.source[i] = i;
+        lanes.source.push(i);
     }
+    lanes.width = W;
     let refs: Vec<&Solver> = solvers.iter().collect();
     assemble_lanes::<W>(&mut lanes, &refs);
     let n = sample.system_size();

@@ -23,6 +23,21 @@ struct Lane {
     state: State,
 }
 
+impl Lane {
+    /// Runs `step` on this swimmer, leaving its state as it was when the step fails.
+    fn step_or_keep(
+        &mut self,
+        step: impl FnOnce(&mut Stepper, &mut State) -> Result<StepReport>,
+    ) -> Result<StepReport> {
+        let before = self.state.clone();
+        let r = step(&mut self.stepper, &mut self.state);
+        if r.is_err() {
+            self.state = before;
+        }
+        r
+    }
+}
+
 /// The CPU batch backend.
 pub struct CpuBackend {
     cfg: BatchConfig,
@@ -128,12 +143,10 @@ impl CpuBackend {
                 .into_par_iter()
                 .map(|task| match task {
                     Task::Alone(i, lane, plan) => {
-                        let before = lane.state.clone();
-                        let r = plan.and_then(|p| lane.stepper.execute_plan(&mut lane.state, &p));
-                        if r.is_err() {
-                            lane.state = before;
-                        }
-                        vec![(i, r)]
+                        vec![(
+                            i,
+                            lane.step_or_keep(|stepper, state| plan.and_then(|p| stepper.execute_plan(state, &p))),
+                        )]
                     }
                     Task::Group(mut group, solver) => {
                         let starts: Vec<State> = group.iter().map(|(_, lane, _)| lane.state.clone()).collect();
@@ -267,14 +280,7 @@ impl Backend for CpuBackend {
                 self.lanes
                     .par_iter_mut()
                     .zip(actions.par_chunks(n))
-                    .map(|(lane, a)| {
-                        let before = lane.state.clone();
-                        let r = lane.stepper.rl_step(&mut lane.state, a);
-                        if r.is_err() {
-                            lane.state = before;
-                        }
-                        r
-                    })
+                    .map(|(lane, a)| lane.step_or_keep(|stepper, state| stepper.rl_step(state, a)))
                     .collect()
             }),
         };

@@ -600,13 +600,20 @@ impl Stepper {
     /// Combines the stages into the new state (time `t + dt`) and pulls a ring back onto its
     /// closure manifold.
     fn finish_substep(&mut self, state: &mut State, t: f64, dt: f64) {
-        let (y, k) = (&self.y, &self.k);
-        let next: Vec<f64> = match self.time.integrator {
-            Integrator::Rk2 => y.iter().zip(&k[1]).map(|(a, b)| a + dt * b).collect(),
-            Integrator::Rk4 => {
-                (0..y.len()).map(|i| y[i] + dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i])).collect()
+        // The stage point is no longer needed: the new state goes there.
+        let (y, k, next) = (&self.y, &self.k, &mut self.tmp);
+        match self.time.integrator {
+            Integrator::Rk2 => {
+                for ((o, a), b) in next.iter_mut().zip(y).zip(&k[1]) {
+                    *o = a + dt * b;
+                }
             }
-        };
+            Integrator::Rk4 => {
+                for (i, o) in next.iter_mut().enumerate() {
+                    *o = y[i] + dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+                }
+            }
+        }
         state.pose = Pose { x: next[0], y: next[1], heading: next[2] };
         state.theta.copy_from_slice(&next[3..]);
         self.solver.swimmer().project_closed(&mut state.theta);

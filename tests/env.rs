@@ -315,6 +315,8 @@ fn the_stop_rule_holds_hinges_at_their_bound_instead_of_freezing_the_swimmer() {
             let th = &e.state().theta;
             assert!(th.iter().all(|&t| b.contains(t)), "{rule:?}: an angle left its bound");
             assert!(sw.closure_residual(th).iter().all(|r| r.abs() < 1e-9), "{rule:?}: the ring opened");
+            assert!(sw.crossing(th).is_none(), "{rule:?}: links crossed");
+            assert!(sw.min_vertex_distance(th) >= 0.0095 * sw.length(), "{rule:?}: vertices met");
         }
         counts.push(nulls);
     }

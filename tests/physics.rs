@@ -493,3 +493,77 @@ fn uniform_quadrature_weights_reproduce_the_authors_tip_pressure() {
     assert_eq!(a.pressure, b.pressure);
     assert_eq!(a.motion.velocity, b.motion.velocity);
 }
+
+/// The `stop` rule's gap rows: the analytic gradient of a vertex-vertex and a vertex-link gap
+/// against central differences of the gap's length, ring and chain.
+#[test]
+fn gap_gradients_match_finite_differences() {
+    use chemoswim::sim::swimmer::Gap;
+    let length = |sw: &Swimmer, theta: &[f64], g: Gap| {
+        let v = sw.vertices(Pose::default(), theta);
+        let (p, a, b) = (v[g.vertex], v[g.from], v[g.to]);
+        let e = [b[0] - a[0], b[1] - a[1]];
+        let len2 = e[0] * e[0] + e[1] * e[1];
+        let t = if len2 > 0.0 { (((p[0] - a[0]) * e[0] + (p[1] - a[1]) * e[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        (p[0] - a[0] - t * e[0]).hypot(p[1] - a[1] - t * e[1])
+    };
+    let mut r = rng(17);
+    for sw in [Swimmer::ring(20).unwrap(), Swimmer::chain(9).unwrap()] {
+        let theta = random_shape(&sw, &mut r, 0.5);
+        let n = sw.hinges();
+        let nv = sw.vertices_count();
+        let gaps = [
+            Gap { vertex: 7, from: 2, to: 2 },
+            Gap { vertex: 1, from: 5, to: 6 },
+            Gap { vertex: nv - 1, from: 3, to: 4 },
+            Gap { vertex: 4, from: nv - 3, to: nv - 2 },
+        ];
+        let mut grad = vec![0.0; n];
+        for g in gaps {
+            let d = sw.gap_gradient(&theta, g, &mut grad);
+            assert!((d - length(&sw, &theta, g)).abs() < 1e-14);
+            let h = 1e-6;
+            for j in 0..n {
+                let mut up = theta.clone();
+                up[j] += h;
+                let mut down = theta.clone();
+                down[j] -= h;
+                let fd = (length(&sw, &up, g) - length(&sw, &down, g)) / (2.0 * h);
+                assert!((grad[j] - fd).abs() < 1e-7, "{g:?} j {j}: {} vs {fd}", grad[j]);
+            }
+        }
+    }
+}
+
+/// The held rates keep a ring closed, its held angles still and its held gaps relaxing to
+/// their length at the stated rate (before the rate cap, which only scales them).
+#[test]
+fn held_rates_respect_every_held_row() {
+    use chemoswim::sim::swimmer::{Gap, HeldGap, ShapeHold};
+    let sw = Swimmer::ring(20).unwrap();
+    let mut r = rng(23);
+    let theta = random_shape(&sw, &mut r, 0.6);
+    let a: Vec<f64> = (0..20).map(|_| rand::RngExt::random_range(&mut r, -0.3..0.3)).collect();
+    let gaps = [Gap { vertex: 9, from: 2, to: 2 }, Gap { vertex: 14, from: 4, to: 5 }];
+    let mut grad = vec![0.0; 20];
+    let held: Vec<HeldGap> =
+        gaps.iter().map(|&g| HeldGap { gap: g, distance: sw.gap_gradient(&theta, g, &mut grad) * 1.01 }).collect();
+    let hold = ShapeHold { hinges: vec![3, 11], gaps: held.clone(), relax_rate: 5.0 };
+    let mut rates = vec![0.0; 20];
+    // Omega_hat large enough that the cap does not act.
+    sw.admissible_rates_held(&theta, &a, 1e3, &hold, &mut rates);
+    assert!(rates[3] == 0.0 && rates[11] == 0.0);
+    let mut jac = vec![0.0; 60];
+    sw.closure_jacobian(&theta, &mut jac);
+    for row in jac.chunks(20) {
+        let v: f64 = row.iter().zip(&rates).map(|(j, w)| j * w).sum();
+        assert!(v.abs() < 1e-12, "closure rate {v}");
+    }
+    for h in &held {
+        let d = sw.gap_gradient(&theta, h.gap, &mut grad);
+        let rate: f64 = grad.iter().zip(&rates).map(|(g, w)| g * w).sum();
+        assert!((rate - 5.0 * (h.distance - d)).abs() < 1e-12, "{rate} vs {}", 5.0 * (h.distance - d));
+    }
+    // The projection moved the action, but not by more than it had to: the rates differ.
+    assert!(rates.iter().zip(&a).any(|(w, x)| (w - x).abs() > 1e-3));
+}

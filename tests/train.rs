@@ -213,9 +213,13 @@ fn the_shipped_chain_policies_swim_and_turn() {
 fn the_shipped_ring_policy_swims() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("policies");
     let ring = Policy::load(&root.join("ring-forward")).unwrap();
-    let (r, _) = chemoswim::tools::skill::evaluate(&ring, 100, 400, Some(2)).unwrap();
+    // The deterministic policy: the `stop` rule's held gaps keep its mean action from
+    // stalling against the minimum vertex distance or a crossing.
+    let (r, _) = chemoswim::tools::skill::evaluate(&ring, 100, 400, None).unwrap();
     // The paper's ring: ~0.0013 Omega_hat d.
-    assert!(r.speed >= 0.0013, "ring-forward: {r:?}");
+    assert!(r.speed >= 0.0013 && r.null_fraction <= 0.05, "ring-forward, deterministic: {r:?}");
+    let (r, _) = chemoswim::tools::skill::evaluate(&ring, 100, 400, Some(2)).unwrap();
+    assert!(r.speed >= 0.0013, "ring-forward, sampled: {r:?}");
 }
 
 #[test]

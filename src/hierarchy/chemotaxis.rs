@@ -49,6 +49,11 @@ pub struct HighLevelConfig {
     /// skill); the shipped ones in policies/ when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub primitives: Option<Vec<std::path::PathBuf>>,
+    /// Draw the primitives' low-level actions from their policies instead of taking the mean
+    /// action (seeded statelessly, so a resumed run samples alike). Off by default: under the
+    /// `stop` rule the mean ring stroke no longer stalls, and it is faster (README).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub sample_primitives: bool,
 }
 
 fn twenty() -> usize {
@@ -73,6 +78,7 @@ impl HighLevelConfig {
             reward_scale: 100.0,
             seed: 0,
             primitives: None,
+            sample_primitives: false,
         }
     }
 
@@ -152,10 +158,7 @@ impl HighLevelEnv {
             return Err(invalid("field", "none", "chemotaxis needs a chemical field"));
         }
         let b = env.len();
-        // The ring skill runs as it was trained, sampled: its mean action stalls at the
-        // minimum vertex distance (README). Seeded statelessly, so a resumed run samples alike.
-        let ring = matches!(prims, Primitives::Ring(_));
-        let sample_seed = ring.then_some(cfg.seed ^ 0x5EED);
+        let sample_seed = cfg.sample_primitives.then_some(cfg.seed ^ 0x5EED);
         let mut h = Self {
             env,
             prims,

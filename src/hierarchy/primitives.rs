@@ -144,8 +144,7 @@ impl RingPrimitives {
         self.act_with(k, theta, None)
     }
 
-    /// As [`RingPrimitives::act`], the actions sampled from the policy when `rng` is given
-    /// (the deterministic ring policy stalls at the minimum vertex distance; see README).
+    /// As [`RingPrimitives::act`], the actions sampled from the policy when `rng` is given.
     pub fn act_with(&self, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
         let n = self.n;
         let rotated: Vec<f32> = (0..n).map(|i| theta[(i + k) % n]).collect();

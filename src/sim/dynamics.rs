@@ -11,7 +11,7 @@
 use crate::error::{Error, Result, check_finite, check_len, invalid};
 use crate::sim::stokes::solver::{HardContact, LaneSolver, RigidMotion, SolveInput};
 use crate::sim::stokes::{AmbientFlow, Solver};
-use crate::sim::swimmer::{JointBounds, Pose, Swimmer, Topology};
+use crate::sim::swimmer::{Gap, HeldGap, JointBounds, Pose, ShapeHold, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 
 /// The Runge-Kutta scheme of a substep.
@@ -173,8 +173,10 @@ pub enum AtBound {
     #[default]
     Null,
     /// A setting of ours (CPU backend only): the hinges that would pass their bound are held
-    /// still for the step (the ring's other rates re-projected to keep it closed); the step is
-    /// null only if that still fails (crossing links, close vertices) after N tries.
+    /// still for the step, and the vertex pairs that would come closer than
+    /// `min_vertex_distance` or a vertex that would pass through a link keep their distance
+    /// (the other rates projected onto what is left, the ring's kept closed); the step is null
+    /// only if that still fails.
     Stop,
 }
 
@@ -335,15 +337,15 @@ impl Stepper {
         check_len("action", action, n)?;
         check_finite("action", action)?;
         let scaled: Vec<f64> = action.iter().map(|a| a.clamp(-1.0, 1.0) * self.omega_hat).collect();
-        let mut law = HeldRates { swimmer: *self.swimmer(), scaled, omega_hat: self.omega_hat, frozen: None };
+        let mut law = HeldRates { swimmer: *self.swimmer(), scaled, omega_hat: self.omega_hat, hold: None };
         let duration = self.time.rl_step;
         if self.shape_path_admissible(state, duration, &law) {
             return Ok(StepPlan::Advance(law));
         }
         if self.null_rule.at_bound == AtBound::Stop
-            && let Some(frozen) = self.hinges_to_hold(state, duration, &law.scaled)
+            && let Some(hold) = self.shape_hold(state, duration, &law.scaled)
         {
-            law.frozen = Some(frozen);
+            law.hold = Some(hold);
             return Ok(StepPlan::Advance(law));
         }
         Ok(StepPlan::Rest)
@@ -462,22 +464,63 @@ impl Stepper {
         })
     }
 
-    /// The hinges to hold still so that the step stays admissible (the `stop` rule): grows the
-    /// set by the angles out of bound at the first inadmissible substep; `None` when the step
-    /// fails for another reason or no set works.
-    fn hinges_to_hold(&mut self, state: &State, duration: f64, scaled: &[f64]) -> Option<Vec<usize>> {
+    /// What to hold so that the step stays admissible (the `stop` rule), grown from what breaks
+    /// the rule at the first inadmissible substep: an angle out of bound is held still; a
+    /// vertex pair closer than `min_vertex_distance`, or the vertex that is about to pass
+    /// through a link (the gap of the two crossing links' that was narrowest one substep
+    /// before), keeps the length it had at the step's start (at least the minimum for a vertex
+    /// pair). The other rates are projected onto what is left, so a stroke slides along its
+    /// constraints instead of stopping dead. `None` when no set works.
+    fn shape_hold(&mut self, state: &State, duration: f64, scaled: &[f64]) -> Option<ShapeHold> {
         let swimmer = *self.swimmer();
         let (omega_hat, n) = (self.omega_hat, swimmer.hinges());
-        let mut frozen: Vec<usize> = Vec::new();
-        for _ in 0..n {
-            let law = HeldRates { swimmer, scaled: scaled.to_vec(), omega_hat, frozen: Some(frozen.clone()) };
-            let bad = self.first_inadmissible_shape(state, duration, &law);
-            let Some(theta) = bad else { return Some(frozen) };
-            let out: Vec<usize> = (0..n).filter(|&i| !self.bounds.contains(theta[i]) && !frozen.contains(&i)).collect();
-            if out.is_empty() {
+        let min_distance = self.null_rule.min_vertex_distance.map(|d| d * swimmer.length());
+        let mut grad = vec![0.0; n];
+        // The drift correction acts over about one RL step.
+        let mut hold = ShapeHold { relax_rate: 1.0 / duration, ..ShapeHold::default() };
+        for _ in 0..4 * n {
+            let law = HeldRates { swimmer, scaled: scaled.to_vec(), omega_hat, hold: Some(hold.clone()) };
+            let Some((before, theta)) = self.first_inadmissible_shape(state, duration, &law) else {
+                return Some(hold);
+            };
+            let held = |hold: &ShapeHold, gap: Gap| hold.gaps.iter().any(|g| g.gap == gap);
+            let out: Vec<usize> =
+                (0..n).filter(|&i| !self.bounds.contains(theta[i]) && !hold.hinges.contains(&i)).collect();
+            let mut gaps: Vec<Gap> = match min_distance {
+                Some(d) => swimmer
+                    .close_vertex_pairs(&theta, d)
+                    .into_iter()
+                    .map(|(a, b)| Gap { vertex: b, from: a, to: a })
+                    .filter(|&g| !held(&hold, g))
+                    .collect(),
+                None => Vec::new(),
+            };
+            if out.is_empty()
+                && gaps.is_empty()
+                && let Some((a, b)) = swimmer.crossing(&theta)
+            {
+                let narrowest = swimmer
+                    .crossing_gaps(a, b)
+                    .into_iter()
+                    .filter(|&g| !held(&hold, g))
+                    .map(|g| (swimmer.gap_gradient(&before, g, &mut grad), g))
+                    .min_by(|x, y| x.0.total_cmp(&y.0));
+                gaps.extend(narrowest.map(|(_, g)| g));
+            }
+            if out.is_empty() && gaps.is_empty() {
                 return None;
             }
-            frozen.extend(out);
+            hold.hinges.extend(out);
+            for gap in gaps {
+                let at_start = swimmer.gap_gradient(&state.theta, gap, &mut grad);
+                // A vertex pair is held at least a little above the minimum, so that the
+                // relaxed length stays admissible.
+                let distance = match (gap.from == gap.to, min_distance) {
+                    (true, Some(d)) => at_start.max(d * (1.0 + 1e-6)),
+                    _ => at_start,
+                };
+                hold.gaps.push(HeldGap { gap, distance });
+            }
         }
         None
     }
@@ -488,16 +531,23 @@ impl Stepper {
         self.first_inadmissible_shape(state, duration, law).is_none()
     }
 
-    /// The shape-only dry run behind the null-action rule: the angles at the first substep
-    /// whose shape breaks the rule, or `None` when the whole step is admissible.
-    fn first_inadmissible_shape(&mut self, state: &State, duration: f64, law: &dyn RateLaw) -> Option<Vec<f64>> {
+    /// The shape-only dry run behind the null-action rule: the angles one substep before and
+    /// at the first substep whose shape breaks the rule, or `None` when the whole step is
+    /// admissible.
+    fn first_inadmissible_shape(
+        &mut self,
+        state: &State,
+        duration: f64,
+        law: &dyn RateLaw,
+    ) -> Option<(Vec<f64>, Vec<f64>)> {
         let mut probe = state.clone();
         let (steps, dt) = self.substeps(duration);
         for _ in 0..steps {
+            let before = probe.theta.clone();
             // Shape-only substeps never solve, so they cannot fail.
             let _ = self.rk_step(&mut probe, dt, law, false);
             if !self.shape_admissible(&probe.theta) {
-                return Some(probe.theta);
+                return Some((before, probe.theta));
             }
         }
         None
@@ -662,19 +712,19 @@ pub enum StepPlan {
 }
 
 /// The hinge rates of a held action: the swimmer's admissible rates for `Omega_hat a`, with
-/// some hinges held still (the `stop` rule) when `frozen` is set.
+/// some hinges and vertex distances held (the `stop` rule) when `hold` is set.
 pub struct HeldRates {
     swimmer: Swimmer,
     scaled: Vec<f64>,
     omega_hat: f64,
-    frozen: Option<Vec<usize>>,
+    hold: Option<ShapeHold>,
 }
 
 impl RateLaw for HeldRates {
     fn rates(&self, _t: f64, theta: &[f64], out: &mut [f64]) {
-        match &self.frozen {
+        match &self.hold {
             None => self.swimmer.admissible_rates(theta, &self.scaled, self.omega_hat, out),
-            Some(f) => self.swimmer.admissible_rates_frozen(theta, &self.scaled, self.omega_hat, f, out),
+            Some(h) => self.swimmer.admissible_rates_held(theta, &self.scaled, self.omega_hat, h, out),
         }
     }
 }

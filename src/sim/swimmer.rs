@@ -300,18 +300,71 @@ impl Swimmer {
     /// refuses shapes where it falls below `0.6 / N`).
     pub fn min_vertex_distance(&self, theta: &[f64]) -> f64 {
         let v = self.vertices(Pose::default(), theta);
-        let n = v.len();
-        let mut best = f64::INFINITY;
-        for i in 0..n {
-            for j in i + 2..n {
-                if self.topology == Topology::Ring && i == 0 && j == n - 1 {
-                    continue;
+        self.non_adjacent_pairs().map(|(i, j)| distance(v[i], v[j])).fold(f64::INFINITY, f64::min)
+    }
+
+    /// The non-adjacent vertex pairs `(i, j)`, `i < j`, closer than `d`.
+    pub fn close_vertex_pairs(&self, theta: &[f64], d: f64) -> Vec<(usize, usize)> {
+        let v = self.vertices(Pose::default(), theta);
+        self.non_adjacent_pairs().filter(|&(i, j)| distance(v[i], v[j]) < d).collect()
+    }
+
+    /// The vertex pairs `(i, j)`, `i < j`, not joined by a link.
+    fn non_adjacent_pairs(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let n = self.vertices_count();
+        (0..n).flat_map(move |i| (i + 2..n).map(move |j| (i, j))).filter(move |&(i, j)| {
+            // Vertex 0 and vertex N - 1 of a ring share link N.
+            !(self.topology == Topology::Ring && i == 0 && j == n - 1)
+        })
+    }
+
+    /// The length of a [`Gap`] and its gradient with respect to the angles in `grad`.
+    /// Vertex `k` sits at `sum_{m < k} l (cos phi_m, sin phi_m)` from vertex 0 and `phi_m` grows
+    /// with every angle `theta_j`, `j < m`, so `d v_k / d theta_j = sum_{j < m < k} w_m` with
+    /// `w_m = l (-sin phi_m, cos phi_m)`. The gap's length `|v_i - c|` to the nearest point
+    /// `c = (1 - t) v_p + t v_q` of the segment moves with the unit vector `u` from `c` to `v_i`:
+    /// `d |v_i - c| = u . (d v_i - (1 - t) d v_p - t d v_q)` (the change of `t` does not count
+    /// at the nearest point).
+    pub fn gap_gradient(&self, theta: &[f64], gap: Gap, grad: &mut [f64]) -> f64 {
+        let l = self.link_length();
+        let mut phi = vec![0.0; self.links()];
+        self.body_directions(theta, &mut phi);
+        let v = self.vertices(Pose::default(), theta);
+        let (vi, vp, vq) = (v[gap.vertex], v[gap.from], v[gap.to]);
+        let (ex, ey) = (vq[0] - vp[0], vq[1] - vp[1]);
+        let len2 = ex * ex + ey * ey;
+        let t = if len2 > 0.0 { (((vi[0] - vp[0]) * ex + (vi[1] - vp[1]) * ey) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        let (dx, dy) = (vi[0] - vp[0] - t * ex, vi[1] - vp[1] - t * ey);
+        let d = (dx * dx + dy * dy).sqrt();
+        let (ux, uy) = if d > 0.0 { (dx / d, dy / d) } else { (0.0, 0.0) };
+        // u . w_m, and its prefix sums: prefix[k] = sum_{m < k} u . w_m.
+        let mut prefix = vec![0.0; phi.len() + 1];
+        for (m, p) in phi.iter().enumerate() {
+            prefix[m + 1] = prefix[m] + l * (-ux * p.sin() + uy * p.cos());
+        }
+        // u . d v_k / d theta_j = prefix[k] - prefix[j + 1] for j + 1 < k, else 0.
+        let along = |k: usize, j: usize| if j + 1 < k { prefix[k] - prefix[j + 1] } else { 0.0 };
+        for (j, g) in grad.iter_mut().enumerate() {
+            *g = along(gap.vertex, j) - (1.0 - t) * along(gap.from, j) - t * along(gap.to, j);
+        }
+        d
+    }
+
+    /// The gaps to watch when links `a` and `b` cross: each link's end vertices against the
+    /// other link, those that are not its own ends.
+    pub fn crossing_gaps(&self, a: usize, b: usize) -> Vec<Gap> {
+        let nv = self.vertices_count();
+        let ends = |k: usize| (k, (k + 1) % nv);
+        let (la, lb) = (ends(a), ends(b));
+        let mut out = Vec::new();
+        for (link, other) in [(la, lb), (lb, la)] {
+            for vertex in [other.0, other.1] {
+                if vertex != link.0 && vertex != link.1 {
+                    out.push(Gap { vertex, from: link.0, to: link.1 });
                 }
-                let d = ((v[i][0] - v[j][0]).powi(2) + (v[i][1] - v[j][1]).powi(2)).sqrt();
-                best = best.min(d);
             }
         }
-        best
+        out
     }
 
     /// Ring closure residual `(gap_x, gap_y, sum(theta) - 2 pi)`; zero for a closed ring.
@@ -348,45 +401,60 @@ impl Swimmer {
         }
     }
 
-    /// [`Swimmer::admissible_rates`] with the hinges in `frozen` held still: chain, their
-    /// rates are zero; ring, the rates are the projection of `a` onto the shapes that keep the
-    /// polygon closed *and* leave the frozen angles unchanged (least squares with the extra
-    /// rows `e_i`, through a pseudo-inverse since the rows may be dependent), then rescaled.
-    pub fn admissible_rates_frozen(&self, theta: &[f64], a: &[f64], omega_hat: f64, frozen: &[usize], out: &mut [f64]) {
-        if frozen.is_empty() {
+    /// [`Swimmer::admissible_rates`] under a [`ShapeHold`]: the rates nearest `a` (least
+    /// squares) that keep a ring closed, leave the held angles unchanged and move each held
+    /// gap's length towards its target at `hold.relax_rate` (through a pseudo-inverse,
+    /// since the rows may be dependent), then rescaled. A chain holding hinges only has those
+    /// rates zeroed.
+    pub fn admissible_rates_held(&self, theta: &[f64], a: &[f64], omega_hat: f64, hold: &ShapeHold, out: &mut [f64]) {
+        if hold.is_empty() {
             return self.admissible_rates(theta, a, omega_hat, out);
         }
         let n = self.hinges;
-        if self.topology == Topology::Chain {
+        if self.topology == Topology::Chain && hold.gaps.is_empty() {
             out.copy_from_slice(a);
-            for &i in frozen {
+            for &i in &hold.hinges {
                 out[i] = 0.0;
             }
             return;
         }
-        let mut jac = vec![0.0; 3 * n];
-        self.closure_jacobian(theta, &mut jac);
-        let rows = 3 + frozen.len();
+        let closure_rows = if self.topology == Topology::Ring { 3 } else { 0 };
+        let rows = closure_rows + hold.hinges.len() + hold.gaps.len();
         let mut m = nalgebra::DMatrix::<f64>::zeros(rows, n);
-        for r in 0..3 {
-            for j in 0..n {
-                m[(r, j)] = jac[r * n + j];
+        // The rows' targets: closure and held angles keep still, pairs relax to their distance.
+        let mut target = nalgebra::DVector::<f64>::zeros(rows);
+        if closure_rows == 3 {
+            let mut jac = vec![0.0; 3 * n];
+            self.closure_jacobian(theta, &mut jac);
+            for r in 0..3 {
+                for j in 0..n {
+                    m[(r, j)] = jac[r * n + j];
+                }
             }
         }
-        for (k, &i) in frozen.iter().enumerate() {
-            m[(3 + k, i)] = 1.0;
+        for (k, &i) in hold.hinges.iter().enumerate() {
+            m[(closure_rows + k, i)] = 1.0;
+        }
+        let mut grad = vec![0.0; n];
+        for (k, held) in hold.gaps.iter().enumerate() {
+            let r = closure_rows + hold.hinges.len() + k;
+            let d = self.gap_gradient(theta, held.gap, &mut grad);
+            for j in 0..n {
+                m[(r, j)] = grad[j];
+            }
+            target[r] = hold.relax_rate * (held.distance - d);
         }
         let av = nalgebra::DVector::from_column_slice(a);
         let gram = &m * m.transpose();
-        let lambda = match gram.clone().pseudo_inverse(1e-12) {
-            Ok(inv) => inv * (&m * &av),
+        let lambda = match gram.pseudo_inverse(1e-12) {
+            Ok(inv) => inv * (&m * &av - target),
             Err(_) => nalgebra::DVector::zeros(rows),
         };
         let omega = av - m.transpose() * lambda;
         for (o, v) in out.iter_mut().zip(omega.iter()) {
             *o = *v;
         }
-        for &i in frozen {
+        for &i in &hold.hinges {
             out[i] = 0.0;
         }
         cap_rates(out, omega_hat);
@@ -461,6 +529,51 @@ fn gram(jac: &[f64], n: usize) -> [[f64; 3]; 3] {
 
 /// `(J J^T)^-1 J a`.
 /// Rescales `rates` so that `max |rate| <= omega_hat` when it exceeds it (the authors' ring).
+/// What the `stop` rule holds during a step: hinges kept at their angle and gaps (between a
+/// vertex and another vertex or a link) kept from closing.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ShapeHold {
+    /// Hinges whose angle stays still.
+    pub hinges: Vec<usize>,
+    /// Gaps whose length is held.
+    pub gaps: Vec<HeldGap>,
+    /// The rate (1 / time) at which a held gap relaxes to its length; it removes the
+    /// integrator's drift along the held gap.
+    pub relax_rate: f64,
+}
+
+impl ShapeHold {
+    /// Nothing is held.
+    pub fn is_empty(&self) -> bool {
+        self.hinges.is_empty() && self.gaps.is_empty()
+    }
+}
+
+/// The gap between vertex `vertex` and the segment from vertex `from` to vertex `to` (a
+/// single vertex when they are equal), in the body.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Gap {
+    /// The vertex on one side.
+    pub vertex: usize,
+    /// The first end of the segment on the other side.
+    pub from: usize,
+    /// The second end of the segment (`from` for a vertex-to-vertex gap).
+    pub to: usize,
+}
+
+/// A gap held at a length by the `stop` rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeldGap {
+    /// The gap.
+    pub gap: Gap,
+    /// The length to hold.
+    pub distance: f64,
+}
+
+fn distance(p: [f64; 2], q: [f64; 2]) -> f64 {
+    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
+}
+
 fn cap_rates(rates: &mut [f64], omega_hat: f64) {
     let max = rates.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     if max > omega_hat {

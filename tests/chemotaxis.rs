@@ -294,7 +294,28 @@ fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
         r.outcomes.iter().map(|o| o.final_distance).sum::<f64>() / r.outcomes.len() as f64
     };
     let (l, b) = (mean(&learned), mean(&Controller::Baseline { reselect_every: 20 }));
-    eprintln!("mean distance after 150: learned {l:.3}, baseline {b:.3} (start 3.5)");
+    eprintln!("mean distance after 150: learned {l:.3}, baseline {b:.3} (start 4)");
+    assert!(l < 3.0 && l < b - 0.3, "learned {l}, baseline {b}");
+}
+
+/// The shipped ring upper level (policies/ring-chemotaxis) climbs the static source's gradient
+/// faster than the coarse step alone: mean distance after 200 time units, 6 rings.
+#[test]
+fn the_shipped_ring_upper_level_beats_the_coarse_baseline_early() {
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, run};
+    let mut s = scenario("static-source-ring");
+    s.success.time_limit = 200.0;
+    let prims = || load_primitives(chemoswim::Topology::Ring, &default_primitives(chemoswim::Topology::Ring)).unwrap();
+    let opts = EvalOptions { samples: 6, seed: 1, threads: 2, gpu: None, progress: false };
+    let dir = root().join("policies/ring-chemotaxis");
+    let learned = Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir, sampled: true };
+    let mean = |c: &Controller| {
+        let (r, _) = run(&s, prims(), &opts, c).unwrap();
+        r.outcomes.iter().map(|o| o.final_distance).sum::<f64>() / r.outcomes.len() as f64
+    };
+    let (l, b) = (mean(&learned), mean(&Controller::Baseline { reselect_every: 20 }));
+    eprintln!("mean distance after 200: learned {l:.3}, baseline {b:.3} (start 4)");
     assert!(l < 2.5 && l < b - 0.3, "learned {l}, baseline {b}");
 }
 
@@ -337,4 +358,40 @@ time_limit = 5.0
             assert_eq!(t.len(), 6, "sample {}", o.sample);
         }
     }
+}
+
+/// The ring's `aligned` observation is the scale-free concentration pattern in the current
+/// primitive's frame: turning the primitive by 3 turns the observation by 3 entries, its
+/// largest entry is 1 in magnitude, and the chain refuses it.
+#[test]
+fn the_aligned_observation_turns_with_the_primitive() {
+    use chemoswim::hierarchy::chemotaxis::ObservationMode;
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    let ring = chemoswim::Topology::Ring;
+    let mut s = scenario("static-source-ring");
+    s.batch = 2;
+    let mut cfg = HighLevelConfig::paper(ring);
+    cfg.observation = ObservationMode::Aligned;
+    let prims = load_primitives(ring, &default_primitives(ring)).unwrap();
+    let mut h = HighLevelEnv::new(s.build_cpu(1).unwrap(), prims, cfg.clone()).unwrap();
+    h.step(&[1.0, 2.0]).unwrap();
+    let o = h.observe();
+    assert_eq!(o.len(), 40);
+    for part in o.chunks(20) {
+        let max = part.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        assert!((max - 1.0).abs() < 1e-6, "{part:?}");
+    }
+    let mut high = h.high_state();
+    let k = high.current[0];
+    high.current[0] = (k + 3) % 20;
+    let snap = h.inner().snapshot();
+    h.restore_parts(&snap, &high).unwrap();
+    let turned = h.observe();
+    for j in 0..20 {
+        assert_eq!(turned[j], o[(j + 3) % 20], "entry {j}");
+    }
+    assert_eq!(turned[20..], o[20..], "the other ring is unchanged");
+    let chain = scenario("static-source-chain");
+    let err = HighLevelEnv::new(chain.build_cpu(1).unwrap(), chain_primitives(), cfg).err().unwrap().to_string();
+    assert!(err.contains("aligned"), "{err}");
 }

@@ -205,17 +205,19 @@ fn start_jitter_is_seeded_per_swimmer() {
     s.jitter.position = 0.5;
     s.jitter.heading = 1.0;
     s.batch = 4;
-    let a: Vec<_> = (0..4).map(|i| s.start_pose(i)).collect();
+    let a: Vec<_> = (0..4).map(|i| s.start_pose(i).unwrap()).collect();
     // The same seed gives the same starts, whatever the batch size.
     s.batch = 2;
     assert_eq!(s.initial_state().unwrap().pose, a[..2].iter().flat_map(|p| [p.x, p.y, p.heading]).collect::<Vec<_>>());
+    // The scenario places the centroid at the origin.
+    let sw = s.swimmer.build().unwrap();
     for p in &a {
-        let r = (p.x * p.x + p.y * p.y).sqrt();
-        assert!(r <= 0.5 && p.heading.abs() <= 1.0, "{p:?}");
+        let c = sw.centroid(*p, &sw.rest_shape());
+        assert!(c[0].hypot(c[1]) <= 0.5 + 1e-12 && p.heading.abs() <= 1.0, "{p:?}");
     }
     assert!(a[0] != a[1], "swimmers draw their own starts");
     s.seed = 7;
-    assert!(s.start_pose(0) != a[0], "another seed, another start");
+    assert!(s.start_pose(0).unwrap() != a[0], "another seed, another start");
 }
 
 #[test]
@@ -361,4 +363,32 @@ steric = {{}}
     assert!(out.failures[0].reason.contains("wall"), "{}", out.failures[0].reason);
     let err = Scenario::from_toml(&text(0.0).replace("steric = {}", "steric = { alpha1 = -1.0 }")).err().unwrap();
     assert!(err.contains("alpha1"), "{err}");
+}
+
+/// `start_at = "centroid"` puts the rest shape's centroid at `start` (turned by the heading),
+/// jitter and all; the default places vertex 0.
+#[test]
+fn a_centroid_start_places_the_centroid() {
+    use chemoswim::env::StartAnchor;
+    for name in ["static-source-chain", "static-source-ring"] {
+        let mut s = shipped(name);
+        s.start = chemoswim::sim::swimmer::Pose { x: 1.0, y: -2.0, heading: 0.7 };
+        s.start_at = StartAnchor::Centroid;
+        s.jitter.position = 0.0;
+        s.batch = 2;
+        let sw = s.swimmer.build().unwrap();
+        let p = s.start_pose(1).unwrap();
+        let c = sw.centroid(p, &sw.rest_shape());
+        assert!((c[0] - 1.0).abs() < 1e-12 && (c[1] + 2.0).abs() < 1e-12 && p.heading == 0.7, "{name}: {c:?} {p:?}");
+        let text = toml::to_string(&s).unwrap();
+        assert!(text.contains("start_at = \"centroid\""), "{text}");
+        s.start_at = StartAnchor::Vertex;
+        assert_eq!(s.start_pose(1).unwrap(), s.start, "{name}: the default places vertex 0");
+    }
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/static-source-ring.toml"),
+    )
+    .unwrap();
+    let err = chemoswim::env::Scenario::from_toml(&format!("start_at = \"middle\"\n{text}")).err().unwrap().to_string();
+    assert!(err.contains("start_at") || err.contains("middle"), "{err}");
 }

@@ -4,7 +4,7 @@
 
 pub mod scenario;
 
-pub use scenario::{EnvBackend, Scenario, StartJitter};
+pub use scenario::{EnvBackend, Scenario, StartAnchor, StartJitter};
 
 use crate::batch::{Backend, BatchState};
 use crate::error::{Result, check_len, invalid};

@@ -29,6 +29,18 @@ pub struct StartJitter {
     pub heading: f64,
 }
 
+/// The point of the body that a scenario's `start` places.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StartAnchor {
+    /// Vertex 0 (the chain's rear tip, the ring's vertex 0), with link 1 along the heading:
+    /// the pose itself.
+    #[default]
+    Vertex,
+    /// The centroid of the links of the rest shape, the body turned by the heading.
+    Centroid,
+}
+
 /// Where the environment's swimmers run.
 #[derive(Clone)]
 pub enum EnvBackend {
@@ -74,6 +86,9 @@ pub struct Scenario {
     /// Where every swimmer starts (rest shape).
     #[serde(default)]
     pub start: Pose,
+    /// What `start` places: vertex 0 (`"vertex"`, the default) or the centroid (`"centroid"`).
+    #[serde(default)]
+    pub start_at: StartAnchor,
     /// Random spread of the start per swimmer.
     #[serde(default)]
     pub jitter: StartJitter,
@@ -176,7 +191,7 @@ impl Scenario {
                     ));
                 }
             }
-            self.check_in_channel(self.start, "start")?;
+            self.check_in_channel(self.anchored(self.start)?, "start")?;
         }
         if !(1..=1 << 20).contains(&self.batch) {
             return Err(invalid("batch", self.batch, "must lie in 1..=1048576"));
@@ -271,13 +286,30 @@ impl Scenario {
         BatchConfig::from_physics(&self.physics(), SolveChoice::Direct)
     }
 
-    /// The start pose of swimmer `index`: `start` plus its jitter.
-    pub fn start_pose(&self, index: usize) -> Pose {
+    /// The start pose of swimmer `index` (vertex 0 and the heading): `start` plus its jitter,
+    /// for the anchor `start_at`.
+    pub fn start_pose(&self, index: usize) -> Result<Pose> {
         let mut rng = StdRng::seed_from_u64(indexed_seed(self.seed, index));
         let r = self.jitter.position * rng.random::<f64>().sqrt();
         let a = std::f64::consts::TAU * rng.random::<f64>();
         let h = self.jitter.heading * (2.0 * rng.random::<f64>() - 1.0);
-        Pose { x: self.start.x + r * a.cos(), y: self.start.y + r * a.sin(), heading: self.start.heading + h }
+        self.anchored(Pose {
+            x: self.start.x + r * a.cos(),
+            y: self.start.y + r * a.sin(),
+            heading: self.start.heading + h,
+        })
+    }
+
+    /// The pose (vertex 0) that puts the anchor `start_at` of the rest shape at `at`.
+    fn anchored(&self, at: Pose) -> Result<Pose> {
+        match self.start_at {
+            StartAnchor::Vertex => Ok(at),
+            StartAnchor::Centroid => {
+                let sw = self.swimmer.build()?;
+                let c = sw.centroid(Pose { x: 0.0, y: 0.0, heading: at.heading }, &sw.rest_shape());
+                Ok(Pose { x: at.x - c[0], y: at.y - c[1], heading: at.heading })
+            }
+        }
     }
 
     /// Every swimmer at its start pose in the rest shape, with the scenario's flow.
@@ -285,7 +317,7 @@ impl Scenario {
         let sw = self.swimmer.build()?;
         let mut s = BatchState::rest(&sw, self.batch);
         for i in 0..self.batch {
-            let p = self.start_pose(i);
+            let p = self.start_pose(i)?;
             s.pose[3 * i..3 * i + 3].copy_from_slice(&[p.x, p.y, p.heading]);
         }
         s.flow = vec![self.flow; self.batch];

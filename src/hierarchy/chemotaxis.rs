@@ -25,6 +25,13 @@ pub enum ObservationMode {
     /// The hinge concentrations relative to their mean (divided by it), then the current
     /// primitive (one-hot).
     Sensors,
+    /// The ring only: the hinge concentrations relative to their mean, divided by the largest
+    /// of them in absolute value, seen from the current primitive (entry `j` is vertex `j + k`
+    /// of primitive `k`). The ring's primitives are one skill turned by whole vertices, so
+    /// what a good adjustment depends on is where the chemical lies relative to the
+    /// primitive's own polarity: in this frame one rule serves every primitive, instead of N
+    /// rules to learn apart, and it does not depend on the distance to the source.
+    Aligned,
 }
 
 /// Settings of the high level.
@@ -157,6 +164,9 @@ impl HighLevelEnv {
         if env.config().field.is_none() {
             return Err(invalid("field", "none", "chemotaxis needs a chemical field"));
         }
+        if cfg.observation == ObservationMode::Aligned && !matches!(prims, Primitives::Ring(_)) {
+            return Err(invalid("high.observation", "aligned", "is for the ring (its primitives are turned copies)"));
+        }
         let b = env.len();
         let sample_seed = cfg.sample_primitives.then_some(cfg.seed ^ 0x5EED);
         let mut h = Self {
@@ -246,6 +256,7 @@ impl RlEnv for HighLevelEnv {
         match self.cfg.observation {
             ObservationMode::Paper => self.prims.len(),
             ObservationMode::Sensors => self.env.swimmer().hinges() + self.prims.len(),
+            ObservationMode::Aligned => self.env.swimmer().hinges(),
         }
     }
 
@@ -257,10 +268,24 @@ impl RlEnv for HighLevelEnv {
         let p = self.prims.len();
         let mut out = Vec::with_capacity(self.batch() * self.observation_len());
         for i in 0..self.batch() {
-            if self.cfg.observation == ObservationMode::Sensors {
+            let relative = || {
                 let c = self.env.hinge_concentrations(i);
                 let mean = c.iter().sum::<f64>() / c.len() as f64;
-                out.extend(c.iter().map(|&x| if mean > 0.0 { (x / mean - 1.0) as f32 } else { 0.0 }));
+                c.iter().map(|&x| if mean > 0.0 { (x / mean - 1.0) as f32 } else { 0.0 }).collect::<Vec<f32>>()
+            };
+            match self.cfg.observation {
+                ObservationMode::Paper => {}
+                ObservationMode::Sensors => out.extend(relative()),
+                ObservationMode::Aligned => {
+                    let c = relative();
+                    let (n, k) = (c.len(), self.current[i]);
+                    // Scale-free: the pattern's largest entry is +-1 at any distance from the
+                    // source and any strength, so what the level learns far away holds near.
+                    let max = c.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+                    let scale = if max > 0.0 { 1.0 / max } else { 0.0 };
+                    out.extend((0..n).map(|j| c[(j + k) % n] * scale));
+                    continue;
+                }
             }
             out.extend((0..p).map(|k| f32::from(u8::from(k == self.current[i]))));
         }

@@ -445,11 +445,11 @@ pub fn scenario_with(text: &str, key: &str, value: f64) -> Result<Scenario> {
 
 /// The swimming speed the sweep's x axis is scaled by (`U` in `U_v / U`): the shipped
 /// primitives' speeds measured on this code (README): the chain's forward skill
-/// 0.0231 Omega_hat L, the ring's (sampled) 0.0075 Omega_hat d.
+/// 0.0231 Omega_hat L, the ring's (deterministic) 0.0111 Omega_hat d.
 pub fn reference_speed(topology: Topology) -> f64 {
     match topology {
         Topology::Chain => 0.0231,
-        Topology::Ring => 0.0075,
+        Topology::Ring => 0.0111,
     }
 }
 

@@ -119,7 +119,7 @@ pub struct SweepCmd {
     #[arg(long, value_delimiter = ',', required = true)]
     values: Vec<f64>,
     /// Swimming speed U for the x axis (value / U); default for keys ending in `speed`:
-    /// the shipped primitive's measured speed (chain 0.0231, ring 0.0075).
+    /// the shipped primitive's measured speed (chain 0.0231, ring 0.0111).
     #[arg(long)]
     speed: Option<f64>,
     #[command(flatten)]

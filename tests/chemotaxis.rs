@@ -294,8 +294,8 @@ fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
         r.outcomes.iter().map(|o| o.final_distance).sum::<f64>() / r.outcomes.len() as f64
     };
     let (l, b) = (mean(&learned), mean(&Controller::Baseline { reselect_every: 20 }));
-    eprintln!("mean distance after 150: learned {l:.3}, baseline {b:.3} (start 4)");
-    assert!(l < 3.0 && l < b - 0.3, "learned {l}, baseline {b}");
+    eprintln!("mean distance after 150: learned {l:.3}, baseline {b:.3} (start 3.5)");
+    assert!(l < 2.5 && l < b - 0.3, "learned {l}, baseline {b}");
 }
 
 /// The shipped ring upper level (policies/ring-chemotaxis) climbs the static source's gradient

@@ -209,11 +209,9 @@ fn start_jitter_is_seeded_per_swimmer() {
     // The same seed gives the same starts, whatever the batch size.
     s.batch = 2;
     assert_eq!(s.initial_state().unwrap().pose, a[..2].iter().flat_map(|p| [p.x, p.y, p.heading]).collect::<Vec<_>>());
-    // The scenario places the centroid at the origin.
-    let sw = s.swimmer.build().unwrap();
     for p in &a {
-        let c = sw.centroid(*p, &sw.rest_shape());
-        assert!(c[0].hypot(c[1]) <= 0.5 + 1e-12 && p.heading.abs() <= 1.0, "{p:?}");
+        let r = (p.x * p.x + p.y * p.y).sqrt();
+        assert!(r <= 0.5 && p.heading.abs() <= 1.0, "{p:?}");
     }
     assert!(a[0] != a[1], "swimmers draw their own starts");
     s.seed = 7;

@@ -275,25 +275,30 @@ fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
     std::fs::remove_dir_all(dir).unwrap();
 }
 
-/// The shipped upper level (policies/chain-chemotaxis) climbs the static source's gradient
-/// faster than the coarse step alone: mean distance after 150 time units, 6 chains.
-#[test]
-fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
+/// The mean distance to the static source after `time` of the shipped upper level
+/// `policies/<policy>` (sampled adjustments) and of the coarse baseline, 6 swimmers each.
+fn learned_and_baseline_distance(scenario_name: &str, policy: &str, time: f64) -> (f64, f64) {
     use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
     use chemoswim::tools::evaluate::{Controller, EvalOptions, run};
-    let text = std::fs::read_to_string(root().join("configs/scenarios/static-source-chain.toml")).unwrap();
-    let mut s = Scenario::from_toml(&text).unwrap();
-    s.success.time_limit = 150.0;
-    let prims =
-        || load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
+    let mut s = scenario(scenario_name);
+    s.success.time_limit = time;
+    let topology = s.swimmer.topology;
+    let prims = || load_primitives(topology, &default_primitives(topology)).unwrap();
     let opts = EvalOptions { samples: 6, seed: 1, threads: 2, gpu: None, progress: false };
-    let dir = root().join("policies/chain-chemotaxis");
+    let dir = root().join("policies").join(policy);
     let learned = Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir, sampled: true };
     let mean = |c: &Controller| {
         let (r, _) = run(&s, prims(), &opts, c).unwrap();
         r.outcomes.iter().map(|o| o.final_distance).sum::<f64>() / r.outcomes.len() as f64
     };
-    let (l, b) = (mean(&learned), mean(&Controller::Baseline { reselect_every: 20 }));
+    (mean(&learned), mean(&Controller::Baseline { reselect_every: 20 }))
+}
+
+/// The shipped upper level (policies/chain-chemotaxis) climbs the static source's gradient
+/// faster than the coarse step alone: mean distance after 150 time units, 6 chains.
+#[test]
+fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
+    let (l, b) = learned_and_baseline_distance("static-source-chain", "chain-chemotaxis", 150.0);
     eprintln!("mean distance after 150: learned {l:.3}, baseline {b:.3} (start 3.5)");
     assert!(l < 2.5 && l < b - 0.3, "learned {l}, baseline {b}");
 }
@@ -302,19 +307,7 @@ fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
 /// faster than the coarse step alone: mean distance after 200 time units, 6 rings.
 #[test]
 fn the_shipped_ring_upper_level_beats_the_coarse_baseline_early() {
-    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
-    use chemoswim::tools::evaluate::{Controller, EvalOptions, run};
-    let mut s = scenario("static-source-ring");
-    s.success.time_limit = 200.0;
-    let prims = || load_primitives(chemoswim::Topology::Ring, &default_primitives(chemoswim::Topology::Ring)).unwrap();
-    let opts = EvalOptions { samples: 6, seed: 1, threads: 2, gpu: None, progress: false };
-    let dir = root().join("policies/ring-chemotaxis");
-    let learned = Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir, sampled: true };
-    let mean = |c: &Controller| {
-        let (r, _) = run(&s, prims(), &opts, c).unwrap();
-        r.outcomes.iter().map(|o| o.final_distance).sum::<f64>() / r.outcomes.len() as f64
-    };
-    let (l, b) = (mean(&learned), mean(&Controller::Baseline { reselect_every: 20 }));
+    let (l, b) = learned_and_baseline_distance("static-source-ring", "ring-chemotaxis", 200.0);
     eprintln!("mean distance after 200: learned {l:.3}, baseline {b:.3} (start 4)");
     assert!(l < 2.5 && l < b - 0.3, "learned {l}, baseline {b}");
 }

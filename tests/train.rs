@@ -187,9 +187,12 @@ fn the_shipped_skill_configs_parse() {
         assert!(chem.high.is_some(), "{name}");
         assert!(chem.scenario().unwrap().name.starts_with("static-source-"), "{name}");
     }
-    let aligned = TrainConfig::from_file(&dir.join("../chemotaxis/ring-aligned.toml")).unwrap();
-    assert_eq!(aligned.high.as_ref().unwrap().observation, chemoswim::hierarchy::chemotaxis::ObservationMode::Aligned);
-    aligned.validate().unwrap();
+    for name in ["ring-aligned", "ring-vortex"] {
+        let aligned = TrainConfig::from_file(&dir.join(format!("../chemotaxis/{name}.toml"))).unwrap();
+        let observation = aligned.high.as_ref().unwrap().observation;
+        assert_eq!(observation, chemoswim::hierarchy::chemotaxis::ObservationMode::Aligned, "{name}");
+        aligned.validate().unwrap();
+    }
     for name in ["chain-constriction", "ring-constriction"] {
         let channel = TrainConfig::from_file(&dir.join(format!("../chemotaxis/{name}.toml"))).unwrap();
         let s = channel.scenario().unwrap();

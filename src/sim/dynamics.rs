@@ -467,8 +467,8 @@ impl Stepper {
     /// What to hold so that the step stays admissible (the `stop` rule), grown from what breaks
     /// the rule at the first inadmissible substep: an angle out of bound is held still; a
     /// vertex pair closer than `min_vertex_distance`, or the vertex that is about to pass
-    /// through a link (the gap of the two crossing links' that was narrowest one substep
-    /// before), keeps the length it had at the step's start (at least the minimum for a vertex
+    /// through a link (of the end-vertex-to-link gaps of the two crossing links, the one that
+    /// was narrowest one substep before), keeps the length it had at the step's start (at least the minimum for a vertex
     /// pair). The other rates are projected onto what is left, so a stroke slides along its
     /// constraints instead of stopping dead. `None` when no set works.
     fn shape_hold(&mut self, state: &State, duration: f64, scaled: &[f64]) -> Option<ShapeHold> {
@@ -541,9 +541,10 @@ impl Stepper {
         law: &dyn RateLaw,
     ) -> Option<(Vec<f64>, Vec<f64>)> {
         let mut probe = state.clone();
+        let mut before = state.theta.clone();
         let (steps, dt) = self.substeps(duration);
         for _ in 0..steps {
-            let before = probe.theta.clone();
+            before.copy_from_slice(&probe.theta);
             // Shape-only substeps never solve, so they cannot fail.
             let _ = self.rk_step(&mut probe, dt, law, false);
             if !self.shape_admissible(&probe.theta) {

@@ -299,7 +299,7 @@ fn learned_and_baseline_distance(scenario_name: &str, policy: &str, time: f64) -
 #[test]
 fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
     let (l, b) = learned_and_baseline_distance("static-source-chain", "chain-chemotaxis", 150.0);
-    eprintln!("mean distance after 150: learned {l:.3}, baseline {b:.3} (start 3.5)");
+    eprintln!("mean distance after 150: learned {l:.3}, baseline {b:.3} (start 4)");
     assert!(l < 2.5 && l < b - 0.3, "learned {l}, baseline {b}");
 }
 
@@ -387,4 +387,69 @@ fn the_aligned_observation_turns_with_the_primitive() {
     let chain = scenario("static-source-chain");
     let err = HighLevelEnv::new(chain.build_cpu(1).unwrap(), chain_primitives(), cfg).err().unwrap().to_string();
     assert!(err.contains("aligned"), "{err}");
+}
+
+/// `[high] relocate`: a ring that reaches its target gets a new one on the lattice at the
+/// stated distance; the interval's reward is measured against the old target; a checkpoint
+/// carries the moved targets.
+#[test]
+fn reached_targets_move_on_and_survive_a_checkpoint() {
+    use chemoswim::hierarchy::chemotaxis::{HighReward, ObservationMode, Relocate};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::sim::field::SourcePath;
+    let ring = chemoswim::Topology::Ring;
+    let mut s = scenario("static-source-ring");
+    s.batch = 2;
+    // The source starts inside both rings (centroids at the origin): reached at once.
+    s.env.field.as_mut().unwrap().sources[0].path = SourcePath::Static { x: 0.1, y: 0.0 };
+    let mut cfg = HighLevelConfig::paper(ring);
+    cfg.observation = ObservationMode::Aligned;
+    cfg.reward = HighReward::LogConcentration;
+    cfg.relocate = Some(Relocate { radius: 0.25, distance: 3.0, lattice: Some(1.0) });
+    let prims = || load_primitives(ring, &default_primitives(ring)).unwrap();
+    let mut h = HighLevelEnv::new(s.build_cpu(1).unwrap(), prims(), cfg.clone()).unwrap();
+    let old = |h: &HighLevelEnv, i: usize| -> f64 {
+        let c: f64 = h
+            .inner()
+            .hinge_points(i)
+            .iter()
+            .map(|p| 1.0 / (4.0 * std::f64::consts::PI * (p[0] - 0.1).hypot(p[1])))
+            .sum();
+        c.ln()
+    };
+    let before: Vec<f64> = (0..2).map(|i| old(&h, i)).collect();
+    let t = h.step(&[1.0, 1.0]).unwrap();
+    let reached = t.stats.iter().find(|(n, _)| *n == "targets_reached").unwrap().1;
+    assert_eq!(reached, 2.0);
+    for (i, start) in before.iter().enumerate() {
+        let want = cfg.reward_scale * (old(&h, i) - start);
+        assert!((f64::from(t.rewards[i]) - want).abs() < 1e-3 * want.abs().max(1.0), "{} vs {want}", t.rewards[i]);
+        let p = h.target(i).unwrap();
+        let c = h.positions()[i];
+        let d = (p[0] - c[0]).hypot(p[1] - c[1]);
+        assert!(p[0] == p[0].round() && p[1] == p[1].round(), "on the lattice: {p:?}");
+        assert!((d - 3.0).abs() <= std::f64::consts::FRAC_1_SQRT_2 + 1e-12, "distance {d}");
+        // The ring now senses the new target.
+        let sum: f64 = h.inner().hinge_concentrations(i).iter().sum();
+        let want: f64 = h
+            .inner()
+            .hinge_points(i)
+            .iter()
+            .map(|q| 1.0 / (4.0 * std::f64::consts::PI * (q[0] - p[0]).hypot(q[1] - p[1])))
+            .sum();
+        assert!((sum - want).abs() < 1e-12 * want);
+    }
+    assert_ne!(h.target(0), h.target(1), "each ring draws its own direction");
+    let snap = RlEnv::snapshot(&h).unwrap();
+    let json = serde_json::to_string(&snap).unwrap();
+    let mut fresh = HighLevelEnv::new(s.build_cpu(1).unwrap(), prims(), cfg.clone()).unwrap();
+    fresh.restore(&serde_json::from_str(&json).unwrap()).unwrap();
+    assert_eq!((fresh.target(0), fresh.target(1)), (h.target(0), h.target(1)));
+    assert_eq!(fresh.observe(), h.observe());
+    let (a, b) = (h.step(&[0.0, 2.0]).unwrap(), fresh.step(&[0.0, 2.0]).unwrap());
+    assert_eq!(a.rewards, b.rewards, "the restored run continues alike");
+    // A rounded target that could land within reach is refused.
+    cfg.relocate = Some(Relocate { radius: 0.25, distance: 0.9, lattice: Some(1.0) });
+    let err = HighLevelEnv::new(s.build_cpu(1).unwrap(), prims(), cfg).err().unwrap().to_string();
+    assert!(err.contains("high.relocate.distance"), "{err}");
 }

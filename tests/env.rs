@@ -202,6 +202,8 @@ fn shipped(name: &str) -> chemoswim::env::Scenario {
 #[test]
 fn start_jitter_is_seeded_per_swimmer() {
     let mut s = shipped("static-source-chain");
+    // Vertex 0 is placed: the jitter of the pose itself is what is measured.
+    s.start_at = chemoswim::env::StartAnchor::Vertex;
     s.jitter.position = 0.5;
     s.jitter.heading = 1.0;
     s.batch = 4;

@@ -251,6 +251,14 @@ impl VecEnv {
         Ok(())
     }
 
+    /// Gives swimmer `i` its own field (e.g. a target moved on once reached).
+    pub fn set_field(&mut self, i: usize, field: SharedField) -> Result<()> {
+        let b = self.len();
+        let slot = self.fields.get_mut(i).ok_or_else(|| invalid("swimmer", i, format!("the batch has {b}")))?;
+        *slot = Some(field);
+        Ok(())
+    }
+
     /// The state to save in a checkpoint.
     pub fn snapshot(&self) -> EnvSnapshot {
         EnvSnapshot {

@@ -10,7 +10,7 @@ use crate::sim::config::{PhysicsConfig, SwimmerConfig, one};
 use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::flow::FlowConfig;
-use crate::sim::swimmer::Pose;
+use crate::sim::swimmer::{Pose, Swimmer};
 use crate::util::seed::indexed_seed;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -191,7 +191,7 @@ impl Scenario {
                     ));
                 }
             }
-            self.check_in_channel(self.anchored(self.start)?, "start")?;
+            self.check_in_channel(self.anchored(&self.swimmer.build()?, self.start), "start")?;
         }
         if !(1..=1 << 20).contains(&self.batch) {
             return Err(invalid("batch", self.batch, "must lie in 1..=1048576"));
@@ -289,25 +289,28 @@ impl Scenario {
     /// The start pose of swimmer `index` (vertex 0 and the heading): `start` plus its jitter,
     /// for the anchor `start_at`.
     pub fn start_pose(&self, index: usize) -> Result<Pose> {
+        Ok(self.start_pose_of(&self.swimmer.build()?, index))
+    }
+
+    /// [`Self::start_pose`] for the built swimmer `sw` (built once for a whole batch).
+    fn start_pose_of(&self, sw: &Swimmer, index: usize) -> Pose {
         let mut rng = StdRng::seed_from_u64(indexed_seed(self.seed, index));
         let r = self.jitter.position * rng.random::<f64>().sqrt();
         let a = std::f64::consts::TAU * rng.random::<f64>();
         let h = self.jitter.heading * (2.0 * rng.random::<f64>() - 1.0);
-        self.anchored(Pose {
-            x: self.start.x + r * a.cos(),
-            y: self.start.y + r * a.sin(),
-            heading: self.start.heading + h,
-        })
+        self.anchored(
+            sw,
+            Pose { x: self.start.x + r * a.cos(), y: self.start.y + r * a.sin(), heading: self.start.heading + h },
+        )
     }
 
-    /// The pose (vertex 0) that puts the anchor `start_at` of the rest shape at `at`.
-    fn anchored(&self, at: Pose) -> Result<Pose> {
+    /// The pose (vertex 0) that puts the anchor `start_at` of `sw`'s rest shape at `at`.
+    fn anchored(&self, sw: &Swimmer, at: Pose) -> Pose {
         match self.start_at {
-            StartAnchor::Vertex => Ok(at),
+            StartAnchor::Vertex => at,
             StartAnchor::Centroid => {
-                let sw = self.swimmer.build()?;
                 let c = sw.centroid(Pose { x: 0.0, y: 0.0, heading: at.heading }, &sw.rest_shape());
-                Ok(Pose { x: at.x - c[0], y: at.y - c[1], heading: at.heading })
+                Pose { x: at.x - c[0], y: at.y - c[1], heading: at.heading }
             }
         }
     }
@@ -317,7 +320,7 @@ impl Scenario {
         let sw = self.swimmer.build()?;
         let mut s = BatchState::rest(&sw, self.batch);
         for i in 0..self.batch {
-            let p = self.start_pose(i)?;
+            let p = self.start_pose_of(&sw, i);
             s.pose[3 * i..3 * i + 3].copy_from_slice(&[p.x, p.y, p.heading]);
         }
         s.flow = vec![self.flow; self.batch];

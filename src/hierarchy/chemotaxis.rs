@@ -10,10 +10,12 @@ use crate::error::{Error, Result, invalid};
 use crate::hierarchy::low_level::env_snapshot;
 use crate::hierarchy::primitives::Primitives;
 use crate::rl::env::{ActionSpace, RlEnv, StateMap, Transition};
+use crate::sim::field::{PointSources, SourcePath};
 use crate::util::seed::indexed_seed;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// What the high level observes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -32,6 +34,59 @@ pub enum ObservationMode {
     /// primitive's own polarity: in this frame one rule serves every primitive, instead of N
     /// rules to learn apart, and it does not depend on the distance to the source.
     Aligned,
+}
+
+/// What the high level's reward measures the change of over an interval.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum HighReward {
+    /// The hinge-summed concentration (the paper's reward).
+    #[default]
+    Concentration,
+    /// Its logarithm: the same step up a `1/r` field pays `dr/r` instead of `dr/r^2`, so that
+    /// swimmers near their source and far from it weigh alike in one batch (with `relocate`).
+    LogConcentration,
+}
+
+/// Training near the source without resets: a swimmer whose centroid comes within `radius`
+/// of its target (the first source) gets a new target `distance` away in a random direction
+/// (drawn statelessly from the seed, the swimmer and its count of targets reached). The
+/// reward of the interval that reached it is measured before the move.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Relocate {
+    /// Reaching distance of the centroid (the evaluation's `success.radius`).
+    pub radius: f64,
+    /// Distance of the new target from the centroid.
+    pub distance: f64,
+    /// Round the new target to the nearest point of a square lattice of this spacing (e.g.
+    /// the vortex cells' size, so that every target sits at a corner of four cells, as the
+    /// vortex scenario's does); none: anywhere.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lattice: Option<f64>,
+}
+
+impl Relocate {
+    /// Checks ranges: the rounded target must still lie beyond the reaching distance.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.radius.is_finite() && self.radius > 0.0) {
+            return Err(invalid("high.relocate.radius", self.radius, "must be positive and finite"));
+        }
+        if let Some(l) = self.lattice
+            && !(l.is_finite() && l > 0.0)
+        {
+            return Err(invalid("high.relocate.lattice", l, "must be positive and finite"));
+        }
+        let rounding = self.lattice.map_or(0.0, |l| l * std::f64::consts::FRAC_1_SQRT_2);
+        if !(self.distance.is_finite() && self.distance > self.radius + rounding) {
+            return Err(invalid(
+                "high.relocate.distance",
+                self.distance,
+                format!("must be finite and above radius + lattice / sqrt 2 = {}", self.radius + rounding),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Settings of the high level.
@@ -61,6 +116,17 @@ pub struct HighLevelConfig {
     /// `stop` rule the mean ring stroke no longer stalls, and it is faster (README).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub sample_primitives: bool,
+    /// What the reward measures.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub reward: HighReward,
+    /// Move each swimmer's target on once it is reached (training only: the evaluation keeps
+    /// the scenario's sources); none: the targets stay.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relocate: Option<Relocate>,
+}
+
+fn is_default<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
 }
 
 fn twenty() -> usize {
@@ -86,6 +152,8 @@ impl HighLevelConfig {
             seed: 0,
             primitives: None,
             sample_primitives: false,
+            reward: HighReward::Concentration,
+            relocate: None,
         }
     }
 
@@ -99,6 +167,9 @@ impl HighLevelConfig {
         }
         if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
             return Err(invalid("high.reward_scale", self.reward_scale, "must be positive and finite"));
+        }
+        if let Some(r) = &self.relocate {
+            r.validate()?;
         }
         Ok(())
     }
@@ -134,6 +205,10 @@ pub struct HighLevelEnv {
     low_steps: u64,
     tolerate_failures: bool,
     failed: Vec<Option<String>>,
+    /// The scenario's sources (a relocated target replaces the first).
+    sources: PointSources,
+    targets: Vec<Option<[f64; 2]>>,
+    reached: Vec<u64>,
 }
 
 /// The high level's own state, saved in checkpoints beside the swimmers'.
@@ -147,6 +222,12 @@ pub struct HighState {
     pub draws: Vec<u64>,
     /// Low-level steps taken (seeds the sampled primitives).
     pub low_steps: u64,
+    /// Each swimmer's relocated target, none where it keeps the scenario's (`relocate` only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub targets: Vec<Option<[f64; 2]>>,
+    /// Targets each swimmer has reached (`relocate` only; seeds the next target).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reached: Vec<u64>,
 }
 
 impl HighLevelEnv {
@@ -161,9 +242,10 @@ impl HighLevelEnv {
         if !topo_ok || (matches!(prims, Primitives::Ring(_)) && prims.len() != env.swimmer().hinges()) {
             return Err(invalid("primitives", prims.len(), "do not match the scenario's swimmer"));
         }
-        if env.config().field.is_none() {
-            return Err(invalid("field", "none", "chemotaxis needs a chemical field"));
-        }
+        let sources = match &env.config().field {
+            Some(f) if !f.sources.is_empty() => f.clone(),
+            _ => return Err(invalid("field", "none", "chemotaxis needs a chemical field")),
+        };
         if cfg.observation == ObservationMode::Aligned && !matches!(prims, Primitives::Ring(_)) {
             return Err(invalid("high.observation", "aligned", "is for the ring (its primitives are turned copies)"));
         }
@@ -180,6 +262,9 @@ impl HighLevelEnv {
             low_steps: 0,
             tolerate_failures: false,
             failed: vec![None; b],
+            sources,
+            targets: vec![None; b],
+            reached: vec![0; b],
         };
         for i in 0..b {
             h.coarse(i);
@@ -194,6 +279,9 @@ impl HighLevelEnv {
             since_coarse: self.since_coarse.clone(),
             draws: self.draws.clone(),
             low_steps: self.low_steps,
+            // Empty without `relocate`: such checkpoints stay as they were.
+            targets: if self.cfg.relocate.is_some() { self.targets.clone() } else { Vec::new() },
+            reached: if self.cfg.relocate.is_some() { self.reached.clone() } else { Vec::new() },
         }
     }
 
@@ -203,7 +291,24 @@ impl HighLevelEnv {
         if high.current.len() != b || high.since_coarse.len() != b || high.draws.len() != b {
             return Err(invalid("checkpoint.high", high.current.len(), format!("the environment has {b} swimmers")));
         }
+        let relocating = self.cfg.relocate.is_some();
+        if relocating && (high.targets.len() != b || high.reached.len() != b) {
+            return Err(invalid(
+                "checkpoint.high.targets",
+                high.targets.len(),
+                format!("[high] relocate needs one target per swimmer ({b})"),
+            ));
+        }
         self.env.restore(env)?;
+        if relocating {
+            for (i, t) in high.targets.iter().enumerate() {
+                if let Some(p) = *t {
+                    self.move_target(i, p)?;
+                }
+            }
+            self.targets = high.targets.clone();
+            self.reached = high.reached.clone();
+        }
         self.current = high.current.clone();
         self.since_coarse = high.since_coarse.clone();
         self.draws = high.draws.clone();
@@ -242,8 +347,50 @@ impl HighLevelEnv {
         self.since_coarse[i] = 0;
     }
 
-    fn hinge_sum(&self, i: usize) -> f64 {
-        self.env.hinge_concentrations(i).iter().sum()
+    /// What the reward measures the change of.
+    fn reward_measure(&self, i: usize) -> f64 {
+        let sum: f64 = self.env.hinge_concentrations(i).iter().sum();
+        match self.cfg.reward {
+            HighReward::Concentration => sum,
+            HighReward::LogConcentration => sum.max(f64::MIN_POSITIVE).ln(),
+        }
+    }
+
+    /// Swimmer `i`'s target now.
+    pub fn target(&self, i: usize) -> Option<[f64; 2]> {
+        use crate::sim::field::ChemicalField;
+        self.targets.get(i).copied().flatten().or_else(|| self.sources.target(self.env.time()))
+    }
+
+    fn move_target(&mut self, i: usize, p: [f64; 2]) -> Result<()> {
+        let mut f = self.sources.clone();
+        f.sources[0].path = SourcePath::Static { x: p[0], y: p[1] };
+        self.env.set_field(i, Arc::new(f))?;
+        self.targets[i] = Some(p);
+        Ok(())
+    }
+
+    /// Moves on the targets of the swimmers that reached theirs (`relocate`); returns how many.
+    fn relocate_reached(&mut self) -> Result<usize> {
+        let Some(r) = self.cfg.relocate.clone() else { return Ok(0) };
+        let mut moved = 0;
+        for i in 0..self.batch() {
+            let (Some(t), false) = (self.target(i), self.env.frozen()[i]) else { continue };
+            let c = self.env.centroid(i);
+            if (c[0] - t[0]).hypot(c[1] - t[1]) >= r.radius {
+                continue;
+            }
+            let seed = (self.cfg.seed ^ 0x007A_26E7).wrapping_add(self.reached[i]);
+            let phi = StdRng::seed_from_u64(indexed_seed(seed, i)).random_range(0.0..std::f64::consts::TAU);
+            let mut p = [c[0] + r.distance * phi.cos(), c[1] + r.distance * phi.sin()];
+            if let Some(l) = r.lattice {
+                p = p.map(|x| (x / l).round() * l);
+            }
+            self.reached[i] += 1;
+            self.move_target(i, p)?;
+            moved += 1;
+        }
+        Ok(moved)
     }
 }
 
@@ -302,7 +449,7 @@ impl RlEnv for HighLevelEnv {
             let adj = (a.round().clamp(0.0, 2.0) as usize + p - 1) % p;
             self.current[i] = (self.current[i] + adj) % p;
         }
-        let before: Vec<f64> = (0..b).map(|i| self.hinge_sum(i)).collect();
+        let before: Vec<f64> = (0..b).map(|i| self.reward_measure(i)).collect();
         let mut nulls = 0usize;
         let mut last = Vec::new();
         for _ in 0..self.cfg.interval {
@@ -326,7 +473,7 @@ impl RlEnv for HighLevelEnv {
             last = out.info;
         }
         let rewards: Vec<f32> =
-            (0..b).map(|i| (self.cfg.reward_scale * (self.hinge_sum(i) - before[i])) as f32).collect();
+            (0..b).map(|i| (self.cfg.reward_scale * (self.reward_measure(i) - before[i])) as f32).collect();
         for i in 0..b {
             self.since_coarse[i] += 1;
             if self.since_coarse[i] >= self.cfg.reselect_every {
@@ -334,10 +481,15 @@ impl RlEnv for HighLevelEnv {
             }
         }
         let dist: Vec<f64> = last.iter().filter_map(|x| x.distance_to_target).collect();
-        let stats = vec![
+        let mut stats = vec![
             ("distance_to_target", dist.iter().sum::<f64>() / dist.len().max(1) as f64),
             ("null_fraction", nulls as f64 / (b * self.cfg.interval) as f64),
         ];
+        // After the rewards and the distances: both measure the interval's own target.
+        let moved = self.relocate_reached()?;
+        if self.cfg.relocate.is_some() {
+            stats.push(("targets_reached", moved as f64));
+        }
         Ok(Transition { observations: self.observe(), rewards, truncated: false, stats })
     }
 

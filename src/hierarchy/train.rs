@@ -169,6 +169,10 @@ impl TrainEnv {
     pub fn build(cfg: &TrainConfig, backend: &EnvBackend) -> Result<Self> {
         let env = build_env(cfg, backend)?;
         let Some(high) = &cfg.high else { return Ok(TrainEnv::Low(Box::new(env))) };
+        if high.relocate.is_some() && cfg.scenario()?.channel.is_some() {
+            // The channel's field is solved once for its sources; a moved target would need a new solve.
+            return Err(invalid("high.relocate", "set", "moves free-space sources only, not a channel's"));
+        }
         let topology = env.swimmer().topology();
         let dirs = high.primitives.clone().unwrap_or_else(|| default_primitives(topology));
         let prims = load_primitives(topology, &dirs)?;

@@ -475,7 +475,6 @@ impl Stepper {
         let swimmer = *self.swimmer();
         let (omega_hat, n) = (self.omega_hat, swimmer.hinges());
         let min_distance = self.null_rule.min_vertex_distance.map(|d| d * swimmer.length());
-        let mut grad = vec![0.0; n];
         // The drift correction acts over about one RL step.
         let mut hold = ShapeHold { relax_rate: 1.0 / duration, ..ShapeHold::default() };
         for _ in 0..4 * n {
@@ -503,7 +502,7 @@ impl Stepper {
                     .crossing_gaps(a, b)
                     .into_iter()
                     .filter(|&g| !held(&hold, g))
-                    .map(|g| (swimmer.gap_gradient(&before, g, &mut grad), g))
+                    .map(|g| (swimmer.gap_length(&before, g), g))
                     .min_by(|x, y| x.0.total_cmp(&y.0));
                 gaps.extend(narrowest.map(|(_, g)| g));
             }
@@ -512,7 +511,7 @@ impl Stepper {
             }
             hold.hinges.extend(out);
             for gap in gaps {
-                let at_start = swimmer.gap_gradient(&state.theta, gap, &mut grad);
+                let at_start = swimmer.gap_length(&state.theta, gap);
                 // A vertex pair is held at least a little above the minimum, so that the
                 // relaxed length stays admissible.
                 let distance = match (gap.from == gap.to, min_distance) {

@@ -281,19 +281,10 @@ impl Swimmer {
         if let Some(i) = theta.iter().position(|t| t.abs() > PI - 1e-9) {
             return Some((i, (i + 1) % n));
         }
-        for a in 0..n {
-            for b in a + 2..n {
-                if self.topology == Topology::Ring && a == 0 && b == n - 1 {
-                    continue; // adjacent through vertex 0
-                }
-                let (p1, p2) = seg(a);
-                let (q1, q2) = seg(b);
-                if segments_intersect(p1, p2, q1, q2) {
-                    return Some((a, b));
-                }
-            }
-        }
-        None
+        self.non_adjacent_pairs_of(n).find(|&(a, b)| {
+            let ((p1, p2), (q1, q2)) = (seg(a), seg(b));
+            segments_intersect(p1, p2, q1, q2)
+        })
     }
 
     /// The smallest distance between two non-adjacent vertices (the authors' ring code
@@ -311,11 +302,21 @@ impl Swimmer {
 
     /// The vertex pairs `(i, j)`, `i < j`, not joined by a link.
     fn non_adjacent_pairs(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
-        let n = self.vertices_count();
-        (0..n).flat_map(move |i| (i + 2..n).map(move |j| (i, j))).filter(move |&(i, j)| {
-            // Vertex 0 and vertex N - 1 of a ring share link N.
-            !(self.topology == Topology::Ring && i == 0 && j == n - 1)
-        })
+        self.non_adjacent_pairs_of(self.vertices_count())
+    }
+
+    /// The pairs `(i, j)`, `i < j`, of `count` vertices or of `count` links in body order that
+    /// are not neighbours: `j > i + 1`, and for a ring not the first and the last (vertex 0
+    /// and vertex N - 1 share link N; link 1 and link N share vertex 0).
+    fn non_adjacent_pairs_of(&self, count: usize) -> impl Iterator<Item = (usize, usize)> + '_ {
+        (0..count)
+            .flat_map(move |i| (i + 2..count).map(move |j| (i, j)))
+            .filter(move |&(i, j)| !(self.topology == Topology::Ring && i == 0 && j == count - 1))
+    }
+
+    /// The length of a [`Gap`] (see [`Self::gap_gradient`] for its gradient too).
+    pub fn gap_length(&self, theta: &[f64], gap: Gap) -> f64 {
+        nearest_on_gap(&self.vertices(Pose::default(), theta), gap).3
     }
 
     /// The length of a [`Gap`] and its gradient with respect to the angles in `grad`.
@@ -329,13 +330,7 @@ impl Swimmer {
         let l = self.link_length();
         let mut phi = vec![0.0; self.links()];
         self.body_directions(theta, &mut phi);
-        let v = self.vertices(Pose::default(), theta);
-        let (vi, vp, vq) = (v[gap.vertex], v[gap.from], v[gap.to]);
-        let (ex, ey) = (vq[0] - vp[0], vq[1] - vp[1]);
-        let len2 = ex * ex + ey * ey;
-        let t = if len2 > 0.0 { (((vi[0] - vp[0]) * ex + (vi[1] - vp[1]) * ey) / len2).clamp(0.0, 1.0) } else { 0.0 };
-        let (dx, dy) = (vi[0] - vp[0] - t * ex, vi[1] - vp[1] - t * ey);
-        let d = (dx * dx + dy * dy).sqrt();
+        let (t, dx, dy, d) = nearest_on_gap(&self.vertices(Pose::default(), theta), gap);
         let (ux, uy) = if d > 0.0 { (dx / d, dy / d) } else { (0.0, 0.0) };
         // u . w_m, and its prefix sums: prefix[k] = sum_{m < k} u . w_m.
         let mut prefix = vec![0.0; phi.len() + 1];
@@ -606,6 +601,17 @@ fn solve_3x3(m: &[[f64; 3]; 3], b: [f64; 3]) -> [f64; 3] {
         *xc = det(&mc) / d;
     }
     x
+}
+
+/// The nearest point of a [`Gap`]'s segment to its vertex, among the vertices `v`: the
+/// parameter `t` along the segment, the offset from that point to the vertex and its length.
+fn nearest_on_gap(v: &[[f64; 2]], gap: Gap) -> (f64, f64, f64, f64) {
+    let (vi, vp, vq) = (v[gap.vertex], v[gap.from], v[gap.to]);
+    let (ex, ey) = (vq[0] - vp[0], vq[1] - vp[1]);
+    let len2 = ex * ex + ey * ey;
+    let t = if len2 > 0.0 { (((vi[0] - vp[0]) * ex + (vi[1] - vp[1]) * ey) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let (dx, dy) = (vi[0] - vp[0] - t * ex, vi[1] - vp[1] - t * ey);
+    (t, dx, dy, (dx * dx + dy * dy).sqrt())
 }
 
 /// Whether the closed segments `p1 p2` and `q1 q2` intersect.

@@ -170,6 +170,8 @@ pub fn run(
         }
     };
     cfg.seed = seed;
+    // Moving targets on is a way to train; the evaluation keeps the scenario's sources.
+    cfg.relocate = None;
     let mut h = HighLevelEnv::new(env, prims, cfg)?;
     h.tolerate_failures(true);
     if let Controller::Learned { policy, dir, .. } = controller

@@ -392,3 +392,42 @@ fn a_centroid_start_places_the_centroid() {
     let err = chemoswim::env::Scenario::from_toml(&format!("start_at = \"middle\"\n{text}")).err().unwrap().to_string();
     assert!(err.contains("start_at") || err.contains("middle"), "{err}");
 }
+
+/// `reward.null_overshoot`: a step refused at the bounds pays in proportion to how far the
+/// action would have carried the angles past them, so pushing less is worth more; an
+/// admissible step and the flat rule are unchanged.
+#[test]
+fn the_overshoot_penalty_grows_with_the_refused_push() {
+    let mut s = shipped("skill-chain-forward");
+    s.batch = 1;
+    s.null_rule.at_bound = chemoswim::sim::dynamics::AtBound::Null;
+    s.env.reward.null_overshoot = Some(2.0);
+    let bounds = s.batch_config().unwrap().bounds().unwrap();
+    let mut e = s.build_cpu(1).unwrap();
+    let mut snap = e.snapshot();
+    snap.state.theta[0] = bounds.upper - 0.01;
+    let at_bound = snap.clone();
+    let dt = s.time.rl_step;
+    let reward_of = |e: &mut chemoswim::env::VecEnv, a0: f64| {
+        e.restore(&at_bound).unwrap();
+        let mut a = vec![0.0; 9];
+        a[0] = a0;
+        let out = e.step(&a).unwrap();
+        (f64::from(out.rewards[0]), out.info[0].null)
+    };
+    let (full, null_full) = reward_of(&mut e, 1.0);
+    let (half, null_half) = reward_of(&mut e, 0.5);
+    assert!(null_full && null_half);
+    // The chain's rates are the action itself: the excess is a0 Omega_hat dt - 0.01.
+    let want = |a0: f64| -1.0 - 2.0 * (a0 * s.omega_hat * dt - 0.01) / (bounds.upper - bounds.lower);
+    assert!((full - want(1.0)).abs() < 1e-6 && (half - want(0.5)).abs() < 1e-6, "{full} {half}");
+    assert!(half > full, "pushing less is worth more");
+    let (inward, null_in) = reward_of(&mut e, -1.0);
+    assert!(!null_in && inward > -1.0, "an admissible step is not penalized: {inward}");
+    s.env.reward.null_overshoot = None;
+    let mut flat = s.build_cpu(1).unwrap();
+    assert_eq!(reward_of(&mut flat, 1.0), (-1.0, true), "the authors' flat null reward");
+    s.env.reward.null_overshoot = Some(-1.0);
+    let err = s.build_cpu(1).err().unwrap().to_string();
+    assert!(err.contains("reward.null_overshoot"), "{err}");
+}

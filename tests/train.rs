@@ -178,21 +178,30 @@ fn a_checkpoint_from_another_format_is_refused() {
 #[test]
 fn the_shipped_skill_configs_parse() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/skills");
-    for name in ["chain-forward", "chain-left-forward", "ring-forward"] {
+    for name in ["chain-forward", "chain-left-forward", "ring-forward", "ring-forward-null"] {
         let c = TrainConfig::from_file(&dir.join(format!("{name}.toml"))).unwrap();
         assert_eq!(c.name, name);
     }
+    // The paper's bound rule, with the refused push penalized.
+    let paper = TrainConfig::from_file(&dir.join("ring-forward-null.toml")).unwrap();
+    let s = paper.scenario().unwrap();
+    assert_eq!(s.null_rule.at_bound, chemoswim::sim::dynamics::AtBound::Null);
+    assert!(s.env.reward.null_overshoot.is_some());
     for name in ["chain-static-paper", "chain-static-sensors", "ring-static-sensors"] {
         let chem = TrainConfig::from_file(&dir.join(format!("../chemotaxis/{name}.toml"))).unwrap();
         assert!(chem.high.is_some(), "{name}");
         assert!(chem.scenario().unwrap().name.starts_with("static-source-"), "{name}");
     }
-    for name in ["ring-aligned", "ring-vortex"] {
+    for name in ["ring-aligned", "ring-vortex", "ring-vortex-relocate"] {
         let aligned = TrainConfig::from_file(&dir.join(format!("../chemotaxis/{name}.toml"))).unwrap();
         let observation = aligned.high.as_ref().unwrap().observation;
         assert_eq!(observation, chemoswim::hierarchy::chemotaxis::ObservationMode::Aligned, "{name}");
         aligned.validate().unwrap();
     }
+    let relocating = TrainConfig::from_file(&dir.join("../chemotaxis/ring-vortex-relocate.toml")).unwrap();
+    let high = relocating.high.unwrap();
+    assert!(high.relocate.is_some_and(|r| r.lattice == Some(1.0)), "targets at the cells' corners");
+    assert_eq!(high.reward, chemoswim::hierarchy::chemotaxis::HighReward::LogConcentration);
     for name in ["chain-constriction", "ring-constriction"] {
         let channel = TrainConfig::from_file(&dir.join(format!("../chemotaxis/{name}.toml"))).unwrap();
         let s = channel.scenario().unwrap();

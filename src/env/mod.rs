@@ -10,7 +10,7 @@ use crate::batch::{Backend, BatchState};
 use crate::error::{Result, check_len, invalid};
 use crate::sim::config::one;
 use crate::sim::field::{ChemicalField, PointSources};
-use crate::sim::swimmer::{Pose, Swimmer, Topology};
+use crate::sim::swimmer::{JointBounds, Pose, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -60,6 +60,14 @@ pub struct RewardConfig {
     /// Reward of a null step; default -1 (chain) or 0 (ring), as in the authors' code.
     #[serde(default)]
     pub null_reward: Option<f64>,
+    /// A null step refused at the angle bounds also pays `null_overshoot` times how far the
+    /// action would have carried the angles past them: `sum_i excess_i / (upper - lower)`
+    /// with the angles moved on linearly over the step at the admissible rates of its start.
+    /// The authors' flat null reward is the same for every refused action, so a swimmer held
+    /// at its bounds (a null step leaves the state and so the policy's mean action unchanged)
+    /// gets no gradient out; this one points back inside. None: the flat reward alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub null_overshoot: Option<f64>,
 }
 
 fn ten() -> f64 {
@@ -68,7 +76,14 @@ fn ten() -> f64 {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        Self { lambda: 10.0, backward: false, polarity: 0, halves: RingHalves::Paper, null_reward: None }
+        Self {
+            lambda: 10.0,
+            backward: false,
+            polarity: 0,
+            halves: RingHalves::Paper,
+            null_reward: None,
+            null_overshoot: None,
+        }
     }
 }
 
@@ -96,6 +111,9 @@ pub struct EnvConfig {
     /// Maximum hinge rate that scales the reward: the scenario's `omega_hat`, set likewise.
     #[serde(skip, default = "one")]
     pub omega_hat: f64,
+    /// The joint bounds, for `reward.null_overshoot`: the scenario's, set likewise.
+    #[serde(skip)]
+    pub bounds: Option<JointBounds>,
     /// `env.mu` as a file states it: files written before the scales moved to the scenario's
     /// top level carry it; a scenario accepts it only when it agrees with its `mu`.
     #[serde(default, rename = "mu", skip_serializing)]
@@ -118,6 +136,7 @@ impl Default for EnvConfig {
             segment: None,
             mu: 1.0,
             omega_hat: 1.0,
+            bounds: None,
             stated_mu: None,
             stated_omega_hat: None,
         }
@@ -212,6 +231,18 @@ impl VecEnv {
                 cfg.reward.polarity,
                 format!("must be below N = {}", swimmer.hinges()),
             ));
+        }
+        if let Some(k) = cfg.reward.null_overshoot {
+            if !(k.is_finite() && k >= 0.0) {
+                return Err(invalid("reward.null_overshoot", k, "must be finite and not negative"));
+            }
+            if cfg.bounds.is_none() {
+                return Err(invalid(
+                    "reward.null_overshoot",
+                    k,
+                    "needs the joint bounds (build the environment from a scenario)",
+                ));
+            }
         }
         if !(cfg.reward.lambda.is_finite() && cfg.mu > 0.0 && cfg.omega_hat > 0.0) {
             return Err(invalid(
@@ -453,6 +484,24 @@ impl VecEnv {
         }
     }
 
+    /// `reward.null_overshoot` times the bound excess of an action from `theta` (0 without it).
+    fn null_overshoot(&self, theta: &[f64], action: &[f64]) -> f64 {
+        let (Some(k), Some(b)) = (self.cfg.reward.null_overshoot, self.cfg.bounds) else { return 0.0 };
+        let w = self.cfg.omega_hat;
+        let scaled: Vec<f64> = action.iter().map(|a| a.clamp(-1.0, 1.0) * w).collect();
+        let mut rates = vec![0.0; theta.len()];
+        self.swimmer.admissible_rates(theta, &scaled, w, &mut rates);
+        let excess: f64 = theta
+            .iter()
+            .zip(&rates)
+            .map(|(t, r)| {
+                let end = t + r * self.rl_step;
+                (end - b.upper).max(0.0) + (b.lower - end).max(0.0)
+            })
+            .sum();
+        k * excess / (b.upper - b.lower)
+    }
+
     /// One step with `actions [B x N]` in `[-1, 1]` (clipped by the backend).
     pub fn step(&mut self, actions: &[f64]) -> Result<EnvStep> {
         let n = self.swimmer.hinges();
@@ -470,6 +519,7 @@ impl VecEnv {
                 (self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n]), self.state.pose[3 * i + 2])
             })
             .collect();
+        let theta0 = self.state.theta.clone();
         let out = self.backend.step(&a)?;
         for f in &out.failures {
             self.frozen[f.index] = true;
@@ -498,7 +548,8 @@ impl VecEnv {
             rewards.push(if frozen {
                 0.0
             } else if null {
-                null_reward as f32
+                let over = self.null_overshoot(&theta0[i * n..(i + 1) * n], &a[i * n..(i + 1) * n]);
+                (null_reward - over) as f32
             } else {
                 (scale * dp) as f32
             });

@@ -405,6 +405,7 @@ impl Scenario {
         let env = EnvConfig {
             mu: first.mu,
             omega_hat: first.omega_hat,
+            bounds: Some(cfg.bounds()?),
             stated_mu: None,
             stated_omega_hat: None,
             ..first.env.clone()

@@ -278,9 +278,13 @@ fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
 /// The mean distance to the static source after `time` of the shipped upper level
 /// `policies/<policy>` (sampled adjustments) and of the coarse baseline, 6 swimmers each.
 fn learned_and_baseline_distance(scenario_name: &str, policy: &str, time: f64) -> (f64, f64) {
+    learned_and_baseline_distance_in(scenario(scenario_name), policy, time)
+}
+
+/// [`learned_and_baseline_distance`] for a scenario already read (and edited).
+fn learned_and_baseline_distance_in(mut s: Scenario, policy: &str, time: f64) -> (f64, f64) {
     use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
     use chemoswim::tools::evaluate::{Controller, EvalOptions, run};
-    let mut s = scenario(scenario_name);
     s.success.time_limit = time;
     let topology = s.swimmer.topology;
     let prims = || load_primitives(topology, &default_primitives(topology)).unwrap();
@@ -301,6 +305,18 @@ fn the_shipped_chain_upper_level_beats_the_coarse_baseline_early() {
     let (l, b) = learned_and_baseline_distance("static-source-chain", "chain-chemotaxis", 150.0);
     eprintln!("mean distance after 150: learned {l:.3}, baseline {b:.3} (start 4)");
     assert!(l < 2.5 && l < b - 0.3, "learned {l}, baseline {b}");
+}
+
+/// The shipped vortex level (policies/ring-chemotaxis-vortex) brings rings through the cells
+/// at U_v = 2 U to the source on the cells' corner, where the coarse step alone is still far:
+/// mean distance after 700 time units, 6 rings.
+#[test]
+fn the_shipped_ring_vortex_level_beats_the_coarse_baseline_in_the_cells() {
+    let mut s = scenario("vortex-ring");
+    s.flow = Some(chemoswim::sim::stokes::flow::FlowConfig::Vortices { speed: 0.0222, cell: 1.0 });
+    let (l, b) = learned_and_baseline_distance_in(s, "ring-chemotaxis-vortex", 700.0);
+    eprintln!("mean distance after 700 at 2 U: learned {l:.3}, baseline {b:.3} (start 5.66)");
+    assert!(l < 2.0 && l < b - 1.0, "learned {l}, baseline {b}");
 }
 
 /// The shipped ring upper level (policies/ring-chemotaxis) climbs the static source's gradient

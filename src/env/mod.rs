@@ -519,7 +519,8 @@ impl VecEnv {
                 (self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n]), self.state.pose[3 * i + 2])
             })
             .collect();
-        let theta0 = self.state.theta.clone();
+        // The start's angles, for the overshoot penalty only.
+        let theta0 = if self.cfg.reward.null_overshoot.is_some() { self.state.theta.clone() } else { Vec::new() };
         let out = self.backend.step(&a)?;
         for f in &out.failures {
             self.frozen[f.index] = true;
@@ -548,7 +549,10 @@ impl VecEnv {
             rewards.push(if frozen {
                 0.0
             } else if null {
-                let over = self.null_overshoot(&theta0[i * n..(i + 1) * n], &a[i * n..(i + 1) * n]);
+                let over = match theta0.get(i * n..(i + 1) * n) {
+                    Some(theta) => self.null_overshoot(theta, &a[i * n..(i + 1) * n]),
+                    None => 0.0,
+                };
                 (null_reward - over) as f32
             } else {
                 (scale * dp) as f32

@@ -290,6 +290,11 @@ impl VecEnv {
         Ok(())
     }
 
+    /// Where swimmer `i`'s field puts its target now, if it names one.
+    pub fn target(&self, i: usize) -> Option<[f64; 2]> {
+        self.fields.get(i)?.as_ref()?.target(self.state.time)
+    }
+
     /// The state to save in a checkpoint.
     pub fn snapshot(&self) -> EnvSnapshot {
         EnvSnapshot {

@@ -205,7 +205,7 @@ pub struct HighLevelEnv {
     low_steps: u64,
     tolerate_failures: bool,
     failed: Vec<Option<String>>,
-    /// The scenario's sources (a relocated target replaces the first).
+    /// The scenario's sources (a relocated target replaces the first, the others stay).
     sources: PointSources,
     targets: Vec<Option<[f64; 2]>>,
     reached: Vec<u64>,
@@ -356,10 +356,9 @@ impl HighLevelEnv {
         }
     }
 
-    /// Swimmer `i`'s target now.
+    /// Swimmer `i`'s target now (its own field's: a mixed batch's swimmers differ).
     pub fn target(&self, i: usize) -> Option<[f64; 2]> {
-        use crate::sim::field::ChemicalField;
-        self.targets.get(i).copied().flatten().or_else(|| self.sources.target(self.env.time()))
+        self.env.target(i)
     }
 
     fn move_target(&mut self, i: usize, p: [f64; 2]) -> Result<()> {

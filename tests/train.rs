@@ -254,3 +254,40 @@ fn ctrl_c_writes_a_checkpoint_before_stopping() {
     assert!(done < 5000 && latest.trim() == format!("iter-{done:07}"), "{latest} after {done} iterations");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// `[[alongside]]`: the swimmers of more scenarios train in the same batch, each with its own
+/// flow; the frozen config reads back the same; a different swimmer is refused by name.
+#[test]
+fn alongside_scenarios_share_one_training_batch() {
+    use chemoswim::hierarchy::train::TrainEnv;
+    use chemoswim::sim::stokes::flow::FlowConfig;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/chemotaxis");
+    let base = std::fs::read_to_string(dir.join("ring-vortex-relocate.toml")).unwrap();
+    let faster = |hinges: usize| {
+        format!(
+            "{base}\n[[alongside]]\nname = \"faster-cells\"\nbatch = 2\nstart_at = \"centroid\"\n\
+             [alongside.swimmer]\ntopology = \"ring\"\nhinges = {hinges}\nlength = 3.141592653589793\n\
+             [alongside.null_rule]\nat_bound = \"stop\"\nmin_vertex_distance = 0.0095\n\
+             [alongside.flow]\nkind = \"vortices\"\nspeed = 0.0444\ncell = 1.0\n\
+             [alongside.env]\nsensors = [\"angles\", \"concentration\"]\n\
+             [[alongside.env.field.sources]]\nstrength = 1.0\npath = {{ kind = \"static\", x = 4.0, y = 4.0 }}\n"
+        )
+    };
+    let mut cfg = TrainConfig::from_toml(&faster(20), &dir).unwrap();
+    cfg.scenario.as_mut().unwrap().batch = 1;
+    let frozen = TrainConfig::from_toml(&toml::to_string(&cfg).unwrap(), &dir).unwrap();
+    assert_eq!(frozen, cfg, "a resumed run reads the same config back");
+    let TrainEnv::High(h) = TrainEnv::build(&cfg, &EnvBackend::Cpu { threads: 1 }).unwrap() else {
+        panic!("an upper-level config")
+    };
+    let flows = &h.inner().state().flow;
+    assert_eq!(flows.len(), 3);
+    let speed = |f: &Option<FlowConfig>| match f {
+        Some(FlowConfig::Vortices { speed, .. }) => *speed,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!((speed(&flows[0]), speed(&flows[1]), speed(&flows[2])), (0.0222, 0.0444, 0.0444));
+    let other = TrainConfig::from_toml(&faster(12), &dir).unwrap();
+    let err = TrainEnv::build(&other, &EnvBackend::Cpu { threads: 1 }).err().unwrap().to_string();
+    assert!(err.contains("swimmer") && err.contains("faster-cells"), "{err}");
+}

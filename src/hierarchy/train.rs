@@ -33,6 +33,12 @@ pub struct TrainConfig {
     /// the scenario itself (a run's frozen config holds it inline).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scenario: Option<Scenario>,
+    /// More scenarios whose swimmers train beside the scenario's in one batch (`[[alongside]]`,
+    /// e.g. the same cells at other vortex speeds). They must share the swimmer, the physics
+    /// settings, the sensors and the reward ([`Scenario::build_mixed`]); `[high] relocate`
+    /// moves the first source of the scenario's own field.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub alongside: Vec<Scenario>,
     /// PPO iterations.
     pub iterations: usize,
     /// Seed of the policy's initialization, sampling and minibatch order.
@@ -109,6 +115,9 @@ impl TrainConfig {
             return Err(invalid("name", &self.name, "must be a plain folder name"));
         }
         self.scenario()?.validate()?;
+        for s in &self.alongside {
+            s.validate()?;
+        }
         if !(1..=1024).contains(&self.threads) {
             return Err(invalid("threads", self.threads, "must lie in 1..=1024"));
         }
@@ -153,7 +162,11 @@ pub fn build_env(cfg: &TrainConfig, backend: &EnvBackend) -> Result<VecEnv> {
         EnvBackend::Cpu { .. } => EnvBackend::Cpu { threads: cfg.threads },
         other => other.clone(),
     };
-    cfg.scenario()?.build(&backend)
+    if cfg.alongside.is_empty() {
+        return cfg.scenario()?.build(&backend);
+    }
+    let all: Vec<Scenario> = std::iter::once(cfg.scenario()?.clone()).chain(cfg.alongside.iter().cloned()).collect();
+    Ok(Scenario::build_mixed(&all, &backend)?.0)
 }
 
 /// What a run trains on: a skill's environment, or the upper level over the primitives.

@@ -493,7 +493,7 @@ impl VecEnv {
     fn null_overshoot(&self, theta: &[f64], action: &[f64]) -> f64 {
         let (Some(k), Some(b)) = (self.cfg.reward.null_overshoot, self.cfg.bounds) else { return 0.0 };
         let w = self.cfg.omega_hat;
-        let scaled: Vec<f64> = action.iter().map(|a| a.clamp(-1.0, 1.0) * w).collect();
+        let scaled = crate::sim::dynamics::scaled_action(action, w);
         let mut rates = vec![0.0; theta.len()];
         self.swimmer.admissible_rates(theta, &scaled, w, &mut rates);
         let excess: f64 = theta

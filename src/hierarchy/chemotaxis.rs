@@ -207,7 +207,8 @@ pub struct HighLevelEnv {
     failed: Vec<Option<String>>,
     /// The scenario's sources (a relocated target replaces the first, the others stay).
     sources: PointSources,
-    targets: Vec<Option<[f64; 2]>>,
+    /// Targets each swimmer has reached (`relocate`); where it is above 0, the swimmer's own
+    /// field holds its moved target.
     reached: Vec<u64>,
 }
 
@@ -263,7 +264,6 @@ impl HighLevelEnv {
             tolerate_failures: false,
             failed: vec![None; b],
             sources,
-            targets: vec![None; b],
             reached: vec![0; b],
         };
         for i in 0..b {
@@ -280,7 +280,12 @@ impl HighLevelEnv {
             draws: self.draws.clone(),
             low_steps: self.low_steps,
             // Empty without `relocate`: such checkpoints stay as they were.
-            targets: if self.cfg.relocate.is_some() { self.targets.clone() } else { Vec::new() },
+            targets: match self.cfg.relocate {
+                Some(_) => {
+                    (0..self.batch()).map(|i| if self.reached[i] > 0 { self.env.target(i) } else { None }).collect()
+                }
+                None => Vec::new(),
+            },
             reached: if self.cfg.relocate.is_some() { self.reached.clone() } else { Vec::new() },
         }
     }
@@ -306,7 +311,6 @@ impl HighLevelEnv {
                     self.move_target(i, p)?;
                 }
             }
-            self.targets = high.targets.clone();
             self.reached = high.reached.clone();
         }
         self.current = high.current.clone();
@@ -364,9 +368,7 @@ impl HighLevelEnv {
     fn move_target(&mut self, i: usize, p: [f64; 2]) -> Result<()> {
         let mut f = self.sources.clone();
         f.sources[0].path = SourcePath::Static { x: p[0], y: p[1] };
-        self.env.set_field(i, Arc::new(f))?;
-        self.targets[i] = Some(p);
-        Ok(())
+        self.env.set_field(i, Arc::new(f))
     }
 
     /// Moves on the targets of the swimmers that reached theirs (`relocate`); returns how many.

@@ -198,6 +198,12 @@ pub struct StepReport {
     pub max_residual: f64,
 }
 
+/// An action in `[-1, 1]^N` (clipped) as raw hinge rates `Omega_hat a`, before the
+/// admissible projection.
+pub fn scaled_action(action: &[f64], omega_hat: f64) -> Vec<f64> {
+    action.iter().map(|a| a.clamp(-1.0, 1.0) * omega_hat).collect()
+}
+
 /// Advances one swimmer in time.
 pub struct Stepper {
     solver: Solver,
@@ -336,7 +342,7 @@ impl Stepper {
         let n = self.swimmer().hinges();
         check_len("action", action, n)?;
         check_finite("action", action)?;
-        let scaled: Vec<f64> = action.iter().map(|a| a.clamp(-1.0, 1.0) * self.omega_hat).collect();
+        let scaled = scaled_action(action, self.omega_hat);
         let mut law = HeldRates { swimmer: *self.swimmer(), scaled, omega_hat: self.omega_hat, hold: None };
         let duration = self.time.rl_step;
         if self.shape_path_admissible(state, duration, &law) {

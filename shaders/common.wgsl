@@ -10,7 +10,8 @@ struct Params {
     no: u32, min_dist_on: u32, matrix_free: u32, wall: u32,
     link_length: f32, eps2: f32, inv_mu: f32, dt: f32,
     omega_hat: f32, tol: f32, lower: f32, upper: f32,
-    min_dist: f32, length: f32, wall_y: f32, pad2: f32,
+    // alpha: the Brinkman medium's resistance (0: Newtonian, the Stokeslet).
+    min_dist: f32, length: f32, wall_y: f32, alpha: f32,
     // Steric contact at the vertices (used when wall == 1 and steric == 1).
     alpha1: f32, alpha2: f32, cutoff: f32, steric: u32,
     // The plate obstacle (plate == 1; plate.wgsl): image plane on (plate_images == 1), its
@@ -120,13 +121,47 @@ fn tf_quad_s() -> u32 { return P.nf; }
 fn tf_member_w() -> u32 { return P.nf + P.nq; }
 fn tf_owner_w() -> u32 { return P.nf + P.nq + P.nm; }
 
-// In-plane regularized Stokeslet block (S_xx, S_xy, S_yy), including 1 / (8 pi).
+// The regular rests (C, z C', D) of the regularized Brinkmanlet at z = alpha R
+// (src/sim/stokes/medium.rs): their Taylor series below z = 2, where the closed forms cancel,
+// the closed forms above. 16 terms reach f32's last digit at z = 2.
+fn brinkman_rests(z: f32) -> vec3<f32> {
+    if (z < 2.0) {
+        // C_j = m_j j (j+2) / (j+3)!, D_j = m_j (j+2)^2 / (j+3)!, m_j = (-1)^j.
+        var t = 1.0 / 6.0;
+        var m = 1.0;
+        var acc = vec3<f32>(0.0);
+        for (var j = 0u; j < 16u; j++) {
+            let fj = f32(j);
+            let cj = m * fj * (fj + 2.0) * t;
+            acc += vec3<f32>(cj, fj * cj, m * (fj + 2.0) * (fj + 2.0) * t);
+            t *= z / (fj + 4.0);
+            m = -m;
+        }
+        return acc;
+    }
+    let ez = exp(-z);
+    let a = (1.0 - (1.0 + z) * ez) / (z * z * z);
+    let e = ez / z;
+    let c = 3.0 * a - e - 0.5 / z;
+    let zc = 3.0 * (ez / z - 3.0 * a) + ez * (1.0 + 1.0 / z) + 0.5 / z;
+    return vec3<f32>(c, zc, a - e + 0.5 / z);
+}
+
+// In-plane regularized Stokeslet block (S_xx, S_xy, S_yy), including 1 / (8 pi); in a Brinkman
+// medium (P.alpha > 0) the regularized Brinkmanlet's.
 fn stokeslet(d: vec2<f32>) -> vec3<f32> {
     let r2 = dot(d, d);
     let q = r2 + P.eps2;
     let inv = INV_8PI / (q * sqrt(q));
-    let a = (r2 + 2.0 * P.eps2) * inv;
-    return vec3<f32>(a + d.x * d.x * inv, d.x * d.y * inv, a + d.y * d.y * inv);
+    var a = (r2 + 2.0 * P.eps2) * inv;
+    var h2 = inv;
+    if (P.alpha > 0.0) {
+        let rs = brinkman_rests(P.alpha * sqrt(q));
+        let k = 2.0 * P.alpha * INV_8PI;
+        a -= k * (rs.z - rs.x * P.eps2 / q);
+        h2 += k * rs.x / q;
+    }
+    return vec3<f32>(a + d.x * d.x * h2, d.x * d.y * h2, a + d.y * d.y * h2);
 }
 
 // Sum of w_q S(x - X_q) over the quadrature points that carry force point j's density (the
@@ -282,7 +317,11 @@ fn expm1_f32(x: f32) -> f32 {
 fn pressure_row(d: vec2<f32>) -> vec2<f32> {
     let r2 = dot(d, d);
     let q = r2 + P.eps2;
-    let c = (2.0 * r2 + 5.0 * P.eps2) * INV_8PI / (q * q * sqrt(q));
+    var c = (2.0 * r2 + 5.0 * P.eps2) * INV_8PI / (q * q * sqrt(q));
+    if (P.alpha > 0.0) {
+        let rs = brinkman_rests(P.alpha * sqrt(q));
+        c -= 2.0 * INV_8PI * P.eps2 * P.alpha * (rs.y - 2.0 * rs.x) / (q * q);
+    }
     return d * c;
 }
 

@@ -6,7 +6,7 @@ mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
 use chemoswim::sim::stokes::krylov::GmresConfig;
-use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
+use chemoswim::sim::stokes::{DiscretizationConfig, Medium, Solver};
 use chemoswim::sim::swimmer::Swimmer;
 use common::*;
 use rand::RngExt;
@@ -34,10 +34,14 @@ fn kernel_parity(sw: Swimmer, matrix_free: bool) {
 }
 
 fn kernel_parity_with(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig) {
+    kernel_parity_in(sw, matrix_free, disc, Medium::Newtonian);
+}
+
+fn kernel_parity_in(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig, medium: Medium) {
     let Some(ctx) = gpu() else { return };
     let b = 8;
     let state = random_batch(&sw, b, 11);
-    let cfg = BatchConfig { discretization: disc, ..BatchConfig::new(sw) };
+    let cfg = BatchConfig { discretization: disc, medium, ..BatchConfig::new(sw) };
     let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free };
     let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
     let mut r = rng(12);
@@ -49,9 +53,9 @@ fn kernel_parity_with(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig
     let swb = g.read_buffer(DebugBuffer::Swimmers).unwrap();
     let n = l.n;
     let flags = g.flags().unwrap();
-    let mut cpu = Solver::new(sw, &disc, 1.0).unwrap();
+    let mut cpu = Solver::new(sw, &disc, 1.0).unwrap().with_medium(medium).unwrap();
     let mut stepper = chemoswim::sim::dynamics::Stepper::new(
-        Solver::new(sw, &disc, 1.0).unwrap(),
+        Solver::new(sw, &disc, 1.0).unwrap().with_medium(medium).unwrap(),
         cfg.time,
         cfg.bounds().unwrap(),
         1.0,
@@ -140,6 +144,31 @@ fn kernels_match_the_cpu_ring() {
     kernel_parity(Swimmer::ring(20).unwrap(), false);
 }
 
+/// The Brinkman medium's kernel (its series below alpha R = 2 and closed form above: alpha = 3
+/// on the chain of length 1 and alpha = 10 on the ring reach both) in the assembled matrix,
+/// the solve and the pressures, with the same tolerances as the Stokeslet's.
+#[test]
+fn brinkman_kernels_match_the_cpu() {
+    kernel_parity_in(
+        Swimmer::chain(9).unwrap(),
+        false,
+        DiscretizationConfig::default(),
+        Medium::Brinkman { alpha: 3.0 },
+    );
+    kernel_parity_in(
+        Swimmer::ring(20).unwrap(),
+        false,
+        DiscretizationConfig::default(),
+        Medium::Brinkman { alpha: 10.0 },
+    );
+    kernel_parity_in(
+        Swimmer::chain(9).unwrap(),
+        true,
+        DiscretizationConfig::default(),
+        Medium::Brinkman { alpha: 3.0 },
+    );
+}
+
 #[test]
 fn matrix_free_kernels_match_the_cpu() {
     kernel_parity(Swimmer::chain(9).unwrap(), true);
@@ -148,11 +177,15 @@ fn matrix_free_kernels_match_the_cpu() {
 
 /// 200 RL steps of 64 random swimmers under random actions on both backends.
 fn end_to_end(sw: Swimmer, steps: usize, matrix_free: bool) {
+    end_to_end_in(sw, steps, 64, matrix_free, Medium::Newtonian);
+}
+
+fn end_to_end_in(sw: Swimmer, steps: usize, b: usize, matrix_free: bool, medium: Medium) {
     let Some(ctx) = gpu() else { return };
-    let b = 64;
     let state = random_batch(&sw, b, 21);
     let mut cfg = BatchConfig::new(sw);
     cfg.solve = SolveChoice::Direct;
+    cfg.medium = medium;
     let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap();
     let mut g = GpuBackend::new(ctx, cfg, GpuSolve { matrix_free, ..GpuSolve::default() }, &state).unwrap();
     let mut r = rng(22);
@@ -200,6 +233,12 @@ fn end_to_end(sw: Swimmer, steps: usize, matrix_free: bool) {
 #[test]
 fn two_hundred_steps_agree_chain() {
     end_to_end(Swimmer::chain(9).unwrap(), 200, false);
+}
+
+/// 100 steps of 16 chains in the gel (the same bounds on the gap as in Stokes flow).
+#[test]
+fn steps_in_the_brinkman_medium_agree() {
+    end_to_end_in(Swimmer::chain(9).unwrap(), 100, 16, false, Medium::Brinkman { alpha: 3.0 });
 }
 
 #[test]

@@ -211,7 +211,8 @@ impl CpuBackend {
             SolveChoice::Direct => SolveMode::Fast,
             SolveChoice::Gmres(g) => SolveMode::Gmres(g),
         };
-        let mut solver = Solver::new(cfg.swimmer, &cfg.discretization, cfg.mu)?.with_mode(mode);
+        let mut solver =
+            Solver::new(cfg.swimmer, &cfg.discretization, cfg.mu)?.with_medium(cfg.medium)?.with_mode(mode);
         if let Some(w) = wall {
             solver = solver.with_wall(w.wall, w.steric)?;
         }

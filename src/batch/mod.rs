@@ -18,10 +18,10 @@ pub use cpu::CpuBackend;
 use crate::error::{Error, Result, check_len, invalid};
 use crate::sim::config::PhysicsConfig;
 use crate::sim::dynamics::{NullRule, TimeConfig};
-use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::flow::FlowConfig;
 use crate::sim::stokes::krylov::GmresConfig;
 use crate::sim::stokes::wall::{PlaneWall, PlateObstacle, Steric};
+use crate::sim::stokes::{DiscretizationConfig, Medium};
 use crate::sim::swimmer::{BoundKind, JointBounds, Swimmer};
 
 /// How every swimmer's Stokes system is solved.
@@ -50,6 +50,8 @@ pub struct BatchConfig {
     pub omega_hat: f64,
     /// Viscosity.
     pub mu: f64,
+    /// The fluid.
+    pub medium: Medium,
     /// The solver.
     pub solve: SolveChoice,
 }
@@ -66,6 +68,7 @@ impl BatchConfig {
             null_rule: physics.null_rule,
             omega_hat: physics.omega_hat,
             mu: physics.mu,
+            medium: physics.medium,
             solve,
         })
     }
@@ -80,6 +83,7 @@ impl BatchConfig {
             null_rule: NullRule::default(),
             omega_hat: 1.0,
             mu: 1.0,
+            medium: Medium::Newtonian,
             solve: SolveChoice::Direct,
         }
     }

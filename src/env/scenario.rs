@@ -8,8 +8,8 @@ use crate::gpu::{GpuBackend, GpuContext, GpuSolve};
 use crate::sim::channel::{ChannelField, ChannelSettings};
 use crate::sim::config::{PhysicsConfig, SwimmerConfig, one};
 use crate::sim::dynamics::{NullRule, TimeConfig};
-use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::flow::FlowConfig;
+use crate::sim::stokes::{DiscretizationConfig, Medium};
 use crate::sim::swimmer::{Pose, Swimmer};
 use crate::util::seed::indexed_seed;
 use rand::rngs::StdRng;
@@ -80,6 +80,10 @@ pub struct Scenario {
     /// Viscosity.
     #[serde(default = "one")]
     pub mu: f64,
+    /// The fluid: `[medium] kind = "newtonian"` (the default) or `kind = "brinkman"` with
+    /// `alpha` (the gel's resistance, 1 / L), free space only (no wall, no channel).
+    #[serde(default, skip_serializing_if = "Medium::is_newtonian")]
+    pub medium: Medium,
     /// Swimmers run side by side (independent samples).
     #[serde(default = "one_swimmer")]
     pub batch: usize,
@@ -161,6 +165,7 @@ impl Scenario {
             null_rule: self.null_rule,
             omega_hat: self.omega_hat,
             mu: self.mu,
+            medium: self.medium,
         }
     }
 
@@ -169,6 +174,13 @@ impl Scenario {
         self.physics().validate()?;
         if let Some(w) = &self.wall {
             w.validate()?;
+        }
+        if !self.medium.is_newtonian() && (self.wall.is_some() || self.channel.is_some()) {
+            return Err(invalid(
+                "medium",
+                self.medium.describe(),
+                "a wall or a [channel] has the image system of Stokes flow only: a Brinkman medium needs free space",
+            ));
         }
         if let Some(ch) = &self.channel {
             ch.validate()?;

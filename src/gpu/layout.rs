@@ -59,7 +59,7 @@ wgsl_mirror! {
         pub min_dist: f32,
         pub length: f32,
         pub wall_y: f32,
-        pub pad2: f32,
+        pub alpha: f32,
         pub alpha1: f32,
         pub alpha2: f32,
         pub cutoff: f32,

@@ -124,6 +124,7 @@ impl Params {
         p.link_length = sw.link_length() as f32;
         p.eps2 = (disc.eps * disc.eps) as f32;
         p.inv_mu = (1.0 / cfg.mu) as f32;
+        p.alpha = cfg.medium.alpha().unwrap_or(0.0) as f32;
         p.dt = dt as f32;
         p.omega_hat = cfg.omega_hat as f32;
         p.tol = solve.tolerance as f32;
@@ -139,6 +140,18 @@ impl Params {
         Self { stage, ..*self }
     }
 
+    /// The image systems are those of Stokes flow: refused in a Brinkman medium (as on the CPU).
+    fn refuse_images_in_a_medium(&self, what: &str) -> Result<()> {
+        if self.alpha > 0.0 {
+            return Err(invalid(
+                what,
+                format!("in a brinkman medium (alpha = {})", self.alpha),
+                "its image system holds for Stokes flow only: a Brinkman medium needs free space",
+            ));
+        }
+        Ok(())
+    }
+
     /// Puts the wall's height and its steric law in (or, with `None`, takes them out).
     pub(super) fn set_wall(&mut self, wall: Option<&BatchWall>) -> Result<()> {
         match wall {
@@ -148,6 +161,7 @@ impl Params {
             }
             Some(w) => {
                 w.validate()?;
+                self.refuse_images_in_a_medium("wall")?;
                 (self.wall, self.wall_y) = (1, w.wall.y as f32);
                 (self.steric, self.alpha1, self.alpha2, self.cutoff) = match w.steric {
                     None => (0, 0.0, 0.0, 0.0),
@@ -175,6 +189,9 @@ impl Params {
             }
             Some(o) => {
                 o.validate()?;
+                if o.hydrodynamics == PlateHydrodynamics::TangentPlane {
+                    self.refuse_images_in_a_medium("obstacle (plate_hydrodynamics = \"tangent-plane\")")?;
+                }
                 let pl = &o.plate;
                 self.plate = 1;
                 self.plate_images = u32::from(o.hydrodynamics == PlateHydrodynamics::TangentPlane);

@@ -3,7 +3,7 @@
 
 use crate::error::{Result, invalid};
 use crate::sim::dynamics::{NullRule, TimeConfig};
-use crate::sim::stokes::DiscretizationConfig;
+use crate::sim::stokes::{DiscretizationConfig, Medium};
 use crate::sim::swimmer::{BoundKind, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 
@@ -46,11 +46,13 @@ pub struct PhysicsConfig {
     pub omega_hat: f64,
     /// Viscosity.
     pub mu: f64,
+    /// The fluid (`[medium]`; Newtonian unless stated).
+    pub medium: Medium,
 }
 
 impl PhysicsConfig {
     /// The checks every run config shares: the swimmer and its bound, the time stepping, and
-    /// positive finite `omega_hat` and `mu`. Returns the swimmer.
+    /// positive finite `omega_hat` and `mu`, the medium. Returns the swimmer.
     pub fn validate(&self) -> Result<Swimmer> {
         let sw = self.swimmer.build()?;
         sw.bounds(self.swimmer.bound)?;
@@ -61,6 +63,7 @@ impl PhysicsConfig {
         if !(self.mu.is_finite() && self.mu > 0.0) {
             return Err(invalid("mu", self.mu, "must be a positive finite number"));
         }
+        self.medium.validate()?;
         Ok(sw)
     }
 }

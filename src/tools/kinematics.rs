@@ -3,7 +3,7 @@
 
 use crate::error::{Result, invalid};
 use crate::sim::stokes::solver::SolveInput;
-use crate::sim::stokes::{DiscretizationConfig, Method, QuadratureWeights, Solver};
+use crate::sim::stokes::{DiscretizationConfig, Medium, Method, QuadratureWeights, Solver};
 use crate::sim::swimmer::{BoundKind, Pose, Swimmer, Topology};
 use serde::Serialize;
 
@@ -24,6 +24,8 @@ pub struct KinematicsRequest {
     pub discretization: DiscretizationConfig,
     /// The joint bound the angles are checked against.
     pub bound: BoundKind,
+    /// The fluid.
+    pub medium: Medium,
 }
 
 /// The discretization a solve used.
@@ -65,6 +67,8 @@ pub struct KinematicsReport {
     pub hinges: usize,
     /// The discretization.
     pub discretization: DiscretizationReport,
+    /// The fluid.
+    pub medium: Medium,
     /// Velocity of vertex 0 (the chain's rear tip).
     pub rear_tip_velocity: [f64; 2],
     /// Rotation rate of link 1.
@@ -89,7 +93,7 @@ pub fn solve(req: &KinematicsRequest) -> Result<KinematicsReport> {
     if !req.heading.is_finite() {
         return Err(invalid("heading", req.heading, "must be finite"));
     }
-    let mut solver = Solver::new(sw, &req.discretization, 1.0)?;
+    let mut solver = Solver::new(sw, &req.discretization, 1.0)?.with_medium(req.medium)?;
     let input = SolveInput {
         pose: Pose { x: 0.0, y: 0.0, heading: req.heading },
         theta: &theta,
@@ -108,6 +112,7 @@ pub fn solve(req: &KinematicsRequest) -> Result<KinematicsReport> {
     Ok(KinematicsReport {
         swimmer: sw.topology().name(),
         hinges: req.hinges,
+        medium: req.medium,
         discretization: DiscretizationReport {
             method: req.discretization.method,
             force_per_link: d.force_per_link,

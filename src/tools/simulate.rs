@@ -5,9 +5,9 @@ use crate::sim::config::{PhysicsConfig, SwimmerConfig, one};
 use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::dynamics::{State, Stepper};
 use crate::sim::gait::Gait;
-use crate::sim::stokes::DiscretizationConfig;
 use crate::sim::stokes::Solver;
 use crate::sim::stokes::flow::FlowConfig;
+use crate::sim::stokes::{DiscretizationConfig, Medium};
 use crate::sim::swimmer::Pose;
 use crate::sim::swimmer::{BoundKind, Topology};
 use crate::util::fs::write_atomic;
@@ -34,6 +34,9 @@ pub struct SimulateConfig {
     /// Viscosity (default 1).
     #[serde(default = "one")]
     pub mu: f64,
+    /// The fluid (`[medium]`, Newtonian by default).
+    #[serde(default, skip_serializing_if = "Medium::is_newtonian")]
+    pub medium: Medium,
     /// Simulated time (units of `1 / Omega_hat`).
     pub duration: f64,
     /// Interval between trajectory rows (default: the RL step).
@@ -60,6 +63,7 @@ impl SimulateConfig {
             null_rule: NullRule::default(),
             omega_hat: 1.0,
             mu: 1.0,
+            medium: Medium::Newtonian,
             duration: 10.0 * 2.0 * std::f64::consts::PI / omega,
             sample_every: None,
             gait: Gait::TravellingWave { amplitude: 0.5, omega, wavenumber: 2.0 * std::f64::consts::PI / 9.0 },
@@ -89,6 +93,7 @@ impl SimulateConfig {
             null_rule: self.null_rule,
             omega_hat: self.omega_hat,
             mu: self.mu,
+            medium: self.medium,
         }
     }
 
@@ -156,7 +161,7 @@ pub fn run(cfg: &SimulateConfig) -> Result<(Vec<Sample>, Summary)> {
     let swimmer = cfg.swimmer.build()?;
     let bounds = swimmer.bounds(cfg.swimmer.bound)?;
     let gait = cfg.gait.resolve(swimmer, cfg.omega_hat)?;
-    let solver = Solver::new(swimmer, &cfg.discretization, cfg.mu)?;
+    let solver = Solver::new(swimmer, &cfg.discretization, cfg.mu)?.with_medium(cfg.medium)?;
     let mut stepper = Stepper::new(solver, cfg.time, bounds, cfg.omega_hat)?.with_null_rule(cfg.null_rule)?;
     if let Some(flow) = cfg.flow {
         stepper = stepper.with_flow(Box::new(flow));

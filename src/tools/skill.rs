@@ -175,7 +175,7 @@ pub fn stroke_frames(policy: &Policy, rec: &Recording, from: usize, period: usiz
     let cfg = &policy.meta.config;
     let sc = cfg.scenario()?;
     let sw = sc.swimmer.build()?;
-    let mut solver = Solver::new(sw, &sc.discretization, sc.mu)?;
+    let mut solver = Solver::new(sw, &sc.discretization, sc.mu)?.with_medium(sc.medium)?;
     let mut frames = Vec::new();
     for k in 0..count.max(1) {
         let step = (from + k * period / count.max(1)).min(rec.actions.len() - 1);

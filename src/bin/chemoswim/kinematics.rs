@@ -2,7 +2,7 @@
 
 use crate::args::{Format, SwimmerArg, print_json};
 use anyhow::{Context, Result};
-use chemoswim::sim::stokes::{DiscretizationConfig, Method, QuadratureWeights};
+use chemoswim::sim::stokes::{DiscretizationConfig, Medium, Method, QuadratureWeights};
 use chemoswim::sim::swimmer::BoundKind;
 use chemoswim::tools::kinematics::{KinematicsRequest, solve};
 use clap::ValueEnum;
@@ -17,6 +17,12 @@ pub enum DiscArg {
 pub enum WeightsArg {
     Trapezoid,
     Uniform,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum MediumArg {
+    Newtonian,
+    Brinkman,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -61,9 +67,15 @@ pub struct Args {
     /// Joint bound the angles are checked against.
     #[arg(long, value_enum, default_value = "symmetric")]
     bound: BoundArg,
-    /// alpha of the asymmetric bound.
+    /// alpha of the asymmetric bound (its lower side is -alpha theta_hat).
     #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
-    alpha: f64,
+    bound_alpha: f64,
+    /// The fluid: newtonian (Stokes flow) or brinkman (a gel-like porous medium; give --alpha).
+    #[arg(long, value_enum, default_value = "newtonian")]
+    medium: MediumArg,
+    /// The Brinkman medium's resistance alpha (1 / L; permeability 1 / alpha^2).
+    #[arg(long, allow_hyphen_values = true)]
+    alpha: Option<f64>,
     /// Output format.
     #[arg(long, value_enum, default_value = "json")]
     format: Format,
@@ -73,6 +85,14 @@ pub fn run(a: Args) -> Result<()> {
     let method = match a.discretization {
         DiscArg::Nn => Method::Nn,
         DiscArg::Plain => Method::Plain,
+    };
+    let medium = match (a.medium, a.alpha) {
+        (MediumArg::Newtonian, None) => Medium::Newtonian,
+        (MediumArg::Brinkman, Some(alpha)) => Medium::Brinkman { alpha },
+        (MediumArg::Brinkman, None) => anyhow::bail!("--medium brinkman needs --alpha A (the resistance, 1 / L)"),
+        (MediumArg::Newtonian, Some(_)) => anyhow::bail!(
+            "--alpha is the Brinkman medium's resistance: give --medium brinkman too (the asymmetric bound's factor is --bound-alpha)"
+        ),
     };
     let req = KinematicsRequest {
         topology: a.swimmer.into(),
@@ -92,14 +112,16 @@ pub fn run(a: Args) -> Result<()> {
         },
         bound: match a.bound {
             BoundArg::Symmetric => BoundKind::Symmetric { theta_hat: None },
-            BoundArg::Asymmetric => BoundKind::Asymmetric { alpha: a.alpha, theta_hat: None },
+            BoundArg::Asymmetric => BoundKind::Asymmetric { alpha: a.bound_alpha, theta_hat: None },
         },
+        medium,
     };
     let r = solve(&req).context("kinematics")?;
     match a.format {
         Format::Json => print_json(&r)?,
         Format::Text => {
             println!("swimmer            {} N = {}", r.swimmer, r.hinges);
+            println!("medium             {}", r.medium.describe());
             println!("vertex-0 velocity  ({:+.6e}, {:+.6e})", r.rear_tip_velocity[0], r.rear_tip_velocity[1]);
             println!("rotation rate      {:+.6e}", r.rotation_rate);
             println!("centroid velocity  ({:+.6e}, {:+.6e})", r.centroid_velocity[0], r.centroid_velocity[1]);

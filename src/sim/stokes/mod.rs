@@ -5,9 +5,11 @@ pub mod discretization;
 pub mod flow;
 pub mod kernel;
 pub mod krylov;
+pub mod medium;
 pub mod solver;
 pub mod wall;
 
 pub use discretization::{Discretization, DiscretizationConfig, Method, QuadratureWeights};
 pub use flow::AmbientFlow;
+pub use medium::Medium;
 pub use solver::{HardContact, LaneKind, LaneSolver, Solution, SolveMode, Solver};

@@ -4,6 +4,7 @@
 use super::images::ImageRows;
 use super::{SolveInput, Solver};
 use crate::sim::stokes::kernel::plane_velocity_block;
+use crate::sim::stokes::medium::{Medium, brinkman_plane_velocity_block};
 
 /// The bordered system of the current solve and what its assembly and its solution fill.
 pub(super) struct BorderedSystem {
@@ -41,6 +42,7 @@ pub(super) struct VelocityRows<'a> {
     pub(super) qy: &'a [f64],
     pub(super) e2: f64,
     pub(super) inv_mu: f64,
+    pub(super) medium: Medium,
     pub(super) kxx: &'a mut [f64],
     pub(super) kxy: &'a mut [f64],
     pub(super) kyy: &'a mut [f64],
@@ -56,13 +58,26 @@ impl VelocityRows<'_> {
         let n = 2 * m + 3;
         let (e2, inv_mu) = (self.e2, self.inv_mu);
         for (i, xi) in self.xf.iter().enumerate() {
-            for ((((&qx, &qy), kxx), kxy), kyy) in
-                self.qx.iter().zip(self.qy).zip(self.kxx.iter_mut()).zip(self.kxy.iter_mut()).zip(self.kyy.iter_mut())
-            {
-                let (sxx, sxy, syy) = plane_velocity_block(xi[0] - qx, xi[1] - qy, e2);
-                *kxx = sxx * inv_mu;
-                *kxy = sxy * inv_mu;
-                *kyy = syy * inv_mu;
+            let row =
+                self.qx.iter().zip(self.qy).zip(self.kxx.iter_mut()).zip(self.kxy.iter_mut()).zip(self.kyy.iter_mut());
+            // One loop per medium, so that the Stokes one stays a plain loop the compiler vectorizes.
+            match self.medium {
+                Medium::Newtonian => {
+                    for ((((&qx, &qy), kxx), kxy), kyy) in row {
+                        let (sxx, sxy, syy) = plane_velocity_block(xi[0] - qx, xi[1] - qy, e2);
+                        *kxx = sxx * inv_mu;
+                        *kxy = sxy * inv_mu;
+                        *kyy = syy * inv_mu;
+                    }
+                }
+                Medium::Brinkman { alpha } => {
+                    for ((((&qx, &qy), kxx), kxy), kyy) in row {
+                        let (sxx, sxy, syy) = brinkman_plane_velocity_block(xi[0] - qx, xi[1] - qy, e2, alpha);
+                        *kxx = sxx * inv_mu;
+                        *kxy = sxy * inv_mu;
+                        *kyy = syy * inv_mu;
+                    }
+                }
             }
             let (row_x, rest) = self.matrix[2 * i * n..].split_at_mut(n);
             let row_y = &mut rest[..n];
@@ -105,6 +120,7 @@ impl Solver {
             qy: &g.qy,
             e2,
             inv_mu,
+            medium: self.medium,
             kxx,
             kxy,
             kyy,

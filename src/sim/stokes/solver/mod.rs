@@ -100,6 +100,7 @@ pub use solution::Solution;
 use super::discretization::{Discretization, DiscretizationConfig};
 use super::flow::AmbientFlow;
 use super::krylov::{GmresConfig, GmresReport};
+use super::medium::Medium;
 use super::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::sim::swimmer::{Pose, Swimmer};
@@ -170,6 +171,7 @@ pub struct Solver {
     swimmer: Swimmer,
     disc: Discretization,
     mu: f64,
+    medium: Medium,
     mode: SolveMode,
     surroundings: Surroundings,
     /// Body-frame geometry of the current solve (the `geometry` stage).
@@ -199,6 +201,7 @@ impl Solver {
         Ok(Self {
             swimmer,
             mu,
+            medium: Medium::Newtonian,
             mode: SolveMode::Fast,
             surroundings: Surroundings { wall: None, obstacle: None, load: None },
             geometry: BodyGeometry::new(links, m, nq),
@@ -216,6 +219,7 @@ impl Solver {
     /// vertices strictly above the wall and fails, naming the vertex, when one is not.
     pub fn with_wall(mut self, wall: PlaneWall, steric: Option<Steric>) -> Result<Self> {
         wall.validate()?;
+        self.refuse_images_in_a_medium("wall")?;
         if let Some(st) = &steric {
             st.validate()?;
         }
@@ -231,8 +235,45 @@ impl Solver {
     pub fn with_obstacle(mut self, plate: PlateObstacle, steric: Steric, flow: PlateHydrodynamics) -> Result<Self> {
         plate.validate()?;
         steric.validate()?;
+        if flow == PlateHydrodynamics::TangentPlane {
+            self.refuse_images_in_a_medium("obstacle (plate_hydrodynamics = \"tangent-plane\")")?;
+        }
         self.surroundings.obstacle = Some((plate, steric, flow));
         Ok(self)
+    }
+
+    /// Puts the swimmer in `medium` (default [`Medium::Newtonian`]). The image systems of the
+    /// wall and the plate are those of Stokes flow, so a Brinkman medium refuses them.
+    pub fn with_medium(mut self, medium: Medium) -> Result<Self> {
+        medium.validate()?;
+        let had = std::mem::replace(&mut self.medium, medium);
+        let images = self.surroundings.wall.is_some()
+            || self.surroundings.obstacle.is_some_and(|o| o.2 == PlateHydrodynamics::TangentPlane);
+        if images && !medium.is_newtonian() {
+            self.medium = had;
+            return Err(crate::error::invalid(
+                "medium",
+                medium.describe(),
+                "a wall or a plate's image system holds for Stokes flow only: a Brinkman medium needs free space",
+            ));
+        }
+        Ok(self)
+    }
+
+    /// The medium.
+    pub fn medium(&self) -> Medium {
+        self.medium
+    }
+
+    fn refuse_images_in_a_medium(&self, what: &str) -> Result<()> {
+        if self.medium.is_newtonian() {
+            return Ok(());
+        }
+        Err(crate::error::invalid(
+            what,
+            self.medium.describe(),
+            "its image system holds for Stokes flow only: a Brinkman medium needs free space",
+        ))
     }
 
     /// Hard contact with the wall and the obstacle (`None`: off, the default; see the module
@@ -341,6 +382,7 @@ impl Solver {
             quad_forces: self.system.quad_force.iter().map(|&f| to_lab(f)).collect(),
             eps: self.disc.eps,
             mu: self.mu,
+            medium: self.medium,
             external_force: to_lab([ext[0], ext[1]]),
             external_torque: ext[2],
             wall: self.wall(),

@@ -2,7 +2,7 @@
 //! (forces on the quadrature points, pressures, the centroid's velocity, the residuals).
 
 use super::{RigidMotion, Solver};
-use crate::sim::stokes::kernel::{plane_pressure_row, pressure_3d, velocity_3d};
+use crate::sim::stokes::medium::Medium;
 use crate::sim::stokes::wall::{PlaneWall, TiltedWall};
 
 /// Everything one solve returns (lab frame).
@@ -37,6 +37,8 @@ pub struct Solution {
     pub eps: f64,
     /// Viscosity used.
     pub mu: f64,
+    /// The medium: [`Self::velocity_at`] and [`Self::pressure_at`] use its kernel.
+    pub medium: Medium,
 }
 
 impl Solution {
@@ -48,7 +50,7 @@ impl Solution {
         for (p, f) in self.quad_points.iter().zip(&self.quad_forces) {
             let f3 = [f[0], f[1], 0.0];
             let v = match &self.wall {
-                None => velocity_3d(f3, [x[0] - p[0], x[1] - p[1], x[2]], self.eps, self.mu),
+                None => self.medium.velocity_3d(f3, [x[0] - p[0], x[1] - p[1], x[2]], self.eps, self.mu),
                 Some(w) => w.velocity_3d(f3, [p[0], p[1], 0.0], x, self.eps, self.mu),
             };
             u[0] += v[0];
@@ -70,7 +72,7 @@ impl Solution {
         self.quad_points
             .iter()
             .zip(&self.quad_forces)
-            .map(|(p, f)| pressure_3d([f[0], f[1], 0.0], [x[0] - p[0], x[1] - p[1], x[2]], self.eps))
+            .map(|(p, f)| self.medium.pressure_3d([f[0], f[1], 0.0], [x[0] - p[0], x[1] - p[1], x[2]], self.eps))
             .sum()
     }
 }
@@ -92,11 +94,12 @@ impl Solver {
     /// Pressures at the vertices after a solve.
     pub fn vertex_pressures(&self, out: &mut [f64]) {
         let e2 = self.disc.eps * self.disc.eps;
+        let medium = self.medium;
         for (o, &i) in out.iter_mut().zip(&self.disc.vertex_points) {
             let xi = self.geometry.xf[i];
             let mut p = 0.0;
             for (xq, f) in self.geometry.xq.iter().zip(&self.system.quad_force) {
-                let (px, py) = plane_pressure_row(xi[0] - xq[0], xi[1] - xq[1], e2);
+                let (px, py) = medium.plane_pressure_row(xi[0] - xq[0], xi[1] - xq[1], e2);
                 p += px * f[0] + py * f[1];
             }
             *o = p;

@@ -21,6 +21,7 @@ mod rows;
 
 use super::{RigidMotion, SolveInput, SolveMode, Solver};
 use crate::error::{Error, Result};
+use crate::sim::stokes::medium::Medium;
 
 /// Which lane kernel a [`LaneSolver`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,6 +118,8 @@ pub(super) struct LaneShape<'a> {
     pub(super) e2: f64,
     /// `1 / mu`.
     pub(super) inv_mu: f64,
+    /// The medium (the kernel of the no-slip rows).
+    pub(super) medium: Medium,
     pub(super) member_start: &'a [usize],
     pub(super) members: &'a [(usize, f64)],
     pub(super) owner_start: &'a [usize],
@@ -137,6 +140,7 @@ struct LaneWork {
 /// module doc).
 pub struct LaneSolver {
     kind: LaneKind,
+    medium: Medium,
     m: usize,
     nq: usize,
     work: LaneWork,
@@ -162,6 +166,7 @@ impl LaneSolver {
         let n = 2 * m + 3;
         Ok(Self {
             kind,
+            medium: solver.medium,
             m,
             nq,
             work: LaneWork {
@@ -186,9 +191,13 @@ impl LaneSolver {
     }
 
     /// Whether `solver` can be solved in lanes: the direct solve without hard contact (hard
-    /// contact needs further solves with each swimmer's own factors), same discretization.
+    /// contact needs further solves with each swimmer's own factors), same discretization and
+    /// medium.
     pub fn accepts(&self, solver: &Solver) -> bool {
-        Self::solves(solver) && solver.disc.force.len() == self.m && solver.disc.quad.len() == self.nq
+        Self::solves(solver)
+            && solver.disc.force.len() == self.m
+            && solver.disc.quad.len() == self.nq
+            && solver.medium == self.medium
     }
 
     /// Whether `solver`'s settings can be solved in lanes at all: the direct solve without hard
@@ -210,7 +219,9 @@ impl LaneSolver {
             results.push(if self.accepts(solver) {
                 solver.begin_solve(input).map(|()| RigidMotion::default())
             } else {
-                Err(Error::SolveFailed("a lane solve needs the direct solve without hard contact".into()))
+                Err(Error::SolveFailed(
+                    "a lane solve needs the direct solve without hard contact, in the lanes' medium".into(),
+                ))
             });
         }
         // The healthy swimmers fill the first lanes of the narrowest width that holds them; the
@@ -311,6 +322,7 @@ fn assemble_lanes<const W: usize>(lanes: &mut LaneSolver, solvers: &[&Solver]) {
         nq,
         e2: disc.eps * disc.eps,
         inv_mu: 1.0 / solvers[src[0]].mu,
+        medium: lanes.medium,
         member_start: &disc.member_start,
         members: &disc.members,
         owner_start: &disc.owner_start,

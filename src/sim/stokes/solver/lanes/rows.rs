@@ -5,6 +5,7 @@
 
 use super::LaneShape;
 use crate::sim::stokes::kernel::INV_8PI;
+use crate::sim::stokes::medium::{Medium, brinkman_plane_velocity_block};
 
 /// Fills the no-slip and balance rows of the augmented lane systems `system` (`n` rows of
 /// `n + 1` lane vectors; the right-hand side column is left alone) from the lanes' `points`
@@ -34,16 +35,31 @@ pub(super) fn assemble<const W: usize>(
         for q in 0..nq {
             let (a, b) = (qx[q], qy[q]);
             let (mut oxx, mut oxy, mut oyy) = ([0.0; W], [0.0; W], [0.0; W]);
-            for l in 0..W {
-                // `plane_velocity_block` times `1 / mu`, in the same order.
-                let (dx, dy) = (xi[l] - a[l], yi[l] - b[l]);
-                let r2 = dx * dx + dy * dy;
-                let d = r2 + e2;
-                let inv = INV_8PI / (d * d.sqrt());
-                let c = (r2 + 2.0 * e2) * inv;
-                oxx[l] = (c + dx * dx * inv) * inv_mu;
-                oxy[l] = dx * dy * inv * inv_mu;
-                oyy[l] = (c + dy * dy * inv) * inv_mu;
+            match shape.medium {
+                Medium::Newtonian => {
+                    for l in 0..W {
+                        // `plane_velocity_block` times `1 / mu`, in the same order.
+                        let (dx, dy) = (xi[l] - a[l], yi[l] - b[l]);
+                        let r2 = dx * dx + dy * dy;
+                        let d = r2 + e2;
+                        let inv = INV_8PI / (d * d.sqrt());
+                        let c = (r2 + 2.0 * e2) * inv;
+                        oxx[l] = (c + dx * dx * inv) * inv_mu;
+                        oxy[l] = dx * dy * inv * inv_mu;
+                        oyy[l] = (c + dy * dy * inv) * inv_mu;
+                    }
+                }
+                Medium::Brinkman { alpha } => {
+                    // The scalar kernel per lane (its series or closed form depends on the
+                    // distance, so the lanes branch apart); the same function as the scalar
+                    // assembly, so the same bits.
+                    for l in 0..W {
+                        let (sxx, sxy, syy) = brinkman_plane_velocity_block(xi[l] - a[l], yi[l] - b[l], e2, alpha);
+                        oxx[l] = sxx * inv_mu;
+                        oxy[l] = sxy * inv_mu;
+                        oyy[l] = syy * inv_mu;
+                    }
+                }
             }
             kxx[q] = oxx;
             kxy[q] = oxy;

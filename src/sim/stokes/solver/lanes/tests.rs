@@ -60,6 +60,12 @@ fn lane_assembly_is_the_scalar_assembly_bit_for_bit() {
     let cfg = DiscretizationConfig::default();
     for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
         assembly_is_bitwise::<4>(&|| Solver::new(sw, &cfg, 0.8).unwrap());
+        assembly_is_bitwise::<4>(&|| {
+            Solver::new(sw, &cfg, 0.8)
+                .unwrap()
+                .with_medium(crate::sim::stokes::Medium::Brinkman { alpha: 3.0 })
+                .unwrap()
+        });
         assembly_is_bitwise::<8>(&|| {
             let plate = PlateObstacle {
                 height: 4.0,

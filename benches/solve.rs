@@ -1,9 +1,10 @@
 //! Criterion benches of the Stokes core: one solve and one RL step (20 solves for the chain,
-//! 40 for the ring), paper discretization, one thread.
+//! 40 for the ring), paper discretization, one thread; one solve in the Brinkman medium beside
+//! the Stokes one.
 
 use chemoswim::sim::dynamics::{State, Stepper, TimeConfig};
 use chemoswim::sim::stokes::solver::SolveInput;
-use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind, LaneSolver, Solver};
+use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind, LaneSolver, Medium, Solver};
 use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -13,8 +14,9 @@ fn cases() -> Vec<(&'static str, Swimmer)> {
 }
 
 fn bench_solve(c: &mut Criterion) {
-    for (name, sw) in cases() {
-        let mut solver = Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap();
+    let media = [("", Medium::Newtonian), (" brinkman alpha=3", Medium::Brinkman { alpha: 3.0 })];
+    for ((name, sw), (medium_name, medium)) in cases().into_iter().flat_map(|c| media.map(move |m| (c, m))) {
+        let mut solver = Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap().with_medium(medium).unwrap();
         let theta =
             sw.closed_shape_near(&(0..sw.hinges()).map(|i| 0.3 * (i as f64).sin()).collect::<Vec<_>>()).unwrap();
         let theta = if sw.topology() == chemoswim::Topology::Chain {
@@ -25,7 +27,7 @@ fn bench_solve(c: &mut Criterion) {
         let raw: Vec<f64> = (0..sw.hinges()).map(|i| (i as f64).cos()).collect();
         let mut rates = vec![0.0; sw.hinges()];
         sw.admissible_rates(&theta, &raw, 1.0, &mut rates);
-        c.bench_function(&format!("solve {name}"), |b| {
+        c.bench_function(&format!("solve {name}{medium_name}"), |b| {
             b.iter(|| {
                 let input = SolveInput { pose: Pose::default(), theta: &theta, rates: &rates, flow: None, time: 0.0 };
                 black_box(solver.solve_motion(black_box(&input)).unwrap())

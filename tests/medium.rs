@@ -230,42 +230,6 @@ fn the_far_field_decays_faster_than_the_stokeslets() {
     assert!((at(0.01) / stokes(0.01) - 1.0).abs() < 0.05);
 }
 
-/// Drag of a sphere of `n` blobs (radius `a`, spacing `h`, `eps = eps_over_h * h`) translating
-/// at unit speed in the medium, over `6 pi mu a`.
-fn sphere_drag(m: &Medium, n: usize, eps_over_h: f64) -> f64 {
-    let a = 1.0;
-    let pts: Vec<[f64; 3]> = (0..n)
-        .map(|i| {
-            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
-            let r = (1.0 - z * z).sqrt();
-            let ph = PI * (3.0 - 5f64.sqrt()) * i as f64;
-            [a * r * ph.cos(), a * r * ph.sin(), a * z]
-        })
-        .collect();
-    let eps = eps_over_h * (4.0 * PI * a * a / n as f64).sqrt();
-    let size = 3 * n;
-    let mut k = nalgebra::DMatrix::<f64>::zeros(size, size);
-    for i in 0..n {
-        for j in 0..n {
-            let x = [pts[i][0] - pts[j][0], pts[i][1] - pts[j][1], pts[i][2] - pts[j][2]];
-            for d in 0..3 {
-                let mut f = [0.0; 3];
-                f[d] = 1.0;
-                let u = m.velocity_3d(f, x, eps, 1.0);
-                for e in 0..3 {
-                    k[(3 * i + e, 3 * j + d)] = u[e];
-                }
-            }
-        }
-    }
-    let mut b = nalgebra::DVector::<f64>::zeros(size);
-    for i in 0..n {
-        b[3 * i] = 1.0;
-    }
-    let f = k.lu().solve(&b).unwrap();
-    (0..n).map(|i| f[3 * i]).sum::<f64>() / (6.0 * PI * a)
-}
-
 #[test]
 fn a_sphere_of_blobs_feels_brinkmans_drag() {
     // Brinkman's drag on a solid sphere, 6 pi mu a U (1 + alpha a + alpha^2 a^2 / 9), plus the
@@ -273,7 +237,8 @@ fn a_sphere_of_blobs_feels_brinkmans_drag() {
     // mu alpha^2 (4/3) pi a^3 U: 6 pi mu a U (1 + alpha a + alpha^2 a^2 / 3).
     for alpha in [0.0, 1.0, 3.0] {
         let expected = 1.0 + alpha + alpha * alpha / 3.0;
-        let drag = sphere_drag(&Medium::Brinkman { alpha }, 800, 0.5);
+        let m = Medium::Brinkman { alpha };
+        let drag = sphere_drag(800, 0.5, |f, x, eps| m.velocity_3d(f, x, eps, 1.0));
         let err = (drag / expected - 1.0).abs();
         eprintln!(
             "alpha a = {alpha}: drag / (6 pi mu a U) = {drag:.4}, expected {expected:.4} ({:+.2} %)",

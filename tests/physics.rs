@@ -74,43 +74,12 @@ fn in_plane_blocks_equal_the_3d_kernel() {
 
 /// Drag on a sphere of radius a built from regularized Stokeslets on a Fibonacci lattice,
 /// eps = 0.35 h with h the mean spacing, against Stokes' law 6 pi mu a U.
-fn sphere_drag(n: usize) -> f64 {
-    let a = 1.0;
-    let pts: Vec<[f64; 3]> = (0..n)
-        .map(|i| {
-            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
-            let r = (1.0 - z * z).sqrt();
-            let ph = PI * (3.0 - 5f64.sqrt()) * i as f64;
-            [a * r * ph.cos(), a * r * ph.sin(), a * z]
-        })
-        .collect();
-    let eps = 0.35 * (4.0 * PI * a * a / n as f64).sqrt();
-    let m = 3 * n;
-    let mut k = nalgebra::DMatrix::<f64>::zeros(m, m);
-    for i in 0..n {
-        for j in 0..n {
-            let x = [pts[i][0] - pts[j][0], pts[i][1] - pts[j][1], pts[i][2] - pts[j][2]];
-            for d in 0..3 {
-                let mut f = [0.0; 3];
-                f[d] = 1.0;
-                let u = velocity_3d(f, x, eps, 1.0);
-                for e in 0..3 {
-                    k[(3 * i + e, 3 * j + d)] = u[e];
-                }
-            }
-        }
-    }
-    let mut b = nalgebra::DVector::<f64>::zeros(m);
-    for i in 0..n {
-        b[3 * i] = 1.0;
-    }
-    let f = k.lu().solve(&b).unwrap();
-    (0..n).map(|i| f[3 * i]).sum::<f64>() / (6.0 * PI * a)
-}
-
 #[test]
 fn sphere_of_blobs_obeys_stokes_law() {
-    let errors: Vec<f64> = [200, 800].iter().map(|&n| (sphere_drag(n) - 1.0).abs()).collect();
+    let errors: Vec<f64> = [200, 800]
+        .iter()
+        .map(|&n| (sphere_drag(n, 0.35, |f, x, eps| velocity_3d(f, x, eps, 1.0)) - 1.0).abs())
+        .collect();
     assert!(errors[1] < 0.01, "800 blobs: drag off by {:.4}", errors[1]);
     assert!(errors[1] < errors[0], "refinement must help: {errors:?}");
 }

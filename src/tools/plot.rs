@@ -108,6 +108,64 @@ pub fn curves(stem: &Path, title: &str, xlabel: &str, panels: &[Panel]) -> Resul
     Ok(png_and_svg!(stem, size, |root| draw(root, title, xlabel, panels)))
 }
 
+/// Several named series of `(x, y)` points in one panel, with a legend, into `<stem>.png` and
+/// `<stem>.svg` (a quantity against a parameter for several policies); returns both paths.
+pub fn series(
+    stem: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> Result<Vec<PathBuf>> {
+    if lines.iter().all(|l| l.1.is_empty()) {
+        return Err(invalid("plot", "no points", "nothing to draw"));
+    }
+    register_font();
+    Ok(png_and_svg!(stem, (900u32, 520u32), |root| draw_series(root, title, xlabel, ylabel, lines)))
+}
+
+fn draw_series<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> std::result::Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(title, ("sans-serif", 20)).map_err(err)?;
+    let (x0, x1) = range(lines.iter().flat_map(|l| l.1.iter().map(|q| q.0)));
+    let (y0, y1) = range(lines.iter().flat_map(|l| l.1.iter().map(|q| q.1)).chain([0.0]));
+    let mut chart = ChartBuilder::on(&root)
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).label_style(("sans-serif", 14)).draw().map_err(err)?;
+    for (k, (name, points)) in lines.iter().enumerate() {
+        let color = Palette99::pick(k).to_rgba();
+        chart
+            .draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))
+            .map_err(err)?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        chart.draw_series(points.iter().map(|&q| Circle::new(q, 4, color.filled()))).map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
 /// One picture of a swimmer: its body (vertex polyline) and optional flow arrows.
 pub struct Frame {
     /// Vertices (chain: open polyline; ring: closed).

@@ -38,6 +38,8 @@ pub struct SkillReport {
     pub warmup: usize,
     /// The seed of the sampled actions, or none for the deterministic policy.
     pub stochastic: Option<u64>,
+    /// The medium the skill swam in.
+    pub medium: crate::sim::stokes::Medium,
 }
 
 /// A recorded run of one swimmer.
@@ -164,6 +166,7 @@ pub fn evaluate(
             null_fraction: rec.nulls[a..b].iter().filter(|&&x| x).count() as f64 / win as f64,
             warmup,
             stochastic,
+            medium: policy.meta.config.scenario()?.medium,
         },
         rec,
     ))

@@ -138,3 +138,41 @@ pub fn matrix_error(k: &[f64], mat: &[f32], i: usize, n: usize, matrix_free: boo
         kerr
     }
 }
+
+/// Drag of a sphere of `n` regularized point forces (radius 1, a Fibonacci lattice of spacing
+/// `h`, `eps = eps_over_h * h`) translating at unit speed along x, over `6 pi mu a`; `velocity`
+/// is the kernel `(f, x, eps) -> u` (viscosity 1).
+pub fn sphere_drag(n: usize, eps_over_h: f64, velocity: impl Fn([f64; 3], [f64; 3], f64) -> [f64; 3]) -> f64 {
+    use std::f64::consts::PI;
+    let a = 1.0;
+    let pts: Vec<[f64; 3]> = (0..n)
+        .map(|i| {
+            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let ph = PI * (3.0 - 5f64.sqrt()) * i as f64;
+            [a * r * ph.cos(), a * r * ph.sin(), a * z]
+        })
+        .collect();
+    let eps = eps_over_h * (4.0 * PI * a * a / n as f64).sqrt();
+    let size = 3 * n;
+    let mut k = nalgebra::DMatrix::<f64>::zeros(size, size);
+    for i in 0..n {
+        for j in 0..n {
+            let x = [pts[i][0] - pts[j][0], pts[i][1] - pts[j][1], pts[i][2] - pts[j][2]];
+            for d in 0..3 {
+                let mut f = [0.0; 3];
+                f[d] = 1.0;
+                let u = velocity(f, x, eps);
+                for e in 0..3 {
+                    k[(3 * i + e, 3 * j + d)] = u[e];
+                }
+            }
+        }
+    }
+    let mut b = nalgebra::DVector::<f64>::zeros(size);
+    for i in 0..n {
+        b[3 * i] = 1.0;
+    }
+    let f = k.lu().solve(&b).expect("the sphere's Stokeslet matrix is regular");
+    (0..n).map(|i| f[3 * i]).sum::<f64>() / (6.0 * PI * a)
+}

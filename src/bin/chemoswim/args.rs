@@ -2,6 +2,7 @@
 
 use anyhow::{Result, bail};
 use chemoswim::gpu::GpuContext;
+use chemoswim::sim::stokes::Medium;
 use chemoswim::sim::swimmer::Topology;
 use clap::ValueEnum;
 use std::sync::Arc;
@@ -26,6 +27,41 @@ impl From<SwimmerArg> for Topology {
             SwimmerArg::Chain => Topology::Chain,
             SwimmerArg::Ring => Topology::Ring,
         }
+    }
+}
+
+/// `--medium`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum MediumArg {
+    Newtonian,
+    Brinkman,
+}
+
+/// `--medium` and `--alpha`: the fluid, where a subcommand lets it be chosen.
+#[derive(clap::Args)]
+pub struct MediumArgs {
+    /// The fluid: newtonian (Stokes flow) or brinkman (a gel-like porous medium; give --alpha).
+    #[arg(long, value_enum)]
+    medium: Option<MediumArg>,
+    /// The Brinkman medium's resistance alpha (1 / L; permeability 1 / alpha^2).
+    #[arg(long, allow_hyphen_values = true)]
+    alpha: Option<f64>,
+}
+
+impl MediumArgs {
+    /// The medium given, `None` when neither flag is; `--alpha` belongs to `--medium brinkman`.
+    pub fn medium(&self) -> Result<Option<Medium>> {
+        let m = match (self.medium, self.alpha) {
+            (None, None) => return Ok(None),
+            (Some(MediumArg::Newtonian), None) => Medium::Newtonian,
+            (Some(MediumArg::Brinkman), Some(alpha)) => Medium::Brinkman { alpha },
+            (Some(MediumArg::Brinkman), None) => bail!("--medium brinkman needs --alpha A (the resistance, 1 / L)"),
+            (_, Some(_)) => bail!(
+                "--alpha is the Brinkman medium's resistance: give --medium brinkman too (the asymmetric bound's factor is --bound-alpha)"
+            ),
+        };
+        m.validate()?;
+        Ok(Some(m))
     }
 }
 

@@ -1,16 +1,18 @@
 //! `chemoswim eval-skill`: a trained skill's speed, turning and stroke, with pictures.
 
-use crate::args::{Format, print_json};
-use anyhow::Result;
+use crate::args::{Format, MediumArgs, print_json};
+use anyhow::{Context, Result};
 use chemoswim::hierarchy::train::Policy;
+use chemoswim::sim::stokes::Medium;
 use chemoswim::tools::{plot, skill};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// The policy folder (policies/<name> or runs/<name>/policy).
-    #[arg(long)]
-    policy: PathBuf,
+    /// The policy folder (policies/<name> or runs/<name>/policy); with --alphas, repeat it to
+    /// compare several skills.
+    #[arg(long, required = true)]
+    policy: Vec<PathBuf>,
     /// Steps measured after the warm-up (whole strokes within them).
     #[arg(long, default_value_t = 200)]
     steps: usize,
@@ -26,13 +28,92 @@ pub struct Args {
     /// Sample the actions from the policy (with this seed) instead of taking its mean.
     #[arg(long)]
     stochastic: Option<u64>,
+    /// Evaluate in this medium instead of the one the skill was trained in (a skill trained in
+    /// water, swum in the gel).
+    #[command(flatten)]
+    medium: MediumArgs,
+    /// Evaluate every policy in the Brinkman medium at each of these resistances (0: the
+    /// Newtonian fluid) and print a table; with --figure, draw the speeds against alpha.
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["medium", "alpha", "picture", "gif"])]
+    alphas: Option<Vec<f64>>,
+    /// With --alphas: write the speeds against alpha (PNG and SVG) to this path stem.
+    #[arg(long, requires = "alphas")]
+    figure: Option<PathBuf>,
     /// Output format.
     #[arg(long, value_enum, default_value = "json")]
     format: Format,
 }
 
+/// The policy with its scenario's medium replaced by `m`.
+fn in_medium(mut p: Policy, m: Medium) -> Result<Policy> {
+    let sc = p.meta.config.scenario.as_mut().ok_or_else(|| anyhow::anyhow!("the policy's config has no scenario"))?;
+    sc.medium = m;
+    sc.validate()?;
+    Ok(p)
+}
+
+/// One row of `--alphas`.
+#[derive(serde::Serialize)]
+struct MediumRow {
+    policy: String,
+    alpha: f64,
+    report: skill::SkillReport,
+}
+
+/// `--alphas`: every policy at every resistance.
+fn sweep(a: &Args, alphas: &[f64]) -> Result<()> {
+    let mut rows = Vec::new();
+    let mut lines = Vec::new();
+    for dir in &a.policy {
+        let p = Policy::load(dir)?;
+        let name = p.meta.config.name.clone();
+        let mut points = Vec::new();
+        for &alpha in alphas {
+            let m = if alpha == 0.0 { Medium::Newtonian } else { Medium::Brinkman { alpha } };
+            let q = in_medium(Policy::load(dir)?, m)?;
+            let (report, _) = skill::evaluate(&q, a.warmup, a.steps, a.stochastic)
+                .with_context(|| format!("{} at alpha = {alpha}", dir.display()))?;
+            eprintln!(
+                "{name} at alpha = {alpha}: speed {:.5}, rotation {:+.5}, null {:.3}",
+                report.speed, report.rotation_rate, report.null_fraction
+            );
+            points.push((alpha, report.speed));
+            rows.push(MediumRow { policy: dir.display().to_string(), alpha, report });
+        }
+        lines.push((name, points));
+    }
+    if let Some(stem) = &a.figure {
+        let title = "Swimming speed against the medium's resistance (deterministic policies)";
+        for f in plot::series(stem, title, "alpha (1 / L; 0: Newtonian)", "speed (Omega_hat L)", &lines)? {
+            eprintln!("wrote {}", f.display());
+        }
+    }
+    match a.format {
+        Format::Json => print_json(&rows)?,
+        Format::Text => {
+            println!("{:<40} {:>7} {:>9} {:>10} {:>6}", "policy", "alpha", "speed", "rotation", "null");
+            for r in &rows {
+                println!(
+                    "{:<40} {:>7} {:>9.5} {:>+10.5} {:>6.3}",
+                    r.policy, r.alpha, r.report.speed, r.report.rotation_rate, r.report.null_fraction
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 pub fn run(a: Args) -> Result<()> {
-    let p = Policy::load(&a.policy)?;
+    if let Some(alphas) = a.alphas.clone() {
+        return sweep(&a, &alphas);
+    }
+    let [dir] = a.policy.as_slice() else {
+        anyhow::bail!("give one --policy (several only with --alphas)");
+    };
+    let mut p = Policy::load(dir)?;
+    if let Some(m) = a.medium.medium()? {
+        p = in_medium(p, m)?;
+    }
     let (report, rec) = skill::evaluate(&p, a.warmup, a.steps, a.stochastic)?;
     let name = p.meta.config.name.clone();
     if let Some(stem) = a.picture {

@@ -1,6 +1,6 @@
 //! `chemoswim kinematics`: one configuration's rigid motion, pressures and residuals.
 
-use crate::args::{Format, SwimmerArg, print_json};
+use crate::args::{Format, MediumArgs, SwimmerArg, print_json};
 use anyhow::{Context, Result};
 use chemoswim::sim::stokes::{DiscretizationConfig, Medium, Method, QuadratureWeights};
 use chemoswim::sim::swimmer::BoundKind;
@@ -17,12 +17,6 @@ pub enum DiscArg {
 pub enum WeightsArg {
     Trapezoid,
     Uniform,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-pub enum MediumArg {
-    Newtonian,
-    Brinkman,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -70,12 +64,8 @@ pub struct Args {
     /// alpha of the asymmetric bound (its lower side is -alpha theta_hat).
     #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
     bound_alpha: f64,
-    /// The fluid: newtonian (Stokes flow) or brinkman (a gel-like porous medium; give --alpha).
-    #[arg(long, value_enum, default_value = "newtonian")]
-    medium: MediumArg,
-    /// The Brinkman medium's resistance alpha (1 / L; permeability 1 / alpha^2).
-    #[arg(long, allow_hyphen_values = true)]
-    alpha: Option<f64>,
+    #[command(flatten)]
+    medium: MediumArgs,
     /// Output format.
     #[arg(long, value_enum, default_value = "json")]
     format: Format,
@@ -86,14 +76,7 @@ pub fn run(a: Args) -> Result<()> {
         DiscArg::Nn => Method::Nn,
         DiscArg::Plain => Method::Plain,
     };
-    let medium = match (a.medium, a.alpha) {
-        (MediumArg::Newtonian, None) => Medium::Newtonian,
-        (MediumArg::Brinkman, Some(alpha)) => Medium::Brinkman { alpha },
-        (MediumArg::Brinkman, None) => anyhow::bail!("--medium brinkman needs --alpha A (the resistance, 1 / L)"),
-        (MediumArg::Newtonian, Some(_)) => anyhow::bail!(
-            "--alpha is the Brinkman medium's resistance: give --medium brinkman too (the asymmetric bound's factor is --bound-alpha)"
-        ),
-    };
+    let medium = a.medium.medium()?.unwrap_or(Medium::Newtonian);
     let req = KinematicsRequest {
         topology: a.swimmer.into(),
         hinges: a.hinges,

@@ -191,7 +191,10 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         assert!(out.observations.iter().all(|o| o.is_finite()));
         count += 1;
     }
-    assert_eq!(count, 18, "the paper's skills (Fig. 2), scenarios of Figs. 3-6 and the ring-in-the-mouth diagnostic");
+    assert_eq!(
+        count, 23,
+        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, and the gel's four skills and static source"
+    );
 }
 
 fn shipped(name: &str) -> chemoswim::env::Scenario {

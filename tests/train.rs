@@ -182,6 +182,17 @@ fn the_shipped_skill_configs_parse() {
         let c = TrainConfig::from_file(&dir.join(format!("{name}.toml"))).unwrap();
         assert_eq!(c.name, name);
     }
+    // The gel's skills: the water ones' settings, in the Brinkman medium.
+    for (name, alpha) in
+        [("chain-forward-gel-1", 1.0), ("chain-forward-gel-3", 3.0), ("chain-forward-gel-10", 10.0), ("chain-left-forward-gel-3", 3.0)]
+    {
+        let c = TrainConfig::from_file(&dir.join(format!("{name}.toml"))).unwrap();
+        assert_eq!(c.name, name);
+        assert_eq!(c.scenario().unwrap().medium, chemoswim::sim::stokes::Medium::Brinkman { alpha }, "{name}");
+        let water = TrainConfig::from_file(&dir.join(format!("{}.toml", name.split("-gel-").next().unwrap()))).unwrap();
+        assert_eq!(c.ppo, water.ppo, "{name}");
+        assert_eq!(c.iterations, water.iterations, "{name}");
+    }
     // The paper's bound rule, with the refused push penalized.
     let paper = TrainConfig::from_file(&dir.join("ring-forward-null.toml")).unwrap();
     let s = paper.scenario().unwrap();

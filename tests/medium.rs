@@ -66,7 +66,7 @@ fn series_and_closed_forms_agree_on_both_sides_of_the_switch() {
         (3.0 * a - e - 0.5 / z, a - e + 0.5 / z)
     };
     for k in 0..=20 {
-        let z = 0.8 + 1.2 * k as f64 / 20.0 - 1e-9;
+        let z = SERIES_BELOW * (0.5 + 0.5 * k as f64 / 20.0) - 1e-9;
         let (c, _, d) = brinkman_rests(z);
         let (cc, dc) = closed(z);
         assert!((c - cc).abs() < 1e-13 && (d - dc).abs() < 1e-13, "z = {z}: ({c}, {d}) vs ({cc}, {dc})");

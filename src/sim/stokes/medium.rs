@@ -41,19 +41,20 @@
 //!
 //! The closed forms of `A` and `C` cancel catastrophically at small `z` (`1 - (1 + z) e^(-z)`
 //! loses all digits as `z -> 0`), so below [`SERIES_BELOW`] the rests are summed from their
-//! Taylor series (alternating, terms falling like `z^j / j!`: 26 terms reach the last digit at
-//! `z = 2`), and above it from the closed forms, where they lose at most a digit. The two
-//! agree to about `1e-15` at the switch, so the kernel is continuous to rounding there.
+//! Taylor series (alternating, terms falling like `z^j / j!`: 18 terms reach the last digit at
+//! `z = 1`), and above it from the closed forms, where they lose at most a digit and a half.
+//! The two agree to about `1e-15` at the switch, so the kernel is continuous to rounding there.
+//! (The GPU, in f32, switches at `z = 2` with 16 terms, where its closed forms lose less.)
 
 use super::kernel::{INV_8PI, plane_pressure_row, plane_velocity_block, pressure_3d, velocity_3d};
 use crate::error::{Result, invalid};
 use serde::{Deserialize, Serialize};
 
 /// Where the Brinkman rests switch from their Taylor series to their closed forms (`z = alpha R`).
-pub const SERIES_BELOW: f64 = 2.0;
+pub const SERIES_BELOW: f64 = 1.0;
 
 /// Number of Taylor terms summed below [`SERIES_BELOW`].
-const SERIES_TERMS: usize = 26;
+const SERIES_TERMS: usize = 18;
 
 /// The medium of a run (`[medium]` in configs).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]

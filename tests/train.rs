@@ -183,9 +183,12 @@ fn the_shipped_skill_configs_parse() {
         assert_eq!(c.name, name);
     }
     // The gel's skills: the water ones' settings, in the Brinkman medium.
-    for (name, alpha) in
-        [("chain-forward-gel-1", 1.0), ("chain-forward-gel-3", 3.0), ("chain-forward-gel-10", 10.0), ("chain-left-forward-gel-3", 3.0)]
-    {
+    for (name, alpha) in [
+        ("chain-forward-gel-1", 1.0),
+        ("chain-forward-gel-3", 3.0),
+        ("chain-forward-gel-10", 10.0),
+        ("chain-left-forward-gel-3", 3.0),
+    ] {
         let c = TrainConfig::from_file(&dir.join(format!("{name}.toml"))).unwrap();
         assert_eq!(c.name, name);
         assert_eq!(c.scenario().unwrap().medium, chemoswim::sim::stokes::Medium::Brinkman { alpha }, "{name}");

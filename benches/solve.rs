@@ -1,10 +1,10 @@
 //! Criterion benches of the Stokes core: one solve and one RL step (20 solves for the chain,
 //! 40 for the ring), paper discretization, one thread; one solve in the Brinkman medium beside
-//! the Stokes one.
+//! the Stokes one; one coupled solve of K chains in one fluid.
 
 use chemoswim::sim::dynamics::{State, Stepper, TimeConfig};
 use chemoswim::sim::stokes::solver::SolveInput;
-use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind, LaneSolver, Medium, Solver};
+use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind, LaneSolver, Medium, SharedFluid, Solver};
 use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -96,5 +96,33 @@ fn bench_rl_step(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_solve, bench_lane_solve, bench_rl_step);
+/// One coupled solve of K chains in one fluid (a row of chains 0.5 L apart), against K.
+fn bench_shared_fluid(c: &mut Criterion) {
+    let sw = Swimmer::chain(9).unwrap();
+    let theta: Vec<f64> = (0..9).map(|i| 0.3 * (i as f64).sin()).collect();
+    let raw: Vec<f64> = (0..9).map(|i| (i as f64).cos()).collect();
+    let mut rates = vec![0.0; 9];
+    sw.admissible_rates(&theta, &raw, 1.0, &mut rates);
+    let mut group = c.benchmark_group("shared fluid");
+    group.sample_size(10);
+    for k in [1usize, 2, 4, 8, 16, 32] {
+        let mut solvers: Vec<Solver> =
+            (0..k).map(|_| Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap()).collect();
+        let poses: Vec<Pose> = (0..k).map(|i| Pose { x: 0.0, y: 0.5 * i as f64, heading: 0.0 }).collect();
+        let mut shared = SharedFluid::new();
+        group.bench_function(format!("K={k} chains"), |b| {
+            b.iter(|| {
+                let inputs: Vec<SolveInput> = poses
+                    .iter()
+                    .map(|&pose| SolveInput { pose, theta: &theta, rates: &rates, flow: None, time: 0.0 })
+                    .collect();
+                let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
+                black_box(shared.solve_motions(&mut refs, &inputs).unwrap())
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_solve, bench_lane_solve, bench_rl_step, bench_shared_fluid);
 criterion_main!(benches);

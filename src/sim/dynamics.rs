@@ -9,7 +9,7 @@
 //! substep, so the polygon stays closed to round-off however long the run.
 
 use crate::error::{Error, Result, check_finite, check_len, invalid};
-use crate::sim::stokes::solver::{HardContact, LaneSolver, RigidMotion, SolveInput};
+use crate::sim::stokes::solver::{HardContact, LaneSolver, RigidMotion, SharedFluid, SolveInput};
 use crate::sim::stokes::{AmbientFlow, Solver};
 use crate::sim::swimmer::{Gap, HeldGap, JointBounds, Pose, ShapeHold, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
@@ -745,7 +745,8 @@ impl Integrator {
     }
 }
 
-/// One swimmer of a group advanced in lanes: its stepper, its state and its rates.
+/// One swimmer of a group advanced together ([`advance_in_lanes`], [`advance_in_shared_fluid`]):
+/// its stepper, its state and its rates.
 pub struct LaneMember<'a> {
     /// The swimmer's stepper (its own solver does the per-swimmer parts of each solve).
     pub stepper: &'a mut Stepper,
@@ -829,4 +830,79 @@ pub fn advance_in_lanes(
             }))
         })
         .collect()
+}
+
+/// [`Stepper::advance`] over `duration` for swimmers that share one fluid ([`SharedFluid`]):
+/// at every stage of every substep their solves are one coupled solve, so each moves in the
+/// others' flow, and the recorded vertex pressures include the others' forces. A swimmer
+/// holding still takes zero rates (`law`) and is carried by the flow. Any failed solve fails
+/// the whole group (the swimmers' motions are one solution); the states are then part-way.
+/// Members must share one batch's settings (body plan, discretization, time stepping).
+pub fn advance_in_shared_fluid(
+    group: &mut [LaneMember<'_>],
+    shared: &mut SharedFluid,
+    duration: f64,
+) -> Result<Vec<StepReport>> {
+    let Some(first) = group.first() else { return Ok(Vec::new()) };
+    let (steps, dt) = first.stepper.substeps(duration);
+    let stages = first.stepper.time.integrator.stages();
+    let mut mean_pressure: Vec<Vec<f64>> =
+        group.iter().map(|m| vec![0.0; if m.stepper.record_pressure { m.stepper.pressure.len() } else { 0 }]).collect();
+    for _ in 0..steps {
+        for m in group.iter_mut() {
+            m.stepper.begin_substep(m.state);
+        }
+        for stage in 0..stages {
+            let mut times = Vec::with_capacity(group.len());
+            for m in group.iter_mut() {
+                times.push(m.stepper.begin_stage(stage, m.state.time, dt, m.law));
+            }
+            let motions = {
+                let mut solvers = Vec::with_capacity(group.len());
+                let mut inputs = Vec::with_capacity(group.len());
+                for (m, &t) in group.iter_mut().zip(&times) {
+                    let (solver, input) = m.stepper.stage_solve(t);
+                    solvers.push(solver);
+                    inputs.push(input);
+                }
+                shared.solve_motions(&mut solvers, &inputs)?
+            };
+            for (m, mo) in group.iter_mut().zip(motions) {
+                m.stepper.end_stage(stage, Some(mo));
+            }
+            if stage == 0 {
+                let solvers: Vec<&Solver> = group.iter().map(|m| &m.stepper.solver).collect();
+                let extra: Vec<Vec<f64>> = (0..group.len())
+                    .map(|a| {
+                        let mut p = vec![0.0; group[a].stepper.pressure.len()];
+                        if group[a].stepper.record_pressure {
+                            shared.add_neighbour_pressures(&solvers, a, &mut p);
+                        }
+                        p
+                    })
+                    .collect();
+                for (m, e) in group.iter_mut().zip(extra) {
+                    m.stepper.pressure.iter_mut().zip(e).for_each(|(p, q)| *p += q);
+                }
+            }
+        }
+        for (m, acc) in group.iter_mut().zip(mean_pressure.iter_mut()) {
+            let t = m.state.time;
+            m.stepper.finish_substep(m.state, t, dt);
+            for (a, p) in acc.iter_mut().zip(&m.stepper.pressure) {
+                *a += p / steps as f64;
+            }
+        }
+    }
+    Ok(mean_pressure
+        .into_iter()
+        .map(|mean_pressure| StepReport {
+            null: false,
+            contact: false,
+            solves: steps * stages,
+            mean_pressure,
+            iterations: 0,
+            max_residual: 0.0,
+        })
+        .collect())
 }

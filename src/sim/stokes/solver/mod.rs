@@ -83,7 +83,9 @@
 //! deformation velocities), `assembly` (the bordered system and its right-hand side) with
 //! `images` (the image planes' blocks in its no-slip rows), `linear` (the LU or GMRES solve),
 //! `contact` (the contact check, the steric load and the hard contact) and `solution` (what
-//! is read off the solved system).
+//! is read off the solved system). Beside them, `lanes` solves several swimmers' systems at
+//! once in SIMD lanes, and `shared` couples several swimmers' systems in one fluid
+//! ([`SharedFluid`]).
 
 mod assembly;
 mod contact;
@@ -91,10 +93,12 @@ mod geometry;
 mod images;
 mod lanes;
 mod linear;
+mod shared;
 mod solution;
 
 pub use contact::HardContact;
 pub use lanes::{LaneKind, LaneSolver};
+pub use shared::SharedFluid;
 pub use solution::Solution;
 
 use super::discretization::{Discretization, DiscretizationConfig};

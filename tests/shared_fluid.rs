@@ -1,0 +1,278 @@
+//! Swimmers in one fluid: the coupled solve against the swimmer alone, symmetry, frame
+//! invariance, no slip in the shared flow, and a passive body pushed by its neighbour.
+
+mod common;
+use chemoswim::sim::stokes::solver::SolveInput;
+use chemoswim::sim::stokes::{DiscretizationConfig, Medium, SharedFluid, Solver};
+use chemoswim::sim::swimmer::{Pose, Swimmer};
+use common::*;
+
+fn solver(sw: Swimmer) -> Solver {
+    Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap()
+}
+
+/// The largest difference of two rigid motions.
+fn gap(a: &chemoswim::sim::stokes::solver::RigidMotion, b: &chemoswim::sim::stokes::solver::RigidMotion) -> f64 {
+    (a.velocity[0] - b.velocity[0])
+        .abs()
+        .max((a.velocity[1] - b.velocity[1]).abs())
+        .max((a.rotation_rate - b.rotation_rate).abs())
+}
+
+/// Swimmers `(pose, theta, rates)` solved together; returns their motions.
+fn together(
+    sw: Swimmer,
+    medium: Medium,
+    cases: &[(Pose, Vec<f64>, Vec<f64>)],
+) -> Vec<chemoswim::sim::stokes::solver::RigidMotion> {
+    let mut solvers: Vec<Solver> = cases.iter().map(|_| solver(sw).with_medium(medium).unwrap()).collect();
+    let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
+    let inputs: Vec<SolveInput> = cases.iter().map(|(p, t, r)| input(*p, t, r)).collect();
+    SharedFluid::new().solve_motions(&mut refs, &inputs).unwrap()
+}
+
+#[test]
+fn one_swimmer_in_a_shared_fluid_moves_as_alone() {
+    let mut r = rng(31);
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
+        let theta = random_shape(&sw, &mut r, 0.8);
+        let rates = random_rates(&sw, &theta, &mut r);
+        let pose = random_pose(&mut r);
+        let alone = solver(sw).solve_motion(&input(pose, &theta, &rates)).unwrap();
+        let shared = together(sw, Medium::Newtonian, &[(pose, theta, rates)]);
+        assert!(gap(&alone, &shared[0]) < 1e-12 * alone.velocity[0].hypot(alone.velocity[1]).max(1e-3));
+    }
+}
+
+#[test]
+fn two_swimmers_far_apart_move_as_alone_with_the_dipole_decay() {
+    // Force- and torque-free swimmers stir the fluid as force dipoles: a neighbour at distance
+    // d changes a swimmer's motion by O(1/d^2) (faster than the O(1/d) of a pushed body).
+    let sw = Swimmer::chain(9).unwrap();
+    let mut r = rng(32);
+    let ta = random_shape(&sw, &mut r, 0.8);
+    let rates_a = random_rates(&sw, &ta, &mut r);
+    let tb = random_shape(&sw, &mut r, 0.8);
+    let rb = random_rates(&sw, &tb, &mut r);
+    let pa = Pose { x: 0.0, y: 0.0, heading: 0.3 };
+    let alone = solver(sw).solve_motion(&input(pa, &ta, &rates_a)).unwrap();
+    let mut errors = Vec::new();
+    for d in [4.0, 8.0, 16.0, 32.0] {
+        let pb = Pose { x: d * 0.8, y: d * 0.6, heading: -1.1 };
+        let both = together(sw, Medium::Newtonian, &[(pa, ta.clone(), rates_a.clone()), (pb, tb.clone(), rb.clone())]);
+        errors.push((d, gap(&alone, &both[0])));
+    }
+    eprintln!("change of the motion by a neighbour at distance d: {errors:?}");
+    for w in errors.windows(2) {
+        let order = (w[0].1 / w[1].1).log2();
+        assert!(
+            (1.7..2.4).contains(&order),
+            "decay order {order:.2} between d = {} and {}: {errors:?}",
+            w[0].0,
+            w[1].0
+        );
+    }
+    assert!(errors[3].1 < 1e-3 * alone.velocity[0].hypot(alone.velocity[1]), "{errors:?}");
+}
+
+#[test]
+fn a_mirrored_pair_moves_mirror_symmetrically() {
+    // Swimmer B is swimmer A reflected about y = 0: angles and rates negated, pose mirrored.
+    let mut r = rng(33);
+    for medium in [Medium::Newtonian, Medium::Brinkman { alpha: 3.0 }] {
+        let sw = Swimmer::chain(9).unwrap();
+        let theta = random_shape(&sw, &mut r, 0.8);
+        let rates = random_rates(&sw, &theta, &mut r);
+        let pa = Pose { x: 0.2, y: 0.35, heading: 0.4 };
+        let pb = Pose { x: 0.2, y: -0.35, heading: -0.4 };
+        let neg = |v: &[f64]| v.iter().map(|x| -x).collect::<Vec<_>>();
+        let m = together(sw, medium, &[(pa, theta.clone(), rates.clone()), (pb, neg(&theta), neg(&rates))]);
+        let (a, b) = (&m[0], &m[1]);
+        let scale = a.velocity[0].hypot(a.velocity[1]);
+        assert!((a.velocity[0] - b.velocity[0]).abs() < 1e-10 * scale, "{a:?} vs {b:?}");
+        assert!((a.velocity[1] + b.velocity[1]).abs() < 1e-10 * scale, "{a:?} vs {b:?}");
+        assert!((a.rotation_rate + b.rotation_rate).abs() < 1e-10 * scale.max(a.rotation_rate.abs()));
+        // And the neighbour matters at this distance (measured: 4.6e-4 of the speed).
+        let alone = solver(sw).with_medium(medium).unwrap().solve_motion(&input(pa, &theta, &rates)).unwrap();
+        assert!(gap(&alone, a) > 1e-4 * scale, "the pair moves as if alone: {alone:?} vs {a:?}");
+    }
+}
+
+#[test]
+fn the_coupled_solve_is_frame_invariant() {
+    let mut r = rng(34);
+    let sw = Swimmer::chain(9).unwrap();
+    let cases: Vec<(Pose, Vec<f64>, Vec<f64>)> = (0..3)
+        .map(|i| {
+            let theta = random_shape(&sw, &mut r, 0.8);
+            let rates = random_rates(&sw, &theta, &mut r);
+            (Pose { x: 0.7 * i as f64, y: 0.4 * (i as f64).sin(), heading: 0.5 * i as f64 }, theta, rates)
+        })
+        .collect();
+    let base = together(sw, Medium::Newtonian, &cases);
+    let (phi, shift) = (0.9_f64, [1.3, -2.1]);
+    let (c, s) = (phi.cos(), phi.sin());
+    let rot = |v: [f64; 2]| [c * v[0] - s * v[1], s * v[0] + c * v[1]];
+    let moved: Vec<(Pose, Vec<f64>, Vec<f64>)> = cases
+        .iter()
+        .map(|(p, t, rt)| {
+            let q = rot([p.x, p.y]);
+            (Pose { x: q[0] + shift[0], y: q[1] + shift[1], heading: p.heading + phi }, t.clone(), rt.clone())
+        })
+        .collect();
+    let turned = together(sw, Medium::Newtonian, &moved);
+    for (a, b) in base.iter().zip(&turned) {
+        let ra = rot(a.velocity);
+        assert!((ra[0] - b.velocity[0]).abs() < 1e-10 && (ra[1] - b.velocity[1]).abs() < 1e-10, "{a:?} vs {b:?}");
+        assert!((a.rotation_rate - b.rotation_rate).abs() < 1e-10);
+    }
+}
+
+#[test]
+fn the_shared_flow_satisfies_no_slip_on_every_body_and_each_is_force_free() {
+    // The flow of all swimmers' forces together, evaluated at a vertex of each, is that
+    // vertex's velocity; and each swimmer's forces balance on their own.
+    let mut r = rng(35);
+    let sw = Swimmer::chain(9).unwrap();
+    let cases: Vec<(Pose, Vec<f64>, Vec<f64>)> = [(0.0, 0.0, 0.2), (0.3, 0.5, -0.4), (-0.2, -0.45, 2.8)]
+        .iter()
+        .map(|&(x, y, h)| {
+            let theta = random_shape(&sw, &mut r, 0.8);
+            let rates = random_rates(&sw, &theta, &mut r);
+            (Pose { x, y, heading: h }, theta, rates)
+        })
+        .collect();
+    let mut solvers: Vec<Solver> = cases.iter().map(|_| solver(sw)).collect();
+    let inputs: Vec<SolveInput> = cases.iter().map(|(p, t, rt)| input(*p, t, rt)).collect();
+    let mut shared = SharedFluid::new();
+    let motions = {
+        let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
+        shared.solve_motions(&mut refs, &inputs).unwrap()
+    };
+    let refs: Vec<&Solver> = solvers.iter().collect();
+    let mut all = Vec::new();
+    for k in 0..cases.len() {
+        let forces = shared.lab_forces(&refs, k);
+        let total = forces.iter().fold([0.0, 0.0], |a, (_, f)| [a[0] + f[0], a[1] + f[1]]);
+        assert!(total[0].hypot(total[1]) < 1e-10, "swimmer {k} is not force free: {total:?}");
+        all.extend(forces);
+    }
+    let eps = DiscretizationConfig::default().epsilon;
+    for (k, ((p, _, _), mo)) in cases.iter().zip(&motions).enumerate() {
+        let mut u = [0.0; 3];
+        for (x, f) in &all {
+            let v =
+                chemoswim::sim::stokes::kernel::velocity_3d([f[0], f[1], 0.0], [p.x - x[0], p.y - x[1], 0.0], eps, 1.0);
+            u[0] += v[0];
+            u[1] += v[1];
+        }
+        let scale = mo.velocity[0].hypot(mo.velocity[1]);
+        assert!(
+            (u[0] - mo.velocity[0]).abs() < 1e-9 * scale.max(1.0)
+                && (u[1] - mo.velocity[1]).abs() < 1e-9 * scale.max(1.0),
+            "swimmer {k}: flow {u:?} at vertex 0, body {:?}",
+            mo.velocity
+        );
+    }
+}
+
+#[test]
+fn a_passive_body_is_pushed_by_its_neighbours_flow() {
+    // A straight rigid chain beside a dragged one (unit load): it moves along with it, less
+    // the farther it is, and not at all alone.
+    let sw = Swimmer::chain(9).unwrap();
+    let (theta, zero) = (vec![0.0; 9], vec![0.0; 9]);
+    let mut speeds = Vec::new();
+    for d in [0.2, 0.5, 1.0, 2.0] {
+        let mut dragged = solver(sw);
+        dragged.set_load([0.0, 1.0], 0.0).unwrap();
+        let mut passive = solver(sw);
+        let inputs =
+            [input(Pose::default(), &theta, &zero), input(Pose { x: 0.0, y: -d, heading: 0.0 }, &theta, &zero)];
+        let m = SharedFluid::new().solve_motions(&mut [&mut dragged, &mut passive], &inputs).unwrap();
+        assert!(m[1].velocity[1] > 0.0 && m[1].velocity[1] < m[0].velocity[1], "d = {d}: {m:?}");
+        speeds.push(m[1].velocity[1]);
+    }
+    assert!(speeds.windows(2).all(|w| w[0] > w[1]), "{speeds:?}");
+    // In the gel the push dies off faster.
+    let mut far = Vec::new();
+    for medium in [Medium::Newtonian, Medium::Brinkman { alpha: 10.0 }] {
+        let mut dragged = solver(sw).with_medium(medium).unwrap();
+        dragged.set_load([0.0, 1.0], 0.0).unwrap();
+        let mut passive = solver(sw).with_medium(medium).unwrap();
+        let inputs =
+            [input(Pose::default(), &theta, &zero), input(Pose { x: 0.0, y: -1.0, heading: 0.0 }, &theta, &zero)];
+        let m = SharedFluid::new().solve_motions(&mut [&mut dragged, &mut passive], &inputs).unwrap();
+        far.push(m[1].velocity[1] / m[0].velocity[1]);
+    }
+    assert!(far[1] < 0.2 * far[0], "relative push at 1 L: water {}, gel {}", far[0], far[1]);
+}
+
+#[test]
+fn mismatched_or_walled_swimmers_are_refused() {
+    let chain = Swimmer::chain(9).unwrap();
+    let ring = Swimmer::ring(20).unwrap();
+    let (tc, rc) = (vec![0.0; 9], vec![0.0; 9]);
+    let (tr, rr) = (ring.rest_shape(), vec![0.0; 20]);
+    let mut a = solver(chain);
+    let mut b = solver(ring);
+    let inputs = [input(Pose::default(), &tc, &rc), input(Pose { x: 3.0, y: 0.0, heading: 0.0 }, &tr, &rr)];
+    let err = SharedFluid::new().solve_motions(&mut [&mut a, &mut b], &inputs).unwrap_err().to_string();
+    assert!(err.contains("shared fluid") && err.contains("swimmer 1"), "{err}");
+    let mut c = solver(chain).with_wall(chemoswim::sim::stokes::wall::PlaneWall { y: -1.0 }, None).unwrap();
+    let mut d = solver(chain);
+    let inputs = [input(Pose::default(), &tc, &rc), input(Pose { x: 3.0, y: 0.0, heading: 0.0 }, &tc, &rc)];
+    let err = SharedFluid::new().solve_motions(&mut [&mut c, &mut d], &inputs).unwrap_err().to_string();
+    assert!(err.contains("free space"), "{err}");
+}
+
+#[test]
+fn a_mirrored_pair_of_wavy_chains_stays_mirrored_and_swims_unlike_one_alone() {
+    use chemoswim::sim::dynamics::{LaneMember, RateLaw, State, Stepper, TimeConfig, advance_in_shared_fluid};
+    use chemoswim::sim::gait::Gait;
+    let sw = Swimmer::chain(9).unwrap();
+    let gait = Gait::TravellingWave { amplitude: 0.5, omega: 1.6, wavenumber: 2.0 * std::f64::consts::PI / 9.0 }
+        .resolve(sw, 1.0)
+        .unwrap();
+    // The mirror image's rates: negated, at the negated shape.
+    let mirrored = |t: f64, theta: &[f64], out: &mut [f64]| {
+        let neg: Vec<f64> = theta.iter().map(|x| -x).collect();
+        gait.rates(t, &neg, out);
+        out.iter_mut().for_each(|r| *r = -*r);
+    };
+    let stepper = || {
+        Stepper::new(solver(sw), TimeConfig::default(), sw.bounds(Default::default()).unwrap(), 1.0)
+            .unwrap()
+            .record_pressure(true)
+    };
+    let start = gait.initial_shape();
+    let mut sa = State { pose: Pose { x: 0.0, y: 0.3, heading: 0.0 }, theta: start.clone(), time: 0.0 };
+    let mut sb =
+        State { pose: Pose { x: 0.0, y: -0.3, heading: 0.0 }, theta: start.iter().map(|x| -x).collect(), time: 0.0 };
+    let mut lone = sa.clone();
+    let (mut pa, mut pb, mut pl) = (stepper(), stepper(), stepper());
+    let mut shared = SharedFluid::new();
+    let mut last = Vec::new();
+    for _ in 0..40 {
+        let mut group = [
+            LaneMember { stepper: &mut pa, state: &mut sa, law: &gait },
+            LaneMember { stepper: &mut pb, state: &mut sb, law: &mirrored },
+        ];
+        last = advance_in_shared_fluid(&mut group, &mut shared, 0.2).unwrap();
+        pl.advance(&mut lone, 0.2, &gait).unwrap();
+    }
+    assert!(
+        (sa.pose.x - sb.pose.x).abs() < 1e-9 && (sa.pose.y + sb.pose.y).abs() < 1e-9,
+        "{:?} vs {:?}",
+        sa.pose,
+        sb.pose
+    );
+    assert!((sa.pose.heading + sb.pose.heading).abs() < 1e-9);
+    // Mirror images see the same pressures at mirrored vertices (a true scalar).
+    for (p, q) in last[0].mean_pressure.iter().zip(&last[1].mean_pressure) {
+        assert!((p - q).abs() < 1e-8 * p.abs().max(1.0), "{p} vs {q}");
+    }
+    // The neighbour changes the path.
+    let (da, dl) = (sa.pose.x.hypot(sa.pose.y - 0.3), lone.pose.x.hypot(lone.pose.y - 0.3));
+    assert!((da - dl).abs() > 1e-3 * dl, "the pair swims as one alone: {da} vs {dl}");
+}

@@ -60,7 +60,7 @@ impl SharedFluid {
 
     /// The rigid motions (lab frame) of the swimmers `solvers[a]` with `inputs[a]`, all in one
     /// fluid. The solvers must share the body plan, discretization, viscosity and medium.
-    /// Afterwards each solver holds its own forces; [`Self::neighbour_pressures`] gives what
+    /// Afterwards each solver holds its own forces; [`Self::add_neighbour_pressures`] gives what
     /// the others add to its vertex pressures. One failure (a non-finite or singular system)
     /// fails the whole solve, since every swimmer's motion depends on it.
     pub fn solve_motions(&mut self, solvers: &mut [&mut Solver], inputs: &[SolveInput]) -> Result<Vec<RigidMotion>> {

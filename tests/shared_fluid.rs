@@ -77,7 +77,8 @@ fn two_swimmers_far_apart_move_as_alone_with_the_dipole_decay() {
 
 #[test]
 fn a_mirrored_pair_moves_mirror_symmetrically() {
-    // Swimmer B is swimmer A reflected about y = 0: angles and rates negated, pose mirrored.
+    // Swimmer B is swimmer A reflected about y = 0: angles and rates negated, pose mirrored
+    // (the bodies at least 0.2 L apart at these shapes).
     let mut r = rng(33);
     for medium in [Medium::Newtonian, Medium::Brinkman { alpha: 3.0 }] {
         let sw = Swimmer::chain(9).unwrap();
@@ -134,7 +135,7 @@ fn the_shared_flow_satisfies_no_slip_on_every_body_and_each_is_force_free() {
     // vertex's velocity; and each swimmer's forces balance on their own.
     let mut r = rng(35);
     let sw = Swimmer::chain(9).unwrap();
-    let cases: Vec<(Pose, Vec<f64>, Vec<f64>)> = [(0.0, 0.0, 0.2), (0.3, 0.5, -0.4), (-0.2, -0.45, 2.8)]
+    let cases: Vec<(Pose, Vec<f64>, Vec<f64>)> = [(0.0, 0.0, 0.2), (0.2, 1.3, -0.4), (1.0, -1.2, 2.8)]
         .iter()
         .map(|&(x, y, h)| {
             let theta = random_shape(&sw, &mut r, 0.8);
@@ -246,9 +247,9 @@ fn a_mirrored_pair_of_wavy_chains_stays_mirrored_and_swims_unlike_one_alone() {
             .record_pressure(true)
     };
     let start = gait.initial_shape();
-    let mut sa = State { pose: Pose { x: 0.0, y: 0.3, heading: 0.0 }, theta: start.clone(), time: 0.0 };
+    let mut sa = State { pose: Pose { x: 0.0, y: 0.8, heading: 0.0 }, theta: start.clone(), time: 0.0 };
     let mut sb =
-        State { pose: Pose { x: 0.0, y: -0.3, heading: 0.0 }, theta: start.iter().map(|x| -x).collect(), time: 0.0 };
+        State { pose: Pose { x: 0.0, y: -0.8, heading: 0.0 }, theta: start.iter().map(|x| -x).collect(), time: 0.0 };
     let mut lone = sa.clone();
     let (mut pa, mut pb, mut pl) = (stepper(), stepper(), stepper());
     let mut shared = SharedFluid::new();
@@ -273,6 +274,80 @@ fn a_mirrored_pair_of_wavy_chains_stays_mirrored_and_swims_unlike_one_alone() {
         assert!((p - q).abs() < 1e-8 * p.abs().max(1.0), "{p} vs {q}");
     }
     // The neighbour changes the path.
-    let (da, dl) = (sa.pose.x.hypot(sa.pose.y - 0.3), lone.pose.x.hypot(lone.pose.y - 0.3));
-    assert!((da - dl).abs() > 1e-3 * dl, "the pair swims as one alone: {da} vs {dl}");
+    let (da, dl) = (sa.pose.x.hypot(sa.pose.y - 0.8), lone.pose.x.hypot(lone.pose.y - 0.8));
+    assert!((da - dl).abs() > 1e-4 * dl, "the pair swims as one alone: {da} vs {dl}");
+}
+
+fn pair_scenario(extra: &str) -> chemoswim::env::Scenario {
+    chemoswim::env::Scenario::from_toml(&format!(
+        r#"
+name = "pair"
+batch = 2
+seed = 3
+start = {{ x = 0.0, y = 0.0, heading = 0.0 }}
+jitter = {{ position = 4.0 }}
+{extra}
+[swimmer]
+topology = "chain"
+hinges = 9
+[env]
+sensors = ["angles"]
+"#
+    ))
+    .unwrap()
+}
+
+#[test]
+fn a_scenario_puts_its_swimmers_in_one_fluid() {
+    // The same two chains and actions, each in its own fluid and both in one.
+    let alone = pair_scenario("");
+    let one = pair_scenario("[shared_fluid]\ngroup = 1");
+    let both = pair_scenario("[shared_fluid]");
+    let run = |s: &chemoswim::env::Scenario| {
+        let mut e = s.build_cpu(2).unwrap();
+        let mut rewards = Vec::new();
+        for k in 0..30 {
+            let a: Vec<f64> = (0..18).map(|i| (0.7 * i as f64 + 0.9 * k as f64).sin()).collect();
+            let out = e.step(&a).unwrap();
+            assert!(out.failures.is_empty(), "{:?}", out.failures);
+            rewards.extend(out.rewards.iter().map(|&r| f64::from(r)));
+        }
+        (e.state().pose.clone(), rewards)
+    };
+    let (pa, ra) = run(&alone);
+    let (p1, r1) = run(&one);
+    let (p2, r2) = run(&both);
+    // Groups of one are the swimmers alone (another LU, so to rounding).
+    assert!(pa.iter().zip(&p1).all(|(a, b)| (a - b).abs() < 1e-9), "{pa:?} vs {p1:?}");
+    assert!(ra.iter().zip(&r1).all(|(a, b)| (a - b).abs() < 1e-4 * a.abs().max(1.0)));
+    // Together they move and sense differently.
+    let moved = pa.iter().zip(&p2).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved > 1e-5, "the pair moved as two alone ({moved:e})");
+    assert!(ra.iter().zip(&r2).any(|(a, b)| (a - b).abs() > 1e-6 * a.abs().max(1.0)));
+}
+
+#[test]
+fn shared_fluid_settings_are_checked() {
+    let text = |extra: &str| format!("name = \"x\"\nbatch = 4\n{extra}\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n");
+    let err = chemoswim::env::Scenario::from_toml(&text("[shared_fluid]\ngroup = 3")).unwrap_err();
+    assert!(err.contains("shared_fluid.group"), "{err}");
+    let err = chemoswim::env::Scenario::from_toml(&text("[wall]\nwall = { y = -1.0 }\n[shared_fluid]")).unwrap_err();
+    assert!(err.contains("shared_fluid"), "{err}");
+    let err = chemoswim::env::Scenario::from_toml(&text("[shared_fluid]\nsize = 2")).unwrap_err();
+    assert!(err.contains("size"), "{err}");
+    assert!(chemoswim::env::Scenario::from_toml(&text("[shared_fluid]\ngroup = 2")).is_ok());
+}
+
+#[test]
+fn swimmers_that_meet_in_one_fluid_are_refused_by_name() {
+    let sw = Swimmer::chain(9).unwrap();
+    let (t, z) = (vec![0.0; 9], vec![0.0; 9]);
+    let (mut a, mut b) = (solver(sw), solver(sw));
+    // Two straight chains crossing at right angles.
+    let inputs = [
+        input(Pose { x: 0.0, y: 0.0, heading: 0.0 }, &t, &z),
+        input(Pose { x: 0.5, y: -0.5, heading: std::f64::consts::FRAC_PI_2 }, &t, &z),
+    ];
+    let err = SharedFluid::new().solve_motions(&mut [&mut a, &mut b], &inputs).unwrap_err().to_string();
+    assert!(err.contains("swimmers 0 and 1") && err.contains("touch"), "{err}");
 }

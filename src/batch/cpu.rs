@@ -7,13 +7,20 @@
 //! stay with each swimmer's own stepper. Every swimmer's result is the same function of its own
 //! state whichever group it falls in (lanes do not mix), so a batch's trajectories do not depend
 //! on its size, on the thread count, or on which swimmers rest.
+//!
+//! With a shared fluid ([`BatchConfig::shared_fluid`]) consecutive groups of swimmers move in
+//! one fluid ([`advance_in_shared_fluid`], one coupled solve per stage, a group per thread); a
+//! swimmer whose stroke the null rule refuses holds its shape and is carried by the others'
+//! flow (reported null), and a failed solve fails its whole group.
 
 use super::{
     Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, SolveChoice, StepOutput, check_actions,
 };
 use crate::error::{Error, Result, invalid};
-use crate::sim::dynamics::{LaneMember, State, StepPlan, StepReport, Stepper, advance_in_lanes};
-use crate::sim::stokes::{LaneKind, LaneSolver, SolveMode, Solver};
+use crate::sim::dynamics::{
+    LaneMember, RateLaw, State, StepPlan, StepReport, Stepper, advance_in_lanes, advance_in_shared_fluid,
+};
+use crate::sim::stokes::{LaneKind, LaneSolver, SharedFluid, SolveMode, Solver};
 use crate::sim::swimmer::Pose;
 use rayon::prelude::*;
 
@@ -104,6 +111,59 @@ impl CpuBackend {
     pub fn lanes(&self) -> Option<LaneKind> {
         let kind = self.lane_kind?;
         LaneSolver::solves(self.lanes.first()?.stepper.solver()).then_some(kind)
+    }
+
+    /// One RL step with groups of `k` swimmers in one fluid each (see the module doc).
+    fn step_in_shared_fluid(&mut self, k: usize, actions: &[f64]) -> Vec<Result<StepReport>> {
+        let n = self.cfg.swimmer.hinges();
+        let duration = self.cfg.time.rl_step;
+        let groups: Vec<Vec<Result<StepReport>>> = self.pool.install(|| {
+            self.lanes
+                .par_chunks_mut(k)
+                .zip(actions.par_chunks(n * k))
+                .map(|(lanes, acts)| {
+                    let plans: Vec<Result<StepPlan>> = lanes
+                        .iter_mut()
+                        .zip(acts.chunks(n))
+                        .map(|(lane, a)| lane.stepper.plan_rl_step(&lane.state, a))
+                        .collect();
+                    let still = |_t: f64, _theta: &[f64], out: &mut [f64]| out.fill(0.0);
+                    let starts: Vec<State> = lanes.iter().map(|l| l.state.clone()).collect();
+                    let mut members: Vec<LaneMember> = lanes
+                        .iter_mut()
+                        .zip(&plans)
+                        .map(|(lane, plan)| LaneMember {
+                            stepper: &mut lane.stepper,
+                            state: &mut lane.state,
+                            law: match plan {
+                                Ok(StepPlan::Advance(law)) => law as &dyn RateLaw,
+                                _ => &still,
+                            },
+                        })
+                        .collect();
+                    let advanced = advance_in_shared_fluid(&mut members, &mut SharedFluid::new(), duration);
+                    drop(members);
+                    match advanced {
+                        Ok(reports) => plans
+                            .into_iter()
+                            .zip(reports)
+                            .map(|(plan, rep)| match plan {
+                                Ok(StepPlan::Advance(_)) => Ok(rep),
+                                Ok(StepPlan::Rest) => Ok(StepReport { null: true, ..rep }),
+                                Err(e) => Err(e),
+                            })
+                            .collect(),
+                        Err(e) => {
+                            for (lane, start) in lanes.iter_mut().zip(starts) {
+                                lane.state = start;
+                            }
+                            (0..lanes.len()).map(|_| Err(e.clone())).collect()
+                        }
+                    }
+                })
+                .collect()
+        });
+        groups.into_iter().flatten().collect()
     }
 
     /// One RL step with the advancing swimmers in lane groups (see the module doc).
@@ -237,6 +297,15 @@ impl Backend for CpuBackend {
 
     fn load(&mut self, state: &BatchState) -> Result<()> {
         state.validate(&self.cfg)?;
+        if let Some(k) = self.cfg.shared_fluid
+            && (k == 0 || !state.len().is_multiple_of(k))
+        {
+            return Err(invalid(
+                "shared_fluid.group",
+                k,
+                format!("must divide the batch of {} swimmers (groups of swimmers share a fluid)", state.len()),
+            ));
+        }
         let n = self.cfg.swimmer.hinges();
         let mut lanes = Vec::with_capacity(state.len());
         for i in 0..state.len() {
@@ -275,9 +344,10 @@ impl Backend for CpuBackend {
         let n = self.cfg.swimmer.hinges();
         let b = self.lanes.len();
         check_actions(actions, b, n)?;
-        let results: Vec<std::result::Result<StepReport, Error>> = match self.lanes() {
-            Some(kind) => self.step_in_lanes(kind, actions)?,
-            None => self.pool.install(|| {
+        let results: Vec<std::result::Result<StepReport, Error>> = match (self.cfg.shared_fluid, self.lanes()) {
+            (Some(k), _) => self.step_in_shared_fluid(k, actions),
+            (None, Some(kind)) => self.step_in_lanes(kind, actions)?,
+            (None, None) => self.pool.install(|| {
                 self.lanes
                     .par_iter_mut()
                     .zip(actions.par_chunks(n))

@@ -52,6 +52,10 @@ pub struct BatchConfig {
     pub mu: f64,
     /// The fluid.
     pub medium: Medium,
+    /// Swimmers per shared fluid: consecutive groups of this many swim in one fluid, each in
+    /// the others' flow ([`crate::sim::stokes::SharedFluid`]; CPU only); `None`: every swimmer
+    /// in a fluid of its own (the default).
+    pub shared_fluid: Option<usize>,
     /// The solver.
     pub solve: SolveChoice,
 }
@@ -69,6 +73,7 @@ impl BatchConfig {
             omega_hat: physics.omega_hat,
             mu: physics.mu,
             medium: physics.medium,
+            shared_fluid: None,
             solve,
         })
     }
@@ -84,6 +89,7 @@ impl BatchConfig {
             omega_hat: 1.0,
             mu: 1.0,
             medium: Medium::Newtonian,
+            shared_fluid: None,
             solve: SolveChoice::Direct,
         }
     }

@@ -41,6 +41,15 @@ pub enum StartAnchor {
     Centroid,
 }
 
+/// `[shared_fluid]` of a scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SharedFluidConfig {
+    /// Swimmers per fluid (must divide `batch`; default: the whole batch).
+    #[serde(default)]
+    pub group: Option<usize>,
+}
+
 /// Where the environment's swimmers run.
 #[derive(Clone)]
 pub enum EnvBackend {
@@ -84,6 +93,11 @@ pub struct Scenario {
     /// `alpha` (the gel's resistance, 1 / L), free space only (no wall, no channel).
     #[serde(default, skip_serializing_if = "Medium::is_newtonian")]
     pub medium: Medium,
+    /// Swimmers in one fluid (`[shared_fluid]`, CPU backend, free space): consecutive groups of
+    /// `group` swimmers (default: the whole batch) each move in one fluid, in each other's flow.
+    /// Without it every swimmer has a fluid of its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared_fluid: Option<SharedFluidConfig>,
     /// Swimmers run side by side (independent samples).
     #[serde(default = "one_swimmer")]
     pub batch: usize,
@@ -174,6 +188,19 @@ impl Scenario {
         self.physics().validate()?;
         if let Some(w) = &self.wall {
             w.validate()?;
+        }
+        if let Some(sf) = &self.shared_fluid {
+            if self.wall.is_some() || self.channel.is_some() {
+                return Err(invalid(
+                    "shared_fluid",
+                    "set",
+                    "swimmers in one fluid need free space (no wall, no channel)",
+                ));
+            }
+            let group = sf.group.unwrap_or(self.batch);
+            if group == 0 || !self.batch.is_multiple_of(group) {
+                return Err(invalid("shared_fluid.group", group, format!("must divide batch = {}", self.batch)));
+            }
         }
         if !self.medium.is_newtonian() && (self.wall.is_some() || self.channel.is_some()) {
             return Err(invalid(
@@ -295,7 +322,9 @@ impl Scenario {
 
     /// The batch settings (direct solves).
     pub fn batch_config(&self) -> Result<BatchConfig> {
-        BatchConfig::from_physics(&self.physics(), SolveChoice::Direct)
+        let mut cfg = BatchConfig::from_physics(&self.physics(), SolveChoice::Direct)?;
+        cfg.shared_fluid = self.shared_fluid.map(|s| s.group.unwrap_or(self.batch));
+        Ok(cfg)
     }
 
     /// The start pose of swimmer `index` (vertex 0 and the heading): `start` plus its jitter,
@@ -357,6 +386,11 @@ impl Scenario {
         let Some(first) = scenarios.first() else {
             return Err(invalid("scenarios", 0, "name at least one scenario"));
         };
+        if scenarios.len() > 1
+            && let Some(s) = scenarios.iter().find(|s| s.shared_fluid.is_some())
+        {
+            return Err(invalid("shared_fluid", &s.name, "a mixed batch (alongside scenarios) cannot share a fluid"));
+        }
         for s in scenarios {
             s.validate()?;
             let differs = [
@@ -366,6 +400,7 @@ impl Scenario {
                 ("null_rule", s.null_rule != first.null_rule),
                 ("omega_hat", s.omega_hat != first.omega_hat),
                 ("mu", s.mu != first.mu),
+                ("medium", s.medium != first.medium),
                 ("env.sensors", s.env.sensors != first.env.sensors),
                 ("env.reward", s.env.reward != first.env.reward),
                 ("env.segment", s.env.segment != first.env.segment),

@@ -34,6 +34,9 @@ impl Default for GpuSolve {
 /// Refuses what the kernels do not implement or cannot hold: the CPU's other null rules,
 /// too many hinges, and solve settings out of range.
 pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()> {
+    if let Some(k) = cfg.shared_fluid {
+        return Err(invalid("shared_fluid", k, "swimmers in one fluid run on the CPU backend only"));
+    }
     if cfg.null_rule.at_contact != AtContact::Refuse {
         return Err(invalid(
             "null_rule.at_contact",

@@ -14,7 +14,8 @@
 //! The coupled system is solved by one dense LU (`faer`, partial pivoting) of size `K n`. The
 //! medium's kernel is used for the cross blocks as for the own ones. Walls, plates and hard
 //! contact are not coupled here (their image systems and contact forces are per swimmer):
-//! swimmers with them are refused.
+//! swimmers with them are refused. Nothing keeps two swimmers apart yet: bodies that meet
+//! (force points closer than half their spacing) fail the solve.
 
 use super::{RigidMotion, SolveInput, SolveMode, Solver};
 use crate::error::{Error, Result, invalid};
@@ -104,6 +105,7 @@ impl SharedFluid {
             self.quad_lab[a].clear();
             self.quad_lab[a].extend(s.geometry.xq.iter().map(|&p| to_lab(o, r, p)));
         }
+        self.refuse_touching()?;
         let size = k * n;
         let mut big = faer::Mat::<f64>::zeros(size, size);
         let mut rhs = faer::Mat::<f64>::zeros(size, 1);
@@ -160,6 +162,36 @@ impl SharedFluid {
             motions.push(s.end_solve(input)?);
         }
         Ok(motions)
+    }
+
+    /// Swimmers are not kept apart (there is no contact force between them): two whose force
+    /// points come closer than half a force-point spacing have met, and the solve is refused
+    /// ([`Error::Contact`], naming both).
+    fn refuse_touching(&self) -> Result<()> {
+        // The spacing: the closest two force points of one body.
+        let own = &self.force_lab[0];
+        let spacing2 = (0..own.len())
+            .flat_map(|i| (i + 1..own.len()).map(move |j| (i, j)))
+            .map(|(i, j)| (own[i][0] - own[j][0]).powi(2) + (own[i][1] - own[j][1]).powi(2))
+            .filter(|&d| d > 0.0)
+            .fold(f64::INFINITY, f64::min);
+        let reach2 = 0.25 * spacing2;
+        for a in 0..self.force_lab.len() {
+            for b in a + 1..self.force_lab.len() {
+                for p in &self.force_lab[a] {
+                    if let Some(q) =
+                        self.force_lab[b].iter().find(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < reach2)
+                    {
+                        return Err(Error::Contact(format!(
+                            "swimmers {a} and {b} of one fluid touch near ({:.4}, {:.4}): nothing keeps them apart yet",
+                            0.5 * (p[0] + q[0]),
+                            0.5 * (p[1] + q[1])
+                        )));
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// What the other swimmers' forces add to swimmer `a`'s vertex pressures after

@@ -351,3 +351,23 @@ fn swimmers_that_meet_in_one_fluid_are_refused_by_name() {
     let err = SharedFluid::new().solve_motions(&mut [&mut a, &mut b], &inputs).unwrap_err().to_string();
     assert!(err.contains("swimmers 0 and 1") && err.contains("touch"), "{err}");
 }
+
+#[test]
+fn two_copies_of_the_shipped_forward_skill_swim_side_by_side() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/chain-forward");
+    let policy = chemoswim::hierarchy::train::Policy::load(&dir).unwrap();
+    let pair = chemoswim::tools::skill::side_by_side(&policy, 1.0, 0, 50, 100).unwrap();
+    // In phase they stay in phase, swim about as fast as one alone, and draw together.
+    assert_eq!(pair.phase_lag, [0.0, 0.0]);
+    for s in pair.speeds {
+        assert!((s / pair.alone_speed - 1.0).abs() < 0.01, "{pair:?}");
+    }
+    assert!(pair.final_distance < 1.0, "{pair:?}");
+    // A quarter stroke apart, the lag holds.
+    let late = chemoswim::tools::skill::side_by_side(&policy, 1.0, 3, 50, 100).unwrap();
+    assert!(
+        (late.phase_lag[0] + 0.23).abs() < 0.05 && (late.phase_lag[1] - late.phase_lag[0]).abs() < 0.05,
+        "{late:?}"
+    );
+    assert!(chemoswim::tools::skill::side_by_side(&policy, -1.0, 0, 50, 100).is_err());
+}

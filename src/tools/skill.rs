@@ -205,3 +205,135 @@ pub fn stroke_frames(policy: &Policy, rec: &Recording, from: usize, period: usiz
     }
     Ok(frames)
 }
+
+/// What `eval-skill --side-by-side D` reports: two copies of a skill in one fluid.
+#[derive(Debug, Clone, Serialize)]
+pub struct PairReport {
+    /// Distance between the two chains' axes at the start (units of L).
+    pub distance: f64,
+    /// Steps the second swimmer's stroke was ahead at the start.
+    pub offset_steps: usize,
+    /// Each swimmer's centroid speed over the measured window (units of `Omega_hat L`).
+    pub speeds: [f64; 2],
+    /// Each swimmer's rotation rate over the window.
+    pub rotation_rates: [f64; 2],
+    /// The same skill alone over the same window.
+    pub alone_speed: f64,
+    /// Stroke period in steps (the first swimmer's, over the window).
+    pub period_steps: usize,
+    /// Lag of the second swimmer's stroke behind the first's, as a fraction of the period in
+    /// `(-1/2, 1/2]`, over the first and the last stroke periods of the run.
+    pub phase_lag: [f64; 2],
+    /// Distance between the centroids at the end.
+    pub final_distance: f64,
+    /// Null steps of the two swimmers in the window.
+    pub null_fraction: [f64; 2],
+}
+
+/// The lag (steps, within `+- period / 2`) that best aligns `b` with `a` over `window` steps
+/// from `from`, by the correlation of the hinge angles.
+fn stroke_lag(a: &[Vec<f64>], b: &[Vec<f64>], from: usize, window: usize, period: usize) -> i64 {
+    let half = (period / 2) as i64;
+    let mut best = (0i64, f64::NEG_INFINITY);
+    for lag in -half..=half {
+        let mut c = 0.0;
+        for t in from..from + window {
+            let u = t as i64 + lag;
+            if u < 0 || u as usize >= b.len() {
+                continue;
+            }
+            c += a[t].iter().zip(&b[u as usize]).map(|(x, y)| x * y).sum::<f64>();
+        }
+        if c > best.1 {
+            best = (lag, c);
+        }
+    }
+    best.0
+}
+
+/// Two copies of `policy`'s skill side by side in one fluid, `distance` apart (link 1 of both
+/// along x), the second started `offset` steps into its stroke (by running the skill alone
+/// first): their speeds against the skill alone, and whether their strokes lock in phase.
+pub fn side_by_side(policy: &Policy, distance: f64, offset: usize, warmup: usize, steps: usize) -> Result<PairReport> {
+    if !(distance.is_finite() && distance > 0.0) {
+        return Err(invalid("side-by-side", distance, "must be a positive distance (units of L)"));
+    }
+    if steps < 12 {
+        return Err(invalid("steps", steps, "must be at least 12"));
+    }
+    let (lead, _) = record(policy, offset, None)?;
+    let (alone, alone_rec) = evaluate(policy, warmup, steps, None)?;
+    let mut cfg = policy.meta.config.clone();
+    let sc = cfg.scenario.as_mut().ok_or_else(|| invalid("scenario", "none", "the policy has no scenario"))?;
+    sc.batch = 2;
+    sc.jitter = Default::default();
+    sc.shared_fluid = Some(crate::env::scenario::SharedFluidConfig { group: Some(2) });
+    cfg.threads = 1;
+    let mut env = build_env(&cfg, &crate::env::EnvBackend::Cpu { threads: 1 })?;
+    let mut snap = env.snapshot();
+    let n = env.swimmer().hinges();
+    snap.state.pose.copy_from_slice(&[0.0, 0.5 * distance, 0.0, 0.0, -0.5 * distance, 0.0]);
+    snap.state.theta[n..].copy_from_slice(lead.thetas.last().expect("the lead run's last shape"));
+    env.restore(&snap)?;
+    let total = warmup + steps;
+    let mut thetas: [Vec<Vec<f64>>; 2] = [vec![], vec![]];
+    let mut centroids: [Vec<[f64; 2]>; 2] = [vec![], vec![]];
+    let mut headings: [Vec<f64>; 2] = [vec![], vec![]];
+    let mut nulls = [0usize; 2];
+    let mut rng: StdRng = SeedableRng::seed_from_u64(0);
+    let sw = *env.swimmer();
+    let mut keep = |env: &crate::env::VecEnv, thetas: &mut [Vec<Vec<f64>>; 2], centroids: &mut [Vec<[f64; 2]>; 2]| {
+        let st = env.state();
+        for i in 0..2 {
+            let th = st.theta[i * n..(i + 1) * n].to_vec();
+            let p = &st.pose[3 * i..3 * i + 3];
+            centroids[i].push(sw.centroid(Pose { x: p[0], y: p[1], heading: p[2] }, &th));
+            headings[i].push(p[2]);
+            thetas[i].push(th);
+        }
+    };
+    keep(&env, &mut thetas, &mut centroids);
+    for k in 0..total {
+        let sampled = policy.sample(&RlEnv::observe(&env), 2, &mut rng, true);
+        let a: Vec<f64> = sampled.iter().map(|&x| f64::from(x).clamp(-1.0, 1.0)).collect();
+        let out = crate::env::VecEnv::step(&mut env, &a)?;
+        if let Some(f) = out.failures.first() {
+            return Err(invalid(
+                "side-by-side",
+                format!("swimmer {}", f.index),
+                format!("the solve failed: {}", f.reason),
+            ));
+        }
+        if k >= warmup {
+            for (i, c) in nulls.iter_mut().enumerate() {
+                *c += usize::from(out.info[i].null);
+            }
+        }
+        keep(&env, &mut thetas, &mut centroids);
+    }
+    let period = stroke_period(&thetas[0][warmup..]).max(1);
+    let strokes = (steps / period).max(1);
+    let (a, b) = (warmup, warmup + strokes * period.min(steps));
+    let dt = env.rl_step() * (b - a) as f64;
+    let speed =
+        |i: usize| (centroids[i][b][0] - centroids[i][a][0]).hypot(centroids[i][b][1] - centroids[i][a][1]) / dt;
+    let turn = |i: usize| (headings[i][b] - headings[i][a]) / dt;
+    let lag = |from: usize| {
+        let l = stroke_lag(&thetas[0], &thetas[1], from, period, period) as f64 / period as f64;
+        if l <= -0.5 { l + 1.0 } else { l }
+    };
+    let last = thetas[0].len() - 1 - period - period / 2;
+    let end = [centroids[0][total], centroids[1][total]];
+    let _ = alone_rec;
+    Ok(PairReport {
+        distance,
+        offset_steps: offset,
+        speeds: [speed(0), speed(1)],
+        rotation_rates: [turn(0), turn(1)],
+        alone_speed: alone.speed,
+        period_steps: period,
+        phase_lag: [lag(period / 2), lag(last)],
+        final_distance: (end[0][0] - end[1][0]).hypot(end[0][1] - end[1][1]),
+        null_fraction: [nulls[0] as f64 / steps as f64, nulls[1] as f64 / steps as f64],
+    })
+}

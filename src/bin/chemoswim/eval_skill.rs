@@ -39,6 +39,13 @@ pub struct Args {
     /// With --alphas: write the speeds against alpha (PNG and SVG) to this path stem.
     #[arg(long, requires = "alphas")]
     figure: Option<PathBuf>,
+    /// Swim two copies of the skill side by side in one fluid, this far apart (units of L):
+    /// their speeds against one alone and the phase lag of their strokes at the start and end.
+    #[arg(long, conflicts_with_all = ["alphas", "picture", "gif", "stochastic"])]
+    side_by_side: Option<f64>,
+    /// With --side-by-side: start the second copy this many steps into its stroke.
+    #[arg(long, default_value_t = 0, requires = "side_by_side")]
+    offset: usize,
     /// Output format.
     #[arg(long, value_enum, default_value = "json")]
     format: Format,
@@ -113,6 +120,30 @@ pub fn run(a: Args) -> Result<()> {
     let mut p = Policy::load(dir)?;
     if let Some(m) = a.medium.medium()? {
         p = in_medium(p, m)?;
+    }
+    if let Some(d) = a.side_by_side {
+        let r = skill::side_by_side(&p, d, a.offset, a.warmup, a.steps)?;
+        match a.format {
+            Format::Json => print_json(&r)?,
+            Format::Text => println!(
+                "{}: two side by side {} L apart in one fluid (second {} steps ahead): speeds {:.5} and {:.5} (alone {:.5}), rotation {:+.5} / {:+.5}, phase lag {:+.3} -> {:+.3} of the {}-step stroke, {:.3} L apart at the end, null {:.3} / {:.3}",
+                p.meta.config.name,
+                r.distance,
+                r.offset_steps,
+                r.speeds[0],
+                r.speeds[1],
+                r.alone_speed,
+                r.rotation_rates[0],
+                r.rotation_rates[1],
+                r.phase_lag[0],
+                r.phase_lag[1],
+                r.period_steps,
+                r.final_distance,
+                r.null_fraction[0],
+                r.null_fraction[1]
+            ),
+        }
+        return Ok(());
     }
     let (report, rec) = skill::evaluate(&p, a.warmup, a.steps, a.stochastic)?;
     let name = p.meta.config.name.clone();

@@ -237,12 +237,12 @@ fn stroke_lag(a: &[Vec<f64>], b: &[Vec<f64>], from: usize, window: usize, period
     let mut best = (0i64, f64::NEG_INFINITY);
     for lag in -half..=half {
         let mut c = 0.0;
-        for t in from..from + window {
+        for (t, at) in a.iter().enumerate().skip(from).take(window) {
             let u = t as i64 + lag;
             if u < 0 || u as usize >= b.len() {
                 continue;
             }
-            c += a[t].iter().zip(&b[u as usize]).map(|(x, y)| x * y).sum::<f64>();
+            c += at.iter().zip(&b[u as usize]).map(|(x, y)| x * y).sum::<f64>();
         }
         if c > best.1 {
             best = (lag, c);
@@ -262,7 +262,7 @@ pub fn side_by_side(policy: &Policy, distance: f64, offset: usize, warmup: usize
         return Err(invalid("steps", steps, "must be at least 12"));
     }
     let (lead, _) = record(policy, offset, None)?;
-    let (alone, alone_rec) = evaluate(policy, warmup, steps, None)?;
+    let (alone, _) = evaluate(policy, warmup, steps, None)?;
     let mut cfg = policy.meta.config.clone();
     let sc = cfg.scenario.as_mut().ok_or_else(|| invalid("scenario", "none", "the policy has no scenario"))?;
     sc.batch = 2;
@@ -324,7 +324,6 @@ pub fn side_by_side(policy: &Policy, distance: f64, offset: usize, warmup: usize
     };
     let last = thetas[0].len() - 1 - period - period / 2;
     let end = [centroids[0][total], centroids[1][total]];
-    let _ = alone_rec;
     Ok(PairReport {
         distance,
         offset_steps: offset,

@@ -179,10 +179,11 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         let text = std::fs::read_to_string(&path).unwrap();
         let mut s = Scenario::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert_eq!(format!("{}.toml", s.name), path.file_name().unwrap().to_str().unwrap());
-        s.batch = 2; // keep the test short
+        // Keep the test short: two swimmers, or one group of those that share a fluid.
+        s.batch = s.shared_fluid.map_or(2, |f| f.group.unwrap_or(2));
         let mut e = s.build_cpu(1).unwrap();
         let n = s.swimmer.hinges;
-        let out = e.step(&vec![0.0; 2 * n]).unwrap();
+        let out = e.step(&vec![0.0; s.batch * n]).unwrap();
         if s.name.starts_with("skill-") {
             assert!(s.env.field.is_none() && out.info.iter().all(|i| i.distance_to_target.is_none()));
         } else {
@@ -192,8 +193,8 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         count += 1;
     }
     assert_eq!(
-        count, 23,
-        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, and the gel's four skills and static source"
+        count, 25,
+        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, the gel's four skills and static source, and the group of four with its comparison"
     );
 }
 

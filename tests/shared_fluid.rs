@@ -350,6 +350,7 @@ fn swimmers_that_meet_in_one_fluid_are_refused_by_name() {
     ];
     let err = SharedFluid::new().solve_motions(&mut [&mut a, &mut b], &inputs).unwrap_err().to_string();
     assert!(err.contains("swimmers 0 and 1") && err.contains("touch"), "{err}");
+    // In a batch the message names the batch's swimmers (tested in the scenario below).
 }
 
 #[test]
@@ -370,4 +371,33 @@ fn two_copies_of_the_shipped_forward_skill_swim_side_by_side() {
         "{late:?}"
     );
     assert!(chemoswim::tools::skill::side_by_side(&policy, -1.0, 0, 50, 100).is_err());
+}
+
+#[test]
+fn the_group_scenario_places_its_formation_and_shares_each_groups_fluid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios");
+    let read = |name: &str| {
+        chemoswim::env::Scenario::from_toml(&std::fs::read_to_string(dir.join(format!("{name}.toml"))).unwrap())
+            .unwrap()
+    };
+    let group = read("static-source-chain-group-4");
+    let apart = read("static-source-chain-group-4-apart");
+    assert_eq!(group.batch_config().unwrap().shared_fluid, Some(4));
+    assert_eq!(apart.batch_config().unwrap().shared_fluid, None);
+    let sw = group.swimmer.build().unwrap();
+    let corners = [[-0.75, -0.75], [0.75, -0.75], [-0.75, 0.75], [0.75, 0.75]];
+    for i in 0..group.batch {
+        let (p, q) = (group.start_pose(i).unwrap(), apart.start_pose(i).unwrap());
+        assert_eq!(p, q, "the same starts in both");
+        let c = sw.centroid(p, &sw.rest_shape());
+        let want = corners[i % 4];
+        assert!((c[0] - want[0]).abs() < 1e-12 && (c[1] - want[1]).abs() < 1e-12, "swimmer {i}: centroid {c:?}");
+    }
+    // One step of the shared-fluid groups: no failure, and the chains feel each other.
+    let (mut a, mut b) = (group.build_cpu(2).unwrap(), apart.build_cpu(2).unwrap());
+    let act: Vec<f64> = (0..9 * group.batch).map(|i| (0.37 * i as f64).sin()).collect();
+    let (oa, ob) = (a.step(&act).unwrap(), b.step(&act).unwrap());
+    assert!(oa.failures.is_empty() && ob.failures.is_empty());
+    let d = a.state().pose.iter().zip(&b.state().pose).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(d > 1e-7, "the groups moved as lone chains ({d:e})");
 }

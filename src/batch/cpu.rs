@@ -121,7 +121,8 @@ impl CpuBackend {
             self.lanes
                 .par_chunks_mut(k)
                 .zip(actions.par_chunks(n * k))
-                .map(|(lanes, acts)| {
+                .enumerate()
+                .map(|(g, (lanes, acts))| {
                     let plans: Vec<Result<StepPlan>> = lanes
                         .iter_mut()
                         .zip(acts.chunks(n))
@@ -157,6 +158,14 @@ impl CpuBackend {
                             for (lane, start) in lanes.iter_mut().zip(starts) {
                                 lane.state = start;
                             }
+                            // The solver numbers the group's swimmers from 0: name the batch's.
+                            let (first, last) = (g * k, g * k + lanes.len() - 1);
+                            let e = match e {
+                                Error::Contact(m) => {
+                                    Error::Contact(format!("the fluid of swimmers {first}-{last}: {m}"))
+                                }
+                                other => other,
+                            };
                             (0..lanes.len()).map(|_| Err(e.clone())).collect()
                         }
                     }

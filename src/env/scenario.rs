@@ -110,6 +110,11 @@ pub struct Scenario {
     /// Random spread of the start per swimmer.
     #[serde(default)]
     pub jitter: StartJitter,
+    /// A formation: swimmer `i` starts at `start` moved by `formation[i % len]` (its `x`, `y`
+    /// added, its `heading` added), before the jitter; e.g. the places of a group that shares a
+    /// fluid, repeated for every group. Empty (the default): every swimmer at `start`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub formation: Vec<Pose>,
     /// Seed of the scenario; swimmer `i` draws from [`indexed_seed`]`(seed, i)`.
     #[serde(default)]
     pub seed: u64,
@@ -236,6 +241,9 @@ impl Scenario {
             return Err(invalid("batch", self.batch, "must lie in 1..=1048576"));
         }
         crate::error::check_finite("start", &[self.start.x, self.start.y, self.start.heading])?;
+        for p in &self.formation {
+            crate::error::check_finite("formation", &[p.x, p.y, p.heading])?;
+        }
         if !(self.jitter.position.is_finite() && self.jitter.position >= 0.0) {
             return Err(invalid("jitter.position", self.jitter.position, "must be finite and not negative"));
         }
@@ -339,9 +347,15 @@ impl Scenario {
         let r = self.jitter.position * rng.random::<f64>().sqrt();
         let a = std::f64::consts::TAU * rng.random::<f64>();
         let h = self.jitter.heading * (2.0 * rng.random::<f64>() - 1.0);
+        let place =
+            if self.formation.is_empty() { Pose::default() } else { self.formation[index % self.formation.len()] };
         self.anchored(
             sw,
-            Pose { x: self.start.x + r * a.cos(), y: self.start.y + r * a.sin(), heading: self.start.heading + h },
+            Pose {
+                x: self.start.x + place.x + r * a.cos(),
+                y: self.start.y + place.y + r * a.sin(),
+                heading: self.start.heading + place.heading + h,
+            },
         )
     }
 

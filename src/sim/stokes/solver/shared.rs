@@ -183,7 +183,7 @@ impl SharedFluid {
                         self.force_lab[b].iter().find(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < reach2)
                     {
                         return Err(Error::Contact(format!(
-                            "swimmers {a} and {b} of one fluid touch near ({:.4}, {:.4}): nothing keeps them apart yet",
+                            "its swimmers {a} and {b} touch near ({:.4}, {:.4}): nothing keeps them apart yet",
                             0.5 * (p[0] + q[0]),
                             0.5 * (p[1] + q[1])
                         )));

@@ -183,7 +183,8 @@ pub enum AtBound {
 /// What an RL step reports.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepReport {
-    /// The action was refused and the swimmer did not move.
+    /// The action was refused and the swimmer did not move (in a shared fluid: it held its
+    /// shape and was carried by the others' flow).
     pub null: bool,
     /// The action was refused because it would have brought a vertex into contact with a wall
     /// or an obstacle (implies `null`).
@@ -196,6 +197,14 @@ pub struct StepReport {
     pub iterations: usize,
     /// Largest relative residual of the iterative solves (0 for direct solves).
     pub max_residual: f64,
+}
+
+impl StepReport {
+    /// A step the swimmer advanced by `solves` direct solves (no iterations), with the mean
+    /// vertex pressures `mean_pressure`.
+    fn advanced(solves: usize, mean_pressure: Vec<f64>) -> Self {
+        Self { null: false, contact: false, solves, mean_pressure, iterations: 0, max_residual: 0.0 }
+    }
 }
 
 /// An action in `[-1, 1]^N` (clipped) as raw hinge rates `Omega_hat a`, before the
@@ -819,16 +828,7 @@ pub fn advance_in_lanes(
     results
         .into_iter()
         .zip(mean_pressure)
-        .map(|(r, mean_pressure)| {
-            r.unwrap_or(Ok(StepReport {
-                null: false,
-                contact: false,
-                solves: steps * stages,
-                mean_pressure,
-                iterations: 0,
-                max_residual: 0.0,
-            }))
-        })
+        .map(|(r, mean_pressure)| r.unwrap_or(Ok(StepReport::advanced(steps * stages, mean_pressure))))
         .collect()
 }
 
@@ -894,15 +894,5 @@ pub fn advance_in_shared_fluid(
             }
         }
     }
-    Ok(mean_pressure
-        .into_iter()
-        .map(|mean_pressure| StepReport {
-            null: false,
-            contact: false,
-            solves: steps * stages,
-            mean_pressure,
-            iterations: 0,
-            max_residual: 0.0,
-        })
-        .collect())
+    Ok(mean_pressure.into_iter().map(|p| StepReport::advanced(steps * stages, p)).collect())
 }

@@ -401,3 +401,35 @@ fn the_group_scenario_places_its_formation_and_shares_each_groups_fluid() {
     let d = a.state().pose.iter().zip(&b.state().pose).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
     assert!(d > 1e-7, "the groups moved as lone chains ({d:e})");
 }
+
+#[test]
+fn strokes_that_would_bring_two_bodies_together_are_refused_and_nothing_fails() {
+    // Two chains nose to nose (tips 0.07 L apart), stroking: strokes that would bring the
+    // bodies within reach are refused for both (null and contact), the group never fails.
+    let s = chemoswim::env::Scenario::from_toml(
+        r#"
+name = "nose-to-nose"
+batch = 2
+start_at = "centroid"
+formation = [{ x = -0.535, y = 0.0, heading = 0.0 }, { x = 0.535, y = 0.0, heading = 3.141592653589793 }]
+[shared_fluid]
+[swimmer]
+topology = "chain"
+hinges = 9
+[env]
+sensors = ["angles"]
+"#,
+    )
+    .unwrap();
+    let mut e = s.build_cpu(2).unwrap();
+    let mut contacts = [0usize; 2];
+    for k in 0..60 {
+        let a: Vec<f64> = (0..18).map(|i| (0.7 * (i % 9) as f64 + 0.9 * k as f64).sin()).collect();
+        let out = e.step(&a).unwrap();
+        assert!(out.failures.is_empty(), "step {k}: {:?}", out.failures);
+        for (c, info) in contacts.iter_mut().zip(&out.info) {
+            *c += usize::from(info.contact);
+        }
+    }
+    assert!(contacts[0] > 0 && contacts[0] == contacts[1], "refused for contact: {contacts:?}");
+}

@@ -11,7 +11,9 @@
 //! With a shared fluid ([`BatchConfig::shared_fluid`]) consecutive groups of swimmers move in
 //! one fluid ([`advance_in_shared_fluid`], one coupled solve per stage, a group per thread); a
 //! swimmer whose stroke the null rule refuses holds its shape and is carried by the others'
-//! flow (reported null), and a failed solve fails its whole group.
+//! flow (reported null), a stroke that would bring two bodies within reach is refused for both
+//! (reported null and contact; the whole group holds still if they would meet even so), and
+//! another failed solve fails its whole group.
 
 use super::{
     Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, SolveChoice, StepOutput, check_actions,
@@ -130,27 +132,51 @@ impl CpuBackend {
                         .collect();
                     let still = |_t: f64, _theta: &[f64], out: &mut [f64]| out.fill(0.0);
                     let starts: Vec<State> = lanes.iter().map(|l| l.state.clone()).collect();
-                    let mut members: Vec<LaneMember> = lanes
-                        .iter_mut()
-                        .zip(&plans)
-                        .map(|(lane, plan)| LaneMember {
-                            stepper: &mut lane.stepper,
-                            state: &mut lane.state,
-                            law: match plan {
-                                Ok(StepPlan::Advance(law)) => law as &dyn RateLaw,
-                                _ => &still,
-                            },
-                        })
-                        .collect();
-                    let advanced = advance_in_shared_fluid(&mut members, &mut SharedFluid::new(), duration);
-                    drop(members);
+                    // Strokes that would bring two bodies within reach are refused, as strokes
+                    // into a wall: those two hold their shapes and the step is done again; if
+                    // bodies still meet, the whole group holds still (no stroke, no flow).
+                    let mut held = vec![false; lanes.len()];
+                    let mut shared = SharedFluid::new();
+                    let advanced = loop {
+                        let mut members: Vec<LaneMember> = lanes
+                            .iter_mut()
+                            .zip(&plans)
+                            .zip(&held)
+                            .map(|((lane, plan), &hold)| LaneMember {
+                                stepper: &mut lane.stepper,
+                                state: &mut lane.state,
+                                law: match plan {
+                                    Ok(StepPlan::Advance(law)) if !hold => law as &dyn RateLaw,
+                                    _ => &still,
+                                },
+                            })
+                            .collect();
+                        let advanced = advance_in_shared_fluid(&mut members, &mut shared, duration);
+                        drop(members);
+                        let touch = shared.touching();
+                        match (advanced, touch) {
+                            (Err(Error::Contact(_)), Some((a, b))) if !held.iter().all(|&h| h) => {
+                                for (lane, start) in lanes.iter_mut().zip(&starts) {
+                                    lane.state = start.clone();
+                                }
+                                if held[a] && held[b] {
+                                    held.iter_mut().for_each(|h| *h = true);
+                                } else {
+                                    (held[a], held[b]) = (true, true);
+                                }
+                            }
+                            (other, _) => break other,
+                        }
+                    };
                     match advanced {
                         Ok(reports) => plans
                             .into_iter()
                             .zip(reports)
-                            .map(|(plan, rep)| match plan {
+                            .zip(&held)
+                            .map(|((plan, rep), &hold)| match plan {
+                                Ok(StepPlan::Advance(_)) if hold => Ok(StepReport { null: true, contact: true, ..rep }),
                                 Ok(StepPlan::Advance(_)) => Ok(rep),
-                                Ok(StepPlan::Rest) => Ok(StepReport { null: true, ..rep }),
+                                Ok(StepPlan::Rest) => Ok(StepReport { null: true, contact: hold, ..rep }),
                                 Err(e) => Err(e),
                             })
                             .collect(),

@@ -836,7 +836,8 @@ pub fn advance_in_lanes(
 /// at every stage of every substep their solves are one coupled solve, so each moves in the
 /// others' flow, and the recorded vertex pressures include the others' forces. A swimmer
 /// holding still takes zero rates (`law`) and is carried by the flow. Any failed solve fails
-/// the whole group (the swimmers' motions are one solution); the states are then part-way.
+/// the whole group (the swimmers' motions are one solution), as do two bodies within reach at
+/// a stage or at the end ([`SharedFluid::touching`] names them); the states are then part-way.
 /// Members must share one batch's settings (body plan, discretization, time stepping).
 pub fn advance_in_shared_fluid(
     group: &mut [LaneMember<'_>],
@@ -893,6 +894,13 @@ pub fn advance_in_shared_fluid(
                 *a += p / steps as f64;
             }
         }
+    }
+    // The step may not end with two bodies within reach either.
+    {
+        let states: Vec<(Pose, Vec<f64>)> = group.iter().map(|m| (m.state.pose, m.state.theta.clone())).collect();
+        let views: Vec<(Pose, &[f64])> = states.iter().map(|(p, t)| (*p, t.as_slice())).collect();
+        let mut solvers: Vec<&mut Solver> = group.iter_mut().map(|m| &mut m.stepper.solver).collect();
+        shared.check_apart(&mut solvers, &views)?;
     }
     Ok(mean_pressure.into_iter().map(|p| StepReport::advanced(steps * stages, p)).collect())
 }

@@ -14,8 +14,10 @@
 //! The coupled system is solved by one dense LU (`faer`, partial pivoting) of size `K n`. The
 //! medium's kernel is used for the cross blocks as for the own ones. Walls, plates and hard
 //! contact are not coupled here (their image systems and contact forces are per swimmer):
-//! swimmers with them are refused. Nothing keeps two swimmers apart yet: bodies that meet
-//! (force points closer than half their spacing) fail the solve.
+//! swimmers with them are refused. There is no contact force between swimmers: bodies that
+//! come within reach (force points closer than two spacings) fail the solve with
+//! [`Error::Contact`], and [`SharedFluid::touching`] says which two (the stepping then refuses
+//! their strokes, as strokes into a wall are refused).
 
 use super::{RigidMotion, SolveInput, SolveMode, Solver};
 use crate::error::{Error, Result, invalid};
@@ -30,6 +32,8 @@ pub struct SharedFluid {
     quad_lab: Vec<Vec<[f64; 2]>>,
     /// `(cos, sin)` of each swimmer's heading in the current solve.
     rotations: Vec<(f64, f64)>,
+    /// The two swimmers whose bodies came within reach in the last refused solve or check.
+    touch: Option<(usize, usize)>,
     /// One row of cross-kernel values over a neighbour's quadrature points (`xx, xy, yy`).
     kernel_row: Vec<[f64; 3]>,
 }
@@ -167,7 +171,8 @@ impl SharedFluid {
     /// Swimmers are not kept apart (there is no contact force between them): two whose force
     /// points come closer than half a force-point spacing have met, and the solve is refused
     /// ([`Error::Contact`], naming both).
-    fn refuse_touching(&self) -> Result<()> {
+    fn refuse_touching(&mut self) -> Result<()> {
+        self.touch = None;
         // The spacing: the closest two force points of one body.
         let own = &self.force_lab[0];
         let spacing2 = (0..own.len())
@@ -175,15 +180,19 @@ impl SharedFluid {
             .map(|(i, j)| (own[i][0] - own[j][0]).powi(2) + (own[i][1] - own[j][1]).powi(2))
             .filter(|&d| d > 0.0)
             .fold(f64::INFINITY, f64::min);
-        let reach2 = 0.25 * spacing2;
+        // Within two spacings (0.05 L for the paper's chain) bodies count as touching: a
+        // substep moves a tip by up to Omega_hat L dt (0.02 L), so a smaller reach could be
+        // jumped over between two checks.
+        let reach2 = 4.0 * spacing2;
         for a in 0..self.force_lab.len() {
             for b in a + 1..self.force_lab.len() {
                 for p in &self.force_lab[a] {
                     if let Some(q) =
                         self.force_lab[b].iter().find(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < reach2)
                     {
+                        self.touch = Some((a, b));
                         return Err(Error::Contact(format!(
-                            "its swimmers {a} and {b} touch near ({:.4}, {:.4}): nothing keeps them apart yet",
+                            "its swimmers {a} and {b} touch near ({:.4}, {:.4})",
                             0.5 * (p[0] + q[0]),
                             0.5 * (p[1] + q[1])
                         )));
@@ -192,6 +201,26 @@ impl SharedFluid {
             }
         }
         Ok(())
+    }
+
+    /// The two swimmers (numbered within the group) whose bodies came within reach in the last
+    /// refused solve or [`Self::check_apart`].
+    pub fn touching(&self) -> Option<(usize, usize)> {
+        self.touch
+    }
+
+    /// Refuses (as [`Self::solve_motions`] does at each solve) states in which two bodies are
+    /// within reach: the check at the end of a step.
+    pub fn check_apart(&mut self, solvers: &mut [&mut Solver], states: &[(super::Pose, &[f64])]) -> Result<()> {
+        self.force_lab.resize(solvers.len(), Vec::new());
+        for (a, (s, (pose, theta))) in solvers.iter_mut().zip(states).enumerate() {
+            let zero = vec![0.0; theta.len()];
+            s.place(theta, &zero);
+            let (o, r) = ([pose.x, pose.y], rotation(pose.heading));
+            self.force_lab[a].clear();
+            self.force_lab[a].extend(s.geometry.xf.iter().map(|&p| to_lab(o, r, p)));
+        }
+        self.refuse_touching()
     }
 
     /// What the other swimmers' forces add to swimmer `a`'s vertex pressures after

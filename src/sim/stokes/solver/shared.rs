@@ -34,6 +34,8 @@ pub struct SharedFluid {
     rotations: Vec<(f64, f64)>,
     /// The two swimmers whose bodies came within reach in the last refused solve or check.
     touch: Option<(usize, usize)>,
+    /// The force points' spacing along a link (from the discretization) of the current solve.
+    spacing: f64,
     /// One row of cross-kernel values over a neighbour's quadrature points (`xx, xy, yy`).
     kernel_row: Vec<[f64; 3]>,
 }
@@ -41,6 +43,11 @@ pub struct SharedFluid {
 /// `(cos, sin)` of a heading.
 fn rotation(heading: f64) -> (f64, f64) {
     (heading.cos(), heading.sin())
+}
+
+/// The force points' spacing along a link.
+fn force_spacing(solver: &Solver) -> f64 {
+    solver.swimmer.link_length() / solver.disc.force_per_link as f64
 }
 
 fn to_lab(origin: [f64; 2], (c, s): (f64, f64), p: [f64; 2]) -> [f64; 2] {
@@ -109,6 +116,7 @@ impl SharedFluid {
             self.quad_lab[a].clear();
             self.quad_lab[a].extend(s.geometry.xq.iter().map(|&p| to_lab(o, r, p)));
         }
+        self.spacing = force_spacing(solvers[0]);
         self.refuse_touching()?;
         let size = k * n;
         let mut big = faer::Mat::<f64>::zeros(size, size);
@@ -168,22 +176,15 @@ impl SharedFluid {
         Ok(motions)
     }
 
-    /// Swimmers are not kept apart (there is no contact force between them): two whose force
-    /// points come closer than half a force-point spacing have met, and the solve is refused
-    /// ([`Error::Contact`], naming both).
+    /// There is no contact force between swimmers: two whose force points come within two
+    /// force-point spacings count as touching, and the solve is refused ([`Error::Contact`],
+    /// naming both; [`Self::touching`]).
     fn refuse_touching(&mut self) -> Result<()> {
         self.touch = None;
-        // The spacing: the closest two force points of one body.
-        let own = &self.force_lab[0];
-        let spacing2 = (0..own.len())
-            .flat_map(|i| (i + 1..own.len()).map(move |j| (i, j)))
-            .map(|(i, j)| (own[i][0] - own[j][0]).powi(2) + (own[i][1] - own[j][1]).powi(2))
-            .filter(|&d| d > 0.0)
-            .fold(f64::INFINITY, f64::min);
         // Within two spacings (0.05 L for the paper's chain) bodies count as touching: a
         // substep moves a tip by up to Omega_hat L dt (0.02 L), so a smaller reach could be
         // jumped over between two checks.
-        let reach2 = 4.0 * spacing2;
+        let reach2 = 4.0 * self.spacing * self.spacing;
         for a in 0..self.force_lab.len() {
             for b in a + 1..self.force_lab.len() {
                 for p in &self.force_lab[a] {
@@ -213,6 +214,9 @@ impl SharedFluid {
     /// within reach: the check at the end of a step.
     pub fn check_apart(&mut self, solvers: &mut [&mut Solver], states: &[(super::Pose, &[f64])]) -> Result<()> {
         self.force_lab.resize(solvers.len(), Vec::new());
+        if let Some(first) = solvers.first() {
+            self.spacing = force_spacing(first);
+        }
         for (a, (s, (pose, theta))) in solvers.iter_mut().zip(states).enumerate() {
             let zero = vec![0.0; theta.len()];
             s.place(theta, &zero);

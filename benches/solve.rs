@@ -4,7 +4,7 @@
 
 use chemoswim::sim::dynamics::{State, Stepper, TimeConfig};
 use chemoswim::sim::stokes::solver::SolveInput;
-use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind, LaneSolver, Medium, SharedFluid, Solver};
+use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind, LaneSolver, Medium, SharedFluid, SharedSolve, Solver};
 use chemoswim::sim::swimmer::{BoundKind, Pose, Swimmer};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -96,7 +96,8 @@ fn bench_rl_step(c: &mut Criterion) {
     }
 }
 
-/// One coupled solve of K chains in one fluid (a row of chains 0.5 L apart), against K.
+/// One coupled solve of K chains in one fluid (a row of chains 0.5 L apart), against K, by the
+/// direct and the block-preconditioned iterative solve.
 fn bench_shared_fluid(c: &mut Criterion) {
     let sw = Swimmer::chain(9).unwrap();
     let theta: Vec<f64> = (0..9).map(|i| 0.3 * (i as f64).sin()).collect();
@@ -105,21 +106,26 @@ fn bench_shared_fluid(c: &mut Criterion) {
     sw.admissible_rates(&theta, &raw, 1.0, &mut rates);
     let mut group = c.benchmark_group("shared fluid");
     group.sample_size(10);
-    for k in [1usize, 2, 4, 8, 16, 32] {
-        let mut solvers: Vec<Solver> =
-            (0..k).map(|_| Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap()).collect();
-        let poses: Vec<Pose> = (0..k).map(|i| Pose { x: 0.0, y: 0.5 * i as f64, heading: 0.0 }).collect();
-        let mut shared = SharedFluid::new();
-        group.bench_function(format!("K={k} chains"), |b| {
-            b.iter(|| {
-                let inputs: Vec<SolveInput> = poses
-                    .iter()
-                    .map(|&pose| SolveInput { pose, theta: &theta, rates: &rates, flow: None, time: 0.0 })
-                    .collect();
-                let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
-                black_box(shared.solve_motions(&mut refs, &inputs).unwrap())
-            })
-        });
+    for k in [1usize, 2, 3, 4, 8, 16, 32] {
+        for (name, solve) in [("direct", SharedSolve::Direct), ("iterative", SharedSolve::Iterative)] {
+            let mut solvers: Vec<Solver> =
+                (0..k).map(|_| Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap()).collect();
+            let poses: Vec<Pose> = (0..k).map(|i| Pose { x: 0.0, y: 0.5 * i as f64, heading: 0.0 }).collect();
+            let mut shared = SharedFluid::with_solve(solve);
+            group.bench_function(format!("K={k} chains {name}"), |b| {
+                b.iter(|| {
+                    let inputs: Vec<SolveInput> = poses
+                        .iter()
+                        .map(|&pose| SolveInput { pose, theta: &theta, rates: &rates, flow: None, time: 0.0 })
+                        .collect();
+                    let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
+                    black_box(shared.solve_motions(&mut refs, &inputs).unwrap())
+                })
+            });
+            if let Some(r) = shared.last_gmres() {
+                println!("K={k} iterative: {} GMRES iterations, residual {:.1e}", r.iterations, r.residual);
+            }
+        }
     }
     group.finish();
 }

@@ -3,7 +3,7 @@
 
 mod common;
 use chemoswim::sim::stokes::solver::SolveInput;
-use chemoswim::sim::stokes::{DiscretizationConfig, Medium, SharedFluid, Solver};
+use chemoswim::sim::stokes::{DiscretizationConfig, Medium, SharedFluid, SharedSolve, Solver};
 use chemoswim::sim::swimmer::{Pose, Swimmer};
 use common::*;
 
@@ -210,7 +210,7 @@ fn a_passive_body_is_pushed_by_its_neighbours_flow() {
 }
 
 #[test]
-fn mismatched_or_walled_swimmers_are_refused() {
+fn mismatched_swimmers_or_walls_are_refused() {
     let chain = Swimmer::chain(9).unwrap();
     let ring = Swimmer::ring(20).unwrap();
     let (tc, rc) = (vec![0.0; 9], vec![0.0; 9]);
@@ -224,7 +224,97 @@ fn mismatched_or_walled_swimmers_are_refused() {
     let mut d = solver(chain);
     let inputs = [input(Pose::default(), &tc, &rc), input(Pose { x: 3.0, y: 0.0, heading: 0.0 }, &tc, &rc)];
     let err = SharedFluid::new().solve_motions(&mut [&mut c, &mut d], &inputs).unwrap_err().to_string();
-    assert!(err.contains("free space"), "{err}");
+    assert!(err.contains("share its wall"), "{err}");
+}
+
+#[test]
+fn above_a_wall_the_shared_flow_with_images_satisfies_no_slip_on_every_body() {
+    // Three chains above the wall y = -1: the flow of all their forces and their images,
+    // evaluated at each one's vertex 0, is that vertex's velocity; the wall slows them.
+    use chemoswim::sim::stokes::wall::{PlaneWall, plane_wall_velocity_block};
+    let mut r = rng(36);
+    let sw = Swimmer::chain(9).unwrap();
+    let wall = PlaneWall { y: -1.0 };
+    let cases: Vec<(Pose, Vec<f64>, Vec<f64>)> = [(0.0, -0.5, 0.1), (0.3, 0.4, -0.3), (-1.4, -0.6, 3.0)]
+        .iter()
+        .map(|&(x, y, h)| {
+            let theta = random_shape(&sw, &mut r, 0.3);
+            let rates = random_rates(&sw, &theta, &mut r);
+            (Pose { x, y, heading: h }, theta, rates)
+        })
+        .collect();
+    let mut solvers: Vec<Solver> = cases.iter().map(|_| solver(sw).with_wall(wall, None).unwrap()).collect();
+    let inputs: Vec<SolveInput> = cases.iter().map(|(p, t, rt)| input(*p, t, rt)).collect();
+    for solve in [SharedSolve::Direct, SharedSolve::Iterative] {
+        let mut shared = SharedFluid::with_solve(solve);
+        let motions = {
+            let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
+            shared.solve_motions(&mut refs, &inputs).unwrap()
+        };
+        let refs: Vec<&Solver> = solvers.iter().collect();
+        let all: Vec<([f64; 2], [f64; 2])> = (0..cases.len()).flat_map(|k| shared.lab_forces(&refs, k)).collect();
+        let e2 = DiscretizationConfig::default().epsilon.powi(2);
+        for (k, ((p, _, _), mo)) in cases.iter().zip(&motions).enumerate() {
+            let mut u = [0.0; 2];
+            for (x, f) in &all {
+                let b = plane_wall_velocity_block([p.x, p.y - wall.y], [x[0], x[1] - wall.y], e2);
+                u[0] += b.0 * f[0] + b.1 * f[1];
+                u[1] += b.2 * f[0] + b.3 * f[1];
+            }
+            let scale = mo.velocity[0].hypot(mo.velocity[1]).max(1e-3);
+            assert!(
+                (u[0] - mo.velocity[0]).abs() < 1e-9 * scale && (u[1] - mo.velocity[1]).abs() < 1e-9 * scale,
+                "{solve:?}, swimmer {k}: flow {u:?} at vertex 0, body {:?}",
+                mo.velocity
+            );
+        }
+        // Without the wall the same group moves otherwise.
+        let free = together(sw, Medium::Newtonian, &cases);
+        assert!(free.iter().zip(&motions).any(|(a, b)| gap(a, b) > 1e-3 * a.velocity[0].hypot(a.velocity[1])));
+    }
+}
+
+#[test]
+fn a_pair_stroking_at_a_wall_is_refused_there_and_never_fails() {
+    // Two chains 0.1 L above the wall, stroking at random: strokes into the wall are refused
+    // (null and contact) for the swimmer that meets it, and every vertex stays above the wall.
+    let s = chemoswim::env::Scenario::from_toml(
+        r#"
+name = "pair at a wall"
+batch = 2
+seed = 3
+start = { x = 0.0, y = -0.9, heading = 0.0 }
+formation = [{ x = 0.0, y = 0.0, heading = 0.0 }, { x = 1.3, y = 0.0, heading = 0.0 }]
+[wall]
+wall = { y = -1.0 }
+[shared_fluid]
+[swimmer]
+topology = "chain"
+hinges = 9
+[env]
+sensors = ["angles"]
+"#,
+    )
+    .unwrap();
+    let mut e = s.build_cpu(2).unwrap();
+    let sw = s.swimmer.build().unwrap();
+    let mut contacts = 0;
+    for k in 0..40 {
+        // Curl one way, then the other: the body's middle or its tips swing down.
+        let sign = if (k / 8) % 2 == 0 { 1.0 } else { -1.0 };
+        let a: Vec<f64> = (0..18).map(|i| sign * (0.8 + 0.2 * (1.3 * i as f64).sin())).collect();
+        let out = e.step(&a).unwrap();
+        assert!(out.failures.is_empty(), "step {k}: {:?}", out.failures);
+        contacts += out.info.iter().filter(|i| i.contact).count();
+        let st = e.state();
+        for i in 0..2 {
+            let p = &st.pose[3 * i..3 * i + 3];
+            let pose = Pose { x: p[0], y: p[1], heading: p[2] };
+            let low = sw.vertices(pose, &st.theta[9 * i..9 * i + 9]).iter().map(|v| v[1]).fold(f64::INFINITY, f64::min);
+            assert!(low > -1.0, "step {k}: swimmer {i} at {low}");
+        }
+    }
+    assert!(contacts > 0, "no stroke met the wall");
 }
 
 #[test]
@@ -331,11 +421,78 @@ fn shared_fluid_settings_are_checked() {
     let text = |extra: &str| format!("name = \"x\"\nbatch = 4\n{extra}\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n");
     let err = chemoswim::env::Scenario::from_toml(&text("[shared_fluid]\ngroup = 3")).unwrap_err();
     assert!(err.contains("shared_fluid.group"), "{err}");
-    let err = chemoswim::env::Scenario::from_toml(&text("[wall]\nwall = { y = -1.0 }\n[shared_fluid]")).unwrap_err();
-    assert!(err.contains("shared_fluid"), "{err}");
+    assert!(chemoswim::env::Scenario::from_toml(&text("[wall]\nwall = { y = -1.0 }\n[shared_fluid]")).is_ok());
+    let hard = "[wall]\nwall = { y = -1.0 }\n[null_rule]\nat_contact = \"constrain\"\n[shared_fluid]";
+    let err = chemoswim::env::Scenario::from_toml(&text(hard)).unwrap_err();
+    assert!(err.contains("at_contact"), "{err}");
     let err = chemoswim::env::Scenario::from_toml(&text("[shared_fluid]\nsize = 2")).unwrap_err();
     assert!(err.contains("size"), "{err}");
     assert!(chemoswim::env::Scenario::from_toml(&text("[shared_fluid]\ngroup = 2")).is_ok());
+    let err = chemoswim::env::Scenario::from_toml(&text("[shared_fluid]\nsolve = \"lu\"")).unwrap_err();
+    assert!(err.contains("solve") && err.contains("iterative"), "{err}");
+    for (word, solve) in
+        [("direct", SharedSolve::Direct), ("iterative", SharedSolve::Iterative), ("auto", SharedSolve::Auto)]
+    {
+        let s = chemoswim::env::Scenario::from_toml(&text(&format!("[shared_fluid]\nsolve = \"{word}\""))).unwrap();
+        assert_eq!(s.batch_config().unwrap().shared_solve, solve);
+    }
+}
+
+/// A group of `k` chains with random shapes and rates on a lattice `spacing` apart (rows of
+/// four), headings within 0.2 rad.
+fn lattice_group(k: usize, spacing: f64, seed: u64) -> Vec<(Pose, Vec<f64>, Vec<f64>)> {
+    let sw = Swimmer::chain(9).unwrap();
+    let mut r = rng(seed);
+    (0..k)
+        .map(|i| {
+            let theta = random_shape(&sw, &mut r, 0.5);
+            let rates = random_rates(&sw, &theta, &mut r);
+            let heading = 0.4 * (i as f64 * 1.7 + seed as f64).sin() * 0.5;
+            let pose = Pose { x: spacing * 2.0 * (i % 4) as f64, y: spacing * (i / 4) as f64, heading };
+            (pose, theta, rates)
+        })
+        .collect()
+}
+
+/// The motions of `cases` solved together with `solve`, and the GMRES report.
+fn together_with(
+    medium: Medium,
+    solve: SharedSolve,
+    cases: &[(Pose, Vec<f64>, Vec<f64>)],
+) -> (Vec<chemoswim::sim::stokes::solver::RigidMotion>, Option<chemoswim::sim::stokes::krylov::GmresReport>) {
+    let sw = Swimmer::chain(9).unwrap();
+    let mut solvers: Vec<Solver> = cases.iter().map(|_| solver(sw).with_medium(medium).unwrap()).collect();
+    let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
+    let inputs: Vec<SolveInput> = cases.iter().map(|(p, t, r)| input(*p, t, r)).collect();
+    let mut shared = SharedFluid::with_solve(solve);
+    let motions = shared.solve_motions(&mut refs, &inputs).unwrap();
+    (motions, shared.last_gmres())
+}
+
+#[test]
+fn the_block_preconditioned_iterative_solve_equals_the_direct_one() {
+    // Chains 0.6 L apart (their links 1 along x, rows 0.6 apart): strongly coupled neighbours.
+    for (medium, k, seed) in
+        [(Medium::Newtonian, 8, 41), (Medium::Brinkman { alpha: 3.0 }, 5, 42), (Medium::Newtonian, 3, 43)]
+    {
+        let cases = lattice_group(k, 0.6, seed);
+        let (direct, none) = together_with(medium, SharedSolve::Direct, &cases);
+        assert!(none.is_none());
+        let (iterative, report) = together_with(medium, SharedSolve::Iterative, &cases);
+        let report = report.expect("the iterative solve reports");
+        let scale = direct.iter().map(|m| m.velocity[0].hypot(m.velocity[1])).fold(0.0, f64::max);
+        let worst = direct.iter().zip(&iterative).map(|(a, b)| gap(a, b)).fold(0.0, f64::max);
+        eprintln!(
+            "{medium:?}, K = {k}: {} GMRES iterations, residual {:.1e}, motions differ by {worst:.1e} (scale {scale:.1e})",
+            report.iterations, report.residual
+        );
+        assert!(report.converged && report.iterations > 0 && report.iterations <= 40, "{report:?}");
+        assert!(worst < 1e-9 * scale, "{worst:e} against {scale:e}");
+        // Auto: iterative above AUTO_DIRECT_UP_TO swimmers.
+        let (auto, auto_report) = together_with(medium, SharedSolve::Auto, &cases);
+        assert_eq!(auto_report.is_some(), k > chemoswim::sim::stokes::solver::AUTO_DIRECT_UP_TO);
+        assert!(direct.iter().zip(&auto).all(|(a, b)| gap(a, b) < 1e-9 * scale));
+    }
 }
 
 #[test]
@@ -432,4 +589,66 @@ sensors = ["angles"]
         }
     }
     assert!(contacts[0] > 0 && contacts[0] == contacts[1], "refused for contact: {contacts:?}");
+}
+
+#[test]
+fn a_pair_in_the_constriction_channel_shares_its_fluid() {
+    // The channel scenario with two chains in one fluid (the plate seen through each one's
+    // tangent plane): the steps run without failure, and the pair moves unlike two alone.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/constriction-chain-0.3.toml");
+    let text = std::fs::read_to_string(path).unwrap().replace("batch = 30", "batch = 2").replace(
+        "start = { x = -3.5, y = 1.0, heading = 0.0 }",
+        "start = { x = -3.5, y = 0.7, heading = 0.0 }\nformation = [{ x = 0.0, y = 0.0, heading = 0.0 }, { x = 0.3, y = 0.6, heading = 0.0 }]",
+    );
+    let alone = chemoswim::env::Scenario::from_toml(&text).unwrap();
+    let shared = chemoswim::env::Scenario::from_toml(&format!("{text}\n[shared_fluid]\n")).unwrap();
+    assert_eq!(shared.batch_config().unwrap().shared_fluid, Some(2));
+    let run = |s: &chemoswim::env::Scenario| {
+        let mut e = s.build_cpu(2).unwrap();
+        for k in 0..12 {
+            let a: Vec<f64> = (0..18).map(|i| (0.9 * i as f64 + 1.1 * k as f64).sin()).collect();
+            let out = e.step(&a).unwrap();
+            assert!(out.failures.is_empty(), "{}, step {k}: {:?}", s.name, out.failures);
+        }
+        e.state().pose.clone()
+    };
+    let (pa, ps) = (run(&alone), run(&shared));
+    let moved = pa.iter().zip(&ps).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved > 1e-5, "the pair moved as two alone ({moved:e})");
+}
+
+#[test]
+fn still_bodies_in_one_fluid_are_carried_by_a_uniform_flow_exactly() {
+    // Rigid, force-free bodies in a uniform stream move with it and exert no force, however
+    // close: every swimmer's motion is the stream's, the forces vanish.
+    use chemoswim::sim::stokes::flow::FlowConfig;
+    let sw = Swimmer::chain(9).unwrap();
+    let mut r = rng(37);
+    let flow = FlowConfig::Uniform { ux: 0.3, uy: -0.2 };
+    let cases: Vec<(Pose, Vec<f64>)> = (0..5)
+        .map(|i| {
+            (
+                Pose { x: 1.2 * i as f64, y: 0.4 * (i % 2) as f64, heading: 0.1 * i as f64 },
+                random_shape(&sw, &mut r, 0.4),
+            )
+        })
+        .collect();
+    let zero = vec![0.0; 9];
+    for solve in [SharedSolve::Direct, SharedSolve::Iterative] {
+        let mut solvers: Vec<Solver> = cases.iter().map(|_| solver(sw)).collect();
+        let inputs: Vec<SolveInput> = cases
+            .iter()
+            .map(|(p, t)| SolveInput { pose: *p, theta: t, rates: &zero, flow: Some(&flow), time: 0.0 })
+            .collect();
+        let mut shared = SharedFluid::with_solve(solve);
+        let mut refs: Vec<&mut Solver> = solvers.iter_mut().collect();
+        for (k, m) in shared.solve_motions(&mut refs, &inputs).unwrap().iter().enumerate() {
+            assert!(
+                (m.velocity[0] - 0.3).abs() < 1e-10
+                    && (m.velocity[1] + 0.2).abs() < 1e-10
+                    && m.rotation_rate.abs() < 1e-10,
+                "{solve:?}, swimmer {k}: {m:?}"
+            );
+        }
+    }
 }

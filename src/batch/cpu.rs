@@ -136,7 +136,7 @@ impl CpuBackend {
                     // into a wall: those two hold their shapes and the step is done again; if
                     // bodies still meet, the whole group holds still (no stroke, no flow).
                     let mut held = vec![false; lanes.len()];
-                    let mut shared = SharedFluid::new();
+                    let mut shared = SharedFluid::with_solve(self.cfg.shared_solve);
                     let advanced = loop {
                         let mut members: Vec<LaneMember> = lanes
                             .iter_mut()
@@ -153,19 +153,24 @@ impl CpuBackend {
                             .collect();
                         let advanced = advance_in_shared_fluid(&mut members, &mut shared, duration);
                         drop(members);
-                        let touch = shared.touching();
-                        match (advanced, touch) {
-                            (Err(Error::Contact(_)), Some((a, b))) if !held.iter().all(|&h| h) => {
+                        // The swimmers that met: two bodies, or one and the wall or plate.
+                        let met: Vec<usize> = match (shared.touching(), shared.at_wall()) {
+                            (Some((a, b)), _) => vec![a, b],
+                            (None, Some(a)) => vec![a],
+                            (None, None) => Vec::new(),
+                        };
+                        match advanced {
+                            Err(Error::Contact(_)) if !met.is_empty() && !held.iter().all(|&h| h) => {
                                 for (lane, start) in lanes.iter_mut().zip(&starts) {
                                     lane.state = start.clone();
                                 }
-                                if held[a] && held[b] {
+                                if met.iter().all(|&a| held[a]) {
                                     held.iter_mut().for_each(|h| *h = true);
                                 } else {
-                                    (held[a], held[b]) = (true, true);
+                                    met.iter().for_each(|&a| held[a] = true);
                                 }
                             }
-                            (other, _) => break other,
+                            other => break other,
                         }
                     };
                     match advanced {

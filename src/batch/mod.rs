@@ -21,7 +21,7 @@ use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::stokes::flow::FlowConfig;
 use crate::sim::stokes::krylov::GmresConfig;
 use crate::sim::stokes::wall::{PlaneWall, PlateObstacle, Steric};
-use crate::sim::stokes::{DiscretizationConfig, Medium};
+use crate::sim::stokes::{DiscretizationConfig, Medium, SharedSolve};
 use crate::sim::swimmer::{BoundKind, JointBounds, Swimmer};
 
 /// How every swimmer's Stokes system is solved.
@@ -56,6 +56,8 @@ pub struct BatchConfig {
     /// the others' flow ([`crate::sim::stokes::SharedFluid`]; CPU only); `None`: every swimmer
     /// in a fluid of its own (the default).
     pub shared_fluid: Option<usize>,
+    /// How a shared fluid's coupled system is solved.
+    pub shared_solve: SharedSolve,
     /// The solver.
     pub solve: SolveChoice,
 }
@@ -74,6 +76,7 @@ impl BatchConfig {
             mu: physics.mu,
             medium: physics.medium,
             shared_fluid: None,
+            shared_solve: SharedSolve::Auto,
             solve,
         })
     }
@@ -90,6 +93,7 @@ impl BatchConfig {
             mu: 1.0,
             medium: Medium::Newtonian,
             shared_fluid: None,
+            shared_solve: SharedSolve::Auto,
             solve: SolveChoice::Direct,
         }
     }

@@ -48,6 +48,9 @@ pub struct SharedFluidConfig {
     /// Swimmers per fluid (must divide `batch`; default: the whole batch).
     #[serde(default)]
     pub group: Option<usize>,
+    /// How the coupled system is solved: `"auto"` (the default), `"direct"` or `"iterative"`.
+    #[serde(default)]
+    pub solve: crate::sim::stokes::SharedSolve,
 }
 
 /// Where the environment's swimmers run.
@@ -195,11 +198,11 @@ impl Scenario {
             w.validate()?;
         }
         if let Some(sf) = &self.shared_fluid {
-            if self.wall.is_some() || self.channel.is_some() {
+            if self.null_rule.at_contact == crate::sim::dynamics::AtContact::Constrain {
                 return Err(invalid(
-                    "shared_fluid",
-                    "set",
-                    "swimmers in one fluid need free space (no wall, no channel)",
+                    "null_rule.at_contact",
+                    "constrain",
+                    "swimmers in one fluid meet walls by refused strokes (\"refuse\"), not by hard contact",
                 ));
             }
             let group = sf.group.unwrap_or(self.batch);
@@ -332,6 +335,7 @@ impl Scenario {
     pub fn batch_config(&self) -> Result<BatchConfig> {
         let mut cfg = BatchConfig::from_physics(&self.physics(), SolveChoice::Direct)?;
         cfg.shared_fluid = self.shared_fluid.map(|s| s.group.unwrap_or(self.batch));
+        cfg.shared_solve = self.shared_fluid.map(|s| s.solve).unwrap_or_default();
         Ok(cfg)
     }
 

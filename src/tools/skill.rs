@@ -267,7 +267,7 @@ pub fn side_by_side(policy: &Policy, distance: f64, offset: usize, warmup: usize
     let sc = cfg.scenario.as_mut().ok_or_else(|| invalid("scenario", "none", "the policy has no scenario"))?;
     sc.batch = 2;
     sc.jitter = Default::default();
-    sc.shared_fluid = Some(crate::env::scenario::SharedFluidConfig { group: Some(2) });
+    sc.shared_fluid = Some(crate::env::scenario::SharedFluidConfig { group: Some(2), ..Default::default() });
     cfg.threads = 1;
     let mut env = build_env(&cfg, &crate::env::EnvBackend::Cpu { threads: 1 })?;
     let mut snap = env.snapshot();

@@ -45,8 +45,22 @@ fn norm(v: &[f64]) -> f64 {
 /// diagonal, 1 where the diagonal vanishes), starting from the `x` given (warm start).
 pub fn gmres(k: &[f64], b: &[f64], x: &mut [f64], cfg: &GmresConfig) -> GmresReport {
     let n = b.len();
-    let m = cfg.restart.max(1);
     let dinv: Vec<f64> = (0..n).map(|i| if k[i * n + i].abs() > 1e-300 { 1.0 / k[i * n + i] } else { 1.0 }).collect();
+    gmres_with(|v, out| matvec(k, v, out), |v| v.iter_mut().zip(&dinv).for_each(|(vi, di)| *vi *= di), b, x, cfg)
+}
+
+/// Solves `K x = b` by GMRES(restart) with the right preconditioner `M`, given as the products
+/// `apply(v, out)`: `out = K v`, and `precondition(v)`: `v <- M^-1 v` in place, starting from the
+/// `x` given. The residual is that of `K x = b` itself.
+pub fn gmres_with(
+    mut apply: impl FnMut(&[f64], &mut [f64]),
+    mut precondition: impl FnMut(&mut [f64]),
+    b: &[f64],
+    x: &mut [f64],
+    cfg: &GmresConfig,
+) -> GmresReport {
+    let n = b.len();
+    let m = cfg.restart.max(1);
     let bnorm = norm(b);
     if bnorm == 0.0 {
         // The solution of a zero right-hand side is zero, whatever the warm start was.
@@ -61,10 +75,10 @@ pub fn gmres(k: &[f64], b: &[f64], x: &mut [f64], cfg: &GmresConfig) -> GmresRep
     let mut z = vec![0.0; n];
     let mut iterations = 0;
     loop {
-        matvec(k, x, &mut r);
+        apply(x, &mut r);
         r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
         let beta = norm(&r);
-        if beta <= cfg.tolerance * bnorm || iterations >= cfg.max_iterations {
+        if beta <= cfg.tolerance * bnorm || iterations >= cfg.max_iterations || !beta.is_finite() {
             return GmresReport { iterations, residual: beta / bnorm, converged: beta <= cfg.tolerance * bnorm };
         }
         v[..n].iter_mut().zip(&r).for_each(|(vi, ri)| *vi = ri / beta);
@@ -72,9 +86,10 @@ pub fn gmres(k: &[f64], b: &[f64], x: &mut [f64], cfg: &GmresConfig) -> GmresRep
         g[0] = beta;
         let mut j = 0;
         while j < m && iterations < cfg.max_iterations {
-            // w = K D^-1 v_j
-            z.iter_mut().zip(&v[j * n..(j + 1) * n]).zip(&dinv).for_each(|((zi, vi), di)| *zi = vi * di);
-            matvec(k, &z, &mut w);
+            // w = K M^-1 v_j
+            z.copy_from_slice(&v[j * n..(j + 1) * n]);
+            precondition(&mut z);
+            apply(&z, &mut w);
             iterations += 1;
             // Modified Gram-Schmidt.
             for i in 0..=j {
@@ -106,16 +121,17 @@ pub fn gmres(k: &[f64], b: &[f64], x: &mut [f64], cfg: &GmresConfig) -> GmresRep
                 break;
             }
         }
-        // Back substitution for the cycle's coefficients, then x += D^-1 V y.
+        // Back substitution for the cycle's coefficients, then x += M^-1 V y.
         let mut y = vec![0.0; j];
         for i in (0..j).rev() {
             let s: f64 = (i + 1..j).map(|l| h[i * m + l] * y[l]).sum();
             y[i] = (g[i] - s) / h[i * m + i];
         }
+        z.iter_mut().for_each(|zk| *zk = 0.0);
         for (i, yi) in y.iter().enumerate() {
-            for ((xk, vk), dk) in x.iter_mut().zip(&v[i * n..(i + 1) * n]).zip(&dinv) {
-                *xk += yi * vk * dk;
-            }
+            z.iter_mut().zip(&v[i * n..(i + 1) * n]).for_each(|(zk, vk)| *zk += yi * vk);
         }
+        precondition(&mut z);
+        x.iter_mut().zip(&z).for_each(|(xk, zk)| *xk += zk);
     }
 }

@@ -12,4 +12,4 @@ pub mod wall;
 pub use discretization::{Discretization, DiscretizationConfig, Method, QuadratureWeights};
 pub use flow::AmbientFlow;
 pub use medium::Medium;
-pub use solver::{HardContact, LaneKind, LaneSolver, SharedFluid, Solution, SolveMode, Solver};
+pub use solver::{HardContact, LaneKind, LaneSolver, SharedFluid, SharedSolve, Solution, SolveMode, Solver};

@@ -109,6 +109,25 @@ impl ImageRows<'_> {
     }
 }
 
+/// Adds the image blocks of `plane` at the lab point `x` from the quadrature points `(sx, sy)`
+/// (in `plane`'s frame) into `rows = (xx, xy, yx, yy)`, lab frame, divided by `mu`.
+pub(super) fn add_image_row(
+    plane: &TiltedWall,
+    x: [f64; 2],
+    sx: &[f64],
+    sy: &[f64],
+    e2: f64,
+    inv_mu: f64,
+    rows: (&mut [f64], &mut [f64], &mut [f64], &mut [f64]),
+) {
+    let t = plane.to_frame(x);
+    if plane.normal == [0.0, 1.0] {
+        image_row::<true, false>(plane, t, sx, sy, e2, inv_mu, rows);
+    } else {
+        image_row::<false, false>(plane, t, sx, sy, e2, inv_mu, rows);
+    }
+}
+
 /// The image blocks of `plane` at the target `t` (wall frame) from the quadrature points
 /// `(sx, sy)` (wall frame), in the lab frame and divided by `mu`, written (`FIRST`) or added
 /// into `rows = (xx, xy, yx, yy)`; `UPRIGHT` planes (normal `e_y`) skip the turn.

@@ -28,6 +28,37 @@ impl LuScratch {
     pub(super) fn new(n: usize) -> Self {
         Self { perm: vec![0; n], perm_inv: vec![0; n], stack: faer::dyn_stack::MemBuffer::new(lu_scratch(n)) }
     }
+
+    /// The size of system these buffers are for.
+    pub(super) fn size(&self) -> usize {
+        self.perm.len()
+    }
+
+    /// Factors the row-major `n x n` `matrix` in place (its LU overwrites it); a zero or
+    /// non-finite pivot is returned as the error.
+    pub(super) fn factor(&mut self, matrix: &mut [f64]) -> std::result::Result<(), f64> {
+        use faer::linalg::lu::partial_pivoting::factor;
+        let n = self.size();
+        // The row-major buffer read as column-major is K^T; factor it in place and solve
+        // K x = b as the transposed system, so nothing is copied.
+        let kt = faer::MatMut::from_column_major_slice_mut(matrix, n, n);
+        let stack = faer::dyn_stack::MemStack::new(&mut self.stack);
+        factor::lu_in_place(kt, &mut self.perm, &mut self.perm_inv, faer::Par::Seq, stack, Default::default());
+        let lu = faer::MatRef::from_column_major_slice(matrix, n, n);
+        let pivot_min = (0..n).map(|i| lu[(i, i)].abs()).fold(f64::INFINITY, f64::min);
+        if pivot_min > 0.0 && pivot_min.is_finite() { Ok(()) } else { Err(pivot_min) }
+    }
+
+    /// Solves `K x = b` in place with the LU of [`Self::factor`] in `matrix`.
+    pub(super) fn solve(&mut self, matrix: &[f64], b: &mut [f64]) {
+        use faer::linalg::lu::partial_pivoting::solve;
+        let n = self.size();
+        let lu = faer::MatRef::from_column_major_slice(matrix, n, n);
+        let perm = faer::perm::PermRef::new_checked(&self.perm, &self.perm_inv, n);
+        let stack = faer::dyn_stack::MemStack::new(&mut self.stack);
+        let rhs = faer::MatMut::from_column_major_slice_mut(b, n, 1);
+        solve::solve_transpose_in_place(lu, lu, perm, rhs, faer::Par::Seq, stack);
+    }
 }
 
 /// The iterative path's previous solution (its warm start) and last report.
@@ -50,25 +81,9 @@ impl Solver {
     /// factors the matrix in place).
     pub(super) fn factor_and_solve(&mut self) -> Result<()> {
         if matches!(self.mode, SolveMode::Fast) {
-            use faer::linalg::lu::partial_pivoting::factor;
-            let n = self.system.rhs.len();
-            // The row-major buffer read as column-major is K^T; factor it in place and
-            // solve K x = b as the transposed system, so nothing is copied.
-            let kt = faer::MatMut::from_column_major_slice_mut(&mut self.system.matrix, n, n);
-            let stack = faer::dyn_stack::MemStack::new(&mut self.lu.stack);
-            factor::lu_in_place(
-                kt,
-                &mut self.lu.perm,
-                &mut self.lu.perm_inv,
-                faer::Par::Seq,
-                stack,
-                Default::default(),
-            );
-            let lu = faer::MatRef::from_column_major_slice(&self.system.matrix, n, n);
-            let pivot_min = (0..n).map(|i| lu[(i, i)].abs()).fold(f64::INFINITY, f64::min);
-            if !(pivot_min > 0.0 && pivot_min.is_finite()) {
-                return Err(Error::SolveFailed(format!("the Stokeslet matrix is singular (pivot {pivot_min:e})")));
-            }
+            self.lu
+                .factor(&mut self.system.matrix)
+                .map_err(|pivot| Error::SolveFailed(format!("the Stokeslet matrix is singular (pivot {pivot:e})")))?;
         }
         let mut rhs = std::mem::take(&mut self.system.rhs);
         let solved = self.solve_factored(&mut rhs, true);
@@ -110,14 +125,7 @@ impl Solver {
                 }
                 b.copy_from_slice(x);
             }
-            SolveMode::Fast => {
-                use faer::linalg::lu::partial_pivoting::solve;
-                let lu = faer::MatRef::from_column_major_slice(&self.system.matrix, n, n);
-                let perm = faer::perm::PermRef::new_checked(&self.lu.perm, &self.lu.perm_inv, n);
-                let stack = faer::dyn_stack::MemStack::new(&mut self.lu.stack);
-                let rhs = faer::MatMut::from_column_major_slice_mut(b, n, 1);
-                solve::solve_transpose_in_place(lu, lu, perm, rhs, faer::Par::Seq, stack);
-            }
+            SolveMode::Fast => self.lu.solve(&self.system.matrix, b),
         }
         Ok(())
     }

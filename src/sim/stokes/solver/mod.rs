@@ -98,7 +98,7 @@ mod solution;
 
 pub use contact::HardContact;
 pub use lanes::{LaneKind, LaneSolver};
-pub use shared::SharedFluid;
+pub use shared::{AUTO_DIRECT_UP_TO, SharedFluid, SharedSolve};
 pub use solution::Solution;
 
 use super::discretization::{Discretization, DiscretizationConfig};

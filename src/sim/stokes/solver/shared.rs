@@ -11,17 +11,52 @@
 //! solver, exactly as in [`Solver::solve_motion`]), the off-diagonal ones hold only the
 //! no-slip rows' force columns. With one swimmer the solve is that swimmer's own.
 //!
-//! The coupled system is solved by one dense LU (`faer`, partial pivoting) of size `K n`. The
-//! medium's kernel is used for the cross blocks as for the own ones. Walls, plates and hard
-//! contact are not coupled here (their image systems and contact forces are per swimmer):
-//! swimmers with them are refused. There is no contact force between swimmers: bodies that
+//! The coupled system is solved either by one dense LU (`faer`, partial pivoting) of size `K n`
+//! ([`SharedSolve::Direct`]), or by GMRES preconditioned on the right by the block diagonal,
+//! each swimmer's own LU ([`SharedSolve::Iterative`]), started from every swimmer's solution
+//! alone: the cross blocks are weak beside the own ones, so a few iterations reach the
+//! tolerance, and the cost grows as `K^2 n^2` per iteration instead of the LU's `(K n)^3`.
+//! [`SharedSolve::Auto`] takes the direct solve up to [`AUTO_DIRECT_UP_TO`] swimmers (the
+//! crossover measured in BENCHMARKS.md) and the iterative one above, falling back to the direct
+//! one should GMRES not converge.
+//!
+//! The medium's kernel is used for the cross blocks as for the own ones. With a plane wall, or the
+//! channel's plate seen through its tangent plane, a swimmer's forces have their images in the
+//! planes of its own solve (the floor, and the plate's tangent plane nearest that swimmer), and
+//! the cross blocks carry those images as the own blocks do: the flow of `b`'s forces at `a`'s
+//! points is the Stokeslet plus `b`'s images. The steric forces of the wall and the plate stay
+//! each swimmer's own load. Hard contact (a constrained solve) is not coupled: refused. There
+//! is no contact force between swimmers: bodies that
 //! come within reach (force points closer than two spacings) fail the solve with
 //! [`Error::Contact`], and [`SharedFluid::touching`] says which two (the stepping then refuses
 //! their strokes, as strokes into a wall are refused).
 
+use super::images::add_image_row;
+use super::linear::LuScratch;
 use super::{RigidMotion, SolveInput, SolveMode, Solver};
 use crate::error::{Error, Result, invalid};
-use faer::linalg::solvers::Solve;
+use crate::sim::stokes::krylov::{GmresConfig, GmresReport, gmres_with, matvec};
+use serde::{Deserialize, Serialize};
+
+/// How the coupled system of swimmers in one fluid is solved (`[shared_fluid] solve`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SharedSolve {
+    /// The direct solve up to [`AUTO_DIRECT_UP_TO`] swimmers, the iterative one above.
+    #[default]
+    Auto,
+    /// One dense LU of the whole coupled system.
+    Direct,
+    /// GMRES with each swimmer's own LU as a block-diagonal preconditioner.
+    Iterative,
+}
+
+/// [`SharedSolve::Auto`] solves groups of up to this many swimmers directly.
+pub const AUTO_DIRECT_UP_TO: usize = 4;
+
+/// The iterative solve's settings: its tolerance is close to the direct solve's round-off, so
+/// the two give the same motions to ~1e-11.
+pub const SHARED_GMRES: GmresConfig = GmresConfig { restart: 30, max_iterations: 200, tolerance: 1e-12 };
 
 /// The coupled solve of swimmers in one fluid (see the module doc); keeps its buffers.
 #[derive(Default)]
@@ -34,10 +69,23 @@ pub struct SharedFluid {
     rotations: Vec<(f64, f64)>,
     /// The two swimmers whose bodies came within reach in the last refused solve or check.
     touch: Option<(usize, usize)>,
+    /// The swimmer that met the wall or the plate in the last refused solve or check.
+    walled: Option<usize>,
     /// The force points' spacing along a link (from the discretization) of the current solve.
     spacing: f64,
-    /// One row of cross-kernel values over a neighbour's quadrature points (`xx, xy, yy`).
-    kernel_row: Vec<[f64; 3]>,
+    /// One row of cross-kernel values over a neighbour's quadrature points: `xx, xy, yx, yy`,
+    /// `nq` each.
+    kernel_row: Vec<f64>,
+    /// How the coupled system is solved.
+    solve: SharedSolve,
+    /// The coupled matrix of the current solve, row-major, `K n x K n`.
+    coupled: Vec<f64>,
+    /// Its right-hand side, then its solution.
+    rhs: Vec<f64>,
+    /// The direct solve's LU buffers (for the last size solved directly).
+    lu: Option<LuScratch>,
+    /// The iterative solve's report of the last solve (`None` after a direct one).
+    last_gmres: Option<GmresReport>,
 }
 
 /// `(cos, sin)` of a heading.
@@ -55,19 +103,32 @@ fn to_lab(origin: [f64; 2], (c, s): (f64, f64), p: [f64; 2]) -> [f64; 2] {
 }
 
 impl SharedFluid {
-    /// An empty solver (buffers grow on the first solve).
+    /// An empty solver (buffers grow on the first solve), [`SharedSolve::Auto`].
     pub fn new() -> Self {
         Self::default()
     }
 
-    /// Whether `solver` can share a fluid: free space (no wall, no plate, no hard contact; a
-    /// constant load is fine), the direct solve.
+    /// An empty solver with the given way of solving.
+    pub fn with_solve(solve: SharedSolve) -> Self {
+        Self { solve, ..Self::default() }
+    }
+
+    /// The GMRES report of the last solve if it was iterative (`None` after a direct one).
+    pub fn last_gmres(&self) -> Option<GmresReport> {
+        self.last_gmres
+    }
+
+    /// Whether `solver` can share a fluid: no hard contact (walls, plates and loads are
+    /// fine), the fast direct solve for its own block.
     pub fn accepts(solver: &Solver) -> bool {
-        let s = &solver.surroundings;
-        s.wall.is_none()
-            && s.obstacle.is_none()
-            && solver.hard_contact.rule.is_none()
-            && matches!(solver.mode, SolveMode::Fast)
+        solver.hard_contact.rule.is_none() && matches!(solver.mode, SolveMode::Fast)
+    }
+
+    /// Whether two solvers have the same wall and plate (swimmers in one fluid share them).
+    fn same_surroundings(a: &Solver, b: &Solver) -> bool {
+        let (sa, sb) = (&a.surroundings, &b.surroundings);
+        sa.wall.as_ref().map(|w| w.wall) == sb.wall.as_ref().map(|w| w.wall)
+            && sa.obstacle.map(|o| (o.0, o.2)) == sb.obstacle.map(|o| (o.0, o.2))
     }
 
     /// The rigid motions (lab frame) of the swimmers `solvers[a]` with `inputs[a]`, all in one
@@ -95,13 +156,27 @@ impl SharedFluid {
                 return Err(invalid(
                     "shared fluid",
                     format!("swimmer {a}"),
-                    "a shared fluid is free space with the direct solve (no wall, plate or hard contact)",
+                    "swimmers in one fluid need the direct solve without hard contact (at_contact = \"constrain\")",
+                ));
+            }
+            if !Self::same_surroundings(s, solvers[0]) {
+                return Err(invalid(
+                    "shared fluid",
+                    format!("swimmer {a}"),
+                    "swimmers in one fluid share its wall and plate",
                 ));
             }
         }
-        for (s, input) in solvers.iter_mut().zip(inputs) {
+        self.walled = None;
+        for (a, (s, input)) in solvers.iter_mut().zip(inputs).enumerate() {
             s.check_input(input)?;
-            s.begin_solve(input)?;
+            if let Err(e) = s.begin_solve(input) {
+                if let Error::Contact(why) = e {
+                    self.walled = Some(a);
+                    return Err(Error::Contact(format!("its swimmer {a}: {why}")));
+                }
+                return Err(e);
+            }
             s.assemble(input);
         }
         // Lab positions of every swimmer's points.
@@ -119,61 +194,132 @@ impl SharedFluid {
         self.spacing = force_spacing(solvers[0]);
         self.refuse_touching()?;
         let size = k * n;
-        let mut big = faer::Mat::<f64>::zeros(size, size);
-        let mut rhs = faer::Mat::<f64>::zeros(size, 1);
+        self.coupled.clear();
+        self.coupled.resize(size * size, 0.0);
+        self.rhs.clear();
         for (a, s) in solvers.iter().enumerate() {
             for r in 0..n {
-                for c in 0..n {
-                    big[(a * n + r, a * n + c)] = s.system.matrix[r * n + c];
-                }
-                rhs[(a * n + r, 0)] = s.system.rhs[r];
+                let row = (a * n + r) * size + a * n;
+                self.coupled[row..row + n].copy_from_slice(&s.system.matrix[r * n..(r + 1) * n]);
             }
+            self.rhs.extend_from_slice(&s.system.rhs);
         }
-        self.kernel_row.resize(nq, [0.0; 3]);
+        self.kernel_row.resize(4 * nq, 0.0);
         let inv_mu = 1.0 / mu;
         let disc = &solvers[0].disc;
         for a in 0..k {
             let (ca, sa) = self.rotations[a];
             for b in (0..k).filter(|&b| b != a) {
                 let (cb, sb) = self.rotations[b];
+                let images = &solvers[b].images;
                 for i in 0..m {
                     let x = self.force_lab[a][i];
-                    for (kq, xq) in self.kernel_row.iter_mut().zip(&self.quad_lab[b]) {
+                    let (kxx, rest) = self.kernel_row.split_at_mut(nq);
+                    let (kxy, rest) = rest.split_at_mut(nq);
+                    let (kyx, kyy) = rest.split_at_mut(nq);
+                    for (q, xq) in self.quad_lab[b].iter().enumerate() {
                         let (sxx, sxy, syy) = medium.plane_velocity_block(x[0] - xq[0], x[1] - xq[1], e2);
-                        *kq = [sxx * inv_mu, sxy * inv_mu, syy * inv_mu];
+                        (kxx[q], kxy[q], kyx[q], kyy[q]) = (sxx * inv_mu, sxy * inv_mu, sxy * inv_mu, syy * inv_mu);
+                    }
+                    // b's forces have their images in b's planes.
+                    for (p, plane) in images.planes.iter().enumerate() {
+                        let (sx, sy) = (&images.src_x[p * nq..(p + 1) * nq], &images.src_y[p * nq..(p + 1) * nq]);
+                        add_image_row(plane, x, sx, sy, e2, inv_mu, (&mut *kxx, &mut *kxy, &mut *kyx, &mut *kyy));
                     }
                     for j in 0..m {
-                        let (mut bxx, mut bxy, mut byy) = (0.0, 0.0, 0.0);
+                        let (mut bxx, mut bxy, mut byx, mut byy) = (0.0, 0.0, 0.0, 0.0);
                         for &(q, w) in &disc.members[disc.member_start[j]..disc.member_start[j + 1]] {
-                            let kq = self.kernel_row[q];
-                            bxx += kq[0] * w;
-                            bxy += kq[1] * w;
-                            byy += kq[2] * w;
+                            bxx += kxx[q] * w;
+                            bxy += kxy[q] * w;
+                            byx += kyx[q] * w;
+                            byy += kyy[q] * w;
                         }
                         // R_a^T B R_b: b's body-frame force to a's body-frame velocity.
                         let (m00, m01) = (bxx * cb + bxy * sb, -bxx * sb + bxy * cb);
-                        let (m10, m11) = (bxy * cb + byy * sb, -bxy * sb + byy * cb);
-                        let (row, col) = (a * n + 2 * i, b * n + 2 * j);
-                        big[(row, col)] = ca * m00 + sa * m10;
-                        big[(row, col + 1)] = ca * m01 + sa * m11;
-                        big[(row + 1, col)] = -sa * m00 + ca * m10;
-                        big[(row + 1, col + 1)] = -sa * m01 + ca * m11;
+                        let (m10, m11) = (byx * cb + byy * sb, -byx * sb + byy * cb);
+                        let at = (a * n + 2 * i) * size + b * n + 2 * j;
+                        self.coupled[at] = ca * m00 + sa * m10;
+                        self.coupled[at + 1] = ca * m01 + sa * m11;
+                        self.coupled[at + size] = -sa * m00 + ca * m10;
+                        self.coupled[at + size + 1] = -sa * m01 + ca * m11;
                     }
                 }
             }
         }
-        big.partial_piv_lu().solve_in_place(&mut rhs);
-        if (0..size).any(|r| !rhs[(r, 0)].is_finite()) {
+        let iterative = match self.solve {
+            SharedSolve::Direct => false,
+            SharedSolve::Iterative => true,
+            SharedSolve::Auto => k > AUTO_DIRECT_UP_TO,
+        };
+        self.last_gmres = None;
+        let solved = iterative && self.solve_iterative(solvers, n)?;
+        if !solved {
+            self.solve_direct(k)?;
+        }
+        if self.rhs.iter().any(|v| !v.is_finite()) {
             return Err(Error::SolveFailed(format!("the coupled Stokeslet system of {k} swimmers is singular")));
         }
         let mut motions = Vec::with_capacity(k);
         for (a, (s, input)) in solvers.iter_mut().zip(inputs).enumerate() {
-            for r in 0..n {
-                s.system.rhs[r] = rhs[(a * n + r, 0)];
-            }
+            s.system.rhs.copy_from_slice(&self.rhs[a * n..(a + 1) * n]);
             motions.push(s.end_solve(input)?);
         }
         Ok(motions)
+    }
+
+    /// Solves the coupled system (`coupled`, `rhs`) by one dense LU, in place.
+    fn solve_direct(&mut self, k: usize) -> Result<()> {
+        let size = self.rhs.len();
+        let lu = match &mut self.lu {
+            Some(lu) if lu.size() == size => lu,
+            slot => slot.insert(LuScratch::new(size)),
+        };
+        lu.factor(&mut self.coupled).map_err(|pivot| {
+            Error::SolveFailed(format!("the coupled Stokeslet system of {k} swimmers is singular (pivot {pivot:e})"))
+        })?;
+        lu.solve(&self.coupled, &mut self.rhs);
+        Ok(())
+    }
+
+    /// Solves the coupled system by GMRES with each swimmer's own LU as the preconditioner,
+    /// from the swimmers' solutions alone; `Ok(false)` when [`SharedSolve::Auto`] should fall
+    /// back to the direct solve (not converged), an error when the iterative solve was asked for.
+    fn solve_iterative(&mut self, solvers: &mut [&mut Solver], n: usize) -> Result<bool> {
+        // Each swimmer's own factorization (in its solver's matrix; the coupled matrix keeps a
+        // copy of the block), and its solution alone as the start.
+        let mut x = vec![0.0; self.rhs.len()];
+        for (a, s) in solvers.iter_mut().enumerate() {
+            s.factor_and_solve()?;
+            x[a * n..(a + 1) * n].copy_from_slice(&s.system.rhs);
+        }
+        let coupled = &self.coupled;
+        let report = gmres_with(
+            |v, out| matvec(coupled, v, out),
+            |v| {
+                for (s, block) in solvers.iter_mut().zip(v.chunks_exact_mut(n)) {
+                    s.lu.solve(&s.system.matrix, block);
+                }
+            },
+            &self.rhs,
+            &mut x,
+            &SHARED_GMRES,
+        );
+        self.last_gmres = Some(report);
+        if report.converged && report.residual.is_finite() {
+            self.rhs.copy_from_slice(&x);
+            return Ok(true);
+        }
+        if self.solve == SharedSolve::Auto {
+            return Ok(false);
+        }
+        Err(Error::SolveFailed(format!(
+            "the coupled Stokeslet system of {} swimmers: GMRES reached relative residual {:.3e} after {} \
+             iterations (tolerance {:.1e}); `solve = \"direct\"` under [shared_fluid] solves it by LU",
+            solvers.len(),
+            report.residual,
+            report.iterations,
+            SHARED_GMRES.tolerance
+        )))
     }
 
     /// There is no contact force between swimmers: two whose force points come within two
@@ -210,14 +356,26 @@ impl SharedFluid {
         self.touch
     }
 
+    /// The swimmer (numbered within the group) that met the wall or the plate in the last
+    /// refused solve or [`Self::check_apart`].
+    pub fn at_wall(&self) -> Option<usize> {
+        self.walled
+    }
+
     /// Refuses (as [`Self::solve_motions`] does at each solve) states in which two bodies are
-    /// within reach: the check at the end of a step.
+    /// within reach, or a body meets the wall or the plate: the check at the end of a step.
     pub fn check_apart(&mut self, solvers: &mut [&mut Solver], states: &[(super::Pose, &[f64])]) -> Result<()> {
         self.force_lab.resize(solvers.len(), Vec::new());
         if let Some(first) = solvers.first() {
             self.spacing = force_spacing(first);
         }
+        self.walled = None;
         for (a, (s, (pose, theta))) in solvers.iter_mut().zip(states).enumerate() {
+            if let Some(why) = s.contact(*pose, theta) {
+                self.touch = None;
+                self.walled = Some(a);
+                return Err(Error::Contact(format!("its swimmer {a}: {why}")));
+            }
             let zero = vec![0.0; theta.len()];
             s.place(theta, &zero);
             let (o, r) = ([pose.x, pose.y], rotation(pose.heading));

@@ -106,7 +106,7 @@ fn bench_shared_fluid(c: &mut Criterion) {
     sw.admissible_rates(&theta, &raw, 1.0, &mut rates);
     let mut group = c.benchmark_group("shared fluid");
     group.sample_size(10);
-    for k in [1usize, 2, 3, 4, 8, 16, 32] {
+    for k in [1usize, 2, 3, 4, 5, 6, 8, 16, 32] {
         for (name, solve) in [("direct", SharedSolve::Direct), ("iterative", SharedSolve::Iterative)] {
             let mut solvers: Vec<Solver> =
                 (0..k).map(|_| Solver::new(sw, &DiscretizationConfig::default(), 1.0).unwrap()).collect();

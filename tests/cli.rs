@@ -204,3 +204,31 @@ fn eval_and_sweep_refuse_bad_requests_before_running() {
     refused(&["sweep", "--scenario", &vortex, "--param", "flow.speed"], "--values");
     refused(&["eval", "--scenario", "/no/such.toml"], "/no/such.toml");
 }
+
+#[test]
+fn eval_skill_side_by_side_draws_and_animates_the_pair() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-pair-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (gif, stem) = (dir.join("pair.gif"), dir.join("pair"));
+    let policy = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/chain-forward");
+    let v = json(&[
+        "eval-skill",
+        "--policy",
+        policy,
+        "--side-by-side",
+        "1.0",
+        "--warmup",
+        "0",
+        "--steps",
+        "24",
+        "--gif",
+        gif.to_str().unwrap(),
+        "--picture",
+        stem.to_str().unwrap(),
+    ]);
+    assert_eq!(v["distance"].as_f64(), Some(1.0));
+    assert!(v.get("vertices").is_none(), "the frames stay out of the JSON");
+    let bytes = std::fs::read(&gif).unwrap();
+    assert!(bytes.starts_with(b"GIF89a") && bytes.len() > 10_000, "{} bytes", bytes.len());
+    assert!(dir.join("pair.png").exists() && dir.join("pair.svg").exists());
+}

@@ -256,14 +256,25 @@ fn arrow_scale(frames: &[Frame], bounds: ((f64, f64), (f64, f64))) -> f64 {
 
 /// An animated GIF, one frame per snapshot (all in the same axes).
 pub fn gif(path: &Path, title: &str, frames: &[Frame], delay_ms: u32) -> Result<()> {
+    let groups: Vec<&[Frame]> = frames.iter().map(std::slice::from_ref).collect();
+    gif_of_groups(path, title, &groups, delay_ms)
+}
+
+/// An animated GIF, one image per group of bodies (several swimmers at one time), all in the
+/// same axes.
+pub fn gif_of_groups(path: &Path, title: &str, groups: &[&[Frame]], delay_ms: u32) -> Result<()> {
     register_font();
-    let bounds = frame_bounds(frames, 0.15);
-    let scale = arrow_scale(frames, bounds);
+    let all: Vec<&Frame> = groups.iter().flat_map(|g| g.iter()).collect();
+    let every: Vec<Frame> = all
+        .iter()
+        .map(|f| Frame { vertices: f.vertices.clone(), closed: f.closed, arrows: f.arrows.clone() })
+        .collect();
+    let bounds = frame_bounds(&every, 0.15);
+    let scale = arrow_scale(&every, bounds);
     let root =
         BitMapBackend::gif(path, (600, 420), delay_ms).map_err(|e| drawing(path, e.to_string()))?.into_drawing_area();
-    for f in frames {
-        let one = Frame { vertices: f.vertices.clone(), closed: f.closed, arrows: f.arrows.clone() };
-        draw_frames(&root, title, std::slice::from_ref(&one), bounds, scale).map_err(|e| drawing(path, e))?;
+    for g in groups {
+        draw_frames(&root, title, g, bounds, scale).map_err(|e| drawing(path, e))?;
         root.present().map_err(|e| drawing(path, e.to_string()))?;
     }
     Ok(())

@@ -228,6 +228,25 @@ pub struct PairReport {
     pub final_distance: f64,
     /// Null steps of the two swimmers in the window.
     pub null_fraction: [f64; 2],
+    /// Both bodies' vertices at the start and after every step (for the animation; not
+    /// written to JSON).
+    #[serde(skip)]
+    pub vertices: Vec<[Vec<[f64; 2]>; 2]>,
+    /// Whether the bodies are closed (rings).
+    #[serde(skip)]
+    pub closed: bool,
+}
+
+impl PairReport {
+    /// The pair at every `every`-th recorded step, as pictures' frames.
+    pub fn frames(&self, every: usize) -> Vec<[Frame; 2]> {
+        let closed = self.closed;
+        self.vertices
+            .iter()
+            .step_by(every.max(1))
+            .map(|both| both.clone().map(|vertices| Frame { vertices, closed, arrows: vec![] }))
+            .collect()
+    }
 }
 
 /// The lag (steps, within `+- period / 2`) that best aligns `b` with `a` over `window` steps
@@ -280,17 +299,22 @@ pub fn side_by_side(policy: &Policy, distance: f64, offset: usize, warmup: usize
     let mut centroids: [Vec<[f64; 2]>; 2] = [vec![], vec![]];
     let mut headings: [Vec<f64>; 2] = [vec![], vec![]];
     let mut nulls = [0usize; 2];
+    let mut vertices = Vec::with_capacity(total + 1);
     let mut rng: StdRng = SeedableRng::seed_from_u64(0);
     let sw = *env.swimmer();
     let mut keep = |env: &crate::env::VecEnv, thetas: &mut [Vec<Vec<f64>>; 2], centroids: &mut [Vec<[f64; 2]>; 2]| {
         let st = env.state();
+        let mut both: [Vec<[f64; 2]>; 2] = [vec![], vec![]];
         for i in 0..2 {
             let th = st.theta[i * n..(i + 1) * n].to_vec();
             let p = &st.pose[3 * i..3 * i + 3];
-            centroids[i].push(sw.centroid(Pose { x: p[0], y: p[1], heading: p[2] }, &th));
+            let pose = Pose { x: p[0], y: p[1], heading: p[2] };
+            centroids[i].push(sw.centroid(pose, &th));
+            both[i] = sw.vertices(pose, &th);
             headings[i].push(p[2]);
             thetas[i].push(th);
         }
+        vertices.push(both);
     };
     keep(&env, &mut thetas, &mut centroids);
     for k in 0..total {
@@ -334,5 +358,7 @@ pub fn side_by_side(policy: &Policy, distance: f64, offset: usize, warmup: usize
         phase_lag: [lag(period / 2), lag(last)],
         final_distance: (end[0][0] - end[1][0]).hypot(end[0][1] - end[1][1]),
         null_fraction: [nulls[0] as f64 / steps as f64, nulls[1] as f64 / steps as f64],
+        vertices,
+        closed: sw.topology() == Topology::Ring,
     })
 }

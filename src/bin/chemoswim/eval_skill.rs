@@ -19,10 +19,12 @@ pub struct Args {
     /// Warm-up steps before measuring.
     #[arg(long, default_value_t = 100)]
     warmup: usize,
-    /// Write snapshots of one stroke with the flow (PNG and SVG) to this path stem.
+    /// Write snapshots of one stroke with the flow (PNG and SVG) to this path stem (with
+    /// --side-by-side: the pair at six times of the run, without the flow).
     #[arg(long)]
     picture: Option<PathBuf>,
-    /// Write a GIF of two strokes to this file.
+    /// Write a GIF of two strokes to this file (with --side-by-side: of the pair, every other
+    /// step of the run).
     #[arg(long)]
     gif: Option<PathBuf>,
     /// Sample the actions from the policy (with this seed) instead of taking its mean.
@@ -41,7 +43,7 @@ pub struct Args {
     figure: Option<PathBuf>,
     /// Swim two copies of the skill side by side in one fluid, this far apart (units of L):
     /// their speeds against one alone and the phase lag of their strokes at the start and end.
-    #[arg(long, conflicts_with_all = ["alphas", "picture", "gif", "stochastic"])]
+    #[arg(long, conflicts_with_all = ["alphas", "stochastic"])]
     side_by_side: Option<f64>,
     /// With --side-by-side: start the second copy this many steps into its stroke.
     #[arg(long, default_value_t = 0, requires = "side_by_side")]
@@ -123,6 +125,21 @@ pub fn run(a: Args) -> Result<()> {
     }
     if let Some(d) = a.side_by_side {
         let r = skill::side_by_side(&p, d, a.offset, a.warmup, a.steps)?;
+        if let Some(path) = &a.gif {
+            let frames = r.frames(3);
+            let groups: Vec<&[plot::Frame]> = frames.iter().map(|f| f.as_slice()).collect();
+            let title = format!("{}: two in one fluid, {d} L apart", p.meta.config.name);
+            plot::gif_of_groups(path, &title, &groups, 90)?;
+            eprintln!("wrote {}", path.display());
+        }
+        if let Some(stem) = &a.picture {
+            let every = (r.vertices.len() / 5).max(1);
+            let frames: Vec<plot::Frame> = r.frames(every).into_iter().flatten().collect();
+            let title = format!("{}: two in one fluid, {d} L apart, six times of the run", p.meta.config.name);
+            for f in plot::snapshots(stem, &title, &frames)? {
+                eprintln!("wrote {}", f.display());
+            }
+        }
         match a.format {
             Format::Json => print_json(&r)?,
             Format::Text => println!(

@@ -35,7 +35,9 @@ use super::images::add_image_row;
 use super::linear::LuScratch;
 use super::{RigidMotion, SolveInput, SolveMode, Solver};
 use crate::error::{Error, Result, invalid};
+use crate::sim::stokes::kernel::plane_velocity_block;
 use crate::sim::stokes::krylov::{GmresConfig, GmresReport, gmres_with, matvec};
+use crate::sim::stokes::medium::Medium;
 use serde::{Deserialize, Serialize};
 
 /// How the coupled system of swimmers in one fluid is solved (`[shared_fluid] solve`).
@@ -86,6 +88,35 @@ pub struct SharedFluid {
     lu: Option<LuScratch>,
     /// The iterative solve's report of the last solve (`None` after a direct one).
     last_gmres: Option<GmresReport>,
+}
+
+/// The medium's kernel at the lab point `x` from the points `sources`, divided by `mu`,
+/// written into `rows = (xx, xy, yx, yy)`. One loop per medium, so that the Stokeslet's
+/// vectorizes.
+fn free_kernel_row(
+    medium: Medium,
+    x: [f64; 2],
+    sources: &[[f64; 2]],
+    e2: f64,
+    inv_mu: f64,
+    rows: (&mut [f64], &mut [f64], &mut [f64], &mut [f64]),
+) {
+    let (kxx, kxy, kyx, kyy) = rows;
+    let it = kxx.iter_mut().zip(kxy.iter_mut()).zip(kyx.iter_mut()).zip(kyy.iter_mut()).zip(sources);
+    match medium {
+        Medium::Newtonian => {
+            for ((((xx, xy), yx), yy), xq) in it {
+                let (sxx, sxy, syy) = plane_velocity_block(x[0] - xq[0], x[1] - xq[1], e2);
+                (*xx, *xy, *yx, *yy) = (sxx * inv_mu, sxy * inv_mu, sxy * inv_mu, syy * inv_mu);
+            }
+        }
+        Medium::Brinkman { .. } => {
+            for ((((xx, xy), yx), yy), xq) in it {
+                let (sxx, sxy, syy) = medium.plane_velocity_block(x[0] - xq[0], x[1] - xq[1], e2);
+                (*xx, *xy, *yx, *yy) = (sxx * inv_mu, sxy * inv_mu, sxy * inv_mu, syy * inv_mu);
+            }
+        }
+    }
 }
 
 /// `(cos, sin)` of a heading.
@@ -217,10 +248,14 @@ impl SharedFluid {
                     let (kxx, rest) = self.kernel_row.split_at_mut(nq);
                     let (kxy, rest) = rest.split_at_mut(nq);
                     let (kyx, kyy) = rest.split_at_mut(nq);
-                    for (q, xq) in self.quad_lab[b].iter().enumerate() {
-                        let (sxx, sxy, syy) = medium.plane_velocity_block(x[0] - xq[0], x[1] - xq[1], e2);
-                        (kxx[q], kxy[q], kyx[q], kyy[q]) = (sxx * inv_mu, sxy * inv_mu, sxy * inv_mu, syy * inv_mu);
-                    }
+                    free_kernel_row(
+                        medium,
+                        x,
+                        &self.quad_lab[b],
+                        e2,
+                        inv_mu,
+                        (&mut *kxx, &mut *kxy, &mut *kyx, &mut *kyy),
+                    );
                     // b's forces have their images in b's planes.
                     for (p, plane) in images.planes.iter().enumerate() {
                         let (sx, sy) = (&images.src_x[p * nq..(p + 1) * nq], &images.src_y[p * nq..(p + 1) * nq]);

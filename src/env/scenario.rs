@@ -247,8 +247,8 @@ impl Scenario {
         for p in &self.formation {
             crate::error::check_finite("formation", &[p.x, p.y, p.heading])?;
         }
-        if !(self.jitter.position.is_finite() && self.jitter.position >= 0.0) {
-            return Err(invalid("jitter.position", self.jitter.position, "must be finite and not negative"));
+        if !(self.jitter.position.is_finite() && (0.0..=1e4).contains(&self.jitter.position)) {
+            return Err(invalid("jitter.position", self.jitter.position, "must lie in [0, 1e4] (units of L)"));
         }
         if !(self.jitter.heading.is_finite() && (0.0..=std::f64::consts::PI).contains(&self.jitter.heading)) {
             return Err(invalid("jitter.heading", self.jitter.heading, "must lie in [0, pi]"));

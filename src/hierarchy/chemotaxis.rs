@@ -243,9 +243,16 @@ impl HighLevelEnv {
         if !topo_ok || (matches!(prims, Primitives::Ring(_)) && prims.len() != env.swimmer().hinges()) {
             return Err(invalid("primitives", prims.len(), "do not match the scenario's swimmer"));
         }
+        if prims.hinges() != env.swimmer().hinges() {
+            return Err(invalid(
+                "swimmer.hinges",
+                env.swimmer().hinges(),
+                format!("the primitives were trained on a body of {} hinges", prims.hinges()),
+            ));
+        }
         let sources = match &env.config().field {
             Some(f) if !f.sources.is_empty() => f.clone(),
-            _ => return Err(invalid("field", "none", "chemotaxis needs a chemical field")),
+            _ => return Err(invalid("env.field", "none", "chemotaxis needs a chemical field")),
         };
         if cfg.observation == ObservationMode::Aligned && !matches!(prims, Primitives::Ring(_)) {
             return Err(invalid("high.observation", "aligned", "is for the ring (its primitives are turned copies)"));

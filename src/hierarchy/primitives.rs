@@ -178,6 +178,14 @@ impl Primitives {
         self.len() == 0
     }
 
+    /// The hinges of the body the primitives were trained on (their observation is its angles).
+    pub fn hinges(&self) -> usize {
+        match self {
+            Primitives::Chain(c) => c.forward.meta.observation_len,
+            Primitives::Ring(r) => r.skill.meta.observation_len,
+        }
+    }
+
     /// The low-level action of primitive `index` (0-based in circular order) at `theta`,
     /// sampled from the skill's policy when `rng` is given.
     pub fn act(&self, index: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Result<Vec<f32>> {

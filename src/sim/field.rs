@@ -180,8 +180,8 @@ impl PointSources {
     /// Checks strengths and paths.
     pub fn validate(&self) -> Result<()> {
         for s in &self.sources {
-            if !s.strength.is_finite() {
-                return Err(invalid("source.strength", s.strength, "must be finite"));
+            if !(s.strength.is_finite() && s.strength.abs() <= 1e12) {
+                return Err(invalid("source.strength", s.strength, "must be finite, at most 1e12 in size"));
             }
             s.path.validate()?;
         }

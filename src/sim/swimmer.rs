@@ -100,11 +100,18 @@ pub struct Swimmer {
     length: f64,
 }
 
+/// The most hinges a body may have: far beyond any body of the paper (9 and 20), and small
+/// enough that a typo (`hinges = 9999999999`) is refused instead of exhausting memory.
+pub const MAX_HINGES: usize = 1024;
+
 impl Swimmer {
     /// A swimmer with `hinges >= 3` and contour length `length > 0`.
     pub fn new(topology: Topology, hinges: usize, length: f64) -> Result<Self> {
         if hinges < 3 {
             return Err(Error::TooFewHinges { topology: topology.name(), got: hinges });
+        }
+        if hinges > MAX_HINGES {
+            return Err(invalid("hinges", hinges, format!("must be at most {MAX_HINGES}")));
         }
         if !(length.is_finite() && length > 0.0) {
             return Err(invalid("length", length, "must be a positive finite number"));

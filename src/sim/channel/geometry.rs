@@ -38,6 +38,9 @@ impl Default for ChannelGeometry {
     }
 }
 
+/// The largest length of a channel's geometry (units of L).
+pub const MAX_EXTENT: f64 = 1000.0;
+
 impl ChannelGeometry {
     /// The chain's constriction: gap 0.3 (`a = b = 0.85`).
     pub fn chain() -> Self {
@@ -111,12 +114,20 @@ impl ChannelGeometry {
 
     /// Checks the values; errors name the key (`channel.geometry.*`).
     pub fn validate(&self) -> Result<()> {
-        let positive = crate::error::check_positive;
-        positive("channel.geometry.height", self.height)?;
-        positive("channel.geometry.half_length", self.half_length)?;
-        positive("channel.geometry.half_width", self.half_width)?;
-        positive("channel.geometry.thickness", self.thickness)?;
-        positive("channel.geometry.bump_half_width", self.bump_half_width)?;
+        // Positive and at most MAX_EXTENT: a channel of 1e300 L (a typo) is refused here, by
+        // its key, not later by the grid it would need.
+        let extent = |key: &str, v: f64| {
+            crate::error::check_positive(key, v)?;
+            if v > MAX_EXTENT {
+                return Err(invalid(key, v, format!("must be at most {MAX_EXTENT} (units of L)")));
+            }
+            Ok(())
+        };
+        extent("channel.geometry.height", self.height)?;
+        extent("channel.geometry.half_length", self.half_length)?;
+        extent("channel.geometry.half_width", self.half_width)?;
+        extent("channel.geometry.thickness", self.thickness)?;
+        extent("channel.geometry.bump_half_width", self.bump_half_width)?;
         if !(self.gap.is_finite() && self.gap > 0.0 && self.gap <= self.height) {
             return Err(invalid(
                 "channel.geometry.gap",

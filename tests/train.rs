@@ -305,3 +305,40 @@ fn alongside_scenarios_share_one_training_batch() {
     let err = TrainEnv::build(&other, &EnvBackend::Cpu { threads: 1 }).err().unwrap().to_string();
     assert!(err.contains("swimmer") && err.contains("faster-cells"), "{err}");
 }
+
+#[test]
+fn a_corrupted_latest_checkpoint_falls_back_to_the_previous_one() {
+    let cfg =
+        TrainConfig::from_toml(&SMALL.replace("checkpoint_every = 2", "checkpoint_every = 1"), Path::new(".")).unwrap();
+    let a = tmp("fallback-straight");
+    train(&cfg, &opts(&a, None, None)).unwrap();
+    for (tag, file) in [("model", "model.bpk"), ("state", "state.json")] {
+        let b = tmp(&format!("fallback-{tag}"));
+        train(&cfg, &opts(&b, None, Some(3))).unwrap();
+        let run = b.join("small");
+        // Corrupt the latest checkpoint (iteration 3): a flipped bit, or a state cut short.
+        let path = run.join("checkpoints/iter-0000003").join(file);
+        let mut bytes = std::fs::read(&path).unwrap();
+        if file == "model.bpk" {
+            let i = bytes.len() / 2;
+            bytes[i] ^= 0x10;
+        } else {
+            bytes.truncate(bytes.len() / 2);
+        }
+        std::fs::write(&path, bytes).unwrap();
+        let (dir, state) = chemoswim::rl::checkpoint::read_latest(&run).unwrap();
+        assert!(dir.ends_with("iter-0000002") && state.iteration == 2, "{}: {}", tag, dir.display());
+        // The resumed run redoes iteration 3 and ends as the uninterrupted one.
+        let rest = train(&cfg, &opts(&b, Some(run.clone()), None)).unwrap();
+        assert_eq!(rest.iterations, 4);
+        let (ma, mb) = (read_metrics(&a.join("small")).unwrap(), read_metrics(&run).unwrap());
+        assert_eq!(strip(&ma), strip(&mb), "{tag}: same metrics, iteration by iteration");
+    }
+    // No usable checkpoint at all: refused with a message.
+    let c = tmp("fallback-none");
+    train(&cfg, &opts(&c, None, Some(1))).unwrap();
+    let run = c.join("small");
+    std::fs::remove_dir_all(run.join("checkpoints")).unwrap();
+    let e = train(&cfg, &opts(&c, Some(run), None)).unwrap_err().to_string();
+    assert!(e.contains("no checkpoint to resume from"), "{e}");
+}

@@ -39,6 +39,29 @@ pub struct PolicyMeta<C> {
     pub config: C,
     /// Environment steps it was trained for.
     pub env_steps: u64,
+    /// CRC-32 of `model.bpk` as written (absent in policies saved before checksums).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_crc32: Option<u32>,
+}
+
+/// The CRC-32 of a file's bytes.
+pub fn file_crc32(path: &Path) -> Result<u32> {
+    let bytes = std::fs::read(path).map_err(|e| io_error(path, &e))?;
+    Ok(crc32fast::hash(&bytes))
+}
+
+/// Refuses `path` when its CRC-32 is not `expected` (a file cut short or changed after it was
+/// written).
+pub fn check_crc32(path: &Path, expected: u32, recorded_in: &str) -> Result<()> {
+    let got = file_crc32(path)?;
+    if got != expected {
+        return Err(invalid(
+            "checksum",
+            path.display(),
+            format!("is corrupted: its CRC-32 is {got:08x}, {recorded_in} records {expected:08x}"),
+        ));
+    }
+    Ok(())
 }
 
 /// Reads a JSON file that carries `format` (and `version`), refusing another format with a
@@ -88,6 +111,7 @@ pub fn save_policy<C: Serialize>(
         normalize_observations: learner.cfg.normalize_observations,
         config,
         env_steps,
+        model_crc32: Some(file_crc32(&tmp.join("model.bpk"))?),
     };
     let json = serde_json::to_vec_pretty(&meta).map_err(|e| invalid("policy", dir.display(), e.to_string()))?;
     write_atomic(&tmp.join("policy.json"), &json).map_err(|e| io_error(&tmp, &e))?;
@@ -105,14 +129,60 @@ pub struct Policy<C> {
     pub meta: PolicyMeta<C>,
 }
 
+impl<C> PolicyMeta<C> {
+    /// Checks what the networks are built from before anything is allocated (a corrupted or
+    /// hand-edited `policy.json` is refused here, by the file, instead of failing later in the
+    /// networks or exhausting memory).
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        let refuse = |why: String| Err(invalid("policy", path.display(), why));
+        if !(1..=1 << 16).contains(&self.observation_len) {
+            return refuse(format!("observation_len = {} must lie in 1..=65536", self.observation_len));
+        }
+        let actions = match self.action_space {
+            ActionSpace::Continuous { dim } => dim,
+            ActionSpace::Discrete { choices } => choices,
+        };
+        if !(1..=1 << 12).contains(&actions) {
+            return refuse(format!("the action space's size {actions} must lie in 1..=4096"));
+        }
+        if self.hidden.len() > 16 || self.hidden.iter().any(|&h| !(1..=1 << 13).contains(&h)) {
+            return refuse(format!("hidden = {:?}: at most 16 layers of 1..=8192 units", self.hidden));
+        }
+        let n = &self.norm;
+        if n.mean.len() != self.observation_len || n.var.len() != self.observation_len {
+            return refuse(format!(
+                "the observation statistics have {} means and {} variances for observation_len = {}",
+                n.mean.len(),
+                n.var.len(),
+                self.observation_len
+            ));
+        }
+        let finite = n.mean.iter().chain(&n.var).all(|v| v.is_finite()) && n.var.iter().all(|&v| v >= 0.0);
+        if !(finite && n.count.is_finite() && n.count > 0.0 && n.clip.is_finite() && n.clip > 0.0) {
+            return refuse(
+                "the observation statistics (norm) are not finite, or a variance, count or clip is not positive".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
 impl<C: DeserializeOwned> Policy<C> {
     /// Reads a policy folder.
     pub fn load(dir: &Path) -> Result<Self> {
         let meta: PolicyMeta<C> = read_versioned(&dir.join("policy.json"), "policy")?;
+        meta.validate(&dir.join("policy.json"))?;
+        if let Some(crc) = meta.model_crc32 {
+            check_crc32(&dir.join("model.bpk"), crc, "policy.json")?;
+        }
         let device = Device::flex();
         let model = ActorCritic::new(meta.observation_len, meta.action_space, &meta.hidden, 0.0, 0, &device)
             .try_load_file(dir.join("model.bpk"))
-            .map_err(|e| invalid("policy", dir.join("model.bpk").display(), e.to_string()))?;
+            .map_err(|e| {
+                let why =
+                    format!("does not fit the networks that {} describes: {e}", dir.join("policy.json").display());
+                invalid("policy", dir.join("model.bpk").display(), why)
+            })?;
         Ok(Self { model, meta })
     }
 }

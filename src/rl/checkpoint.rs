@@ -1,9 +1,12 @@
 //! Checkpoints of a training run: `checkpoints/iter-NNNNNNN/` holds the networks, the
 //! optimizer and `state.json` (counters, observation statistics, the environment's own state);
 //! the folder is completed under a temporary name, renamed, and only then does the `latest`
-//! pointer move, so an interrupted write never leaves a checkpoint half there.
+//! pointer move, so an interrupted write never leaves a checkpoint half there. `state.json`
+//! records the networks' CRC-32s; a latest checkpoint that cannot be read (cut short,
+//! corrupted, or its pointer broken) is passed over, with a warning naming it, for the newest
+//! one that can.
 
-use super::artifact::{FORMAT, read_versioned};
+use super::artifact::{FORMAT, check_crc32, file_crc32, read_versioned};
 use super::normalize::RunningNorm;
 use super::ppo::Learner;
 use crate::error::{Result, invalid, io_error};
@@ -29,6 +32,10 @@ pub struct CheckpointState {
     pub kl_coeff: f64,
     /// Observation statistics.
     pub norm: RunningNorm,
+    /// CRC-32 of each network file of the folder (empty in checkpoints written before
+    /// checksums).
+    #[serde(default)]
+    pub checksums: std::collections::BTreeMap<String, u32>,
     /// The environment's state as its own named entries ([`super::env::RlEnv::snapshot`]).
     #[serde(flatten)]
     pub environment: serde_json::Map<String, serde_json::Value>,
@@ -49,6 +56,7 @@ impl CheckpointState {
             env_steps,
             kl_coeff: learner.kl_coeff,
             norm: learner.norm.clone(),
+            checksums: Default::default(),
             environment,
         }
     }
@@ -65,9 +73,13 @@ pub fn write(run: &Path, learner: &Learner, state: &CheckpointState) -> Result<(
     }
     std::fs::create_dir_all(&tmp).map_err(|e| io_error(&tmp, &e))?;
     learner.save(&tmp)?;
-    let json = serde_json::to_vec(state).map_err(|e| invalid("checkpoint", "state.json", e.to_string()))?;
+    let mut state = state.clone();
+    for f in NETWORK_FILES {
+        state.checksums.insert(f.into(), file_crc32(&tmp.join(f))?);
+    }
+    let json = serde_json::to_vec(&state).map_err(|e| invalid("checkpoint", "state.json", e.to_string()))?;
     write_atomic(&tmp.join("state.json"), &json).map_err(|e| io_error(&tmp, &e))?;
-    for f in ["model.bpk", "optim.bpk"] {
+    for f in NETWORK_FILES {
         std::fs::File::open(tmp.join(f)).and_then(|h| h.sync_all()).map_err(|e| io_error(tmp.join(f), &e))?;
     }
     let fin = ckpts.join(&name);
@@ -77,8 +89,29 @@ pub fn write(run: &Path, learner: &Learner, state: &CheckpointState) -> Result<(
     std::fs::rename(&tmp, &fin).map_err(|e| io_error(&fin, &e))?;
     // The pointer moves only once the folder is complete.
     write_atomic(&ckpts.join("latest"), name.as_bytes()).map_err(|e| io_error(&ckpts, &e))?;
-    let mut all: Vec<PathBuf> = std::fs::read_dir(&ckpts)
-        .map_err(|e| io_error(&ckpts, &e))?
+    for old in folders(&ckpts).iter().rev().skip(KEEP) {
+        let _ = std::fs::remove_dir_all(old);
+    }
+    Ok(())
+}
+
+/// The files [`Learner::save`] writes into a checkpoint.
+const NETWORK_FILES: [&str; 2] = ["model.bpk", "optim.bpk"];
+
+/// Reads one checkpoint folder's state and checks its networks' checksums.
+fn read_one(cdir: &Path) -> Result<CheckpointState> {
+    let state: CheckpointState = read_versioned(&cdir.join("state.json"), "checkpoint")?;
+    for (file, &crc) in &state.checksums {
+        check_crc32(&cdir.join(file), crc, "its state.json")?;
+    }
+    Ok(state)
+}
+
+/// The run's complete checkpoint folders, oldest first.
+fn folders(ckpts: &Path) -> Vec<PathBuf> {
+    let mut all: Vec<PathBuf> = std::fs::read_dir(ckpts)
+        .into_iter()
+        .flatten()
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             p.is_dir()
@@ -88,19 +121,33 @@ pub fn write(run: &Path, learner: &Learner, state: &CheckpointState) -> Result<(
         })
         .collect();
     all.sort();
-    for old in all.iter().rev().skip(KEEP) {
-        let _ = std::fs::remove_dir_all(old);
-    }
-    Ok(())
+    all
 }
 
-/// The folder and state of the run's latest checkpoint.
+/// The folder and state of the run's latest checkpoint; if it cannot be read (the `latest`
+/// pointer or the folder broken), the newest older one that can, with a warning naming both.
 pub fn read_latest(run: &Path) -> Result<(PathBuf, CheckpointState)> {
     let ckpts = run.join("checkpoints");
-    let latest = std::fs::read_to_string(ckpts.join("latest")).map_err(|e| {
-        invalid("resume", run.display(), format!("no checkpoint to resume from ({e}): start the run again instead"))
-    })?;
-    let cdir = ckpts.join(latest.trim());
-    let state: CheckpointState = read_versioned(&cdir.join("state.json"), "checkpoint")?;
-    Ok((cdir, state))
+    let pointed = std::fs::read_to_string(ckpts.join("latest")).map(|name| ckpts.join(name.trim()));
+    let first_error = match &pointed {
+        Ok(cdir) => match read_one(cdir) {
+            Ok(state) => return Ok((cdir.clone(), state)),
+            Err(e) => e.to_string(),
+        },
+        Err(e) => format!("{}: {e}", ckpts.join("latest").display()),
+    };
+    for older in folders(&ckpts).iter().rev().filter(|p| pointed.as_ref().ok() != Some(*p)) {
+        if let Ok(state) = read_one(older) {
+            eprintln!(
+                "warning: the latest checkpoint cannot be used ({first_error}); resuming from {}",
+                older.display()
+            );
+            return Ok((older.clone(), state));
+        }
+    }
+    Err(invalid(
+        "resume",
+        run.display(),
+        format!("no checkpoint to resume from ({first_error}): start the run again instead"),
+    ))
 }

@@ -1,0 +1,132 @@
+//! Corrupted policy files: a shipped policy's `model.bpk` truncated, emptied, extended or with
+//! bytes flipped, and its `policy.json` mutated (numbers made extreme, types changed, fields
+//! removed, another format), one seed per case: loading and acting never panic, a refusal names
+//! the file, a changed `model.bpk` never loads (its CRC-32 is in `policy.json`), and a policy
+//! that loads acts with finite actions.
+
+use rand::{RngExt, SeedableRng, rngs::StdRng};
+use serde_json::Value;
+use std::path::Path;
+
+/// Every value's path in a JSON document (as JSON pointers).
+fn pointers(v: &Value, prefix: String, out: &mut Vec<String>) {
+    match v {
+        Value::Object(m) => {
+            for (k, x) in m {
+                let p = format!("{prefix}/{k}");
+                out.push(p.clone());
+                pointers(x, p, out);
+            }
+        }
+        Value::Array(a) => {
+            for (i, x) in a.iter().enumerate().take(8) {
+                let p = format!("{prefix}/{i}");
+                out.push(p.clone());
+                pointers(x, p, out);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// Mutates `dir/model.bpk` or `dir/policy.json`; returns what was done and the file's name.
+fn corrupt(dir: &Path, rng: &mut StdRng) -> (String, &'static str) {
+    if rng.random_bool(0.5) {
+        let path = dir.join("model.bpk");
+        let mut bytes = std::fs::read(&path).unwrap();
+        let what = match rng.random_range(0..4) {
+            0 => {
+                let n = rng.random_range(0..bytes.len());
+                bytes.truncate(n);
+                format!("truncated to {n} bytes")
+            }
+            1 => {
+                bytes.clear();
+                "emptied".into()
+            }
+            2 => {
+                bytes.extend((0..rng.random_range(1..4096)).map(|_| rng.random::<u8>()));
+                "extended with garbage".into()
+            }
+            _ => {
+                let k = rng.random_range(1..16);
+                for _ in 0..k {
+                    let i = rng.random_range(0..bytes.len());
+                    bytes[i] ^= 1 << rng.random_range(0..8);
+                }
+                format!("{k} bits flipped")
+            }
+        };
+        std::fs::write(&path, bytes).unwrap();
+        (what, "model.bpk")
+    } else {
+        let path = dir.join("policy.json");
+        let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let mut all = Vec::new();
+        pointers(&v, String::new(), &mut all);
+        let at = all[rng.random_range(0..all.len())].clone();
+        let replacement = match rng.random_range(0..9) {
+            0 => Value::from(0),
+            1 => Value::from(-1),
+            2 => Value::from(u64::MAX),
+            3 => Value::from(1e300),
+            4 => Value::from("x"),
+            5 => Value::Null,
+            6 => Value::Array(vec![]),
+            7 => Value::Object(Default::default()),
+            _ => Value::from(1_000_000_000u64),
+        };
+        let what = format!("{at} set to {replacement}");
+        *v.pointer_mut(&at).unwrap() = replacement;
+        std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+        (what, "policy.json")
+    }
+}
+
+#[test]
+fn corrupted_policy_files_never_panic_and_are_refused_by_name() {
+    let cases: u64 = std::env::var("CHEMOSWIM_FUZZ_FILE_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(400);
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/chain-forward");
+    let root = std::env::temp_dir().join(format!("chemoswim-fuzz-files-{}", std::process::id()));
+    std::panic::set_hook(Box::new(|_| {}));
+    let (mut loaded, mut refused, mut bad) = (0, 0, Vec::new());
+    for seed in 0..cases {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let dir = root.join(format!("case-{seed}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in ["model.bpk", "policy.json"] {
+            std::fs::copy(shipped.join(f), dir.join(f)).unwrap();
+        }
+        let (what, file) = corrupt(&dir, &mut rng);
+        let outcome = std::panic::catch_unwind(|| {
+            chemoswim::hierarchy::train::Policy::load(&dir).map(|p| {
+                let obs = vec![0.1f32; p.meta.observation_len];
+                p.act(&obs, 1)
+            })
+        });
+        match outcome {
+            Err(p) => {
+                let m = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
+                bad.push(format!("seed {seed}: {file} {what}: panicked: {}", m.unwrap_or_default()))
+            }
+            Ok(Err(e)) if !e.to_string().contains(file) => {
+                bad.push(format!("seed {seed}: {file} {what}: refused without naming the file: {e}"))
+            }
+            Ok(Err(_)) => refused += 1,
+            Ok(Ok(_)) if file == "model.bpk" => {
+                bad.push(format!("seed {seed}: {file} {what}: loaded although its checksum is in policy.json"))
+            }
+            Ok(Ok(a)) if a.iter().any(|x| !x.is_finite()) => {
+                bad.push(format!("seed {seed}: {file} {what}: loaded, acts {a:?}"))
+            }
+            Ok(Ok(_)) => loaded += 1,
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+    let _ = std::panic::take_hook();
+    eprintln!("{cases} corrupted policies: {loaded} loaded and act, {refused} refused by file, {} bad", bad.len());
+    for b in bad.iter().take(30) {
+        eprintln!("  {b}");
+    }
+    assert!(bad.is_empty(), "{} bad cases (first above)", bad.len());
+}

@@ -130,3 +130,97 @@ fn corrupted_policy_files_never_panic_and_are_refused_by_name() {
     }
     assert!(bad.is_empty(), "{} bad cases (first above)", bad.len());
 }
+
+/// A valid rate table for the N = 9 chain: a slow wave, rows every 0.1.
+fn rate_table(rng: &mut StdRng) -> Vec<Vec<String>> {
+    let mut rows = vec![std::iter::once("t".to_string()).chain((1..=9).map(|i| format!("r{i}"))).collect()];
+    for k in 0..rng.random_range(1..12) {
+        let t = 0.1 * k as f64;
+        rows.push(
+            std::iter::once(format!("{t}"))
+                .chain((0..9).map(|i| format!("{:.4}", 0.3 * (t + i as f64).sin())))
+                .collect(),
+        );
+    }
+    rows
+}
+
+#[test]
+fn corrupted_rate_files_never_panic_and_are_refused_by_name() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-fuzz-csv-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::panic::set_hook(Box::new(|_| {}));
+    let (mut ran, mut refused, mut bad) = (0, 0, Vec::new());
+    for seed in 0..300u64 {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut rows = rate_table(&mut rng);
+        let r = rng.random_range(1..rows.len());
+        let c = rng.random_range(0..10);
+        let what = match rng.random_range(0..9) {
+            0 => {
+                rows[r][c] = ["nan", "inf", "-inf", "1e999", "x", "", "0x10"][rng.random_range(0..7)].into();
+                format!("row {r} column {c} set to {:?}", rows[r][c])
+            }
+            1 => {
+                rows[r].pop();
+                format!("row {r} lost a column")
+            }
+            2 => {
+                rows[r].push("0.1".into());
+                format!("row {r} got a column")
+            }
+            3 => {
+                rows[r][0] = "-5".into();
+                format!("row {r} goes back in time")
+            }
+            4 => {
+                rows.truncate(1);
+                "only the header".into()
+            }
+            5 => {
+                rows[r][c] = "1e300".into();
+                format!("row {r} column {c} huge")
+            }
+            6 => {
+                let dup = rows[r].clone();
+                rows.insert(r, dup);
+                format!("row {r} repeated")
+            }
+            _ => "unchanged".into(),
+        };
+        let mut text = rows.iter().map(|r| r.join(",")).collect::<Vec<_>>().join("\n");
+        if what == "unchanged" && rng.random_bool(0.3) {
+            // Cut anywhere.
+            let cut = rng.random_range(0..text.len());
+            text.truncate(cut);
+        }
+        let path = dir.join(format!("rates-{seed}.csv"));
+        let mut bytes = text.into_bytes();
+        if seed % 37 == 0 {
+            bytes.extend([0xff, 0xfe, 0x00]);
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        let config = format!(
+            "duration = 0.4\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n[gait]\nkind = \"csv\"\npath = {:?}\n",
+            path.display().to_string()
+        );
+        let outcome = std::panic::catch_unwind(|| {
+            let c = chemoswim::tools::simulate::SimulateConfig::from_toml(&config).map_err(|e| e.to_string())?;
+            chemoswim::tools::simulate::run(&c).map(|_| ()).map_err(|e| e.to_string())
+        });
+        match outcome {
+            Err(_) => bad.push(format!("seed {seed}: {what}: panicked")),
+            Ok(Err(e)) if !e.contains(&path.display().to_string()) => {
+                bad.push(format!("seed {seed}: {what}: refused without naming the file: {e}"))
+            }
+            Ok(Err(_)) => refused += 1,
+            Ok(Ok(())) => ran += 1,
+        }
+    }
+    let _ = std::panic::take_hook();
+    eprintln!("300 rate files: {ran} ran, {refused} refused by file, {} bad", bad.len());
+    for b in bad.iter().take(20) {
+        eprintln!("  {b}");
+    }
+    assert!(bad.is_empty(), "{} bad cases (first above)", bad.len());
+}

@@ -114,6 +114,13 @@ impl Gait {
                 table.iter().flat_map(|r| r.1.iter()).fold(0.0f64, |m, r| m.max(r.abs()))
             }
         };
+        if let (Gait::Csv { path }, true) = (self, peak_rate > omega_hat * (1.0 + 1e-12)) {
+            return Err(invalid(
+                "gait.path",
+                path,
+                format!("holds a hinge rate of {peak_rate:.4e}, beyond omega_hat = {omega_hat}"),
+            ));
+        }
         if peak_rate > omega_hat * (1.0 + 1e-12) {
             return Err(invalid(
                 "gait",

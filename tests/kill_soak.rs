@@ -1,0 +1,110 @@
+//! kill -9 anywhere: a small training run is killed with SIGKILL at 20 random moments (during
+//! start-up, a rollout, an update, a checkpoint's write or the `latest` pointer's replacement,
+//! wherever the draw falls) and resumed each time; at the end its metrics and its policy equal
+//! those of the same run uninterrupted, bit for bit, and no iteration is missing or twice.
+
+use chemoswim::hierarchy::train::{Metrics, read_metrics};
+use rand::{RngExt, SeedableRng, rngs::StdRng};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+const CONFIG: &str = r#"
+name = "soak"
+iterations = 2000
+seed = 11
+threads = 1
+checkpoint_every = 2
+[scenario]
+name = "soak-chain"
+batch = 2
+[scenario.swimmer]
+topology = "chain"
+hinges = 5
+[ppo]
+rollout_steps = 4
+minibatch = 4
+epochs = 1
+[net]
+hidden = [8]
+"#;
+
+fn train(args: &[&std::ffi::OsStr]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_chemoswim"))
+        .arg("train")
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// The metrics without the wall-clock fields.
+fn timeless(m: &[Metrics]) -> Vec<Metrics> {
+    m.iter()
+        .map(|x| Metrics {
+            steps_per_second: 0.0,
+            seconds: 0.0,
+            collect_seconds: 0.0,
+            update_seconds: 0.0,
+            ..x.clone()
+        })
+        .collect()
+}
+
+/// The final policy's actions on fixed observations (networks equal bit for bit act alike; the
+/// files themselves differ, as burn names every parameter with a fresh random id).
+fn policy_actions(run: &Path) -> Vec<f32> {
+    let p = chemoswim::hierarchy::train::Policy::load(&run.join("policy")).unwrap();
+    let obs: Vec<f32> = (0..4 * p.meta.observation_len).map(|k| (0.37 * k as f32).sin()).collect();
+    p.act(&obs, 4)
+}
+
+#[test]
+fn a_run_killed_twenty_times_ends_as_the_uninterrupted_one() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-soak-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("soak.toml");
+    std::fs::write(&cfg, CONFIG).unwrap();
+    let (straight, killed) = (dir.join("straight"), dir.join("killed"));
+    let status =
+        train(&["--config".as_ref(), cfg.as_os_str(), "--runs".as_ref(), straight.as_os_str()]).wait().unwrap();
+    assert!(status.success());
+    let reference = read_metrics(&straight.join("soak")).unwrap();
+    assert_eq!(reference.len(), 2000);
+    let run = killed.join("soak");
+    let mut rng = StdRng::seed_from_u64(2026);
+    let (mut kills, mut starts) = (0, 0);
+    while kills < 20 {
+        let started_fresh = !run.join("checkpoints/latest").exists();
+        let mut child = if started_fresh {
+            // Nothing to resume yet (killed before its first checkpoint): start it again.
+            let _ = std::fs::remove_dir_all(&killed);
+            train(&["--config".as_ref(), cfg.as_os_str(), "--runs".as_ref(), killed.as_os_str()])
+        } else {
+            train(&["--resume".as_ref(), run.as_os_str()])
+        };
+        starts += 1;
+        std::thread::sleep(Duration::from_millis(rng.random_range(30..500)));
+        if child.try_wait().unwrap().is_some() {
+            break; // it finished before this kill
+        }
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        kills += 1;
+        // What the killed run left: iterations 1..=k, each once, in order.
+        if let Ok(m) = read_metrics(&run) {
+            let its: Vec<usize> = m.iter().map(|x| x.iteration).collect();
+            assert_eq!(its, (1..=its.len()).collect::<Vec<_>>(), "after kill {kills}: iterations {its:?}");
+        }
+    }
+    eprintln!("{kills} kills over {starts} starts");
+    assert!(kills >= 15, "only {kills} kills before the run ended: make it longer");
+    let done = train(&["--resume".as_ref(), run.as_os_str()]).wait().unwrap();
+    assert!(done.success());
+    let resumed = read_metrics(&run).unwrap();
+    assert_eq!(timeless(&resumed), timeless(&reference), "the same metrics, iteration by iteration");
+    assert_eq!(policy_actions(&run), policy_actions(&straight.join("soak")), "the same final networks");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -25,11 +25,12 @@
 //! planes of its own solve (the floor, and the plate's tangent plane nearest that swimmer), and
 //! the cross blocks carry those images as the own blocks do: the flow of `b`'s forces at `a`'s
 //! points is the Stokeslet plus `b`'s images. The steric forces of the wall and the plate stay
-//! each swimmer's own load. Hard contact (a constrained solve) is not coupled: refused. There
-//! is no contact force between swimmers: bodies that
-//! come within reach (force points closer than two spacings) fail the solve with
-//! [`Error::Contact`], and [`SharedFluid::touching`] says which two (the stepping then refuses
-//! their strokes, as strokes into a wall are refused).
+//! each swimmer's own load. Hard contact (a constrained solve) is not coupled: refused.
+//!
+//! There is no contact force between swimmers: bodies that come within reach (force points
+//! closer than two spacings) fail the solve with [`Error::Contact`], and
+//! [`SharedFluid::touching`] says which two; a body at the wall or the plate fails it too, and
+//! [`SharedFluid::at_wall`] says which (the stepping then refuses their strokes, as alone).
 
 use super::images::add_image_row;
 use super::linear::LuScratch;
@@ -57,7 +58,7 @@ pub enum SharedSolve {
 pub const AUTO_DIRECT_UP_TO: usize = 4;
 
 /// The iterative solve's settings: its tolerance is close to the direct solve's round-off, so
-/// the two give the same motions to ~1e-11.
+/// the two give the same motions to ~1e-13 (tests/shared_fluid.rs).
 pub const SHARED_GMRES: GmresConfig = GmresConfig { restart: 30, max_iterations: 200, tolerance: 1e-12 };
 
 /// The coupled solve of swimmers in one fluid (see the module doc); keeps its buffers.

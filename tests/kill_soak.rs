@@ -108,3 +108,43 @@ fn a_run_killed_twenty_times_ends_as_the_uninterrupted_one() {
     assert_eq!(policy_actions(&run), policy_actions(&straight.join("soak")), "the same final networks");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_run_that_hits_a_file_size_limit_fails_with_a_message_and_resumes_intact() {
+    // A full disk, as a file-size limit (`ulimit -f`, 64 KiB): the growing metrics file hits it
+    // first. The run must stop with a message naming the file, keep its checkpoints, and resume
+    // (without the limit) to the uninterrupted run's end.
+    let dir = std::env::temp_dir().join(format!("chemoswim-fsize-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("soak.toml");
+    std::fs::write(&cfg, CONFIG.replace("iterations = 2000", "iterations = 400")).unwrap();
+    let (straight, limited) = (dir.join("straight"), dir.join("limited"));
+    let ok = train(&["--config".as_ref(), cfg.as_os_str(), "--runs".as_ref(), straight.as_os_str()]).wait().unwrap();
+    assert!(ok.success());
+    let out = Command::new("bash")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -f 64 && exec '{}' train --config '{}' --runs '{}'",
+            env!("CARGO_BIN_EXE_chemoswim"),
+            cfg.display(),
+            limited.display()
+        ))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "the run should have hit the limit");
+    assert_eq!(out.status.code(), Some(1), "an error exit, not a signal: {err}");
+    assert!(!err.contains("panicked") && err.contains("error"), "{err}");
+    assert!(err.contains("metrics.jsonl") || err.contains(".bpk") || err.contains(".json"), "names the file: {err}");
+    let run = limited.join("soak");
+    let done = train(&["--resume".as_ref(), run.as_os_str()]).wait().unwrap();
+    assert!(done.success(), "the run resumes after the limit");
+    assert_eq!(
+        timeless(&read_metrics(&run).unwrap()),
+        timeless(&read_metrics(&straight.join("soak")).unwrap()),
+        "the same metrics, iteration by iteration"
+    );
+    assert_eq!(policy_actions(&run), policy_actions(&straight.join("soak")));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -45,6 +45,14 @@ enum Command {
 }
 
 fn main() {
+    // A write past the file-size limit (`ulimit -f`, a quota) then fails with EFBIG and is
+    // reported with the file's name like any other write error, instead of the signal killing
+    // the process half-way through a file.
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to SIG_IGN before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
     let result = match Cli::parse().command {
         Command::Kinematics(a) => kinematics::run(a),
         Command::Simulate(a) => simulate::run(a),

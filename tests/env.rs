@@ -193,8 +193,8 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         count += 1;
     }
     assert_eq!(
-        count, 27,
-        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, the gel's four skills and static source, and the groups of four and eight with their comparisons"
+        count, 28,
+        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, the gel's four skills and static source, the groups of four and eight with their comparisons, and the skill in pairs"
     );
 }
 

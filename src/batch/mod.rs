@@ -198,7 +198,8 @@ impl BatchState {
         check_len("theta", &self.theta, n * b)?;
         let bounds = cfg.bounds()?;
         for i in 0..b {
-            crate::error::check_finite("pose", &self.pose[3 * i..3 * i + 3])?;
+            crate::error::check_finite("pose", &self.pose[3 * i..3 * i + 3])
+                .map_err(|e| invalid(&format!("swimmer {i}"), "state", e.to_string()))?;
             cfg.swimmer
                 .validate_shape(&self.theta[n * i..n * (i + 1)], &bounds)
                 .map_err(|e| invalid(&format!("swimmer {i}"), "state", e.to_string()))?;

@@ -512,6 +512,21 @@ impl VecEnv {
         let n = self.swimmer.hinges();
         let b = self.len();
         check_len("actions", actions, b * n)?;
+        // A swimmer whose action is not a number fails here, named, and is frozen; the others
+        // go on.
+        let mut refused = Vec::new();
+        for (i, chunk) in actions.chunks(n).enumerate() {
+            if let Some(k) = chunk.iter().position(|x| !x.is_finite())
+                && !self.frozen[i]
+            {
+                self.frozen[i] = true;
+                refused.push(crate::batch::Failure {
+                    index: i,
+                    residual: f64::NAN,
+                    reason: format!("its action {k} is not a finite number ({})", chunk[k]),
+                });
+            }
+        }
         // Frozen swimmers get a zero action; their results are not used.
         let mut a = actions.to_vec();
         for (i, f) in self.frozen.iter().enumerate() {
@@ -530,7 +545,8 @@ impl VecEnv {
         for f in &out.failures {
             self.frozen[f.index] = true;
         }
-        let failures = out.failures;
+        let mut failures = refused;
+        failures.extend(out.failures);
         // The step's output carries the new state: no second read-back.
         self.state.pose = out.pose;
         self.state.theta = out.theta;

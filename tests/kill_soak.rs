@@ -3,7 +3,9 @@
 //! wherever the draw falls) and resumed each time; at the end its metrics and its policy equal
 //! those of the same run uninterrupted, bit for bit, and no iteration is missing or twice.
 
-use chemoswim::hierarchy::train::{Metrics, read_metrics};
+mod common;
+use chemoswim::hierarchy::train::read_metrics;
+use common::timeless;
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -37,19 +39,6 @@ fn train(args: &[&std::ffi::OsStr]) -> std::process::Child {
         .stderr(Stdio::null())
         .spawn()
         .unwrap()
-}
-
-/// The metrics without the wall-clock fields.
-fn timeless(m: &[Metrics]) -> Vec<Metrics> {
-    m.iter()
-        .map(|x| Metrics {
-            steps_per_second: 0.0,
-            seconds: 0.0,
-            collect_seconds: 0.0,
-            update_seconds: 0.0,
-            ..x.clone()
-        })
-        .collect()
 }
 
 /// The final policy's actions on fixed observations (networks equal bit for bit act alike; the

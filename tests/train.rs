@@ -2,7 +2,9 @@
 
 use chemoswim::env::EnvBackend;
 use chemoswim::hierarchy::train::TrainConfig;
-use chemoswim::hierarchy::train::{Metrics, Policy, RunOptions, read_metrics, train};
+mod common;
+use chemoswim::hierarchy::train::{Policy, RunOptions, read_metrics, train};
+use common::timeless;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
@@ -46,19 +48,6 @@ fn opts(runs: &Path, resume: Option<PathBuf>, max: Option<usize>) -> RunOptions 
     }
 }
 
-/// The metrics without the wall-clock fields.
-fn strip(m: &[Metrics]) -> Vec<Metrics> {
-    m.iter()
-        .map(|x| Metrics {
-            steps_per_second: 0.0,
-            seconds: 0.0,
-            collect_seconds: 0.0,
-            update_seconds: 0.0,
-            ..x.clone()
-        })
-        .collect()
-}
-
 #[test]
 fn a_resumed_run_matches_the_uninterrupted_one() {
     let cfg = TrainConfig::from_toml(SMALL, Path::new(".")).unwrap();
@@ -74,7 +63,7 @@ fn a_resumed_run_matches_the_uninterrupted_one() {
     let rest = train(&cfg, &opts(&b, Some(b.join("small")), None)).unwrap();
     assert_eq!(rest.iterations, 4);
     let (ma, mb) = (read_metrics(&a.join("small")).unwrap(), read_metrics(&b.join("small")).unwrap());
-    assert_eq!(strip(&ma), strip(&mb), "same metrics, iteration by iteration");
+    assert_eq!(timeless(&ma), timeless(&mb), "same metrics, iteration by iteration");
     let (pa, pb) = (Policy::load(&a.join("small/policy")).unwrap(), Policy::load(&b.join("small/policy")).unwrap());
     let obs: Vec<f32> = (0..10).map(|k| 0.1 * k as f32 - 0.4).collect();
     assert_eq!(pa.act(&obs, 2), pb.act(&obs, 2), "the same final policy");
@@ -332,7 +321,7 @@ fn a_corrupted_latest_checkpoint_falls_back_to_the_previous_one() {
         let rest = train(&cfg, &opts(&b, Some(run.clone()), None)).unwrap();
         assert_eq!(rest.iterations, 4);
         let (ma, mb) = (read_metrics(&a.join("small")).unwrap(), read_metrics(&run).unwrap());
-        assert_eq!(strip(&ma), strip(&mb), "{tag}: same metrics, iteration by iteration");
+        assert_eq!(timeless(&ma), timeless(&mb), "{tag}: same metrics, iteration by iteration");
     }
     // No usable checkpoint at all: refused with a message.
     let c = tmp("fallback-none");

@@ -176,3 +176,16 @@ pub fn sphere_drag(n: usize, eps_over_h: f64, velocity: impl Fn([f64; 3], [f64; 
     let f = k.lu().solve(&b).expect("the sphere's Stokeslet matrix is regular");
     (0..n).map(|i| f[3 * i]).sum::<f64>() / (6.0 * PI * a)
 }
+
+/// Training metrics without the wall-clock fields (what two equal runs share bit for bit).
+pub fn timeless(m: &[chemoswim::hierarchy::train::Metrics]) -> Vec<chemoswim::hierarchy::train::Metrics> {
+    m.iter()
+        .map(|x| chemoswim::hierarchy::train::Metrics {
+            steps_per_second: 0.0,
+            seconds: 0.0,
+            collect_seconds: 0.0,
+            update_seconds: 0.0,
+            ..x.clone()
+        })
+        .collect()
+}

@@ -259,7 +259,8 @@ fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
     let prims = |t| load_primitives(t, &chemoswim::hierarchy::primitives::default_primitives(t));
     let opts = EvalOptions { samples: 2, seed: 1, threads: 1, gpu: None, progress: false };
     let base = Controller::Baseline { reselect_every: 20 };
-    let rows = sweep(&text, "flow.speed", &[0.0, 0.1], Some(0.02), &prims, &opts, &base, &dir).unwrap();
+    let rows =
+        sweep(&text, "flow.speed", &[0.0, 0.1], Some(0.02), &prims, &opts, &base, &dir, &Default::default()).unwrap();
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[1].ratio, Some(5.0));
     // The fast flow carries the chains farther in the same time than no flow.

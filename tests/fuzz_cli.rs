@@ -38,11 +38,13 @@ fn bases(scratch: &Path) -> Vec<Vec<String>> {
         words("plot runs/small"),
         with(words("eval-skill --steps 24 --warmup 0 --format json --policy"), &[at("policies/chain-forward")]),
         with(
-            words("eval --samples 2 --seed 3 --threads 1 --format json --output ev --scenario"),
+            words("eval --samples 2 --chunk 1 --resume --seed 3 --threads 1 --format json --output ev --scenario"),
             &[at("configs/scenarios/static-source-chain.toml"), "--policy".into(), at("policies/chain-chemotaxis")],
         ),
         with(
-            words("sweep --param flow.speed --values 0.01,0.02 --samples 2 --threads 1 --output sw --scenario"),
+            words(
+                "sweep --param flow.speed --values 0.01,0.02 --samples 2 --chunk 1 --resume --threads 1 --output sw --scenario",
+            ),
             &[at("configs/scenarios/vortex-chain.toml")],
         ),
         words("bench --swimmer chain --hinges 9 --batch 2 --threads 1 --steps 2 --repeats 1 --format json"),

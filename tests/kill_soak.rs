@@ -137,3 +137,107 @@ fn a_run_that_hits_a_file_size_limit_fails_with_a_message_and_resumes_intact() {
     assert_eq!(policy_actions(&run), policy_actions(&straight.join("soak")));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A small static-source scenario: each sample runs a fraction of a second.
+const SWEEP_SCENARIO: &str = r#"
+name = "soak-source"
+start_at = "centroid"
+jitter = { position = 0.5 }
+[swimmer]
+topology = "chain"
+hinges = 9
+[env]
+sensors = ["angles", "concentration"]
+[[env.field.sources]]
+strength = 1.0
+path = { kind = "static", x = 4.0, y = 0.0 }
+[success]
+radius = 0.5
+time_limit = 30.0
+"#;
+
+/// `chemoswim <args> --resume`, quiet, with the shipped primitives.
+fn evaluation(args: &[&str], out: &Path) -> std::process::Child {
+    let prims = ["chain-forward", "chain-left-forward"].map(|p| format!("{}/policies/{p}", env!("CARGO_MANIFEST_DIR")));
+    Command::new(env!("CARGO_BIN_EXE_chemoswim"))
+        .args(args)
+        .args(["--samples", "8", "--chunk", "1", "--threads", "1", "--resume", "--primitives", &prims.join(",")])
+        .arg("--output")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// A JSON file without its `wall_seconds` fields (at any depth).
+fn timeless_json(path: &Path) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                m.remove("wall_seconds");
+                m.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    let mut v = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    strip(&mut v);
+    v
+}
+
+/// Kills `evaluation(args)` with SIGKILL at random moments until `kills` kills or its end, then
+/// lets it finish; returns the kills made.
+fn kill_and_resume(args: &[&str], out: &Path, kills: usize, seed: u64) -> usize {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut made = 0;
+    while made < kills {
+        let mut child = evaluation(args, out);
+        std::thread::sleep(Duration::from_millis(rng.random_range(50..700)));
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        made += 1;
+    }
+    assert!(evaluation(args, out).wait().unwrap().success(), "the last resume finishes");
+    made
+}
+
+#[test]
+fn a_sweep_killed_twenty_times_ends_as_the_uninterrupted_one() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-sweep-soak-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(&scenario, SWEEP_SCENARIO).unwrap();
+    let scenario = scenario.to_str().unwrap();
+    let args = ["sweep", "--scenario", scenario, "--param", "env.field.sources.0.strength", "--values", "1,2,3,4"];
+    let (straight, killed) = (dir.join("straight"), dir.join("killed"));
+    assert!(evaluation(&args, &straight).wait().unwrap().success());
+    let kills = kill_and_resume(&args, &killed, 20, 2027);
+    eprintln!("sweep: {kills} kills");
+    assert!(kills >= 15, "only {kills} kills before the sweep ended: make it longer");
+    assert_eq!(std::fs::read(killed.join("sweep.csv")).unwrap(), std::fs::read(straight.join("sweep.csv")).unwrap());
+    assert_eq!(timeless_json(&killed.join("sweep.json")), timeless_json(&straight.join("sweep.json")));
+    for v in 1..=4 {
+        let value = format!("env.field.sources.0.strength={v}");
+        let file = |root: &Path, f: &str| std::fs::read(root.join(&value).join(f)).unwrap();
+        assert_eq!(file(&killed, "trajectories.csv"), file(&straight, "trajectories.csv"), "{value}");
+    }
+    // An evaluation of many samples the same way (fewer kills: it is one value's work).
+    let args = ["eval", "--scenario", scenario];
+    let (straight, killed) = (dir.join("eval-straight"), dir.join("eval-killed"));
+    assert!(evaluation(&args, &straight).wait().unwrap().success());
+    let kills = kill_and_resume(&args, &killed, 6, 2028);
+    eprintln!("eval: {kills} kills");
+    assert!(kills >= 3, "only {kills} kills before the evaluation ended");
+    assert_eq!(timeless_json(&killed.join("report.json")), timeless_json(&straight.join("report.json")));
+    assert_eq!(
+        std::fs::read(killed.join("trajectories.csv")).unwrap(),
+        std::fs::read(straight.join("trajectories.csv")).unwrap()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

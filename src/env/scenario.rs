@@ -118,9 +118,14 @@ pub struct Scenario {
     /// fluid, repeated for every group. Empty (the default): every swimmer at `start`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub formation: Vec<Pose>,
-    /// Seed of the scenario; swimmer `i` draws from [`indexed_seed`]`(seed, i)`.
+    /// Seed of the scenario; swimmer `i` draws from [`indexed_seed`]`(seed, first_index + i)`.
     #[serde(default)]
     pub seed: u64,
+    /// The sample index of this batch's first swimmer (not in files): a batch of samples
+    /// `first_index..first_index + batch` starts each swimmer as the whole run would, so an
+    /// evaluation split into chunks equals one run of all its samples.
+    #[serde(skip)]
+    pub first_index: usize,
     /// Ambient flow.
     #[serde(default)]
     pub flow: Option<FlowConfig>,
@@ -347,6 +352,7 @@ impl Scenario {
 
     /// [`Self::start_pose`] for the built swimmer `sw` (built once for a whole batch).
     fn start_pose_of(&self, sw: &Swimmer, index: usize) -> Pose {
+        let index = self.first_index + index;
         let mut rng = StdRng::seed_from_u64(indexed_seed(self.seed, index));
         let r = self.jitter.position * rng.random::<f64>().sqrt();
         let a = std::f64::consts::TAU * rng.random::<f64>();

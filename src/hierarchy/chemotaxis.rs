@@ -210,6 +210,8 @@ pub struct HighLevelEnv {
     /// Targets each swimmer has reached (`relocate`); where it is above 0, the swimmer's own
     /// field holds its moved target.
     reached: Vec<u64>,
+    /// The sample index of swimmer 0: every draw of swimmer `i` is seeded by `first_index + i`.
+    first_index: usize,
 }
 
 /// The high level's own state, saved in checkpoints beside the swimmers'.
@@ -234,6 +236,13 @@ pub struct HighState {
 impl HighLevelEnv {
     /// Over a chemotaxis environment (its swimmers must match the primitives).
     pub fn new(env: VecEnv, prims: Primitives, cfg: HighLevelConfig) -> Result<Self> {
+        Self::new_at(env, prims, cfg, 0)
+    }
+
+    /// [`Self::new`] for the samples `first_index..first_index + B` of a larger run: each
+    /// swimmer draws (coarse steps, sampled primitives, relocated targets) as that sample of
+    /// the whole run, so a run split into chunks equals one run.
+    pub fn new_at(env: VecEnv, prims: Primitives, cfg: HighLevelConfig, first_index: usize) -> Result<Self> {
         cfg.validate()?;
         let topo_ok = matches!(
             (&prims, env.swimmer().topology()),
@@ -272,6 +281,7 @@ impl HighLevelEnv {
             failed: vec![None; b],
             sources,
             reached: vec![0; b],
+            first_index,
         };
         for i in 0..b {
             h.coarse(i);
@@ -352,7 +362,8 @@ impl HighLevelEnv {
     fn coarse(&mut self, i: usize) {
         let cands = candidates(&self.prims, &self.env, i);
         // A stateless draw (seed, swimmer, draw count): a resumed run draws the same.
-        let mut rng = StdRng::seed_from_u64(indexed_seed(self.cfg.seed.wrapping_add(self.draws[i]), i));
+        let sample = self.first_index + i;
+        let mut rng = StdRng::seed_from_u64(indexed_seed(self.cfg.seed.wrapping_add(self.draws[i]), sample));
         self.draws[i] += 1;
         self.current[i] = cands[rng.random_range(0..cands.len())];
         self.since_coarse[i] = 0;
@@ -389,7 +400,8 @@ impl HighLevelEnv {
                 continue;
             }
             let seed = (self.cfg.seed ^ 0x007A_26E7).wrapping_add(self.reached[i]);
-            let phi = StdRng::seed_from_u64(indexed_seed(seed, i)).random_range(0.0..std::f64::consts::TAU);
+            let phi = StdRng::seed_from_u64(indexed_seed(seed, self.first_index + i))
+                .random_range(0.0..std::f64::consts::TAU);
             let mut p = [c[0] + r.distance * phi.cos(), c[1] + r.distance * phi.sin()];
             if let Some(l) = r.lattice {
                 p = p.map(|x| (x / l).round() * l);
@@ -462,11 +474,13 @@ impl RlEnv for HighLevelEnv {
         let mut last = Vec::new();
         for _ in 0..self.cfg.interval {
             let mut low = Vec::with_capacity(b * n);
-            // Stateless sampling (seed, low-level step): a resumed run samples the same.
-            let mut rng = self.sample_seed.map(|s| StdRng::seed_from_u64(indexed_seed(s, self.low_steps as usize)));
+            // Stateless sampling (seed, low-level step, sample): a resumed run, and a chunk of
+            // a larger one, samples the same.
+            let step_seed = self.sample_seed.map(|s| indexed_seed(s, self.low_steps as usize));
             self.low_steps += 1;
             for i in 0..b {
                 let theta = self.env.angles(i);
+                let mut rng = step_seed.map(|s| StdRng::seed_from_u64(indexed_seed(s, self.first_index + i)));
                 let a = self.prims.act(self.current[i], &theta, rng.as_mut())?;
                 low.extend(a.iter().map(|&x| f64::from(x)));
             }

@@ -12,13 +12,13 @@ use crate::sim::field::{ChemicalField, SourcePath};
 use crate::sim::stokes::flow::FlowConfig;
 use crate::sim::swimmer::Topology;
 use crate::tools::plot::{Background, FieldFigure};
-use rand::SeedableRng;
 use rand::rngs::StdRng;
-use serde::Serialize;
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// How one sample ended.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Outcome {
     /// Sample index.
     pub sample: usize,
@@ -28,9 +28,12 @@ pub struct Outcome {
     pub time_to_target: Option<f64>,
     /// Reached another source first.
     pub captured_by_disturbance: bool,
-    /// Distance to the target at the end of its run.
+    /// Distance to the target at the end of its run (infinite, written `null`, for a sample
+    /// that failed before its first step).
+    #[serde(with = "infinite_as_null")]
     pub final_distance: f64,
-    /// Closest approach to the target.
+    /// Closest approach to the target (as `final_distance`).
+    #[serde(with = "infinite_as_null")]
     pub min_distance: f64,
     /// Moving target: mean distance to it from the first capture to the time limit.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -39,6 +42,20 @@ pub struct Outcome {
     /// wall); the other samples run on.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub failure: Option<String>,
+}
+
+/// An `f64` that is finite or +infinity, written as JSON's `null` when infinite (as
+/// `serde_json` writes it) and read back as infinity, so an outcome survives a round trip.
+mod infinite_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() { s.serialize_f64(*v) } else { s.serialize_none() }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
 }
 
 /// The evaluation of one scenario.
@@ -139,14 +156,68 @@ pub fn run(
     opts: &EvalOptions,
     controller: &Controller,
 ) -> Result<(EvalReport, Trajectories)> {
-    let EvalOptions { samples, seed, threads, ref gpu, progress } = *opts;
-    if samples == 0 {
+    if opts.samples == 0 {
+        return Err(invalid("samples", 0, "must be at least 1"));
+    }
+    let chunk = run_chunk(scenario, prims, opts, controller, 0, opts.samples)?;
+    summarize(scenario, opts, controller, vec![chunk])
+}
+
+/// The samples `first..first + count` of an evaluation: how each ended and where it went.
+/// Every sample starts, draws and moves as in one run of all the samples (its start and draws
+/// are seeded by its index), so chunks put together equal that run bit for bit.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalChunk {
+    /// Index of the first sample.
+    pub first: usize,
+    /// Per-sample outcomes (`sample` is the index in the whole evaluation).
+    pub outcomes: Vec<Outcome>,
+    /// Per-sample centroid trajectories.
+    pub trajectories: Trajectories,
+    /// Simulated time at which the chunk stopped (its last sample ended, or the time limit).
+    pub end_time: f64,
+    /// Wall-clock seconds the chunk took.
+    pub wall_seconds: f64,
+}
+
+/// The report's name of `controller`.
+fn controller_name(controller: &Controller) -> String {
+    match controller {
+        Controller::Baseline { reselect_every } => format!("coarse-baseline (every {reselect_every})"),
+        Controller::Learned { dir, sampled, .. } => {
+            let kind = if *sampled { "sampled" } else { "deterministic" };
+            format!("{} ({kind})", short_name(dir))
+        }
+    }
+}
+
+/// Runs the samples `first..first + count` of an evaluation of `controller` on `scenario`
+/// (`opts.samples` is the whole evaluation's count).
+pub fn run_chunk(
+    scenario: &Scenario,
+    prims: Primitives,
+    opts: &EvalOptions,
+    controller: &Controller,
+    first: usize,
+    count: usize,
+) -> Result<EvalChunk> {
+    let EvalOptions { seed, threads, ref gpu, progress, .. } = *opts;
+    if count == 0 {
         return Err(invalid("samples", 0, "must be at least 1"));
     }
     let t0 = std::time::Instant::now();
     let mut s = scenario.clone();
-    s.batch = samples;
+    s.batch = count;
     s.seed = seed;
+    s.first_index = first;
+    if first > 0 && s.shared_fluid.is_some() {
+        // Swimmers in one fluid move in each other's flow: a chunk would change the physics.
+        return Err(invalid(
+            "shared_fluid",
+            &s.name,
+            "an evaluation of swimmers in one fluid cannot be split into chunks",
+        ));
+    }
     let field = s.env.field.clone().ok_or_else(|| invalid("field", &s.name, "a chemotaxis scenario needs sources"))?;
     let tracking = field.sources.first().is_some_and(|src| !matches!(src.path, SourcePath::Static { .. }));
     let backend = match gpu {
@@ -155,24 +226,26 @@ pub fn run(
     };
     let env = s.build(&backend)?;
     let topology = env.swimmer().topology();
-    let (mut cfg, name) = match controller {
+    let mut cfg = match controller {
         Controller::Baseline { reselect_every } => {
             let mut c = HighLevelConfig::paper(topology);
             c.reselect_every = *reselect_every;
-            (c, format!("coarse-baseline (every {reselect_every})"))
+            c
         }
-        Controller::Learned { policy, dir, sampled } => {
-            let c = policy.meta.config.high.clone().ok_or_else(|| {
-                invalid("policy", dir.display(), "is not an upper-level policy (its config has no [high])")
-            })?;
-            let kind = if *sampled { "sampled" } else { "deterministic" };
-            (c, format!("{} ({kind})", short_name(dir)))
+        Controller::Learned { policy, dir, .. } => {
+            let not_high =
+                || invalid("policy", dir.display(), "is not an upper-level policy (its config has no [high])");
+            // One uniform draw per sample and step (below) holds for discrete choices only.
+            if !matches!(policy.meta.action_space, crate::rl::env::ActionSpace::Discrete { .. }) {
+                return Err(not_high());
+            }
+            policy.meta.config.high.clone().ok_or_else(not_high)?
         }
     };
     cfg.seed = seed;
     // Moving targets on is a way to train; the evaluation keeps the scenario's sources.
     cfg.relocate = None;
-    let mut h = HighLevelEnv::new(env, prims, cfg)?;
+    let mut h = HighLevelEnv::new_at(env, prims, cfg, first)?;
     h.tolerate_failures(true);
     if let Controller::Learned { policy, dir, .. } = controller
         && policy.meta.observation_len != h.observation_len()
@@ -185,24 +258,29 @@ pub fn run(
     }
     let dt = h.step_duration();
     let (radius, limit) = (s.success.radius, s.success.time_limit);
-    let mut first_capture: Vec<Option<f64>> = vec![None; samples];
-    let mut done = vec![false; samples];
-    let mut captured = vec![false; samples];
-    let mut min_d = vec![f64::INFINITY; samples];
-    let mut last_d = vec![f64::INFINITY; samples];
-    let mut tracked = vec![(0.0f64, 0usize); samples];
+    let mut first_capture: Vec<Option<f64>> = vec![None; count];
+    let mut done = vec![false; count];
+    let mut captured = vec![false; count];
+    let mut min_d = vec![f64::INFINITY; count];
+    let mut last_d = vec![f64::INFINITY; count];
+    let mut tracked = vec![(0.0f64, 0usize); count];
     let mut traj: Trajectories = h.positions().iter().map(|c| vec![(0.0, c[0], c[1])]).collect();
     let steps = (limit / dt).ceil() as u64;
     let bar = crate::util::progress::bar(progress, 0, steps, "steps");
     let mut t = 0.0;
     while t < limit && done.iter().any(|d| !d) {
         let actions = match controller {
-            Controller::Baseline { .. } => vec![1.0; samples],
-            Controller::Learned { policy, sampled: false, .. } => policy.act(&h.observe(), samples),
+            Controller::Baseline { .. } => vec![1.0; count],
+            Controller::Learned { policy, sampled: false, .. } => policy.act(&h.observe(), count),
             Controller::Learned { policy, sampled: true, .. } => {
                 let mut rng =
                     StdRng::seed_from_u64(crate::util::seed::indexed_seed(seed ^ 0xAC7, (t / dt).round() as usize));
-                policy.sample(&h.observe(), samples, &mut rng, false)
+                // Sample k takes the k-th uniform of the step's stream: a chunk skips its
+                // predecessors' draws.
+                for _ in 0..first {
+                    let _: f32 = rng.random();
+                }
+                policy.sample(&h.observe(), count, &mut rng, false)
             }
         };
         h.step(&actions)?;
@@ -238,9 +316,9 @@ pub fn run(
         bar.set_message(format!("{} at the target", first_capture.iter().filter(|c| c.is_some()).count()));
     }
     bar.finish_and_clear();
-    let outcomes: Vec<Outcome> = (0..samples)
+    let outcomes: Vec<Outcome> = (0..count)
         .map(|i| Outcome {
-            sample: i,
+            sample: first + i,
             success: first_capture[i].is_some(),
             time_to_target: first_capture[i],
             captured_by_disturbance: captured[i],
@@ -250,6 +328,36 @@ pub fn run(
             failure: h.failures()[i].clone(),
         })
         .collect();
+    Ok(EvalChunk { first, outcomes, trajectories: traj, end_time: t, wall_seconds: t0.elapsed().as_secs_f64() })
+}
+
+/// The report of an evaluation from its chunks (in order, covering `0..opts.samples`).
+pub fn summarize(
+    scenario: &Scenario,
+    opts: &EvalOptions,
+    controller: &Controller,
+    chunks: Vec<EvalChunk>,
+) -> Result<(EvalReport, Trajectories)> {
+    let samples = opts.samples;
+    let covered: usize = chunks.iter().map(|c| c.outcomes.len()).sum();
+    if covered != samples
+        || chunks
+            .iter()
+            .scan(0, |next, c| Some(std::mem::replace(next, c.first + c.outcomes.len()) != c.first))
+            .any(|gap| gap)
+    {
+        return Err(invalid("chunks", covered, format!("do not cover the samples 0..{samples} in order")));
+    }
+    let field = scenario.env.field.clone().unwrap_or_default();
+    let tracking = field.sources.first().is_some_and(|src| !matches!(src.path, SourcePath::Static { .. }));
+    // One run of all the samples stops when the last of them ends.
+    let t = chunks.iter().map(|c| c.end_time).fold(0.0, f64::max);
+    let wall_seconds = chunks.iter().map(|c| c.wall_seconds).sum();
+    let (mut outcomes, mut traj) = (Vec::with_capacity(samples), Vec::with_capacity(samples));
+    for c in chunks {
+        outcomes.extend(c.outcomes);
+        traj.extend(c.trajectories);
+    }
     let mean = |v: Vec<f64>| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
     let source_speed = tracking.then(|| {
         let path = &field.sources[0].path;
@@ -264,21 +372,221 @@ pub fn run(
     });
     Ok((
         EvalReport {
-            scenario: s.name.clone(),
-            controller: name,
+            scenario: scenario.name.clone(),
+            controller: controller_name(controller),
             samples,
-            seed,
+            seed: opts.seed,
             success_rate: outcomes.iter().filter(|o| o.success).count() as f64 / samples as f64,
             mean_time_to_target: mean(outcomes.iter().filter_map(|o| o.time_to_target).collect()),
             mean_tracking_error: mean(outcomes.iter().filter_map(|o| o.tracking_error).collect()),
             source_speed,
-            radius,
-            time_limit: limit,
+            radius: scenario.success.radius,
+            time_limit: scenario.success.time_limit,
             outcomes,
-            wall_seconds: t0.elapsed().as_secs_f64(),
+            wall_seconds,
         },
         traj,
     ))
+}
+
+/// How an evaluation is split and kept: `chunk` samples at a time, each finished chunk kept
+/// in the output folder (`chunks/`, beside `plan.json`: what the evaluation is), so that an
+/// interrupted one goes on from them.
+#[derive(Debug, Clone, Default)]
+pub struct Chunking {
+    /// Samples per chunk (0: all at once).
+    pub chunk: usize,
+    /// Go on from the chunks in `dir` when its plan is this evaluation's (a different plan is
+    /// refused, naming what differs; a folder without a plan starts afresh). Without it the
+    /// chunks in `dir` are removed first.
+    pub resume: bool,
+    /// What else fixes the result and is recorded in the plan: the primitives' folders and
+    /// checksums, say.
+    pub inputs: Vec<String>,
+}
+
+/// What an evaluation is, as recorded in `plan.json`: a resumed evaluation must match it.
+#[derive(Debug, Serialize, Deserialize, PartialEq)]
+struct EvalPlan {
+    format: u32,
+    scenario: serde_json::Value,
+    samples: usize,
+    seed: u64,
+    chunk: usize,
+    controller: String,
+    policy_crc32: Option<u32>,
+    backend: String,
+    inputs: Vec<String>,
+}
+
+/// The format of `plan.json` and the chunk files.
+const PLAN_FORMAT: u32 = 1;
+
+impl EvalPlan {
+    /// The first field in which `self` (what the folder holds) and `now` differ, as a phrase.
+    fn difference(&self, now: &Self) -> Option<String> {
+        let show = |v: &dyn std::fmt::Debug| format!("{v:?}");
+        let fields: [(&str, String, String); 9] = [
+            ("format", show(&self.format), show(&now.format)),
+            ("scenario", self.scenario.to_string(), now.scenario.to_string()),
+            ("samples", show(&self.samples), show(&now.samples)),
+            ("seed", show(&self.seed), show(&now.seed)),
+            ("chunk", show(&self.chunk), show(&now.chunk)),
+            ("controller", show(&self.controller), show(&now.controller)),
+            ("policy_crc32", show(&self.policy_crc32), show(&now.policy_crc32)),
+            ("backend", show(&self.backend), show(&now.backend)),
+            ("inputs", show(&self.inputs), show(&now.inputs)),
+        ];
+        fields.into_iter().find(|(_, a, b)| a != b).map(|(name, a, b)| {
+            if name == "scenario" { "the scenario differs".to_string() } else { format!("{name} was {a}, now {b}") }
+        })
+    }
+}
+
+/// Runs an evaluation as [`run`] does, `chunking.chunk` samples at a time (each chunk a batch
+/// of its own; the result equals one run of all the samples bit for bit, but for the
+/// wall-clock time), with the primitives from `primitives`. With a folder `dir`, each finished
+/// chunk is written to `dir/chunks/` at once, and `chunking.resume` goes on from those already
+/// there: an evaluation killed at any moment loses at most the chunk it was running.
+pub fn run_chunked(
+    scenario: &Scenario,
+    primitives: &dyn Fn(Topology) -> Result<Primitives>,
+    opts: &EvalOptions,
+    controller: &Controller,
+    chunking: &Chunking,
+    dir: Option<&Path>,
+) -> Result<(EvalReport, Trajectories)> {
+    let samples = opts.samples;
+    if samples == 0 {
+        return Err(invalid("samples", 0, "must be at least 1"));
+    }
+    let chunk = if chunking.chunk == 0 { samples } else { chunking.chunk.min(samples) };
+    if chunk < samples && scenario.shared_fluid.is_some() {
+        return Err(invalid("chunk", chunk, "swimmers in one fluid move together: give a chunk of all the samples"));
+    }
+    let folder = match dir {
+        Some(d) => Some(prepare_store(scenario, opts, controller, chunk, chunking, d)?),
+        None => None,
+    };
+    let mut chunks = Vec::new();
+    for first in (0..samples).step_by(chunk) {
+        let count = chunk.min(samples - first);
+        let file = folder.as_ref().map(|d| d.join(format!("samples-{first:06}-{:06}.json", first + count - 1)));
+        let kept = match &file {
+            Some(f) if chunking.resume => read_chunk(f, first, count),
+            _ => None,
+        };
+        let part = match kept {
+            Some(part) => part,
+            None => {
+                let part = run_chunk(scenario, primitives(scenario.swimmer.topology)?, opts, controller, first, count)?;
+                if let Some(f) = &file {
+                    let json = serde_json::to_vec(&part).map_err(|e| invalid("chunk", f.display(), e.to_string()))?;
+                    crate::util::fs::write_atomic(f, &json).map_err(|e| crate::error::io_error(f, &e))?;
+                }
+                if count < samples {
+                    let reached = part.outcomes.iter().filter(|o| o.success).count();
+                    eprintln!(
+                        "samples {first}..{}: {reached}/{count} at the target ({:.0} s)",
+                        first + count,
+                        part.wall_seconds
+                    );
+                }
+                part
+            }
+        };
+        chunks.push(part);
+    }
+    summarize(scenario, opts, controller, chunks)
+}
+
+/// Checks or writes `dir/plan.json` for this evaluation and returns its chunk folder.
+fn prepare_store(
+    scenario: &Scenario,
+    opts: &EvalOptions,
+    controller: &Controller,
+    chunk: usize,
+    store: &Chunking,
+    dir: &Path,
+) -> Result<PathBuf> {
+    let scenario_json =
+        serde_json::to_value(scenario).map_err(|e| invalid("scenario", &scenario.name, e.to_string()))?;
+    let plan = EvalPlan {
+        format: PLAN_FORMAT,
+        scenario: scenario_json,
+        samples: opts.samples,
+        seed: opts.seed,
+        chunk,
+        controller: controller_name(controller),
+        policy_crc32: match controller {
+            Controller::Learned { policy, .. } => policy.meta.model_crc32,
+            Controller::Baseline { .. } => None,
+        },
+        backend: opts.gpu.as_ref().map_or("cpu".into(), |g| format!("gpu: {}", g.adapter)),
+        inputs: store.inputs.clone(),
+    };
+    let (plan_file, chunks) = (dir.join("plan.json"), dir.join("chunks"));
+    fn io(p: &Path) -> impl Fn(std::io::Error) -> crate::error::Error + '_ {
+        move |e| crate::error::io_error(p, &e)
+    }
+    let held = if store.resume && plan_file.exists() {
+        let bytes = std::fs::read(&plan_file).map_err(io(&plan_file))?;
+        let held: EvalPlan = serde_json::from_slice(&bytes).map_err(|e| {
+            invalid("resume", plan_file.display(), format!("cannot be read ({e}); remove the folder to start afresh"))
+        })?;
+        if let Some(why) = held.difference(&plan) {
+            return Err(invalid(
+                "resume",
+                plan_file.display(),
+                format!("was written by another evaluation ({why}); give another --output or drop --resume"),
+            ));
+        }
+        true
+    } else {
+        if store.resume {
+            eprintln!("warning: {} holds no evaluation to resume; starting afresh", dir.display());
+        }
+        false
+    };
+    if !held {
+        // Chunks of an earlier evaluation must never mix with this one's.
+        if chunks.exists() {
+            std::fs::remove_dir_all(&chunks).map_err(io(&chunks))?;
+        }
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let json = serde_json::to_vec_pretty(&plan).map_err(|e| invalid("plan", plan_file.display(), e.to_string()))?;
+        crate::util::fs::write_atomic(&plan_file, &json).map_err(io(&plan_file))?;
+    }
+    std::fs::create_dir_all(&chunks).map_err(io(&chunks))?;
+    Ok(chunks)
+}
+
+/// The chunk of samples `first..first + count` in `file`, or None (with a warning naming the
+/// file when it exists but cannot be used: it is run again).
+fn read_chunk(file: &Path, first: usize, count: usize) -> Option<EvalChunk> {
+    let bytes = std::fs::read(file).ok()?;
+    match serde_json::from_slice::<EvalChunk>(&bytes) {
+        Ok(c)
+            if c.first == first
+                && c.outcomes.len() == count
+                && c.trajectories.len() == count
+                && c.outcomes.iter().enumerate().all(|(i, o)| o.sample == first + i) =>
+        {
+            Some(c)
+        }
+        Ok(_) => {
+            eprintln!(
+                "warning: {} does not hold samples {first}..{}; running them again",
+                file.display(),
+                first + count
+            );
+            None
+        }
+        Err(e) => {
+            eprintln!("warning: {} cannot be read ({e}); running its samples again", file.display());
+            None
+        }
+    }
 }
 
 /// Writes `trajectories.csv` (sample, t, x, y), `report.json` and the figure
@@ -469,7 +777,9 @@ pub struct SweepRow {
 /// Evaluates `controller` on the scenario of `text` for each of `values` of `key`, writing each
 /// evaluation's outputs into `dir/<key>=<value>/`, then `dir/sweep.csv`, `dir/sweep.json` and
 /// the figure `dir/sweep.png` / `.svg` (success rate, and time to target or tracking error,
-/// against the value, or against `value / speed` when `speed` is given).
+/// against the value, or against `value / speed` when `speed` is given). Each value runs as
+/// [`run_chunked`] in its folder: with `chunking.resume` an interrupted sweep goes on from the
+/// values and chunks already written.
 #[allow(clippy::too_many_arguments)]
 pub fn sweep(
     text: &str,
@@ -480,6 +790,7 @@ pub fn sweep(
     opts: &EvalOptions,
     controller: &Controller,
     dir: &Path,
+    chunking: &Chunking,
 ) -> Result<Vec<SweepRow>> {
     if values.is_empty() {
         return Err(invalid("values", "", "give at least one value"));
@@ -488,8 +799,9 @@ pub fn sweep(
     let scenarios: Vec<Scenario> = values.iter().map(|&v| scenario_with(text, key, v)).collect::<Result<_>>()?;
     let mut rows = Vec::new();
     for (&value, sc) in values.iter().zip(&scenarios) {
-        let (report, traj) = run(sc, primitives(sc.swimmer.topology)?, opts, controller)?;
-        write_outputs(&dir.join(format!("{key}={value}")), sc, &report, &traj)?;
+        let folder = dir.join(format!("{key}={value}"));
+        let (report, traj) = run_chunked(sc, primitives, opts, controller, chunking, Some(&folder))?;
+        write_outputs(&folder, sc, &report, &traj)?;
         eprintln!("{key} = {value}: success {:.0} % ({:.0} s)", 100.0 * report.success_rate, report.wall_seconds);
         rows.push(SweepRow { value, ratio: speed.map(|u| value / u), report });
     }

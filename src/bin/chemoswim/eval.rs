@@ -6,8 +6,9 @@ use anyhow::{Context, Result, bail};
 use chemoswim::env::Scenario;
 use chemoswim::hierarchy::primitives::{Primitives, default_primitives, load_primitives};
 use chemoswim::hierarchy::train::Policy;
+use chemoswim::rl::artifact::file_crc32;
 use chemoswim::sim::swimmer::Topology;
-use chemoswim::tools::evaluate::{self, Controller, EvalOptions, EvalReport};
+use chemoswim::tools::evaluate::{self, Chunking, Controller, EvalOptions, EvalReport};
 use std::path::PathBuf;
 
 /// What `eval` and `sweep` share: the controller, the primitives, the samples and where they run.
@@ -45,6 +46,14 @@ pub struct EvalArgs {
     /// reruns it every 20; 1 = every step).
     #[arg(long, default_value_t = 20)]
     reselect_every: usize,
+    /// Run the samples this many at a time, each finished chunk written to the output folder
+    /// at once (default: all at once). The result does not depend on it.
+    #[arg(long)]
+    chunk: Option<usize>,
+    /// Go on from the chunks (and, in a sweep, the values) already in the output folder, after
+    /// an interruption; the folder's plan.json must describe this same evaluation.
+    #[arg(long)]
+    resume: bool,
 }
 
 impl EvalArgs {
@@ -68,8 +77,28 @@ impl EvalArgs {
 
     /// The primitives of `topology`: `--primitives` or the shipped ones.
     fn primitives(&self, topology: Topology) -> chemoswim::Result<Primitives> {
-        let dirs = self.primitives.clone().unwrap_or_else(|| default_primitives(topology));
-        load_primitives(topology, &dirs)
+        load_primitives(topology, &self.primitive_dirs(topology))
+    }
+
+    fn primitive_dirs(&self, topology: Topology) -> Vec<PathBuf> {
+        self.primitives.clone().unwrap_or_else(|| default_primitives(topology))
+    }
+
+    /// How the samples are split and kept; the plan records the primitives' folders and the
+    /// checksums of their `policy.json` (which holds the networks' own).
+    fn chunking(&self, topology: Topology) -> Result<Chunking> {
+        if self.chunk == Some(0) {
+            bail!("--chunk 0: give at least 1 sample per chunk");
+        }
+        let inputs = self
+            .primitive_dirs(topology)
+            .iter()
+            .map(|d| {
+                let crc = file_crc32(&d.join("policy.json")).context("--primitives")?;
+                Ok(format!("{}: policy.json crc32 {crc:08x}", d.display()))
+            })
+            .collect::<Result<_>>()?;
+        Ok(Chunking { chunk: self.chunk.unwrap_or(0), resume: self.resume, inputs })
     }
 }
 
@@ -90,10 +119,15 @@ pub struct EvalCmd {
 
 pub fn run(a: EvalCmd) -> Result<()> {
     let (_, sc) = Scenario::read(&a.scenario)?;
-    let prims = a.eval.primitives(sc.swimmer.topology).context("--primitives")?;
+    let topology = sc.swimmer.topology;
+    // Read the primitives once up front: a bad folder fails before any sample runs.
+    a.eval.primitives(topology).context("--primitives")?;
     let (controller, opts) = a.eval.resolve()?;
-    let (report, traj) = evaluate::run(&sc, prims, &opts, &controller)?;
+    let chunking = a.eval.chunking(topology)?;
     let dir = a.output.unwrap_or_else(|| PathBuf::from("runs").join(format!("eval-{}", sc.name)));
+    let load = |topology: Topology| a.eval.primitives(topology);
+    let (report, traj) = evaluate::run_chunked(&sc, &load, &opts, &controller, &chunking, Some(&dir))
+        .with_context(|| format!("--output {}", dir.display()))?;
     for f in evaluate::write_outputs(&dir, &sc, &report, &traj).context("--output")? {
         eprintln!("wrote {}", f.display());
     }
@@ -140,7 +174,8 @@ pub fn run_sweep(a: SweepCmd) -> Result<()> {
     let load = |topology: Topology| a.eval.primitives(topology);
     let param = &a.param;
     let dir = a.output.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("sweep-{}-{param}", sc.name)));
-    let rows = evaluate::sweep(&text, param, &a.values, speed, &load, &opts, &controller, &dir)
+    let chunking = a.eval.chunking(sc.swimmer.topology)?;
+    let rows = evaluate::sweep(&text, param, &a.values, speed, &load, &opts, &controller, &dir, &chunking)
         .with_context(|| format!("--param {param}"))?;
     eprintln!("wrote {}/sweep.csv, sweep.json, sweep.png, sweep.svg", dir.display());
     match a.format {

@@ -241,3 +241,120 @@ fn a_sweep_killed_twenty_times_ends_as_the_uninterrupted_one() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Sets every folder under `root` (itself included) to `dirs` and every file to `files`.
+#[cfg(unix)]
+fn set_modes(root: &Path, dirs: u32, files: u32) {
+    use std::os::unix::fs::PermissionsExt;
+    let mode = |p: &Path, m: u32| std::fs::set_permissions(p, std::fs::Permissions::from_mode(m)).unwrap();
+    for e in std::fs::read_dir(root).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() { set_modes(&p, dirs, files) } else { mode(&p, files) }
+    }
+    mode(root, dirs);
+}
+
+/// Every file under `root` with its bytes.
+fn contents(root: &Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(root).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() { out.extend(contents(&p)) } else { out.push((p.clone(), std::fs::read(&p).unwrap())) }
+    }
+    out.sort();
+    out
+}
+
+/// `bin <args>` as a user for whom 0o555 folders are read-only: the unprivileged `nobody`
+/// when the tests run as root (CI does, and root writes anywhere), else this user.
+#[cfg(unix)]
+fn unprivileged(bin: &Path, args: &[&std::ffi::OsStr]) -> std::process::Output {
+    use std::os::unix::fs::PermissionsExt;
+    use std::os::unix::process::CommandExt;
+    std::fs::set_permissions(bin, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let mut c = Command::new(bin);
+    // In the binary's folder: this one (the repository) may be closed to that user.
+    c.args(args).current_dir(bin.parent().unwrap());
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        c.uid(65534).gid(65534);
+    }
+    c.output().unwrap()
+}
+
+#[cfg(unix)]
+#[test]
+fn a_read_only_folder_fails_with_a_message_and_keeps_what_was_written() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(format!("chemoswim-readonly-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("bin")).unwrap();
+    // Everything the unprivileged user runs or reads lives here (the build folder may not be
+    // open to it).
+    let bin = dir.join("bin/chemoswim");
+    std::fs::copy(env!("CARGO_BIN_EXE_chemoswim"), &bin).unwrap();
+    let cfg = dir.join("soak.toml");
+    std::fs::write(&cfg, CONFIG.replace("iterations = 2000", "iterations = 40")).unwrap();
+    let (straight, partial) = (dir.join("straight"), dir.join("partial"));
+    let ok = train(&["--config".as_ref(), cfg.as_os_str(), "--runs".as_ref(), straight.as_os_str()]).wait().unwrap();
+    assert!(ok.success());
+    let args = [
+        "--config".as_ref(),
+        cfg.as_os_str(),
+        "--runs".as_ref(),
+        partial.as_os_str(),
+        "--stop-after".as_ref(),
+        "10".as_ref(),
+    ];
+    assert!(train(&args).wait().unwrap().success());
+    set_modes(&dir, 0o755, 0o644);
+    let run = partial.join("soak");
+    set_modes(&run, 0o555, 0o444);
+    let before = contents(&run);
+    let out = unprivileged(&bin, &["train".as_ref(), "--resume".as_ref(), run.as_os_str()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("train into a read-only run: {err}");
+    assert_eq!(out.status.code(), Some(1), "an error exit: {err}");
+    assert!(err.contains("error") && !err.contains("panicked"), "{err}");
+    assert!(err.contains("Permission denied") && err.contains(run.to_str().unwrap()), "names the path: {err}");
+    assert!(contents(&run) == before, "the run's files are as they were");
+    // Writable again, the run resumes to the uninterrupted run's end.
+    set_modes(&run, 0o755, 0o644);
+    assert!(train(&["--resume".as_ref(), run.as_os_str()]).wait().unwrap().success());
+    assert_eq!(
+        timeless(&read_metrics(&run).unwrap()),
+        timeless(&read_metrics(&straight.join("soak")).unwrap()),
+        "the same metrics, iteration by iteration"
+    );
+    // An evaluation into a read-only folder is refused before any sample runs.
+    let prims = dir.join("prims");
+    for p in ["chain-forward", "chain-left-forward"] {
+        std::fs::create_dir_all(prims.join(p)).unwrap();
+        for f in ["policy.json", "model.bpk"] {
+            std::fs::copy(
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("policies").join(p).join(f),
+                prims.join(p).join(f),
+            )
+            .unwrap();
+        }
+    }
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(&scenario, SWEEP_SCENARIO).unwrap();
+    let output = dir.join("eval");
+    std::fs::create_dir_all(&output).unwrap();
+    std::fs::write(output.join("earlier.txt"), "kept").unwrap();
+    set_modes(&dir, 0o755, 0o644);
+    std::fs::set_permissions(&output, std::fs::Permissions::from_mode(0o555)).unwrap();
+    let list = format!("{},{}", prims.join("chain-forward").display(), prims.join("chain-left-forward").display());
+    let args = ["eval", "--scenario", scenario.to_str().unwrap(), "--samples", "2", "--primitives", &list, "--output"];
+    let mut args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_ref()).collect();
+    args.push(output.as_os_str());
+    let out = unprivileged(&bin, &args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("eval into a read-only folder: {err}");
+    assert_eq!(out.status.code(), Some(1), "an error exit: {err}");
+    assert!(err.contains("Permission denied") && err.contains("plan.json"), "names the file: {err}");
+    assert_eq!(std::fs::read_to_string(output.join("earlier.txt")).unwrap(), "kept");
+    set_modes(&dir, 0o755, 0o644);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -330,6 +330,26 @@ impl CpuBackend {
 }
 
 impl Backend for CpuBackend {
+    fn set_swimmer(&mut self, i: usize, pose: &[f64], theta: &[f64]) -> Result<()> {
+        let n = self.lanes.len();
+        let hinges = self.cfg.swimmer.hinges();
+        let lane = self.lanes.get_mut(i).ok_or_else(|| invalid("swimmer", i, format!("the batch has {n} swimmers")))?;
+        crate::error::check_len("pose", pose, 3)?;
+        crate::error::check_len("theta", theta, hinges)?;
+        crate::error::check_finite("pose", pose)?;
+        crate::error::check_finite("theta", theta)?;
+        lane.state.pose = Pose { x: pose[0], y: pose[1], heading: pose[2] };
+        lane.state.theta = theta.to_vec();
+        Ok(())
+    }
+
+    fn inject_state_fault(&mut self, i: usize) -> Result<()> {
+        let n = self.lanes.len();
+        let lane = self.lanes.get_mut(i).ok_or_else(|| invalid("fault", i, format!("the batch has {n} swimmers")))?;
+        lane.state.pose.x = f64::NAN;
+        Ok(())
+    }
+
     fn describe(&self) -> String {
         let lanes = self.lanes().map_or_else(|| "scalar".to_string(), |k| format!("{} lanes", k.name()));
         format!("cpu ({} thread{}, {lanes})", self.threads, if self.threads == 1 { "" } else { "s" })

@@ -203,6 +203,9 @@ impl BatchState {
             cfg.swimmer
                 .validate_shape(&self.theta[n * i..n * (i + 1)], &bounds)
                 .map_err(|e| invalid(&format!("swimmer {i}"), "state", e.to_string()))?;
+            if let Some(f) = &self.flow[i] {
+                f.validate().map_err(|e| invalid(&format!("swimmer {i}"), "flow", e))?;
+            }
         }
         Ok(())
     }
@@ -282,6 +285,27 @@ pub trait Backend {
     /// The obstacle setting in use.
     fn obstacle(&self) -> Option<BatchObstacle> {
         None
+    }
+    /// Puts swimmer `i` at `pose` (x, y, heading) with angles `theta`, the others untouched
+    /// (their solver state too, where the backend keeps one); the default reloads the whole
+    /// batch.
+    fn set_swimmer(&mut self, i: usize, pose: &[f64], theta: &[f64]) -> Result<()> {
+        let mut state = self.state()?;
+        let n = theta.len();
+        check_len("pose", pose, 3)?;
+        if i >= state.len() || state.theta.len() != n * state.len() {
+            return Err(invalid("swimmer", i, format!("the batch has {} swimmers of {n} hinges", state.len())));
+        }
+        state.pose[3 * i..3 * i + 3].copy_from_slice(pose);
+        state.theta[n * i..n * (i + 1)].copy_from_slice(theta);
+        self.load(&state)
+    }
+    /// Fault injection, for the fault tests: makes swimmer `i`'s position not a number in the
+    /// backend's own memory, past every check, as a memory or arithmetic fault would; the next
+    /// step must catch it. A backend without it refuses (the default).
+    #[doc(hidden)]
+    fn inject_state_fault(&mut self, i: usize) -> Result<()> {
+        Err(invalid("fault", i, format!("{} has no fault injection", self.describe())))
     }
 }
 

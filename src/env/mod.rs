@@ -315,6 +315,10 @@ impl VecEnv {
                 format!("the environment has {b} swimmers of {} vertices", self.swimmer.vertices_count()),
             ));
         }
+        let v = self.swimmer.vertices_count();
+        if let Some(k) = snap.pressure.iter().position(|p| !p.is_finite()) {
+            return Err(invalid(&format!("swimmer {}", k / v), "pressure", "is not a finite number"));
+        }
         self.backend.load(&snap.state)?;
         self.state = snap.state.clone();
         self.pressure = snap.pressure.clone();
@@ -507,6 +511,72 @@ impl VecEnv {
         k * excess / (b.upper - b.lower)
     }
 
+    /// Whatever a backend's own checks missed: a swimmer whose state or pressure after the step
+    /// is not a finite number fails here, named, and rests where the step began (the backend is
+    /// given that state back), so no NaN reaches the observations, rewards or statistics.
+    fn catch_non_finite_state(
+        &mut self,
+        out: &mut crate::batch::StepOutput,
+        was_frozen: &[bool],
+        failures: &mut Vec<crate::batch::Failure>,
+    ) -> Result<()> {
+        let (n, v) = (self.swimmer.hinges(), self.swimmer.vertices_count());
+        for (i, &was) in was_frozen.iter().enumerate() {
+            let (pose, theta) = (3 * i..3 * i + 3, i * n..(i + 1) * n);
+            let pressure = i * v..(i + 1) * v;
+            let finite = |x: &f64| x.is_finite();
+            if out.pose[pose.clone()].iter().all(finite)
+                && out.theta[theta.clone()].iter().all(finite)
+                && out.mean_pressure[pressure.clone()].iter().all(finite)
+            {
+                continue;
+            }
+            out.pose[pose.clone()].copy_from_slice(&self.state.pose[pose]);
+            out.theta[theta.clone()].copy_from_slice(&self.state.theta[theta]);
+            out.mean_pressure[pressure].iter_mut().for_each(|p| *p = 0.0);
+            self.backend.set_swimmer(i, &out.pose[3 * i..3 * i + 3], &out.theta[i * n..(i + 1) * n])?;
+            if !was && !failures.iter().any(|f| f.index == i) {
+                failures.push(crate::batch::Failure {
+                    index: i,
+                    residual: f64::NAN,
+                    reason: "its state after the step is not a finite number".into(),
+                });
+            }
+            self.frozen[i] = true;
+        }
+        Ok(())
+    }
+
+    /// The observations after a step; a swimmer that senses a non-number (a field that gave
+    /// one, say) fails, named, and observes zeros as a frozen swimmer does.
+    fn checked_observations(&mut self, failures: &mut Vec<crate::batch::Failure>) -> Vec<f32> {
+        let mut obs = self.observations();
+        let len = self.observation_len();
+        for i in 0..self.len() {
+            let row = &mut obs[i * len..(i + 1) * len];
+            if let Some(k) = row.iter().position(|x| !x.is_finite()) {
+                failures.push(crate::batch::Failure {
+                    index: i,
+                    residual: f64::NAN,
+                    reason: format!(
+                        "its observation {k} is not a finite number ({}): a sensor or its field gave it",
+                        row[k]
+                    ),
+                });
+                self.frozen[i] = true;
+                row.iter_mut().for_each(|x| *x = 0.0);
+            }
+        }
+        obs
+    }
+
+    /// Fault injection, for the fault tests: swimmer `i`'s position made not a number inside
+    /// the backend (see [`Backend::inject_state_fault`](crate::batch::Backend::inject_state_fault)).
+    #[doc(hidden)]
+    pub fn inject_state_fault(&mut self, i: usize) -> Result<()> {
+        self.backend.inject_state_fault(i)
+    }
+
     /// One step with `actions [B x N]` in `[-1, 1]` (clipped by the backend).
     pub fn step(&mut self, actions: &[f64]) -> Result<EnvStep> {
         let n = self.swimmer.hinges();
@@ -541,18 +611,22 @@ impl VecEnv {
             .collect();
         // The start's angles, for the overshoot penalty only.
         let theta0 = if self.cfg.reward.null_overshoot.is_some() { self.state.theta.clone() } else { Vec::new() };
-        let out = self.backend.step(&a)?;
+        let was_frozen = self.frozen.clone();
+        let mut out = self.backend.step(&a)?;
         for f in &out.failures {
             self.frozen[f.index] = true;
         }
         let mut failures = refused;
-        failures.extend(out.failures);
+        failures.append(&mut out.failures);
+        self.catch_non_finite_state(&mut out, &was_frozen, &mut failures)?;
         // The step's output carries the new state: no second read-back.
         self.state.pose = out.pose;
         self.state.theta = out.theta;
         self.state.time += self.rl_step;
         self.pressure = out.mean_pressure;
         self.steps += 1;
+        // Before the rewards and infos: a swimmer whose sensors give a non-number fails here.
+        let observations = self.checked_observations(&mut failures);
         let v = self.swimmer.vertices_count();
         let null_reward = self.cfg.reward.null_reward.unwrap_or(match self.swimmer.topology() {
             Topology::Chain => -1.0,
@@ -592,7 +666,7 @@ impl VecEnv {
         }
         let truncated = self.cfg.segment.is_some_and(|s| self.steps.is_multiple_of(s as u64));
         Ok(EnvStep {
-            observations: self.observations(),
+            observations,
             rewards,
             truncated,
             info,

@@ -4,7 +4,7 @@
 use super::context::GpuContext;
 use super::layout::{FLAGS_LEN, FLOW_NONE, FLOW_UNIFORM, FLOW_VORTICES, Layout, Params};
 use crate::batch::BatchState;
-use crate::error::{Error, Result, invalid};
+use crate::error::{Result, invalid};
 use crate::sim::stokes::Discretization;
 use crate::sim::stokes::flow::FlowConfig;
 use wgpu::util::DeviceExt;
@@ -235,10 +235,8 @@ impl Buffers {
         ctx.queue.submit([enc.finish()]);
         let slice = staging.slice(..bytes);
         slice.map_async(wgpu::MapMode::Read, |_| {});
-        ctx.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(format!("device lost while reading back: {e}")))?;
-        let data = slice.get_mapped_range().map_err(|e| Error::Gpu(format!("readback failed: {e}")))?.to_vec();
+        ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| ctx.failure("a read-back", e))?;
+        let data = slice.get_mapped_range().map_err(|e| ctx.failure("a read-back", e))?.to_vec();
         staging.unmap();
         Ok(data)
     }

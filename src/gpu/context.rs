@@ -14,6 +14,8 @@ pub struct GpuContext {
     pub adapter: String,
     /// The device's limits (the adapter's, requested in full).
     pub limits: wgpu::Limits,
+    /// Why the device was lost, once it has been (its lost callback writes it).
+    lost: Arc<std::sync::Mutex<Option<String>>>,
 }
 
 impl GpuContext {
@@ -38,7 +40,33 @@ impl GpuContext {
             wgpu::DeviceDescriptor { label: Some("chemoswim"), required_limits: limits.clone(), ..Default::default() };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc))
             .map_err(|e| Error::Gpu(format!("device request failed on {}: {e}", info.name)))?;
-        Ok(Some(Arc::new(Self { device, queue, adapter: format!("{} ({:?})", info.name, info.backend), limits })))
+        let lost = Arc::new(std::sync::Mutex::new(None));
+        let record = lost.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            if let Ok(mut slot) = record.lock() {
+                *slot = Some(format!("{reason:?}: {message}"));
+            }
+        });
+        let adapter = format!("{} ({:?})", info.name, info.backend);
+        Ok(Some(Arc::new(Self { device, queue, adapter, limits, lost })))
+    }
+
+    /// Why the device was lost, or None while it is there.
+    pub fn lost(&self) -> Option<String> {
+        self.lost.lock().ok().and_then(|l| l.clone())
+    }
+
+    /// An [`Error::Gpu`] for `what` failing: a lost device is said so (its state is gone; a
+    /// run's checkpoints resume on the CPU backend), else `why`.
+    pub(super) fn failure(&self, what: &str, why: impl std::fmt::Display) -> Error {
+        match self.lost() {
+            Some(reason) => Error::Gpu(format!(
+                "the device {} was lost during {what} ({reason}); what it held is gone, a training run's last \
+                 checkpoint resumes on the CPU with --backend cpu",
+                self.adapter
+            )),
+            None => Error::Gpu(format!("{what}: {why}")),
+        }
     }
 
     /// Runs `create` (buffers, bind groups, shader modules, pipelines) and returns what the

@@ -91,6 +91,21 @@ pub struct GpuBackend {
     params: Params,
     wall: Option<BatchWall>,
     obstacle: Option<BatchObstacle>,
+    /// RL steps taken, and the fault hook's step at which the device is destroyed.
+    steps: u64,
+    lose_device_at: Option<u64>,
+}
+
+/// The fault hook of the fault tests: with this variable set to K, a GPU backend destroys its
+/// device at its K-th RL step, as a GPU lost to a reset or a driver fault would be.
+pub const LOSE_DEVICE_AFTER: &str = "CHEMOSWIM_FAULT_LOSE_GPU_AFTER_STEPS";
+
+/// The step of [`LOSE_DEVICE_AFTER`], if set.
+fn lose_device_at() -> Result<Option<u64>> {
+    match std::env::var(LOSE_DEVICE_AFTER) {
+        Err(_) => Ok(None),
+        Ok(v) => v.trim().parse().map(Some).map_err(|_| invalid(LOSE_DEVICE_AFTER, v, "must be a count of steps")),
+    }
 }
 
 /// Flag `flag` (a `FLAG_` constant of [`layout`]) of swimmer `b` in the read-back `swu`.
@@ -132,6 +147,8 @@ impl GpuBackend {
             params: base,
             wall: None,
             obstacle: None,
+            steps: 0,
+            lose_device_at: lose_device_at()?,
         };
         backend.load(state)?;
         Ok(backend)
@@ -232,6 +249,30 @@ impl GpuBackend {
 }
 
 impl Backend for GpuBackend {
+    fn set_swimmer(&mut self, i: usize, pose: &[f64], theta: &[f64]) -> Result<()> {
+        if i >= self.batch {
+            return Err(invalid("swimmer", i, format!("the batch has {} swimmers", self.batch)));
+        }
+        crate::error::check_len("pose", pose, 3)?;
+        crate::error::check_len("theta", theta, self.layout.hinges)?;
+        crate::error::check_finite("pose", pose)?;
+        crate::error::check_finite("theta", theta)?;
+        // Only this swimmer's state block: the others' solver state (their warm starts) stays.
+        let y: Vec<f32> = pose.iter().chain(theta).map(|&v| v as f32).collect();
+        let at = i * self.layout.sw_stride() + self.layout.y0();
+        self.ctx.queue.write_buffer(&self.buffers.sw, (4 * at) as u64, bytemuck::cast_slice(&y));
+        Ok(())
+    }
+
+    fn inject_state_fault(&mut self, i: usize) -> Result<()> {
+        if i >= self.batch {
+            return Err(invalid("fault", i, format!("the batch has {} swimmers", self.batch)));
+        }
+        let at = i * self.layout.sw_stride() + self.layout.y0();
+        self.ctx.queue.write_buffer(&self.buffers.sw, (4 * at) as u64, bytemuck::cast_slice(&[f32::NAN]));
+        Ok(())
+    }
+
     fn describe(&self) -> String {
         format!("gpu ({})", self.ctx.adapter)
     }
@@ -271,6 +312,10 @@ impl Backend for GpuBackend {
 
     fn step(&mut self, actions: &[f64]) -> Result<StepOutput> {
         check_actions(actions, self.batch, self.layout.hinges)?;
+        self.steps += 1;
+        if self.lose_device_at == Some(self.steps) {
+            self.ctx.device.destroy();
+        }
         self.run(actions, false)?;
         let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
         let swu = self.buffers.read_swu(&self.ctx, self.batch)?;

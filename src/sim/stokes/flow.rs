@@ -30,6 +30,19 @@ pub enum FlowConfig {
 }
 
 impl FlowConfig {
+    /// Refuses a flow whose values are not finite or whose vortex cell is not positive.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        match *self {
+            FlowConfig::Uniform { ux, uy } if !(ux.is_finite() && uy.is_finite()) => {
+                Err(format!("uniform flow ({ux}, {uy}) is not finite"))
+            }
+            FlowConfig::Vortices { speed, cell } if !(speed.is_finite() && cell.is_finite() && cell > 0.0) => {
+                Err(format!("vortices of speed {speed} and cell {cell}: need finite values and a positive cell"))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// The vorticity `dv/dx - du/dy` at `x` (the background of the vortex figures).
     pub fn vorticity(&self, x: [f64; 2]) -> f64 {
         match *self {

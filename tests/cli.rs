@@ -232,3 +232,40 @@ fn eval_skill_side_by_side_draws_and_animates_the_pair() {
     assert!(bytes.starts_with(b"GIF89a") && bytes.len() > 10_000, "{} bytes", bytes.len());
     assert!(dir.join("pair.png").exists() && dir.join("pair.svg").exists());
 }
+
+#[test]
+fn every_command_names_the_bad_file_and_its_key() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-files-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let both = |args: &[&str], file: &str, key: &str| {
+        let (ok, _, err) = run(args);
+        assert!(!ok && !err.contains("panicked"), "{args:?}: {err}");
+        assert!(err.contains(file) && err.contains(key), "{args:?}: {err:?} should name {file} and {key}");
+    };
+    let train = write(
+        "train.toml",
+        "name = \"t\"\niterations = 0\n[scenario]\nname = \"s\"\n[scenario.swimmer]\ntopology = \"chain\"\nhinges = 5\n",
+    );
+    both(&["train", "--config", &train, "--runs", dir.to_str().unwrap()], &train, "iterations");
+    let scenario = write(
+        "scenario.toml",
+        "name = \"s\"\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n[env]\nsensors = [\"angles\", \"concentration\"]\n\
+         [[env.field.sources]]\nstrength = 1.0\npath = { kind = \"static\", x = 4.0, y = 0.0 }\n[success]\nradius = -1.0\n",
+    );
+    both(&["eval", "--scenario", &scenario, "--samples", "1"], &scenario, "radius");
+    let sweep = ["sweep", "--scenario", &scenario, "--param", "env.field.sources.0.strength", "--values", "-1"];
+    both(&sweep, &scenario, "radius");
+    let simulate = write("simulate.toml", "duration = -1.0\n[swimmer]\ntopology = \"chain\"\nhinges = 9\n");
+    both(&["simulate", "--config", &simulate], &simulate, "duration");
+    let policy = dir.join("policy");
+    std::fs::create_dir_all(&policy).unwrap();
+    std::fs::write(policy.join("policy.json"), "{ \"format\": 1 }").unwrap();
+    let meta = policy.join("policy.json");
+    both(&["eval-skill", "--policy", policy.to_str().unwrap()], meta.to_str().unwrap(), "policy");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

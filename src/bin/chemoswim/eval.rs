@@ -149,8 +149,8 @@ pub struct SweepCmd {
     /// `env.field.sources.0.path.omega`.
     #[arg(long)]
     param: String,
-    /// The values (comma separated).
-    #[arg(long, value_delimiter = ',', required = true)]
+    /// The values (comma separated; negative ones as well: `--values -1,0,1`).
+    #[arg(long, value_delimiter = ',', required = true, allow_negative_numbers = true)]
     values: Vec<f64>,
     /// Swimming speed U for the x axis (value / U); default for keys ending in `speed`:
     /// the shipped primitive's measured speed (chain 0.0231, ring 0.0111).

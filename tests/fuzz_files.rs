@@ -224,3 +224,174 @@ fn corrupted_rate_files_never_panic_and_are_refused_by_name() {
     }
     assert!(bad.is_empty(), "{} bad cases (first above)", bad.len());
 }
+
+/// A small training run's config: checkpoints every 2 iterations.
+const SMALL_RUN: &str = r#"
+name = "small"
+iterations = 6
+seed = 3
+threads = 1
+checkpoint_every = 2
+[scenario]
+name = "small-chain"
+batch = 2
+[scenario.swimmer]
+topology = "chain"
+hinges = 5
+[ppo]
+rollout_steps = 4
+minibatch = 4
+epochs = 1
+[net]
+hidden = [8]
+"#;
+
+fn run_options(
+    runs: &Path,
+    resume: Option<std::path::PathBuf>,
+    max: Option<usize>,
+) -> chemoswim::hierarchy::train::RunOptions {
+    chemoswim::hierarchy::train::RunOptions {
+        runs_dir: runs.to_path_buf(),
+        resume,
+        backend: chemoswim::env::EnvBackend::Cpu { threads: 1 },
+        stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+        progress: false,
+        max_iterations: max,
+    }
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let q = to.join(p.file_name().unwrap());
+        if p.is_dir() { copy_dir(&p, &q) } else { std::fs::copy(&p, &q).map(|_| ()).unwrap() }
+    }
+}
+
+/// Corrupts the latest checkpoint of `run` (iteration 4) or its pointer; returns what was done,
+/// the file's name, and whether the change is consistent (`state.json` changed with its
+/// checksum rewritten to match, as a faulty writer would leave it: a change within the
+/// values' ranges is then indistinguishable from a real state and may be used).
+fn corrupt_checkpoint(run: &Path, rng: &mut StdRng) -> (String, String, bool) {
+    let ckpt = run.join("checkpoints/iter-0000004");
+    match rng.random_range(0..10) {
+        0 => {
+            let text = ["", "iter-9999999", "../../etc", "iter-0000004\0junk", "\u{feff}"][rng.random_range(0..5)];
+            std::fs::write(run.join("checkpoints/latest"), text).unwrap();
+            (format!("latest set to {text:?}"), "latest".into(), false)
+        }
+        1 => {
+            let f = ["state.json", "model.bpk", "optim.bpk"][rng.random_range(0..3)];
+            std::fs::remove_file(ckpt.join(f)).unwrap();
+            (format!("{f} removed"), f.into(), false)
+        }
+        2..=4 => {
+            let f = ["model.bpk", "optim.bpk", "state.json"][rng.random_range(0..3)];
+            let path = ckpt.join(f);
+            let mut bytes = std::fs::read(&path).unwrap();
+            let what = if rng.random_bool(0.5) {
+                let n = rng.random_range(0..bytes.len());
+                bytes.truncate(n);
+                format!("truncated to {n} bytes")
+            } else {
+                let k = rng.random_range(1..8);
+                for _ in 0..k {
+                    let i = rng.random_range(0..bytes.len());
+                    bytes[i] ^= 1 << rng.random_range(0..8);
+                }
+                format!("{k} bits flipped")
+            };
+            std::fs::write(&path, bytes).unwrap();
+            (format!("{f} {what}"), f.into(), false)
+        }
+        _ => {
+            let path = ckpt.join("state.json");
+            let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            let mut all = Vec::new();
+            pointers(&v, String::new(), &mut all);
+            let at = all[rng.random_range(0..all.len())].clone();
+            let replacement = match rng.random_range(0..9) {
+                0 => Value::from(0),
+                1 => Value::from(-1),
+                2 => Value::from(u64::MAX),
+                3 => Value::from(1e300),
+                4 => Value::from("x"),
+                5 => Value::Null,
+                6 => Value::Array(vec![]),
+                7 => Value::Object(Default::default()),
+                _ => Value::from(1_000_000_000u64),
+            };
+            let what = format!("state.json {at} set to {replacement}");
+            *v.pointer_mut(&at).unwrap() = replacement;
+            let bytes = serde_json::to_vec(&v).unwrap();
+            std::fs::write(&path, &bytes).unwrap();
+            let consistent = rng.random_bool(0.5);
+            if consistent {
+                std::fs::write(ckpt.join("state.json.crc32"), format!("{:08x}\n", crc32fast::hash(&bytes))).unwrap();
+            }
+            (what, "state.json".into(), consistent)
+        }
+    }
+}
+
+#[test]
+fn corrupted_checkpoints_never_panic_and_resume_or_are_refused_by_name() {
+    use chemoswim::hierarchy::train::{TrainConfig, train};
+    let cases: u64 =
+        std::env::var("CHEMOSWIM_FUZZ_FILE_CASES").ok().and_then(|v| v.parse().ok()).map_or(300, |n: u64| n / 2);
+    let root = std::env::temp_dir().join(format!("chemoswim-fuzz-ckpt-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let cfg = TrainConfig::from_toml(SMALL_RUN, Path::new(".")).unwrap();
+    // The pristine run: checkpoints at iterations 2 and 4, stopped after 4.
+    let pristine = root.join("pristine");
+    train(&cfg, &run_options(&pristine, None, Some(4))).unwrap();
+    std::panic::set_hook(Box::new(|_| {}));
+    let (mut latest, mut fell_back, mut refused, mut bad) = (0, 0, 0, Vec::new());
+    for seed in 0..cases {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let runs = root.join(format!("case-{seed}"));
+        copy_dir(&pristine, &runs);
+        let run = runs.join("small");
+        let (what, file, consistent) = corrupt_checkpoint(&run, &mut rng);
+        let outcome = std::panic::catch_unwind(|| train(&cfg, &run_options(&runs, Some(run.clone()), Some(1))));
+        match outcome {
+            Err(p) => {
+                let m = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
+                bad.push(format!("seed {seed}: {what}: panicked: {}", m.unwrap_or_default()))
+            }
+            Ok(Err(e)) if !e.to_string().contains(&file) && !e.to_string().contains("checkpoint") => {
+                bad.push(format!("seed {seed}: {what}: refused without naming the file: {e}"))
+            }
+            Ok(Err(e)) => {
+                refused += 1;
+                if refused <= 5 {
+                    eprintln!("refused, {what}: {e}");
+                }
+            }
+            Ok(Ok(s)) => {
+                // Resumed for one iteration: from the latest (5) or, passed over, the one before (3).
+                match s.iterations {
+                    5 => latest += 1,
+                    3 => fell_back += 1,
+                    n => bad.push(format!("seed {seed}: {what}: resumed to iteration {n}")),
+                }
+                if s.iterations == 5 && file != "latest" && !consistent {
+                    bad.push(format!("seed {seed}: {what}: the corrupted checkpoint was used"));
+                }
+            }
+        }
+        std::fs::remove_dir_all(&runs).unwrap();
+    }
+    let _ = std::panic::take_hook();
+    eprintln!(
+        "{cases} corrupted checkpoints: {latest} resumed from the latest, {fell_back} from the one before, {refused} refused, {} bad",
+        bad.len()
+    );
+    for b in bad.iter().take(30) {
+        eprintln!("  {b}");
+    }
+    assert!(bad.is_empty(), "{} bad cases (first above)", bad.len());
+    std::fs::remove_dir_all(&root).unwrap();
+}

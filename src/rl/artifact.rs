@@ -148,22 +148,10 @@ impl<C> PolicyMeta<C> {
         if self.hidden.len() > 16 || self.hidden.iter().any(|&h| !(1..=1 << 13).contains(&h)) {
             return refuse(format!("hidden = {:?}: at most 16 layers of 1..=8192 units", self.hidden));
         }
-        let n = &self.norm;
-        if n.mean.len() != self.observation_len || n.var.len() != self.observation_len {
-            return refuse(format!(
-                "the observation statistics have {} means and {} variances for observation_len = {}",
-                n.mean.len(),
-                n.var.len(),
-                self.observation_len
-            ));
+        match self.norm.problem(self.observation_len) {
+            Some(why) => refuse(why),
+            None => Ok(()),
         }
-        let finite = n.mean.iter().chain(&n.var).all(|v| v.is_finite()) && n.var.iter().all(|&v| v >= 0.0);
-        if !(finite && n.count.is_finite() && n.count > 0.0 && n.clip.is_finite() && n.clip > 0.0) {
-            return refuse(
-                "the observation statistics (norm) are not finite, or a variance, count or clip is not positive".into(),
-            );
-        }
-        Ok(())
     }
 }
 

@@ -79,6 +79,9 @@ pub fn write(run: &Path, learner: &Learner, state: &CheckpointState) -> Result<(
     }
     let json = serde_json::to_vec(&state).map_err(|e| invalid("checkpoint", "state.json", e.to_string()))?;
     write_atomic(&tmp.join("state.json"), &json).map_err(|e| io_error(&tmp, &e))?;
+    // state.json's own checksum beside it: a changed counter or statistic is caught too.
+    let crc = format!("{:08x}\n", crc32fast::hash(&json));
+    write_atomic(&tmp.join(STATE_CRC), crc.as_bytes()).map_err(|e| io_error(&tmp, &e))?;
     for f in NETWORK_FILES {
         std::fs::File::open(tmp.join(f)).and_then(|h| h.sync_all()).map_err(|e| io_error(tmp.join(f), &e))?;
     }
@@ -98,11 +101,36 @@ pub fn write(run: &Path, learner: &Learner, state: &CheckpointState) -> Result<(
 /// The files [`Learner::save`] writes into a checkpoint.
 const NETWORK_FILES: [&str; 2] = ["model.bpk", "optim.bpk"];
 
-/// Reads one checkpoint folder's state and checks its networks' checksums.
+/// The file beside `state.json` that holds its CRC-32 (hex).
+const STATE_CRC: &str = "state.json.crc32";
+
+/// Reads one checkpoint folder's state and checks its checksum (where the folder has one:
+/// checkpoints written before it do not), its networks' and its values.
 fn read_one(cdir: &Path) -> Result<CheckpointState> {
-    let state: CheckpointState = read_versioned(&cdir.join("state.json"), "checkpoint")?;
+    let (state_file, crc_file) = (cdir.join("state.json"), cdir.join(STATE_CRC));
+    // The format first: a checkpoint of another version is refused as such.
+    let state: CheckpointState = read_versioned(&state_file, "checkpoint")?;
+    if crc_file.exists() {
+        let text = std::fs::read_to_string(&crc_file).map_err(|e| io_error(&crc_file, &e))?;
+        let expected = u32::from_str_radix(text.trim(), 16)
+            .map_err(|_| invalid("checksum", crc_file.display(), format!("{:?} is not a CRC-32", text.trim())))?;
+        check_crc32(&state_file, expected, STATE_CRC)?;
+    }
     for (file, &crc) in &state.checksums {
         check_crc32(&cdir.join(file), crc, "its state.json")?;
+    }
+    let len = state.norm.mean.len();
+    if let Some(why) = state.norm.problem(len) {
+        return Err(invalid("checkpoint", state_file.display(), why));
+    }
+    let named = cdir.file_name().and_then(|n| n.to_str()?.strip_prefix("iter-")?.parse::<usize>().ok());
+    if named.is_some_and(|k| k != state.iteration) {
+        let why = format!("records iteration {} in the folder of iteration {}", state.iteration, named.unwrap_or(0));
+        return Err(invalid("checkpoint", state_file.display(), why));
+    }
+    if !(state.kl_coeff.is_finite() && state.kl_coeff >= 0.0) {
+        let why = format!("kl_coeff = {} must be finite and not negative", state.kl_coeff);
+        return Err(invalid("checkpoint", state_file.display(), why));
     }
     Ok(state)
 }

@@ -18,6 +18,26 @@ pub struct RunningNorm {
 }
 
 impl RunningNorm {
+    /// Why these statistics cannot be used for observations of `len` values, if they cannot:
+    /// other lengths, values that are not finite, a negative variance, a count or clip that is
+    /// not positive (a file read back that was changed).
+    pub fn problem(&self, len: usize) -> Option<String> {
+        if self.mean.len() != len || self.var.len() != len {
+            return Some(format!(
+                "the observation statistics have {} means and {} variances for observations of {len} values",
+                self.mean.len(),
+                self.var.len()
+            ));
+        }
+        let finite = self.mean.iter().chain(&self.var).all(|v| v.is_finite()) && self.var.iter().all(|&v| v >= 0.0);
+        if !(finite && self.count.is_finite() && self.count > 0.0 && self.clip.is_finite() && self.clip > 0.0) {
+            return Some(
+                "the observation statistics (norm) are not finite, or a variance, count or clip is not positive".into(),
+            );
+        }
+        None
+    }
+
     /// Unit statistics for `dim` components.
     pub fn new(dim: usize, clip: f64) -> Self {
         Self { mean: vec![0.0; dim], var: vec![1.0; dim], count: 1e-4, clip }

@@ -150,10 +150,15 @@ pub fn train<C: Serialize>(
     let metrics_path = dir.join("metrics.jsonl");
     if resume {
         let (cdir, state) = checkpoint::read_latest(dir)?;
-        learner.load(&cdir, true)?;
+        // What the checkpoint cannot give this run is refused naming it.
+        let refuse = |e: crate::error::Error| invalid("checkpoint", cdir.display(), e.to_string());
+        if let Some(why) = state.norm.problem(obs_len) {
+            return Err(invalid("checkpoint", cdir.display(), why));
+        }
+        learner.load(&cdir, true).map_err(refuse)?;
         learner.norm = state.norm;
         learner.kl_coeff = state.kl_coeff;
-        env.restore(&state.environment)?;
+        env.restore(&state.environment).map_err(refuse)?;
         start = state.iteration;
         env_steps = state.env_steps;
         trim_metrics(&metrics_path, start)?;

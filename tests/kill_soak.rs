@@ -266,9 +266,10 @@ fn contents(root: &Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
 }
 
 /// `bin <args>` as a user for whom 0o555 folders are read-only: the unprivileged `nobody`
-/// when the tests run as root (CI does, and root writes anywhere), else this user.
+/// when the tests run as root (CI does, and root writes anywhere), else this user. None (with
+/// a skip line) where root may not change its user (a container without that capability).
 #[cfg(unix)]
-fn unprivileged(bin: &Path, args: &[&std::ffi::OsStr]) -> std::process::Output {
+fn unprivileged(bin: &Path, args: &[&std::ffi::OsStr]) -> Option<std::process::Output> {
     use std::os::unix::fs::PermissionsExt;
     use std::os::unix::process::CommandExt;
     std::fs::set_permissions(bin, std::fs::Permissions::from_mode(0o755)).unwrap();
@@ -276,10 +277,18 @@ fn unprivileged(bin: &Path, args: &[&std::ffi::OsStr]) -> std::process::Output {
     // In the binary's folder: this one (the repository) may be closed to that user.
     c.args(args).current_dir(bin.parent().unwrap());
     // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } == 0 {
+    let root = unsafe { libc::geteuid() } == 0;
+    if root {
         c.uid(65534).gid(65534);
     }
-    c.output().unwrap()
+    match c.output() {
+        Ok(out) => Some(out),
+        Err(e) if root => {
+            eprintln!("skip: root cannot run the binary as nobody here ({e})");
+            None
+        }
+        Err(e) => panic!("{}: {e}", bin.display()),
+    }
 }
 
 #[cfg(unix)]
@@ -311,7 +320,7 @@ fn a_read_only_folder_fails_with_a_message_and_keeps_what_was_written() {
     let run = partial.join("soak");
     set_modes(&run, 0o555, 0o444);
     let before = contents(&run);
-    let out = unprivileged(&bin, &["train".as_ref(), "--resume".as_ref(), run.as_os_str()]);
+    let Some(out) = unprivileged(&bin, &["train".as_ref(), "--resume".as_ref(), run.as_os_str()]) else { return };
     let err = String::from_utf8_lossy(&out.stderr);
     eprintln!("train into a read-only run: {err}");
     assert_eq!(out.status.code(), Some(1), "an error exit: {err}");
@@ -349,7 +358,7 @@ fn a_read_only_folder_fails_with_a_message_and_keeps_what_was_written() {
     let args = ["eval", "--scenario", scenario.to_str().unwrap(), "--samples", "2", "--primitives", &list, "--output"];
     let mut args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_ref()).collect();
     args.push(output.as_os_str());
-    let out = unprivileged(&bin, &args);
+    let Some(out) = unprivileged(&bin, &args) else { return };
     let err = String::from_utf8_lossy(&out.stderr);
     eprintln!("eval into a read-only folder: {err}");
     assert_eq!(out.status.code(), Some(1), "an error exit: {err}");

@@ -50,7 +50,7 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn chunked(controller: &Controller, chunk: usize, resume: bool, dir: Option<&Path>) -> (EvalReport, Trajectories) {
-    let chunking = Chunking { chunk, resume, inputs: vec!["test".into()] };
+    let chunking = Chunking { chunk, resume, inputs: vec!["test".into()], ..Default::default() };
     run_chunked(&scenario(), &primitives, &opts(5), controller, &chunking, dir).unwrap()
 }
 
@@ -99,7 +99,7 @@ fn an_interrupted_evaluation_resumes_from_its_chunks() {
     };
     assert_eq!(chunk_of(&std::fs::read(&files[2]).unwrap()), chunk_of(&bytes), "the cut chunk was run again");
     // A resume of another evaluation into this folder is refused, naming what differs.
-    let other = Chunking { chunk: 2, resume: true, inputs: vec!["test".into()] };
+    let other = Chunking { chunk: 2, resume: true, inputs: vec!["test".into()], ..Default::default() };
     let err = run_chunked(&scenario(), &primitives, &EvalOptions { seed: 6, ..opts(5) }, &base, &other, Some(&dir))
         .err()
         .unwrap()
@@ -119,7 +119,7 @@ fn an_interrupted_evaluation_resumes_from_its_chunks() {
     assert_eq!(std::fs::read_dir(&chunks).unwrap().count(), 1);
     // A plan that cannot be read is refused by name, not overwritten.
     std::fs::write(dir.join("plan.json"), b"{ not json").unwrap();
-    let other = Chunking { chunk: 5, resume: true, inputs: vec!["test".into()] };
+    let other = Chunking { chunk: 5, resume: true, inputs: vec!["test".into()], ..Default::default() };
     let err = run_chunked(&scenario(), &primitives, &opts(5), &base, &other, Some(&dir)).err().unwrap().to_string();
     assert!(err.contains("plan.json") && err.contains("cannot be read"), "{err}");
     // Swimmers in one fluid move together: they are not split.

@@ -396,6 +396,8 @@ pub fn summarize(
 pub struct Chunking {
     /// Samples per chunk (0: all at once).
     pub chunk: usize,
+    /// Run every chunk, one, or none ([`run_chunks`]).
+    pub action: ChunkAction,
     /// Go on from the chunks in `dir` when its plan is this evaluation's (a different plan is
     /// refused, naming what differs; a folder without a plan starts afresh). Without it the
     /// chunks in `dir` are removed first.
@@ -456,6 +458,60 @@ pub fn run_chunked(
     chunking: &Chunking,
     dir: Option<&Path>,
 ) -> Result<(EvalReport, Trajectories)> {
+    let run = Chunking { action: ChunkAction::Run, ..chunking.clone() };
+    match run_chunks(scenario, primitives, opts, controller, &run, dir)? {
+        Chunks::Done(report, traj) => Ok((report, traj)),
+        // Running every chunk leaves none missing.
+        Chunks::Ran | Chunks::Missing(_) => Err(invalid("chunks", "missing", "an evaluation that ran left chunks out")),
+    }
+}
+
+/// What [`Chunking::action`] does with an evaluation's chunks.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum ChunkAction {
+    /// Run those not written yet, then put them together (the default).
+    #[default]
+    Run,
+    /// Run chunk `k` alone (if not written yet), as one task of a job array does: the folder
+    /// must hold this evaluation's plan ([`prepare_chunks`]).
+    Only(usize),
+    /// Run nothing: put the written chunks together, or say which are missing.
+    Collect,
+}
+
+/// What [`run_chunks`] came to.
+pub enum Chunks {
+    /// Every chunk is there: the evaluation's report and trajectories.
+    Done(EvalReport, Trajectories),
+    /// [`ChunkAction::Only`]: its chunk is written.
+    Ran,
+    /// [`ChunkAction::Collect`]: these chunks (indices) are not written yet.
+    Missing(Vec<usize>),
+}
+
+/// The number of chunks of `chunking.chunk` samples in an evaluation of `samples`.
+pub fn chunk_count(samples: usize, chunking: &Chunking) -> usize {
+    let chunk = if chunking.chunk == 0 { samples } else { chunking.chunk.min(samples) };
+    samples.div_ceil(chunk.max(1))
+}
+
+/// Writes (or, with `chunking.resume`, checks) the plan of an evaluation into `dir`, dropping
+/// its chunks unless resuming, for tasks that each run one chunk ([`ChunkAction::Only`]);
+/// returns how many chunks it has.
+pub fn prepare_chunks(
+    scenario: &Scenario,
+    opts: &EvalOptions,
+    controller: &Controller,
+    chunking: &Chunking,
+    dir: &Path,
+) -> Result<usize> {
+    let chunk = checked_chunk(scenario, opts, chunking)?;
+    prepare_store(scenario, opts, controller, chunk, chunking, dir)?;
+    Ok(chunk_count(opts.samples, chunking))
+}
+
+/// The chunk size of `chunking` for this evaluation, refused where it cannot be.
+fn checked_chunk(scenario: &Scenario, opts: &EvalOptions, chunking: &Chunking) -> Result<usize> {
     let samples = opts.samples;
     if samples == 0 {
         return Err(invalid("samples", 0, "must be at least 1"));
@@ -464,40 +520,84 @@ pub fn run_chunked(
     if chunk < samples && scenario.shared_fluid.is_some() {
         return Err(invalid("chunk", chunk, "swimmers in one fluid move together: give a chunk of all the samples"));
     }
-    let folder = match dir {
-        Some(d) => Some(prepare_store(scenario, opts, controller, chunk, chunking, d)?),
-        None => None,
+    Ok(chunk)
+}
+
+/// [`run_chunked`] with the choice of [`Chunking::action`]: run every chunk, run one, or only
+/// put together those written (the last two need `dir`, holding this evaluation's plan).
+pub fn run_chunks(
+    scenario: &Scenario,
+    primitives: &dyn Fn(Topology) -> Result<Primitives>,
+    opts: &EvalOptions,
+    controller: &Controller,
+    chunking: &Chunking,
+    dir: Option<&Path>,
+) -> Result<Chunks> {
+    let samples = opts.samples;
+    let chunk = checked_chunk(scenario, opts, chunking)?;
+    let action = chunking.action;
+    let folder = match (dir, action) {
+        (Some(d), ChunkAction::Run) => Some(prepare_store(scenario, opts, controller, chunk, chunking, d)?),
+        (Some(d), _) => {
+            if !d.join("plan.json").exists() {
+                return Err(invalid("chunks", d.display(), "holds no plan.json: the evaluation was not prepared here"));
+            }
+            // A task or a collection only ever continues the prepared evaluation.
+            let cont = Chunking { resume: true, ..chunking.clone() };
+            Some(prepare_store(scenario, opts, controller, chunk, &cont, d)?)
+        }
+        (None, ChunkAction::Run) => None,
+        (None, _) => return Err(invalid("chunks", "none", "running one chunk or collecting needs the output folder")),
     };
-    let mut chunks = Vec::new();
-    for first in (0..samples).step_by(chunk) {
+    let count_of = chunk_count(samples, chunking);
+    if let ChunkAction::Only(k) = action
+        && k >= count_of
+    {
+        return Err(invalid("chunk", k, format!("the evaluation has {count_of} chunks")));
+    }
+    let resume = chunking.resume || action != ChunkAction::Run;
+    let (mut chunks, mut missing) = (Vec::new(), Vec::new());
+    for (k, first) in (0..samples).step_by(chunk).enumerate() {
+        if matches!(action, ChunkAction::Only(j) if j != k) {
+            continue;
+        }
         let count = chunk.min(samples - first);
         let file = folder.as_ref().map(|d| d.join(format!("samples-{first:06}-{:06}.json", first + count - 1)));
         let kept = match &file {
-            Some(f) if chunking.resume => read_chunk(f, first, count),
+            Some(f) if resume => read_chunk(f, first, count),
             _ => None,
         };
-        let part = match kept {
-            Some(part) => part,
-            None => {
-                let part = run_chunk(scenario, primitives(scenario.swimmer.topology)?, opts, controller, first, count)?;
-                if let Some(f) = &file {
-                    let json = serde_json::to_vec(&part).map_err(|e| invalid("chunk", f.display(), e.to_string()))?;
-                    crate::util::fs::write_atomic(f, &json).map_err(|e| crate::error::io_error(f, &e))?;
-                }
-                if count < samples {
-                    let reached = part.outcomes.iter().filter(|o| o.success).count();
-                    eprintln!(
-                        "samples {first}..{}: {reached}/{count} at the target ({:.0} s)",
-                        first + count,
-                        part.wall_seconds
-                    );
-                }
-                part
-            }
-        };
+        if let Some(part) = kept {
+            chunks.push(part);
+            continue;
+        }
+        if action == ChunkAction::Collect {
+            missing.push(k);
+            continue;
+        }
+        let part = run_chunk(scenario, primitives(scenario.swimmer.topology)?, opts, controller, first, count)?;
+        if let Some(f) = &file {
+            let json = serde_json::to_vec(&part).map_err(|e| invalid("chunk", f.display(), e.to_string()))?;
+            crate::util::fs::write_atomic(f, &json).map_err(|e| crate::error::io_error(f, &e))?;
+        }
+        if count < samples {
+            let reached = part.outcomes.iter().filter(|o| o.success).count();
+            eprintln!(
+                "samples {first}..{}: {reached}/{count} at the target ({:.0} s)",
+                first + count,
+                part.wall_seconds
+            );
+        }
         chunks.push(part);
     }
-    summarize(scenario, opts, controller, chunks)
+    match action {
+        ChunkAction::Only(_) => Ok(Chunks::Ran),
+        ChunkAction::Collect if !missing.is_empty() => Ok(Chunks::Missing(missing)),
+        _ => {
+            let (report, traj) = summarize(scenario, opts, controller, chunks)?;
+            Ok(Chunks::Done(report, traj))
+        }
+    }
 }
 
 /// Checks or writes `dir/plan.json` for this evaluation and returns its chunk folder.
@@ -792,18 +892,97 @@ pub fn sweep(
     dir: &Path,
     chunking: &Chunking,
 ) -> Result<Vec<SweepRow>> {
+    let run = Chunking { action: ChunkAction::Run, ..chunking.clone() };
+    match sweep_chunks(text, key, values, speed, primitives, opts, controller, dir, &run, None)? {
+        SweepChunks::Done(rows) => Ok(rows),
+        SweepChunks::Ran | SweepChunks::Missing(_) => {
+            Err(invalid("chunks", "missing", "a sweep that ran left chunks out"))
+        }
+    }
+}
+
+/// What [`sweep_chunks`] came to.
+pub enum SweepChunks {
+    /// Every value's every chunk is there: the sweep's rows (its files written).
+    Done(Vec<SweepRow>),
+    /// One piece ran.
+    Ran,
+    /// [`ChunkAction::Collect`]: these pieces (value index, chunk index) are not written yet.
+    Missing(Vec<(usize, usize)>),
+}
+
+/// The sweep's scenarios, one per value: all made first, so a bad value fails before hours of
+/// evaluation.
+fn sweep_scenarios(text: &str, key: &str, values: &[f64]) -> Result<Vec<Scenario>> {
     if values.is_empty() {
         return Err(invalid("values", "", "give at least one value"));
     }
-    // All scenarios first: a bad value fails before hours of evaluation.
-    let scenarios: Vec<Scenario> = values.iter().map(|&v| scenario_with(text, key, v)).collect::<Result<_>>()?;
-    let mut rows = Vec::new();
-    for (&value, sc) in values.iter().zip(&scenarios) {
-        let folder = dir.join(format!("{key}={value}"));
-        let (report, traj) = run_chunked(sc, primitives, opts, controller, chunking, Some(&folder))?;
-        write_outputs(&folder, sc, &report, &traj)?;
-        eprintln!("{key} = {value}: success {:.0} % ({:.0} s)", 100.0 * report.success_rate, report.wall_seconds);
-        rows.push(SweepRow { value, ratio: speed.map(|u| value / u), report });
+    values.iter().map(|&v| scenario_with(text, key, v)).collect()
+}
+
+/// Writes (or, resuming, checks) the plan of every value's evaluation under `dir` and returns
+/// the sweep's pieces, (value index, chunk index), for tasks that run one each.
+pub fn sweep_pieces(
+    text: &str,
+    key: &str,
+    values: &[f64],
+    opts: &EvalOptions,
+    controller: &Controller,
+    dir: &Path,
+    chunking: &Chunking,
+) -> Result<Vec<(usize, usize)>> {
+    let mut pieces = Vec::new();
+    for (v, (&value, sc)) in values.iter().zip(&sweep_scenarios(text, key, values)?).enumerate() {
+        let n = prepare_chunks(sc, opts, controller, chunking, &dir.join(format!("{key}={value}")))?;
+        pieces.extend((0..n).map(|c| (v, c)));
+    }
+    Ok(pieces)
+}
+
+/// [`sweep`] with the choice of `chunking.action` for every value, or, with `piece`
+/// `(value index, chunk index)`, that one chunk alone (as a task of a job array).
+#[allow(clippy::too_many_arguments)]
+pub fn sweep_chunks(
+    text: &str,
+    key: &str,
+    values: &[f64],
+    speed: Option<f64>,
+    primitives: &dyn Fn(Topology) -> Result<Primitives>,
+    opts: &EvalOptions,
+    controller: &Controller,
+    dir: &Path,
+    chunking: &Chunking,
+    piece: Option<(usize, usize)>,
+) -> Result<SweepChunks> {
+    let scenarios = sweep_scenarios(text, key, values)?;
+    let folder = |value: f64| dir.join(format!("{key}={value}"));
+    if let Some((v, c)) = piece {
+        let (value, sc) = values
+            .get(v)
+            .zip(scenarios.get(v))
+            .ok_or_else(|| invalid("piece", v, format!("the sweep has {} values", values.len())))?;
+        let only = Chunking { action: ChunkAction::Only(c), ..chunking.clone() };
+        run_chunks(sc, primitives, opts, controller, &only, Some(&folder(*value)))?;
+        return Ok(SweepChunks::Ran);
+    }
+    let (mut rows, mut missing) = (Vec::new(), Vec::new());
+    for (v, (&value, sc)) in values.iter().zip(&scenarios).enumerate() {
+        let folder = folder(value);
+        match run_chunks(sc, primitives, opts, controller, chunking, Some(&folder))? {
+            Chunks::Done(report, traj) => {
+                if missing.is_empty() {
+                    write_outputs(&folder, sc, &report, &traj)?;
+                    let (rate, wall) = (100.0 * report.success_rate, report.wall_seconds);
+                    eprintln!("{key} = {value}: success {rate:.0} % ({wall:.0} s)");
+                }
+                rows.push(SweepRow { value, ratio: speed.map(|u| value / u), report });
+            }
+            Chunks::Missing(m) => missing.extend(m.into_iter().map(|c| (v, c))),
+            Chunks::Ran => {}
+        }
+    }
+    if !missing.is_empty() {
+        return Ok(SweepChunks::Missing(missing));
     }
     let io = |e: std::io::Error| crate::error::io_error(dir, &e);
     let mut csv = String::from("value,ratio,success_rate,mean_time_to_target,mean_tracking_error,samples,seed\n");
@@ -840,5 +1019,5 @@ pub fn sweep(
     }
     let title = format!("{}: {} ({} samples each)", rows[0].report.scenario, rows[0].report.controller, opts.samples);
     crate::tools::plot::curves(&dir.join("sweep"), &title, &xlabel, &panels)?;
-    Ok(rows)
+    Ok(SweepChunks::Done(rows))
 }

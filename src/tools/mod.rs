@@ -7,3 +7,4 @@ pub mod kinematics;
 pub mod plot;
 pub mod simulate;
 pub mod skill;
+pub mod slurm;

@@ -2,13 +2,17 @@
 //! or the coarse baseline, one evaluation or one per value of a parameter.
 
 use crate::args::{BackendArg, Format, choose_backend, print_json};
+use crate::slurm::{self, Missing, SlurmArgs};
 use anyhow::{Context, Result, bail};
 use chemoswim::env::Scenario;
 use chemoswim::hierarchy::primitives::{Primitives, default_primitives, load_primitives};
 use chemoswim::hierarchy::train::Policy;
 use chemoswim::rl::artifact::file_crc32;
 use chemoswim::sim::swimmer::Topology;
-use chemoswim::tools::evaluate::{self, Chunking, Controller, EvalOptions, EvalReport};
+use chemoswim::tools::evaluate::{
+    self, ChunkAction, Chunking, Chunks, Controller, EvalOptions, EvalReport, SweepChunks,
+};
+use chemoswim::tools::slurm::Task;
 use std::path::PathBuf;
 
 /// What `eval` and `sweep` share: the controller, the primitives, the samples and where they run.
@@ -54,6 +58,12 @@ pub struct EvalArgs {
     /// an interruption; the folder's plan.json must describe this same evaluation.
     #[arg(long)]
     resume: bool,
+    /// One piece alone, `V:C` (value V's chunk C): what an array task of --slurm runs.
+    #[arg(long, hide = true)]
+    piece: Option<String>,
+    /// Put the written chunks together, running nothing (`chemoswim collect`).
+    #[arg(skip)]
+    pub collect: bool,
 }
 
 impl EvalArgs {
@@ -98,8 +108,42 @@ impl EvalArgs {
                 Ok(format!("{}: policy.json crc32 {crc:08x}", d.display()))
             })
             .collect::<Result<_>>()?;
-        Ok(Chunking { chunk: self.chunk.unwrap_or(0), resume: self.resume, inputs })
+        let action = if self.collect { ChunkAction::Collect } else { ChunkAction::Run };
+        Ok(Chunking { chunk: self.chunk.unwrap_or(0), resume: self.resume, inputs, action })
     }
+
+    /// `--piece V:C`.
+    fn piece(&self) -> Result<Option<(usize, usize)>> {
+        let Some(p) = &self.piece else { return Ok(None) };
+        let parsed = p.split_once(':').and_then(|(v, c)| Some((v.parse().ok()?, c.parse().ok()?)));
+        parsed.map(Some).with_context(|| format!("--piece {p}: expected V:C (a value's index and a chunk's)"))
+    }
+}
+
+/// The tasks of a job over `values` values of `chunks` chunks each, in the order the pieces
+/// are listed (value by value): task `v * chunks + c` runs value `v`'s chunk `c`.
+fn piece_tasks(values: &[String], chunks: usize, samples: usize, chunk: usize) -> Vec<Task> {
+    let mut tasks = Vec::new();
+    for (v, value) in values.iter().enumerate() {
+        for c in 0..chunks {
+            let (first, last) = (c * chunk, ((c + 1) * chunk).min(samples));
+            tasks.push(Task {
+                args: vec!["--piece".into(), format!("{v}:{c}")],
+                label: format!("{value}samples {first}..{last}"),
+            });
+        }
+    }
+    tasks
+}
+
+/// The samples per chunk.
+fn chunk_size(chunking: &Chunking, samples: usize) -> usize {
+    if chunking.chunk == 0 { samples } else { chunking.chunk.min(samples) }
+}
+
+/// The task indices of missing pieces (value, chunk) in a job of `chunks` chunks per value.
+fn missing_tasks(pieces: &[(usize, usize)], chunks: usize) -> Missing {
+    Missing(pieces.iter().map(|&(v, c)| v * chunks + c).collect())
 }
 
 #[derive(clap::Args)]
@@ -108,7 +152,9 @@ pub struct EvalCmd {
     #[arg(long)]
     scenario: PathBuf,
     #[command(flatten)]
-    eval: EvalArgs,
+    pub eval: EvalArgs,
+    #[command(flatten)]
+    slurm: SlurmArgs,
     /// Output folder (default runs/eval-<scenario>).
     #[arg(long)]
     output: Option<PathBuf>,
@@ -117,27 +163,48 @@ pub struct EvalCmd {
     format: Format,
 }
 
-pub fn run(a: EvalCmd) -> Result<()> {
+pub fn run(a: EvalCmd) -> Result<Option<Missing>> {
     let (_, sc) = Scenario::read(&a.scenario)?;
     let topology = sc.swimmer.topology;
     // Read the primitives once up front: a bad folder fails before any sample runs.
     a.eval.primitives(topology).context("--primitives")?;
     let (controller, opts) = a.eval.resolve()?;
-    let chunking = a.eval.chunking(topology)?;
-    let dir = a.output.unwrap_or_else(|| PathBuf::from("runs").join(format!("eval-{}", sc.name)));
+    let mut chunking = a.eval.chunking(topology)?;
+    let dir = a.output.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("eval-{}", sc.name)));
     let load = |topology: Topology| a.eval.primitives(topology);
-    let (report, traj) = evaluate::run_chunked(&sc, &load, &opts, &controller, &chunking, Some(&dir))
+    let chunks = evaluate::chunk_count(opts.samples, &chunking);
+    if a.slurm.slurm {
+        evaluate::prepare_chunks(&sc, &opts, &controller, &chunking, &dir)
+            .with_context(|| format!("--output {}", dir.display()))?;
+        let tasks = piece_tasks(&[String::new()], chunks, opts.samples, chunk_size(&chunking, opts.samples));
+        let name = format!("chemoswim-eval-{}", sc.name);
+        if !slurm::submit(&a.slurm, &name, &dir.join("slurm"), slurm::command_without_slurm(), tasks, Some(&dir))? {
+            return Ok(None);
+        }
+        chunking.action = ChunkAction::Collect;
+    } else if let Some((v, c)) = a.eval.piece()? {
+        if v != 0 {
+            bail!("--piece {v}:{c}: an evaluation has one value (0)");
+        }
+        chunking.action = ChunkAction::Only(c);
+    }
+    let report = evaluate::run_chunks(&sc, &load, &opts, &controller, &chunking, Some(&dir))
         .with_context(|| format!("--output {}", dir.display()))?;
+    let (report, traj) = match report {
+        Chunks::Done(report, traj) => (report, traj),
+        Chunks::Ran => return Ok(None),
+        Chunks::Missing(m) => {
+            return Ok(Some(missing_tasks(&m.into_iter().map(|c| (0, c)).collect::<Vec<_>>(), chunks)));
+        }
+    };
     for f in evaluate::write_outputs(&dir, &sc, &report, &traj).context("--output")? {
         eprintln!("wrote {}", f.display());
     }
     match a.format {
-        Format::Json => print_json(&report),
-        Format::Text => {
-            print_eval(&report);
-            Ok(())
-        }
+        Format::Json => print_json(&report)?,
+        Format::Text => print_eval(&report),
     }
+    Ok(None)
 }
 
 #[derive(clap::Args)]
@@ -157,7 +224,9 @@ pub struct SweepCmd {
     #[arg(long)]
     speed: Option<f64>,
     #[command(flatten)]
-    eval: EvalArgs,
+    pub eval: EvalArgs,
+    #[command(flatten)]
+    slurm: SlurmArgs,
     /// Output folder (default runs/sweep-<scenario>-<param>).
     #[arg(long)]
     output: Option<PathBuf>,
@@ -166,7 +235,7 @@ pub struct SweepCmd {
     format: Format,
 }
 
-pub fn run_sweep(a: SweepCmd) -> Result<()> {
+pub fn run_sweep(a: SweepCmd) -> Result<Option<Missing>> {
     let (text, sc) = Scenario::read(&a.scenario)?;
     let (controller, opts) = a.eval.resolve()?;
     // The x axis in units of the swimming speed when the swept value is a speed.
@@ -174,9 +243,29 @@ pub fn run_sweep(a: SweepCmd) -> Result<()> {
     let load = |topology: Topology| a.eval.primitives(topology);
     let param = &a.param;
     let dir = a.output.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("sweep-{}-{param}", sc.name)));
-    let chunking = a.eval.chunking(sc.swimmer.topology)?;
-    let rows = evaluate::sweep(&text, param, &a.values, speed, &load, &opts, &controller, &dir, &chunking)
-        .with_context(|| format!("--param {param}"))?;
+    let mut chunking = a.eval.chunking(sc.swimmer.topology)?;
+    let chunks = evaluate::chunk_count(opts.samples, &chunking);
+    let mut piece = a.eval.piece()?;
+    if a.slurm.slurm {
+        evaluate::sweep_pieces(&text, param, &a.values, &opts, &controller, &dir, &chunking)
+            .with_context(|| format!("--param {param}"))?;
+        let values: Vec<String> = a.values.iter().map(|v| format!("{param}={v}, ")).collect();
+        let tasks = piece_tasks(&values, chunks, opts.samples, chunk_size(&chunking, opts.samples));
+        let name = format!("chemoswim-sweep-{}", sc.name);
+        if !slurm::submit(&a.slurm, &name, &dir.join("slurm"), slurm::command_without_slurm(), tasks, Some(&dir))? {
+            return Ok(None);
+        }
+        chunking.action = ChunkAction::Collect;
+        piece = None;
+    }
+    let outcome =
+        evaluate::sweep_chunks(&text, param, &a.values, speed, &load, &opts, &controller, &dir, &chunking, piece)
+            .with_context(|| format!("--param {param}"))?;
+    let rows = match outcome {
+        SweepChunks::Done(rows) => rows,
+        SweepChunks::Ran => return Ok(None),
+        SweepChunks::Missing(m) => return Ok(Some(missing_tasks(&m, chunks))),
+    };
     eprintln!("wrote {}/sweep.csv, sweep.json, sweep.png, sweep.svg", dir.display());
     match a.format {
         Format::Json => print_json(&rows)?,
@@ -195,7 +284,7 @@ pub fn run_sweep(a: SweepCmd) -> Result<()> {
             }
         }
     }
-    Ok(())
+    Ok(None)
 }
 
 /// Prints an evaluation as text: the summary line, then one line per sample.

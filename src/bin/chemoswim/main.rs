@@ -8,6 +8,7 @@ mod eval_skill;
 mod kinematics;
 mod plot;
 mod simulate;
+mod slurm;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -42,6 +43,44 @@ enum Command {
     Sweep(eval::SweepCmd),
     /// Times RL steps of a batch of swimmers on the CPU.
     Bench(bench::Args),
+    /// Puts the results of a `--slurm` job's tasks together into the files the command
+    /// writes when run here; names the tasks still missing (`--resubmit` submits them again).
+    Collect(slurm::CollectArgs),
+    /// Runs one task of a `--slurm` job (what its array tasks run).
+    #[command(hide = true)]
+    SlurmTask(slurm::TaskArgs),
+}
+
+/// Runs `command`; a collection's missing tasks are an error here (only `collect` asks).
+fn dispatch(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Kinematics(a) => kinematics::run(a),
+        Command::Simulate(a) => simulate::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Plot(a) => plot::run(a),
+        Command::EvalSkill(a) => eval_skill::run(a),
+        Command::Eval(a) => eval::run(a).map(|_| ()),
+        Command::Sweep(a) => eval::run_sweep(a).map(|_| ()),
+        Command::Bench(a) => bench::run(a),
+        Command::Collect(a) => slurm::collect(a, &|argv| match parse(argv)? {
+            Command::Eval(mut e) => {
+                e.eval.collect = true;
+                eval::run(e)
+            }
+            Command::Sweep(mut s) => {
+                s.eval.collect = true;
+                eval::run_sweep(s)
+            }
+            Command::Train(t) => train::collect(t),
+            _ => anyhow::bail!("this job's command cannot be collected"),
+        }),
+        Command::SlurmTask(a) => slurm::run_task(a, &|argv| dispatch(parse(argv)?)),
+    }
+}
+
+/// A recorded command line, parsed as the binary parses its own.
+fn parse(argv: Vec<String>) -> anyhow::Result<Command> {
+    Ok(Cli::try_parse_from(argv)?.command)
 }
 
 fn main() {
@@ -53,16 +92,7 @@ fn main() {
     unsafe {
         libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
-    let result = match Cli::parse().command {
-        Command::Kinematics(a) => kinematics::run(a),
-        Command::Simulate(a) => simulate::run(a),
-        Command::Train(a) => train::run(a),
-        Command::Plot(a) => plot::run(a),
-        Command::EvalSkill(a) => eval_skill::run(a),
-        Command::Eval(a) => eval::run(a),
-        Command::Sweep(a) => eval::run_sweep(a),
-        Command::Bench(a) => bench::run(a),
-    };
+    let result = dispatch(Cli::parse().command);
     if let Err(e) = result {
         eprintln!("error: {e:#}");
         std::process::exit(1);

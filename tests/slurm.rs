@@ -1,0 +1,204 @@
+//! The Slurm path against a real cluster (`scripts/slurm-local.sh start` brings up one node on
+//! this machine; CI starts it): a sweep as a job array collects to exactly the files of a
+//! local sweep; a job cancelled mid-run is collected as missing, resubmitted, and then still
+//! matches; a 2-seed training runs as array tasks and matches the seeds trained here. Without
+//! a cluster the tests print a skip line; under CI=true a missing cluster is a failure.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn cluster() -> bool {
+    let up = Command::new("sinfo").args(["-h", "-o", "%t"]).output().is_ok_and(|o| {
+        o.status.success() && String::from_utf8_lossy(&o.stdout).lines().any(|l| !l.starts_with("down"))
+    });
+    if !up && std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("CI=true but no Slurm cluster: .ci/run starts one with scripts/slurm-local.sh start");
+    }
+    if !up {
+        eprintln!("skip: no Slurm cluster here (scripts/slurm-local.sh start brings one up)");
+    }
+    up
+}
+
+fn chemoswim(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_chemoswim")).args(args).output().unwrap()
+}
+
+fn ok(args: &[&str]) -> Output {
+    let out = chemoswim(args);
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("chemoswim-slurm-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const SCENARIO: &str = r#"
+name = "slurm-source"
+start_at = "centroid"
+jitter = { position = 0.5 }
+[swimmer]
+topology = "chain"
+hinges = 9
+[env]
+sensors = ["angles", "concentration"]
+[[env.field.sources]]
+strength = 1.0
+path = { kind = "static", x = 4.0, y = 0.0 }
+[success]
+radius = 0.5
+time_limit = 16.0
+"#;
+
+/// A JSON file without its wall-clock fields (at any depth).
+fn timeless(path: &Path) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                m.remove("wall_seconds");
+                m.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    let mut v = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    strip(&mut v);
+    v
+}
+
+/// The sweep's arguments into `out`.
+fn sweep_args<'a>(scenario: &'a str, prims: &'a str, out: &'a str) -> Vec<&'a str> {
+    let mut a = vec!["sweep", "--scenario", scenario, "--param", "env.field.sources.0.strength", "--values", "1,2,3"];
+    a.extend(["--samples", "4", "--chunk", "2", "--threads", "1", "--primitives", prims, "--output", out]);
+    a
+}
+
+fn same_sweep(a: &Path, b: &Path) {
+    assert_eq!(std::fs::read(a.join("sweep.csv")).unwrap(), std::fs::read(b.join("sweep.csv")).unwrap());
+    assert_eq!(timeless(&a.join("sweep.json")), timeless(&b.join("sweep.json")));
+    for v in 1..=3 {
+        let f = format!("env.field.sources.0.strength={v}/trajectories.csv");
+        assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{f}");
+    }
+}
+
+/// Waits until Slurm holds no task of `job`.
+fn drain(job: &str) {
+    let t0 = Instant::now();
+    loop {
+        let out = Command::new("squeue").args(["-h", "-r", "-j", job]).output().unwrap();
+        if !out.status.success() || out.stdout.is_empty() {
+            return;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(300), "job {job} still queued after 5 min");
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}
+
+#[test]
+fn a_sweep_as_a_job_array_equals_the_local_sweep_even_after_a_cancel_and_a_resubmission() {
+    if !cluster() {
+        return;
+    }
+    let dir = scratch("sweep");
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(&scenario, SCENARIO).unwrap();
+    let root = env!("CARGO_MANIFEST_DIR");
+    let prims = format!("{root}/policies/chain-forward,{root}/policies/chain-left-forward");
+    let s = scenario.to_str().unwrap();
+    let (local, array, cancelled) = (dir.join("local"), dir.join("array"), dir.join("cancelled"));
+    ok(&sweep_args(s, &prims, local.to_str().unwrap()));
+    // The dry run prints the script and submits nothing.
+    let mut dry = sweep_args(s, &prims, array.to_str().unwrap());
+    dry.extend(["--slurm", "--dry-run", "--time", "0:10:00", "--max-array-size", "4"]);
+    let text = String::from_utf8(ok(&dry).stdout).unwrap();
+    assert!(text.contains("#SBATCH --time=0:10:00") && text.contains("slurm-task"), "{text}");
+    assert!(text.contains("--array=0-3 ") && text.contains("--array=0-1 "), "6 tasks split at 4: {text}");
+    // Submitted, waited for and collected: the local sweep's files.
+    let mut run = sweep_args(s, &prims, array.to_str().unwrap());
+    run.extend(["--slurm", "--wait"]);
+    ok(&run);
+    same_sweep(&local, &array);
+    // One at a time, cancelled once the first task is done (the running one killed, the rest
+    // never started): collected as missing, resubmitted, collected again.
+    let mut run = sweep_args(s, &prims, cancelled.to_str().unwrap());
+    run.extend(["--slurm", "--concurrent", "1"]);
+    let job = String::from_utf8(ok(&run).stdout).unwrap().trim().to_string();
+    let job_dir = cancelled.join("slurm");
+    let t0 = Instant::now();
+    while !job_dir.join("status/task-000000.json").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(120), "task 0 never ended");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(Command::new("scancel").arg(&job).status().unwrap().success());
+    drain(&job);
+    let out = chemoswim(&["collect", job_dir.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{err}");
+    assert!(!out.status.success() && err.contains("have no result yet") && err.contains("--resubmit"), "{err}");
+    assert!(!cancelled.join("sweep.csv").exists(), "nothing merged while tasks are missing");
+    let out = ok(&["collect", job_dir.to_str().unwrap(), "--resubmit"]);
+    eprintln!("{}", String::from_utf8_lossy(&out.stderr));
+    ok(&["collect", job_dir.to_str().unwrap(), "--wait"]);
+    same_sweep(&local, &cancelled);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+const TRAIN: &str = r#"
+name = "seeds"
+iterations = 4
+seed = 1
+threads = 1
+checkpoint_every = 2
+[scenario]
+name = "seeds-chain"
+batch = 2
+[scenario.swimmer]
+topology = "chain"
+hinges = 5
+[ppo]
+rollout_steps = 4
+minibatch = 4
+epochs = 1
+[net]
+hidden = [8]
+"#;
+
+#[test]
+fn seeds_trained_as_array_tasks_equal_the_seeds_trained_here() {
+    if !cluster() {
+        return;
+    }
+    let dir = scratch("seeds");
+    let cfg = dir.join("seeds.toml");
+    std::fs::write(&cfg, TRAIN).unwrap();
+    let (here, array) = (dir.join("here"), dir.join("array"));
+    let c = cfg.to_str().unwrap();
+    ok(&["train", "--config", c, "--seeds", "1-2", "--runs", here.to_str().unwrap()]);
+    ok(&["train", "--config", c, "--seeds", "1-2", "--runs", array.to_str().unwrap(), "--slurm", "--wait"]);
+    use chemoswim::hierarchy::train::{Metrics, read_metrics};
+    let timeless = |m: Vec<Metrics>| -> Vec<Metrics> {
+        m.into_iter()
+            .map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, collect_seconds: 0.0, update_seconds: 0.0, ..x })
+            .collect()
+    };
+    let mut curves = Vec::new();
+    for s in [1, 2] {
+        let name = format!("seeds-seed-{s}");
+        let (a, b) = (read_metrics(&here.join(&name)).unwrap(), read_metrics(&array.join(&name)).unwrap());
+        assert_eq!(a.len(), 4);
+        assert_eq!(timeless(a.clone()), timeless(b), "seed {s}");
+        curves.push(a.iter().map(|m| m.mean_reward).collect::<Vec<_>>());
+    }
+    assert_ne!(curves[0], curves[1], "two seeds learn differently");
+    for f in ["seeds-seeds-reward.png", "seeds-seeds-pressure.svg"] {
+        assert!(std::fs::metadata(array.join(f)).is_ok_and(|m| m.len() > 100), "{f}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -35,7 +35,7 @@ const JOB_FORMAT: u32 = 1;
 /// A job of independent tasks, kept in its folder (`job.json`, `job.sh`, `status/`, `logs/`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Job {
-    /// [`JOB_FORMAT`].
+    /// The format of `job.json` (1).
     pub format: u32,
     /// The job's name (`--job-name`).
     pub name: String,

@@ -202,3 +202,59 @@ fn seeds_trained_as_array_tasks_equal_the_seeds_trained_here() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_training_task_cancelled_mid_run_is_resubmitted_and_continues_from_its_checkpoint() {
+    if !cluster() {
+        return;
+    }
+    let dir = scratch("seeds-cancel");
+    let cfg = dir.join("seeds.toml");
+    std::fs::write(&cfg, TRAIN.replace("iterations = 4", "iterations = 300")).unwrap();
+    let (here, array) = (dir.join("here"), dir.join("array"));
+    let c = cfg.to_str().unwrap();
+    ok(&["train", "--config", c, "--seeds", "1-2", "--runs", here.to_str().unwrap()]);
+    let out = ok(&[
+        "train",
+        "--config",
+        c,
+        "--seeds",
+        "1-2",
+        "--runs",
+        array.to_str().unwrap(),
+        "--slurm",
+        "--concurrent",
+        "1",
+    ]);
+    let job = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    // Cancelled once seed 1 has checkpoints, before it ends: it is killed mid-run, seed 2 never
+    // starts.
+    let first = array.join("seeds-seed-1");
+    let t0 = Instant::now();
+    while chemoswim::hierarchy::train::read_metrics(&first).map_or(0, |m| m.len()) < 20 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "seed 1 never got going");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(Command::new("scancel").arg(&job).status().unwrap().success());
+    drain(&job);
+    let done = chemoswim::hierarchy::train::read_metrics(&first).map_or(0, |m| m.len());
+    assert!(done < 300, "seed 1 ended before the cancel ({done} iterations): make it longer");
+    let job_dir = array.join("seeds-seeds/slurm");
+    let out = chemoswim(&["collect", job_dir.to_str().unwrap()]);
+    assert!(!out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    ok(&["collect", job_dir.to_str().unwrap(), "--resubmit"]);
+    ok(&["collect", job_dir.to_str().unwrap(), "--wait"]);
+    use chemoswim::hierarchy::train::{Metrics, read_metrics};
+    let timeless = |m: Vec<Metrics>| -> Vec<Metrics> {
+        m.into_iter()
+            .map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, collect_seconds: 0.0, update_seconds: 0.0, ..x })
+            .collect()
+    };
+    for s in [1, 2] {
+        let name = format!("seeds-seed-{s}");
+        let (a, b) = (read_metrics(&here.join(&name)).unwrap(), read_metrics(&array.join(&name)).unwrap());
+        assert_eq!(a.len(), 300);
+        assert_eq!(timeless(a), timeless(b), "seed {s}: the resubmitted run continues as an uninterrupted one");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

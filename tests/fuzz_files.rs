@@ -4,6 +4,7 @@
 //! the file, a changed `model.bpk` never loads (its CRC-32 is in `policy.json`), and a policy
 //! that loads acts with finite actions.
 
+mod common;
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use serde_json::Value;
 use std::path::Path;
@@ -225,27 +226,6 @@ fn corrupted_rate_files_never_panic_and_are_refused_by_name() {
     assert!(bad.is_empty(), "{} bad cases (first above)", bad.len());
 }
 
-/// A small training run's config: checkpoints every 2 iterations.
-const SMALL_RUN: &str = r#"
-name = "small"
-iterations = 6
-seed = 3
-threads = 1
-checkpoint_every = 2
-[scenario]
-name = "small-chain"
-batch = 2
-[scenario.swimmer]
-topology = "chain"
-hinges = 5
-[ppo]
-rollout_steps = 4
-minibatch = 4
-epochs = 1
-[net]
-hidden = [8]
-"#;
-
 fn run_options(
     runs: &Path,
     resume: Option<std::path::PathBuf>,
@@ -343,7 +323,7 @@ fn corrupted_checkpoints_never_panic_and_resume_or_are_refused_by_name() {
         std::env::var("CHEMOSWIM_FUZZ_FILE_CASES").ok().and_then(|v| v.parse().ok()).map_or(300, |n: u64| n / 2);
     let root = std::env::temp_dir().join(format!("chemoswim-fuzz-ckpt-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
-    let cfg = TrainConfig::from_toml(SMALL_RUN, Path::new(".")).unwrap();
+    let cfg = TrainConfig::from_toml(&common::small_training("small", 6, 3), Path::new(".")).unwrap();
     // The pristine run: checkpoints at iterations 2 and 4, stopped after 4.
     let pristine = root.join("pristine");
     train(&cfg, &run_options(&pristine, None, Some(4))).unwrap();

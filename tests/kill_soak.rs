@@ -5,31 +5,16 @@
 
 mod common;
 use chemoswim::hierarchy::train::read_metrics;
-use common::timeless;
+use common::{timeless, timeless_json};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-const CONFIG: &str = r#"
-name = "soak"
-iterations = 2000
-seed = 11
-threads = 1
-checkpoint_every = 2
-[scenario]
-name = "soak-chain"
-batch = 2
-[scenario.swimmer]
-topology = "chain"
-hinges = 5
-[ppo]
-rollout_steps = 4
-minibatch = 4
-epochs = 1
-[net]
-hidden = [8]
-"#;
+/// The soak's training: 2,000 iterations of milliseconds each.
+fn config(iterations: usize) -> String {
+    common::small_training("soak", iterations, 11)
+}
 
 fn train(args: &[&std::ffi::OsStr]) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_chemoswim"))
@@ -55,7 +40,7 @@ fn a_run_killed_twenty_times_ends_as_the_uninterrupted_one() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("soak.toml");
-    std::fs::write(&cfg, CONFIG).unwrap();
+    std::fs::write(&cfg, config(2000)).unwrap();
     let (straight, killed) = (dir.join("straight"), dir.join("killed"));
     let status =
         train(&["--config".as_ref(), cfg.as_os_str(), "--runs".as_ref(), straight.as_os_str()]).wait().unwrap();
@@ -107,7 +92,7 @@ fn a_run_that_hits_a_file_size_limit_fails_with_a_message_and_resumes_intact() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("soak.toml");
-    std::fs::write(&cfg, CONFIG.replace("iterations = 2000", "iterations = 400")).unwrap();
+    std::fs::write(&cfg, config(400)).unwrap();
     let (straight, limited) = (dir.join("straight"), dir.join("limited"));
     let ok = train(&["--config".as_ref(), cfg.as_os_str(), "--runs".as_ref(), straight.as_os_str()]).wait().unwrap();
     assert!(ok.success());
@@ -138,24 +123,6 @@ fn a_run_that_hits_a_file_size_limit_fails_with_a_message_and_resumes_intact() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// A small static-source scenario: each sample runs a fraction of a second.
-const SWEEP_SCENARIO: &str = r#"
-name = "soak-source"
-start_at = "centroid"
-jitter = { position = 0.5 }
-[swimmer]
-topology = "chain"
-hinges = 9
-[env]
-sensors = ["angles", "concentration"]
-[[env.field.sources]]
-strength = 1.0
-path = { kind = "static", x = 4.0, y = 0.0 }
-[success]
-radius = 0.5
-time_limit = 30.0
-"#;
-
 /// `chemoswim <args> --resume`, quiet, with the shipped primitives.
 fn evaluation(args: &[&str], out: &Path) -> std::process::Child {
     let prims = ["chain-forward", "chain-left-forward"].map(|p| format!("{}/policies/{p}", env!("CARGO_MANIFEST_DIR")));
@@ -170,23 +137,6 @@ fn evaluation(args: &[&str], out: &Path) -> std::process::Child {
         .unwrap()
 }
 
-/// A JSON file without its `wall_seconds` fields (at any depth).
-fn timeless_json(path: &Path) -> serde_json::Value {
-    fn strip(v: &mut serde_json::Value) {
-        match v {
-            serde_json::Value::Object(m) => {
-                m.remove("wall_seconds");
-                m.values_mut().for_each(strip);
-            }
-            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
-            _ => {}
-        }
-    }
-    let mut v = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
-    strip(&mut v);
-    v
-}
-
 /// Kills `evaluation(args)` with SIGKILL at random moments until `kills` kills or its end, then
 /// lets it finish; returns the kills made.
 fn kill_and_resume(args: &[&str], out: &Path, kills: usize, seed: u64) -> usize {
@@ -194,7 +144,7 @@ fn kill_and_resume(args: &[&str], out: &Path, kills: usize, seed: u64) -> usize 
     let mut made = 0;
     while made < kills {
         let mut child = evaluation(args, out);
-        std::thread::sleep(Duration::from_millis(rng.random_range(50..700)));
+        std::thread::sleep(Duration::from_millis(rng.random_range(50..500)));
         if child.try_wait().unwrap().is_some() {
             break;
         }
@@ -212,7 +162,7 @@ fn a_sweep_killed_twenty_times_ends_as_the_uninterrupted_one() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let scenario = dir.join("scenario.toml");
-    std::fs::write(&scenario, SWEEP_SCENARIO).unwrap();
+    std::fs::write(&scenario, common::small_source_scenario("soak-source", 60.0)).unwrap();
     let scenario = scenario.to_str().unwrap();
     let args = ["sweep", "--scenario", scenario, "--param", "env.field.sources.0.strength", "--values", "1,2,3,4"];
     let (straight, killed) = (dir.join("straight"), dir.join("killed"));
@@ -303,7 +253,7 @@ fn a_read_only_folder_fails_with_a_message_and_keeps_what_was_written() {
     let bin = dir.join("bin/chemoswim");
     std::fs::copy(env!("CARGO_BIN_EXE_chemoswim"), &bin).unwrap();
     let cfg = dir.join("soak.toml");
-    std::fs::write(&cfg, CONFIG.replace("iterations = 2000", "iterations = 40")).unwrap();
+    std::fs::write(&cfg, config(40)).unwrap();
     let (straight, partial) = (dir.join("straight"), dir.join("partial"));
     let ok = train(&["--config".as_ref(), cfg.as_os_str(), "--runs".as_ref(), straight.as_os_str()]).wait().unwrap();
     assert!(ok.success());
@@ -348,7 +298,7 @@ fn a_read_only_folder_fails_with_a_message_and_keeps_what_was_written() {
         }
     }
     let scenario = dir.join("scenario.toml");
-    std::fs::write(&scenario, SWEEP_SCENARIO).unwrap();
+    std::fs::write(&scenario, common::small_source_scenario("soak-source", 60.0)).unwrap();
     let output = dir.join("eval");
     std::fs::create_dir_all(&output).unwrap();
     std::fs::write(output.join("earlier.txt"), "kept").unwrap();

@@ -4,6 +4,8 @@
 //! matches; a 2-seed training runs as array tasks and matches the seeds trained here. Without
 //! a cluster the tests print a skip line; under CI=true a missing cluster is a failure.
 
+mod common;
+use common::{timeless, timeless_json};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
@@ -38,40 +40,6 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-const SCENARIO: &str = r#"
-name = "slurm-source"
-start_at = "centroid"
-jitter = { position = 0.5 }
-[swimmer]
-topology = "chain"
-hinges = 9
-[env]
-sensors = ["angles", "concentration"]
-[[env.field.sources]]
-strength = 1.0
-path = { kind = "static", x = 4.0, y = 0.0 }
-[success]
-radius = 0.5
-time_limit = 16.0
-"#;
-
-/// A JSON file without its wall-clock fields (at any depth).
-fn timeless(path: &Path) -> serde_json::Value {
-    fn strip(v: &mut serde_json::Value) {
-        match v {
-            serde_json::Value::Object(m) => {
-                m.remove("wall_seconds");
-                m.values_mut().for_each(strip);
-            }
-            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
-            _ => {}
-        }
-    }
-    let mut v = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
-    strip(&mut v);
-    v
-}
-
 /// The sweep's arguments into `out`.
 fn sweep_args<'a>(scenario: &'a str, prims: &'a str, out: &'a str) -> Vec<&'a str> {
     let mut a = vec!["sweep", "--scenario", scenario, "--param", "env.field.sources.0.strength", "--values", "1,2,3"];
@@ -81,7 +49,7 @@ fn sweep_args<'a>(scenario: &'a str, prims: &'a str, out: &'a str) -> Vec<&'a st
 
 fn same_sweep(a: &Path, b: &Path) {
     assert_eq!(std::fs::read(a.join("sweep.csv")).unwrap(), std::fs::read(b.join("sweep.csv")).unwrap());
-    assert_eq!(timeless(&a.join("sweep.json")), timeless(&b.join("sweep.json")));
+    assert_eq!(timeless_json(&a.join("sweep.json")), timeless_json(&b.join("sweep.json")));
     for v in 1..=3 {
         let f = format!("env.field.sources.0.strength={v}/trajectories.csv");
         assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{f}");
@@ -108,7 +76,7 @@ fn a_sweep_as_a_job_array_equals_the_local_sweep_even_after_a_cancel_and_a_resub
     }
     let dir = scratch("sweep");
     let scenario = dir.join("scenario.toml");
-    std::fs::write(&scenario, SCENARIO).unwrap();
+    std::fs::write(&scenario, common::small_source_scenario("slurm-source", 16.0)).unwrap();
     let root = env!("CARGO_MANIFEST_DIR");
     let prims = format!("{root}/policies/chain-forward,{root}/policies/chain-left-forward");
     let s = scenario.to_str().unwrap();
@@ -150,26 +118,6 @@ fn a_sweep_as_a_job_array_equals_the_local_sweep_even_after_a_cancel_and_a_resub
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-const TRAIN: &str = r#"
-name = "seeds"
-iterations = 4
-seed = 1
-threads = 1
-checkpoint_every = 2
-[scenario]
-name = "seeds-chain"
-batch = 2
-[scenario.swimmer]
-topology = "chain"
-hinges = 5
-[ppo]
-rollout_steps = 4
-minibatch = 4
-epochs = 1
-[net]
-hidden = [8]
-"#;
-
 #[test]
 fn seeds_trained_as_array_tasks_equal_the_seeds_trained_here() {
     if !cluster() {
@@ -177,23 +125,18 @@ fn seeds_trained_as_array_tasks_equal_the_seeds_trained_here() {
     }
     let dir = scratch("seeds");
     let cfg = dir.join("seeds.toml");
-    std::fs::write(&cfg, TRAIN).unwrap();
+    std::fs::write(&cfg, common::small_training("seeds", 4, 1)).unwrap();
     let (here, array) = (dir.join("here"), dir.join("array"));
     let c = cfg.to_str().unwrap();
     ok(&["train", "--config", c, "--seeds", "1-2", "--runs", here.to_str().unwrap()]);
     ok(&["train", "--config", c, "--seeds", "1-2", "--runs", array.to_str().unwrap(), "--slurm", "--wait"]);
-    use chemoswim::hierarchy::train::{Metrics, read_metrics};
-    let timeless = |m: Vec<Metrics>| -> Vec<Metrics> {
-        m.into_iter()
-            .map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, collect_seconds: 0.0, update_seconds: 0.0, ..x })
-            .collect()
-    };
+    use chemoswim::hierarchy::train::read_metrics;
     let mut curves = Vec::new();
     for s in [1, 2] {
         let name = format!("seeds-seed-{s}");
         let (a, b) = (read_metrics(&here.join(&name)).unwrap(), read_metrics(&array.join(&name)).unwrap());
         assert_eq!(a.len(), 4);
-        assert_eq!(timeless(a.clone()), timeless(b), "seed {s}");
+        assert_eq!(timeless(&a), timeless(&b), "seed {s}");
         curves.push(a.iter().map(|m| m.mean_reward).collect::<Vec<_>>());
     }
     assert_ne!(curves[0], curves[1], "two seeds learn differently");
@@ -210,7 +153,7 @@ fn a_training_task_cancelled_mid_run_is_resubmitted_and_continues_from_its_check
     }
     let dir = scratch("seeds-cancel");
     let cfg = dir.join("seeds.toml");
-    std::fs::write(&cfg, TRAIN.replace("iterations = 4", "iterations = 300")).unwrap();
+    std::fs::write(&cfg, common::small_training("seeds", 300, 1)).unwrap();
     let (here, array) = (dir.join("here"), dir.join("array"));
     let c = cfg.to_str().unwrap();
     ok(&["train", "--config", c, "--seeds", "1-2", "--runs", here.to_str().unwrap()]);
@@ -244,17 +187,12 @@ fn a_training_task_cancelled_mid_run_is_resubmitted_and_continues_from_its_check
     assert!(!out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     ok(&["collect", job_dir.to_str().unwrap(), "--resubmit"]);
     ok(&["collect", job_dir.to_str().unwrap(), "--wait"]);
-    use chemoswim::hierarchy::train::{Metrics, read_metrics};
-    let timeless = |m: Vec<Metrics>| -> Vec<Metrics> {
-        m.into_iter()
-            .map(|x| Metrics { steps_per_second: 0.0, seconds: 0.0, collect_seconds: 0.0, update_seconds: 0.0, ..x })
-            .collect()
-    };
+    use chemoswim::hierarchy::train::read_metrics;
     for s in [1, 2] {
         let name = format!("seeds-seed-{s}");
         let (a, b) = (read_metrics(&here.join(&name)).unwrap(), read_metrics(&array.join(&name)).unwrap());
         assert_eq!(a.len(), 300);
-        assert_eq!(timeless(a), timeless(b), "seed {s}: the resubmitted run continues as an uninterrupted one");
+        assert_eq!(timeless(&a), timeless(&b), "seed {s}: the resubmitted run continues as an uninterrupted one");
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -189,3 +189,63 @@ pub fn timeless(m: &[chemoswim::hierarchy::train::Metrics]) -> Vec<chemoswim::hi
         })
         .collect()
 }
+
+/// A small training run (the N = 5 chain, 2 swimmers, 4-step rollouts, one hidden layer of 8):
+/// milliseconds per iteration, a checkpoint every 2. `{name}`, `{iterations}` and `{seed}`
+/// are filled in by [`small_training`].
+const SMALL_TRAINING: &str = r#"
+name = "{name}"
+iterations = {iterations}
+seed = {seed}
+threads = 1
+checkpoint_every = 2
+[scenario]
+name = "{name}-chain"
+batch = 2
+[scenario.swimmer]
+topology = "chain"
+hinges = 5
+[ppo]
+rollout_steps = 4
+minibatch = 4
+epochs = 1
+[net]
+hidden = [8]
+"#;
+
+/// [`SMALL_TRAINING`] for `name`, `iterations` and `seed`.
+pub fn small_training(name: &str, iterations: usize, seed: u64) -> String {
+    SMALL_TRAINING
+        .replace("{name}", name)
+        .replace("{iterations}", &iterations.to_string())
+        .replace("{seed}", &seed.to_string())
+}
+
+/// A static-source chemotaxis scenario for the N = 9 chain (the source at (4, 0), start jitter
+/// 0.5 L, capture radius 0.5) whose samples run a fraction of a second each: time limit
+/// `time_limit`.
+pub fn small_source_scenario(name: &str, time_limit: f64) -> String {
+    format!(
+        "name = \"{name}\"\nstart_at = \"centroid\"\njitter = {{ position = 0.5 }}\n[swimmer]\ntopology = \"chain\"\n\
+         hinges = 9\n[env]\nsensors = [\"angles\", \"concentration\"]\n[[env.field.sources]]\nstrength = 1.0\n\
+         path = {{ kind = \"static\", x = 4.0, y = 0.0 }}\n[success]\nradius = 0.5\ntime_limit = {time_limit:?}\n"
+    )
+}
+
+/// A JSON file without its `wall_seconds` fields (at any depth), for exact comparisons of
+/// reports.
+pub fn timeless_json(path: &std::path::Path) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                m.remove("wall_seconds");
+                m.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    let mut v = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    strip(&mut v);
+    v
+}

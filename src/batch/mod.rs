@@ -247,7 +247,7 @@ pub struct StepOutput {
 }
 
 /// Advances a batch by RL steps.
-pub trait Backend {
+pub trait Backend: Send {
     /// `cpu (T threads)` or `gpu (adapter name)`.
     fn describe(&self) -> String;
     /// Loads a state into the backend (uploads it for the GPU).

@@ -675,3 +675,11 @@ impl VecEnv {
         })
     }
 }
+
+// Environments move between threads (a Python binding releases the interpreter lock while
+// they step).
+const _: () = {
+    const fn assert_send<T: Send>() {}
+    assert_send::<VecEnv>();
+    assert_send::<crate::hierarchy::chemotaxis::HighLevelEnv>();
+};

@@ -157,6 +157,29 @@ impl LowLevelEnv {
         Ok((matrix(py, out.observations, b)?, out.rewards.into_pyarray(py), out.truncated, info))
     }
 
+    /// Seconds that `steps` steps with the same `actions` take in Rust alone, without crossing
+    /// into Python (the reference of the binding's overhead benchmark).
+    fn time_rust_steps(&self, py: Python<'_>, actions: PyReadonlyArray2<'_, f64>, steps: usize) -> PyResult<f64> {
+        let mut guard = locked(&self.env)?;
+        let (b, n) = (guard.len(), guard.swimmer().hinges());
+        if actions.shape() != [b, n] {
+            return Err(PyValueError::new_err(format!(
+                "actions must have shape ({b}, {n}), not {:?}",
+                actions.shape()
+            )));
+        }
+        let a: Vec<f64> = actions.as_array().iter().copied().collect();
+        let env: &mut VecEnv = &mut guard;
+        py.detach(|| {
+            let t0 = std::time::Instant::now();
+            for _ in 0..steps {
+                env.step(&a)?;
+            }
+            Ok::<f64, chemoswim::Error>(t0.elapsed().as_secs_f64())
+        })
+        .map_err(err)
+    }
+
     /// The whole state (JSON text): what `restore` needs to continue exactly.
     fn snapshot(&self) -> PyResult<String> {
         serde_json::to_string(&locked(&self.env)?.snapshot()).map_err(err)

@@ -59,8 +59,8 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Train(a) => train::run(a),
         Command::Plot(a) => plot::run(a),
         Command::EvalSkill(a) => eval_skill::run(a),
-        Command::Eval(a) => eval::run(a).map(|_| ()),
-        Command::Sweep(a) => eval::run_sweep(a).map(|_| ()),
+        Command::Eval(a) => eval::run(a).and_then(slurm::none_missing),
+        Command::Sweep(a) => eval::run_sweep(a).and_then(slurm::none_missing),
         Command::Bench(a) => bench::run(a),
         Command::Collect(a) => slurm::collect(a, &|argv| match parse(argv)? {
             Command::Eval(mut e) => {

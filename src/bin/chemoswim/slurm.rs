@@ -192,6 +192,18 @@ pub struct CollectArgs {
 /// What a collection found missing: the tasks' indices, for a resubmission.
 pub struct Missing(pub Vec<usize>);
 
+/// After `--slurm --wait`: tasks still missing are an error that says how to see them.
+pub fn none_missing(missing: Option<Missing>) -> Result<()> {
+    match missing {
+        None => Ok(()),
+        Some(Missing(m)) => bail!(
+            "{} tasks of the job have no result: `chemoswim collect <output>/slurm` names them and \
+             `--resubmit` submits them again",
+            m.len()
+        ),
+    }
+}
+
 /// `chemoswim collect`: re-reads the job's command and runs it in collect mode through
 /// `collect`, which returns the indices of the tasks whose results are missing.
 pub fn collect(a: CollectArgs, collect: &dyn Fn(Vec<String>) -> Result<Option<Missing>>) -> Result<()> {

@@ -146,7 +146,7 @@ fn run_seeds(a: &Args, seeds: &[u64]) -> Result<()> {
             command.extend(["--runs".into(), a.runs.display().to_string()]);
         }
         if slurm::submit(&a.slurm, &format!("chemoswim-train-{}", cfg.name), &dir, command, tasks, None)? {
-            return collect_seeds(a, &cfg, seeds).map(|_| ());
+            return collect_seeds(a, &cfg, seeds).and_then(slurm::none_missing);
         }
         return Ok(());
     }
@@ -161,7 +161,12 @@ fn run_seeds(a: &Args, seeds: &[u64]) -> Result<()> {
         eprintln!("seed {s}:");
         run(one)?;
     }
-    collect_seeds(a, &cfg, seeds).map(|_| ())
+    match collect_seeds(a, &cfg, seeds)? {
+        None => Ok(()),
+        Some(Missing(m)) => {
+            bail!("{} seeds did not reach their last iteration (interrupted): the same command goes on", m.len())
+        }
+    }
 }
 
 /// The seeds' runs put together: those not at their last iteration are missing (their task

@@ -30,6 +30,28 @@ fn pointers(v: &Value, prefix: String, out: &mut Vec<String>) {
     }
 }
 
+/// Replaces one value of `v` (at a random JSON pointer) by an extreme, mistyped or empty one;
+/// returns what was done.
+fn mutate_json(v: &mut Value, rng: &mut StdRng) -> String {
+    let mut all = Vec::new();
+    pointers(v, String::new(), &mut all);
+    let at = all[rng.random_range(0..all.len())].clone();
+    let replacement = match rng.random_range(0..9) {
+        0 => Value::from(0),
+        1 => Value::from(-1),
+        2 => Value::from(u64::MAX),
+        3 => Value::from(1e300),
+        4 => Value::from("x"),
+        5 => Value::Null,
+        6 => Value::Array(vec![]),
+        7 => Value::Object(Default::default()),
+        _ => Value::from(1_000_000_000u64),
+    };
+    let what = format!("{at} set to {replacement}");
+    *v.pointer_mut(&at).unwrap() = replacement;
+    what
+}
+
 /// Mutates `dir/model.bpk` or `dir/policy.json`; returns what was done and the file's name.
 fn corrupt(dir: &Path, rng: &mut StdRng) -> (String, &'static str) {
     if rng.random_bool(0.5) {
@@ -63,22 +85,7 @@ fn corrupt(dir: &Path, rng: &mut StdRng) -> (String, &'static str) {
     } else {
         let path = dir.join("policy.json");
         let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-        let mut all = Vec::new();
-        pointers(&v, String::new(), &mut all);
-        let at = all[rng.random_range(0..all.len())].clone();
-        let replacement = match rng.random_range(0..9) {
-            0 => Value::from(0),
-            1 => Value::from(-1),
-            2 => Value::from(u64::MAX),
-            3 => Value::from(1e300),
-            4 => Value::from("x"),
-            5 => Value::Null,
-            6 => Value::Array(vec![]),
-            7 => Value::Object(Default::default()),
-            _ => Value::from(1_000_000_000u64),
-        };
-        let what = format!("{at} set to {replacement}");
-        *v.pointer_mut(&at).unwrap() = replacement;
+        let what = mutate_json(&mut v, rng);
         std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
         (what, "policy.json")
     }
@@ -289,22 +296,7 @@ fn corrupt_checkpoint(run: &Path, rng: &mut StdRng) -> (String, String, bool) {
         _ => {
             let path = ckpt.join("state.json");
             let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-            let mut all = Vec::new();
-            pointers(&v, String::new(), &mut all);
-            let at = all[rng.random_range(0..all.len())].clone();
-            let replacement = match rng.random_range(0..9) {
-                0 => Value::from(0),
-                1 => Value::from(-1),
-                2 => Value::from(u64::MAX),
-                3 => Value::from(1e300),
-                4 => Value::from("x"),
-                5 => Value::Null,
-                6 => Value::Array(vec![]),
-                7 => Value::Object(Default::default()),
-                _ => Value::from(1_000_000_000u64),
-            };
-            let what = format!("state.json {at} set to {replacement}");
-            *v.pointer_mut(&at).unwrap() = replacement;
+            let what = format!("state.json {}", mutate_json(&mut v, rng));
             let bytes = serde_json::to_vec(&v).unwrap();
             std::fs::write(&path, &bytes).unwrap();
             let consistent = rng.random_bool(0.5);

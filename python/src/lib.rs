@@ -60,6 +60,15 @@ fn matrix<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>, rows: usize) 
     Ok(Array2::from_shape_vec((rows, cols), values).map_err(err)?.into_pyarray(py))
 }
 
+/// `actions` as the flat `[B x N]` rates of `env`, refused with its shape when it has another.
+fn actions_of(env: &VecEnv, actions: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<f64>> {
+    let (b, n) = (env.len(), env.swimmer().hinges());
+    if actions.shape() != [b, n] {
+        return Err(PyValueError::new_err(format!("actions must have shape ({b}, {n}), not {:?}", actions.shape())));
+    }
+    Ok(actions.as_array().iter().copied().collect())
+}
+
 /// What a step returns to Python: observations, rewards, whether a segment ended, the info.
 type StepResult<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>, bool, Bound<'py, PyDict>);
 
@@ -128,14 +137,8 @@ impl LowLevelEnv {
     /// swimmers that failed in this step (frozen from then on).
     fn step<'py>(&self, py: Python<'py>, actions: PyReadonlyArray2<'py, f64>) -> PyResult<StepResult<'py>> {
         let mut guard = locked(&self.env)?;
-        let (b, n) = (guard.len(), guard.swimmer().hinges());
-        if actions.shape() != [b, n] {
-            return Err(PyValueError::new_err(format!(
-                "actions must have shape ({b}, {n}), not {:?}",
-                actions.shape()
-            )));
-        }
-        let a: Vec<f64> = actions.as_array().iter().copied().collect();
+        let b = guard.len();
+        let a = actions_of(&guard, &actions)?;
         let env: &mut VecEnv = &mut guard;
         let out = py.detach(|| env.step(&a)).map_err(err)?;
         let info = PyDict::new(py);
@@ -161,14 +164,7 @@ impl LowLevelEnv {
     /// into Python (the reference of the binding's overhead benchmark).
     fn time_rust_steps(&self, py: Python<'_>, actions: PyReadonlyArray2<'_, f64>, steps: usize) -> PyResult<f64> {
         let mut guard = locked(&self.env)?;
-        let (b, n) = (guard.len(), guard.swimmer().hinges());
-        if actions.shape() != [b, n] {
-            return Err(PyValueError::new_err(format!(
-                "actions must have shape ({b}, {n}), not {:?}",
-                actions.shape()
-            )));
-        }
-        let a: Vec<f64> = actions.as_array().iter().copied().collect();
+        let a = actions_of(&guard, &actions)?;
         let env: &mut VecEnv = &mut guard;
         py.detach(|| {
             let t0 = std::time::Instant::now();

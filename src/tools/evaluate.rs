@@ -489,10 +489,14 @@ pub enum Chunks {
     Missing(Vec<usize>),
 }
 
+/// The samples per chunk of an evaluation of `samples` (`chunking.chunk`, 0 for all at once).
+pub fn chunk_size(samples: usize, chunking: &Chunking) -> usize {
+    if chunking.chunk == 0 { samples } else { chunking.chunk.min(samples) }
+}
+
 /// The number of chunks of `chunking.chunk` samples in an evaluation of `samples`.
 pub fn chunk_count(samples: usize, chunking: &Chunking) -> usize {
-    let chunk = if chunking.chunk == 0 { samples } else { chunking.chunk.min(samples) };
-    samples.div_ceil(chunk.max(1))
+    samples.div_ceil(chunk_size(samples, chunking).max(1))
 }
 
 /// Writes (or, with `chunking.resume`, checks) the plan of an evaluation into `dir`, dropping
@@ -516,7 +520,7 @@ fn checked_chunk(scenario: &Scenario, opts: &EvalOptions, chunking: &Chunking) -
     if samples == 0 {
         return Err(invalid("samples", 0, "must be at least 1"));
     }
-    let chunk = if chunking.chunk == 0 { samples } else { chunking.chunk.min(samples) };
+    let chunk = chunk_size(samples, chunking);
     if chunk < samples && scenario.shared_fluid.is_some() {
         return Err(invalid("chunk", chunk, "swimmers in one fluid move together: give a chunk of all the samples"));
     }

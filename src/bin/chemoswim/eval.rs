@@ -136,11 +136,6 @@ fn piece_tasks(values: &[String], chunks: usize, samples: usize, chunk: usize) -
     tasks
 }
 
-/// The samples per chunk.
-fn chunk_size(chunking: &Chunking, samples: usize) -> usize {
-    if chunking.chunk == 0 { samples } else { chunking.chunk.min(samples) }
-}
-
 /// The task indices of missing pieces (value, chunk) in a job of `chunks` chunks per value.
 fn missing_tasks(pieces: &[(usize, usize)], chunks: usize) -> Missing {
     Missing(pieces.iter().map(|&(v, c)| v * chunks + c).collect())
@@ -176,7 +171,7 @@ pub fn run(a: EvalCmd) -> Result<Option<Missing>> {
     if a.slurm.slurm {
         evaluate::prepare_chunks(&sc, &opts, &controller, &chunking, &dir)
             .with_context(|| format!("--output {}", dir.display()))?;
-        let tasks = piece_tasks(&[String::new()], chunks, opts.samples, chunk_size(&chunking, opts.samples));
+        let tasks = piece_tasks(&[String::new()], chunks, opts.samples, evaluate::chunk_size(opts.samples, &chunking));
         let name = format!("chemoswim-eval-{}", sc.name);
         if !slurm::submit(&a.slurm, &name, &dir.join("slurm"), slurm::command_without_slurm(), tasks, Some(&dir))? {
             return Ok(None);
@@ -250,7 +245,7 @@ pub fn run_sweep(a: SweepCmd) -> Result<Option<Missing>> {
         evaluate::sweep_pieces(&text, param, &a.values, &opts, &controller, &dir, &chunking)
             .with_context(|| format!("--param {param}"))?;
         let values: Vec<String> = a.values.iter().map(|v| format!("{param}={v}, ")).collect();
-        let tasks = piece_tasks(&values, chunks, opts.samples, chunk_size(&chunking, opts.samples));
+        let tasks = piece_tasks(&values, chunks, opts.samples, evaluate::chunk_size(opts.samples, &chunking));
         let name = format!("chemoswim-sweep-{}", sc.name);
         if !slurm::submit(&a.slurm, &name, &dir.join("slurm"), slurm::command_without_slurm(), tasks, Some(&dir))? {
             return Ok(None);

@@ -435,3 +435,47 @@ fn the_overshoot_penalty_grows_with_the_refused_push() {
     let err = s.build_cpu(1).err().unwrap().to_string();
     assert!(err.contains("reward.null_overshoot"), "{err}");
 }
+
+/// `reward.measure = "progress"`: a step pays lambda times the centroid's velocity along the
+/// body's rear-to-front axis at its start (in Omega_hat L), for the chain and the ring; the
+/// same stroke rewarded backward pays the opposite, a mirrored stroke the same.
+#[test]
+fn the_progress_reward_is_the_velocity_along_the_body_axis() {
+    use chemoswim::env::RewardMeasure;
+    for name in ["skill-chain-forward", "skill-ring-forward"] {
+        let mut s = shipped(name);
+        s.batch = 1;
+        s.env.reward.measure = RewardMeasure::Progress;
+        s.env.reward.lambda = 100.0;
+        let n = s.swimmer.hinges;
+        let mut e = s.build_cpu(1).unwrap();
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(3);
+        let mut checked = 0;
+        for _ in 0..30 {
+            let axis = e.axis(0);
+            assert!((axis[0].hypot(axis[1]) - 1.0).abs() < 1e-12, "{name}: a unit axis");
+            let a: Vec<f64> = (0..n).map(|_| rand::RngExt::random_range(&mut rng, -0.3..0.3)).collect();
+            let out = e.step(&a).unwrap();
+            let info = &out.info[0];
+            if info.null {
+                continue;
+            }
+            let v = info.centroid_velocity;
+            let want = 100.0 * (v[0] * axis[0] + v[1] * axis[1]) / s.omega_hat;
+            let got = f64::from(out.rewards[0]);
+            assert!((got - want).abs() <= 1e-5 * want.abs().max(1e-3), "{name}: {got} vs {want}");
+            checked += 1;
+        }
+        assert!(checked >= 10, "{name}: only {checked} admissible steps");
+    }
+    // The chain rewarded backward: the axis turns round, the reward changes sign.
+    let mut s = shipped("skill-chain-forward");
+    s.batch = 1;
+    s.env.reward.measure = RewardMeasure::Progress;
+    let forward = s.build_cpu(1).unwrap().axis(0);
+    s.env.reward.backward = true;
+    let backward = s.build_cpu(1).unwrap().axis(0);
+    assert!((forward[0] + backward[0]).abs() < 1e-15 && (forward[1] + backward[1]).abs() < 1e-15);
+    // The straight chain heading +x points +x.
+    assert!((forward[0] - 1.0).abs() < 1e-12, "{forward:?}");
+}

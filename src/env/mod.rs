@@ -68,6 +68,29 @@ pub struct RewardConfig {
     /// gets no gradient out; this one points back inside. None: the flat reward alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub null_overshoot: Option<f64>,
+    /// What a (not null) step is rewarded for: the tip pressure difference (the paper's) or
+    /// the progress along the body's axis.
+    #[serde(default, skip_serializing_if = "is_pressure")]
+    pub measure: RewardMeasure,
+}
+
+/// What the skill reward measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardMeasure {
+    /// `lambda (p_front - p_rear) / (mu Omega_hat)`, the paper's.
+    #[default]
+    Pressure,
+    /// `lambda v . e / (Omega_hat L)`: the centroid's velocity over the step along the body's
+    /// axis at its start, `e` the unit vector from rear to front with the same weights as the
+    /// pressures' (chain: rear tip to front tip; ring: rear half's vertex mean to the front
+    /// half's). Between walls a step's tip pressures are dominated by the walls' lubrication
+    /// pressure, not by the stroke's thrust, so a confined skill is rewarded for its progress.
+    Progress,
+}
+
+fn is_pressure(m: &RewardMeasure) -> bool {
+    *m == RewardMeasure::Pressure
 }
 
 fn ten() -> f64 {
@@ -83,6 +106,7 @@ impl Default for RewardConfig {
             halves: RingHalves::Paper,
             null_reward: None,
             null_overshoot: None,
+            measure: RewardMeasure::Pressure,
         }
     }
 }
@@ -493,6 +517,19 @@ impl VecEnv {
         }
     }
 
+    /// Swimmer `i`'s axis: the unit vector from its rear to its front as the reward weighs
+    /// them ([`Self::pressure_difference`] of the vertices' coordinates); zero if they meet.
+    pub fn axis(&self, i: usize) -> [f64; 2] {
+        let n = self.swimmer.hinges();
+        let verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
+        let v = self.swimmer.vertices_count();
+        let xs: Vec<f64> = verts[..v].iter().map(|p| p[0]).collect();
+        let ys: Vec<f64> = verts[..v].iter().map(|p| p[1]).collect();
+        let (dx, dy) = (self.pressure_difference(&xs), self.pressure_difference(&ys));
+        let len = dx.hypot(dy);
+        if len > 0.0 { [dx / len, dy / len] } else { [0.0, 0.0] }
+    }
+
     /// `reward.null_overshoot` times the bound excess of an action from `theta` (0 without it).
     fn null_overshoot(&self, theta: &[f64], action: &[f64]) -> f64 {
         let (Some(k), Some(b)) = (self.cfg.reward.null_overshoot, self.cfg.bounds) else { return 0.0 };
@@ -609,6 +646,11 @@ impl VecEnv {
                 (self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n]), self.state.pose[3 * i + 2])
             })
             .collect();
+        // The body's axis at the step's start, for the progress reward only.
+        let axes: Vec<[f64; 2]> = match self.cfg.reward.measure {
+            RewardMeasure::Pressure => Vec::new(),
+            RewardMeasure::Progress => (0..b).map(|i| self.axis(i)).collect(),
+        };
         // The start's angles, for the overshoot penalty only.
         let theta0 = if self.cfg.reward.null_overshoot.is_some() { self.state.theta.clone() } else { Vec::new() };
         let was_frozen = self.frozen.clone();
@@ -649,6 +691,9 @@ impl VecEnv {
                     None => 0.0,
                 };
                 (null_reward - over) as f32
+            } else if let Some(e) = axes.get(i) {
+                let progress = ((c[0] - c0[0]) * e[0] + (c[1] - c0[1]) * e[1]) / self.rl_step;
+                (self.cfg.reward.lambda * progress / self.cfg.omega_hat) as f32
             } else {
                 (scale * dp) as f32
             });

@@ -123,6 +123,19 @@ pub struct HighLevelConfig {
     /// the scenario's sources); none: the targets stay.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub relocate: Option<Relocate>,
+    /// With a confined skill among the primitives: low-level steps a swimmer keeps the
+    /// squeezed stroke after its last stroke refused at a wall (a reflex of the low level;
+    /// the upper level goes on choosing the primitive). Default 50 (about four chain strokes).
+    #[serde(default = "fifty", skip_serializing_if = "is_fifty")]
+    pub squeeze_hold: usize,
+}
+
+fn fifty() -> usize {
+    50
+}
+
+fn is_fifty(x: &usize) -> bool {
+    *x == 50
 }
 
 fn is_default<T: Default + PartialEq>(x: &T) -> bool {
@@ -154,6 +167,7 @@ impl HighLevelConfig {
             sample_primitives: false,
             reward: HighReward::Concentration,
             relocate: None,
+            squeeze_hold: fifty(),
         }
     }
 
@@ -170,6 +184,9 @@ impl HighLevelConfig {
         }
         if let Some(r) = &self.relocate {
             r.validate()?;
+        }
+        if !(1..=1_000_000).contains(&self.squeeze_hold) {
+            return Err(invalid("high.squeeze_hold", self.squeeze_hold, "must lie in 1..=1000000"));
         }
         Ok(())
     }
@@ -212,6 +229,8 @@ pub struct HighLevelEnv {
     reached: Vec<u64>,
     /// The sample index of swimmer 0: every draw of swimmer `i` is seeded by `first_index + i`.
     first_index: usize,
+    /// Low-level steps each swimmer still swims its squeezed stroke (confined skill only).
+    squeezing: Vec<usize>,
 }
 
 /// The high level's own state, saved in checkpoints beside the swimmers'.
@@ -231,6 +250,10 @@ pub struct HighState {
     /// Targets each swimmer has reached (`relocate` only; seeds the next target).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub reached: Vec<u64>,
+    /// Low-level steps each swimmer still swims its squeezed stroke (primitives with a
+    /// confined skill only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub squeezing: Vec<usize>,
 }
 
 impl HighLevelEnv {
@@ -282,6 +305,7 @@ impl HighLevelEnv {
             sources,
             reached: vec![0; b],
             first_index,
+            squeezing: vec![0; b],
         };
         for i in 0..b {
             h.coarse(i);
@@ -304,6 +328,8 @@ impl HighLevelEnv {
                 None => Vec::new(),
             },
             reached: if self.cfg.relocate.is_some() { self.reached.clone() } else { Vec::new() },
+            // Empty without a confined skill: such checkpoints stay as they were.
+            squeezing: if self.prims.has_confined() { self.squeezing.clone() } else { Vec::new() },
         }
     }
 
@@ -321,7 +347,15 @@ impl HighLevelEnv {
                 format!("[high] relocate needs one target per swimmer ({b})"),
             ));
         }
+        let squeezing = match (self.prims.has_confined(), high.squeezing.len()) {
+            (false, _) | (true, 0) => vec![0; b],
+            (true, n) if n == b => high.squeezing.clone(),
+            (true, n) => {
+                return Err(invalid("checkpoint.high.squeezing", n, format!("the environment has {b} swimmers")));
+            }
+        };
         self.env.restore(env)?;
+        self.squeezing = squeezing;
         if relocating {
             for (i, t) in high.targets.iter().enumerate() {
                 if let Some(p) = *t {
@@ -470,7 +504,7 @@ impl RlEnv for HighLevelEnv {
             self.current[i] = (self.current[i] + adj) % p;
         }
         let before: Vec<f64> = (0..b).map(|i| self.reward_measure(i)).collect();
-        let mut nulls = 0usize;
+        let (mut nulls, mut squeezed) = (0usize, 0usize);
         let mut last = Vec::new();
         for _ in 0..self.cfg.interval {
             let mut low = Vec::with_capacity(b * n);
@@ -481,10 +515,24 @@ impl RlEnv for HighLevelEnv {
             for i in 0..b {
                 let theta = self.env.angles(i);
                 let mut rng = step_seed.map(|s| StdRng::seed_from_u64(indexed_seed(s, self.first_index + i)));
-                let a = self.prims.act(self.current[i], &theta, rng.as_mut())?;
+                let a = if self.squeezing[i] > 0 {
+                    self.squeezing[i] -= 1;
+                    squeezed += 1;
+                    self.prims.act_confined(self.current[i], &theta, rng.as_mut())?
+                } else {
+                    self.prims.act(self.current[i], &theta, rng.as_mut())?
+                };
                 low.extend(a.iter().map(|&x| f64::from(x)));
             }
             let out = self.env.step(&low)?;
+            if self.prims.has_confined() {
+                // The reflex: a stroke refused at a wall switches to the squeezed stroke.
+                for (s, info) in self.squeezing.iter_mut().zip(&out.info) {
+                    if info.contact {
+                        *s = self.cfg.squeeze_hold;
+                    }
+                }
+            }
             for f in &out.failures {
                 if !self.tolerate_failures {
                     return Err(Error::SolveFailed(format!("swimmer {} was flagged: {}", f.index, f.reason)));
@@ -511,6 +559,9 @@ impl RlEnv for HighLevelEnv {
         let moved = self.relocate_reached()?;
         if self.cfg.relocate.is_some() {
             stats.push(("targets_reached", moved as f64));
+        }
+        if self.prims.has_confined() {
+            stats.push(("squeezed_fraction", squeezed as f64 / (b * self.cfg.interval) as f64));
         }
         Ok(Transition { observations: self.observe(), rewards, truncated: false, stats })
     }

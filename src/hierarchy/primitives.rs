@@ -8,6 +8,12 @@
 //!
 //! A primitive `T p T^-1` runs policy `p` on the transformed angles and maps its action back.
 //! Observations are the joint angles (offsets from the rest shape), the skills' only sensor.
+//!
+//! Either set may carry a *confined* skill: a forward stroke trained between two walls at a
+//! constriction's gap. It stands in for a primitive while the swimmer is squeezed (its strokes
+//! refused at a wall, [`crate::hierarchy::chemotaxis`]): the chain's forward group {1, 2, 6}
+//! takes it as it is, the backward group {3, 4, 5} its fore-aft flip; ring primitive k takes it
+//! turned by k.
 
 use crate::error::{Result, invalid};
 use crate::hierarchy::train::Policy;
@@ -66,18 +72,47 @@ fn flip(x: &[f32]) -> Vec<f32> {
 pub struct ChainPrimitives {
     forward: Policy,
     left_forward: Policy,
+    confined: Option<Policy>,
+}
+
+/// Refuses a primitive skill that observes more than the angles (what the primitives feed it).
+fn angles_only(p: &Policy) -> Result<()> {
+    let sensors = &p.meta.config.scenario()?.env.sensors;
+    if sensors.as_slice() != [crate::env::Sensor::Angles] {
+        return Err(invalid("primitive policy", &p.meta.config.name, "must observe the angles only"));
+    }
+    Ok(())
+}
+
+/// Refuses a confined skill of another body than the primitives'.
+fn same_body(confined: &Policy, skill: &Policy) -> Result<()> {
+    angles_only(confined)?;
+    if confined.meta.observation_len != skill.meta.observation_len {
+        return Err(invalid(
+            "confined policy",
+            &confined.meta.config.name,
+            format!(
+                "observes {} angles, the primitives' skills {}",
+                confined.meta.observation_len, skill.meta.observation_len
+            ),
+        ));
+    }
+    Ok(())
 }
 
 impl ChainPrimitives {
     /// From the two trained skills (their observation must be the angles alone).
     pub fn new(forward: Policy, left_forward: Policy) -> Result<Self> {
-        for p in [&forward, &left_forward] {
-            let sensors = &p.meta.config.scenario()?.env.sensors;
-            if sensors.as_slice() != [crate::env::Sensor::Angles] {
-                return Err(invalid("primitive policy", &p.meta.config.name, "must observe the angles only"));
-            }
-        }
-        Ok(Self { forward, left_forward })
+        angles_only(&forward)?;
+        angles_only(&left_forward)?;
+        Ok(Self { forward, left_forward, confined: None })
+    }
+
+    /// With a confined forward skill (the squeezed stroke of every primitive).
+    pub fn with_confined(mut self, forward: Policy) -> Result<Self> {
+        same_body(&forward, &self.forward)?;
+        self.confined = Some(forward);
+        Ok(self)
     }
 
     /// The action `[N]` of primitive `which` at angles `theta` (offsets from straight).
@@ -96,6 +131,17 @@ impl ChainPrimitives {
             RightBackward => (&self.left_forward, true, true),
             RightForward => (&self.left_forward, true, false),
         };
+        Self::transformed(p, mirrored, flipped, theta, rng)
+    }
+
+    /// The squeezed stroke of primitive `which` (the confined skill, flipped for the backward
+    /// group), or none without a confined skill.
+    pub fn act_confined(&self, which: ChainPrimitive, theta: &[f32], rng: Option<&mut StdRng>) -> Option<Vec<f32>> {
+        let p = self.confined.as_ref()?;
+        Some(Self::transformed(p, false, !which.is_forward(), theta, rng))
+    }
+
+    fn transformed(p: &Policy, mirrored: bool, flipped: bool, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
         // T = mirror and/or flip; both are involutions and commute.
         let t = |x: &[f32]| {
             let y = if flipped { flip(x) } else { x.to_vec() };
@@ -112,6 +158,7 @@ impl ChainPrimitives {
 pub struct RingPrimitives {
     skill: Policy,
     n: usize,
+    confined: Option<Policy>,
 }
 
 impl RingPrimitives {
@@ -126,7 +173,14 @@ impl RingPrimitives {
             ));
         }
         let n = sc.swimmer.hinges;
-        Ok(Self { skill, n })
+        Ok(Self { skill, n, confined: None })
+    }
+
+    /// With a confined polarity-0 skill (primitive k's squeezed stroke is it turned by k).
+    pub fn with_confined(mut self, skill: Policy) -> Result<Self> {
+        same_body(&skill, &self.skill)?;
+        self.confined = Some(skill);
+        Ok(self)
     }
 
     /// Number of primitives (= N).
@@ -146,11 +200,21 @@ impl RingPrimitives {
 
     /// As [`RingPrimitives::act`], the actions sampled from the policy when `rng` is given.
     pub fn act_with(&self, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
-        let n = self.n;
+        Self::rotated(&self.skill, k, theta, rng)
+    }
+
+    /// The squeezed stroke of primitive `k` (the confined skill turned by k), or none without
+    /// a confined skill.
+    pub fn act_confined(&self, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Option<Vec<f32>> {
+        Some(Self::rotated(self.confined.as_ref()?, k, theta, rng))
+    }
+
+    fn rotated(skill: &Policy, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
+        let n = theta.len();
         let rotated: Vec<f32> = (0..n).map(|i| theta[(i + k) % n]).collect();
         let a = match rng {
-            Some(rng) => self.skill.sample(&rotated, 1, rng, false),
-            None => self.skill.act(&rotated, 1),
+            Some(rng) => skill.sample(&rotated, 1, rng, false),
+            None => skill.act(&rotated, 1),
         };
         (0..n).map(|i| a[(i + n - k % n) % n]).collect()
     }
@@ -194,6 +258,27 @@ impl Primitives {
             Primitives::Ring(r) => r.act_with(index, theta, rng),
         })
     }
+
+    /// Whether the set has a confined skill.
+    pub fn has_confined(&self) -> bool {
+        match self {
+            Primitives::Chain(c) => c.confined.is_some(),
+            Primitives::Ring(r) => r.confined.is_some(),
+        }
+    }
+
+    /// The squeezed stroke of primitive `index`: as [`Self::act`] with the confined skill, or
+    /// the primitive's own stroke when the set has none.
+    pub fn act_confined(&self, index: usize, theta: &[f32], mut rng: Option<&mut StdRng>) -> Result<Vec<f32>> {
+        let squeezed = match self {
+            Primitives::Chain(c) => c.act_confined(ChainPrimitive::from_index(index + 1)?, theta, rng.as_deref_mut()),
+            Primitives::Ring(r) => r.act_confined(index, theta, rng.as_deref_mut()),
+        };
+        match squeezed {
+            Some(a) => Ok(a),
+            None => self.act(index, theta, rng),
+        }
+    }
 }
 
 /// The primitives' policy folders shipped in `policies/`, found from the working directory or
@@ -212,17 +297,28 @@ pub fn default_primitives(topology: Topology) -> Vec<PathBuf> {
 }
 
 /// Loads the primitives of `topology` from policy folders (chain: forward, left-forward;
-/// ring: the polarity-0 skill).
+/// ring: the polarity-0 skill), each set optionally followed by a confined skill's folder.
 pub fn load_primitives(topology: Topology, dirs: &[PathBuf]) -> Result<Primitives> {
+    let confined = |c: Option<&PathBuf>| c.map(|d| Policy::load(d)).transpose();
     match (topology, dirs) {
-        (Topology::Chain, [f, l]) => {
-            Ok(Primitives::Chain(Box::new(ChainPrimitives::new(Policy::load(f)?, Policy::load(l)?)?)))
+        (Topology::Chain, [f, l, rest @ ..]) if rest.len() <= 1 => {
+            let mut c = ChainPrimitives::new(Policy::load(f)?, Policy::load(l)?)?;
+            if let Some(p) = confined(rest.first())? {
+                c = c.with_confined(p)?;
+            }
+            Ok(Primitives::Chain(Box::new(c)))
         }
-        (Topology::Ring, [r]) => Ok(Primitives::Ring(Box::new(RingPrimitives::new(Policy::load(r)?)?))),
+        (Topology::Ring, [r, rest @ ..]) if rest.len() <= 1 => {
+            let mut r = RingPrimitives::new(Policy::load(r)?)?;
+            if let Some(p) = confined(rest.first())? {
+                r = r.with_confined(p)?;
+            }
+            Ok(Primitives::Ring(Box::new(r)))
+        }
         _ => Err(invalid(
             "primitives",
             dirs.len(),
-            "the chain takes two policy folders (forward, left-forward), the ring one",
+            "the chain takes two policy folders (forward, left-forward), the ring one, each optionally followed by a confined skill's",
         )),
     }
 }

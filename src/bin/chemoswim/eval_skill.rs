@@ -30,6 +30,11 @@ pub struct Args {
     /// Sample the actions from the policy (with this seed) instead of taking its mean.
     #[arg(long)]
     stochastic: Option<u64>,
+    /// Swim in this scenario instead of the one the skill was trained in (its walls, channel,
+    /// flow and start; e.g. a free-space skill between the walls of a confined one's). It must
+    /// have the skill's swimmer and sensors.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
     /// Evaluate in this medium instead of the one the skill was trained in (a skill trained in
     /// water, swum in the gel).
     #[command(flatten)]
@@ -58,6 +63,21 @@ fn in_medium(mut p: Policy, m: Medium) -> Result<Policy> {
     let sc = p.meta.config.scenario.as_mut().ok_or_else(|| anyhow::anyhow!("the policy's config has no scenario"))?;
     sc.medium = m;
     sc.validate()?;
+    Ok(p)
+}
+
+/// The policy with its training scenario replaced by the scenario file `path`.
+fn in_scenario(mut p: Policy, path: &std::path::Path) -> Result<Policy> {
+    let (_, new) = chemoswim::env::Scenario::read(path).context("--scenario")?;
+    let old = p.meta.config.scenario()?;
+    if new.swimmer != old.swimmer || new.env.sensors != old.env.sensors {
+        anyhow::bail!(
+            "--scenario {}: the skill {} was trained on another swimmer or other sensors than this scenario has",
+            path.display(),
+            p.meta.config.name
+        );
+    }
+    p.meta.config.scenario = Some(new);
     Ok(p)
 }
 
@@ -120,6 +140,9 @@ pub fn run(a: Args) -> Result<()> {
         anyhow::bail!("give one --policy (several only with --alphas)");
     };
     let mut p = Policy::load(dir)?;
+    if let Some(path) = &a.scenario {
+        p = in_scenario(p, path)?;
+    }
     if let Some(m) = a.medium.medium()? {
         p = in_medium(p, m)?;
     }

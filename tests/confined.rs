@@ -160,3 +160,23 @@ fn chains_squeeze_between_walls_and_a_snapshot_keeps_it() {
     let moved = stuck.positions();
     assert!((0..2).all(|i| (moved[i][0] - start[i][0]).abs() < 0.05), "{start:?} -> {moved:?}");
 }
+
+/// The shipped chain level in the 0.3 L constriction (samples 3 and 4 of the README's 30,
+/// seed 1): with the confined skill both squeeze through the gap and reach the source within
+/// 500 time units (at 395 and 483 in the full evaluation); with the free-space primitives
+/// alone neither gets through the gap (their centroids stay over 2.9 from the source, 3.2 away
+/// at the gap).
+#[test]
+fn the_chain_level_squeezes_through_the_gap_with_the_confined_skill() {
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, run_chunk};
+    let mut s = scenario("constriction-chain-0.3");
+    s.success.time_limit = 500.0;
+    let dir = root().join("policies/chain-chemotaxis");
+    let controller = Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir, sampled: true };
+    let opts = EvalOptions { samples: 30, seed: 1, threads: 2, gpu: None, progress: false };
+    let outcomes = |prims| run_chunk(&s, prims, &opts, &controller, 3, 2).unwrap().outcomes;
+    let squeezed = outcomes(chain(true));
+    assert!(squeezed.iter().all(|o| o.success), "through the gap with the confined skill: {squeezed:?}");
+    let free = outcomes(chain(false));
+    assert!(free.iter().all(|o| o.min_distance > 2.9), "held in the mouth without it: {free:?}");
+}

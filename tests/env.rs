@@ -193,8 +193,8 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         count += 1;
     }
     assert_eq!(
-        count, 28,
-        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, the gel's four skills and static source, the groups of four and eight with their comparisons, and the skill in pairs"
+        count, 30,
+        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, the gel's four skills and static source, the groups of four and eight with their comparisons, the skill in pairs, and the chain's and the ring's skills between walls"
     );
 }
 
@@ -478,4 +478,42 @@ fn the_progress_reward_is_the_velocity_along_the_body_axis() {
     assert!((forward[0] + backward[0]).abs() < 1e-15 && (forward[1] + backward[1]).abs() < 1e-15);
     // The straight chain heading +x points +x.
     assert!((forward[0] - 1.0).abs() < 1e-12, "{forward:?}");
+}
+
+/// `start_shape`: every swimmer starts in it (the flattened ring of the confined ring skill
+/// closes and fits its channel); a ring that does not close, an angle past its bound, a wrong
+/// length and vertices closer than the minimum are refused naming the key.
+#[test]
+fn a_start_shape_is_used_and_checked() {
+    let s = shipped("skill-ring-forward-confined-0.5");
+    let shape = s.start_shape.clone().unwrap();
+    let state = s.initial_state().unwrap();
+    assert_eq!(&state.theta[20..40], shape.as_slice());
+    let sw = s.swimmer.build().unwrap();
+    let p = &state.pose[..3];
+    let v = sw.vertices(chemoswim::sim::swimmer::Pose { x: p[0], y: p[1], heading: p[2] }, &shape);
+    let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(lo, hi), q| (lo.min(q[1]), hi.max(q[1])));
+    assert!(lo > 0.05 && hi < 0.45, "the stadium fits the 0.5 channel: y in [{lo}, {hi}]");
+    assert!((v[0][1] - v[9][1]).abs() > 0.3 && (v[0][0] - v[9][0]).abs() < 1e-12, "vertex 9 mirrors vertex 0");
+    let e = s.build_cpu(1).unwrap();
+    let axis = e.axis(0);
+    assert!((axis[0] - 1.0).abs() < 1e-12, "the polarity axis runs along the channel: {axis:?}");
+    let refused = |shape: Vec<f64>| {
+        let mut t = s.clone();
+        t.start_shape = Some(shape);
+        t.validate().err().map(|e| e.to_string()).unwrap_or_default()
+    };
+    let mut open = shape.clone();
+    open[3] += 0.01;
+    open[4] -= 0.01;
+    assert!(refused(open).contains("start_shape"), "a ring that does not close");
+    assert!(refused(shape[..19].to_vec()).contains("start_shape"), "a wrong length");
+    let mut chain = shipped("skill-chain-forward");
+    chain.start_shape = Some(vec![0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0]);
+    let err = chain.validate().err().unwrap().to_string();
+    assert!(err.contains("start_shape"), "an angle past its bound: {err}");
+    chain.start_shape = Some(vec![0.1; 9]);
+    chain.batch = 2;
+    let c = chain.initial_state().unwrap();
+    assert_eq!(c.theta, vec![0.1; 18]);
 }

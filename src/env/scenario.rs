@@ -104,9 +104,15 @@ pub struct Scenario {
     /// Swimmers run side by side (independent samples).
     #[serde(default = "one_swimmer")]
     pub batch: usize,
-    /// Where every swimmer starts (rest shape).
+    /// Where every swimmer starts (in `start_shape`).
     #[serde(default)]
     pub start: Pose,
+    /// The shape every swimmer starts in: its shape variables as the state holds them (chain:
+    /// the hinge angles; ring: the turning angles at vertices 1..N-1 and 0, which sum to
+    /// `2 pi` and close the polygon), within the bounds, links not crossing. None: the rest
+    /// shape (straight chain, regular ring). E.g. a ring flattened to fit a channel.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_shape: Option<Vec<f64>>,
     /// What `start` places: vertex 0 (`"vertex"`, the default) or the centroid (`"centroid"`).
     #[serde(default)]
     pub start_at: StartAnchor,
@@ -199,6 +205,21 @@ impl Scenario {
     /// Checks the values serde cannot.
     pub fn validate(&self) -> Result<()> {
         self.physics().validate()?;
+        if let Some(shape) = &self.start_shape {
+            let sw = self.swimmer.build()?;
+            let bounds = self.batch_config()?.bounds()?;
+            sw.validate_shape(shape, &bounds)
+                .map_err(|e| invalid("start_shape", format!("{shape:?}"), e.to_string()))?;
+            if let Some(d) = self.null_rule.min_vertex_distance
+                && sw.min_vertex_distance(shape) < d * sw.length()
+            {
+                return Err(invalid(
+                    "start_shape",
+                    format!("{shape:?}"),
+                    format!("two vertices are closer than null_rule.min_vertex_distance = {d}"),
+                ));
+            }
+        }
         if let Some(w) = &self.wall {
             w.validate()?;
         }
@@ -318,7 +339,7 @@ impl Scenario {
         let Some(ch) = &self.channel else { return Ok(()) };
         let sw = self.swimmer.build()?;
         let plate = ch.geometry.obstacle();
-        for (k, v) in sw.vertices(pose, &sw.rest_shape()).iter().enumerate() {
+        for (k, v) in sw.vertices(pose, &self.start_theta(&sw)).iter().enumerate() {
             let below = v[1].is_nan() || v[1] <= 0.0;
             let inside = plate.is_some_and(|p| p.contains(*v));
             if below || inside {
@@ -369,12 +390,17 @@ impl Scenario {
         )
     }
 
-    /// The pose (vertex 0) that puts the anchor `start_at` of `sw`'s rest shape at `at`.
+    /// The shape every swimmer starts in: `start_shape`, or the rest shape.
+    pub fn start_theta(&self, sw: &Swimmer) -> Vec<f64> {
+        self.start_shape.clone().unwrap_or_else(|| sw.rest_shape())
+    }
+
+    /// The pose (vertex 0) that puts the anchor `start_at` of `sw`'s start shape at `at`.
     fn anchored(&self, sw: &Swimmer, at: Pose) -> Pose {
         match self.start_at {
             StartAnchor::Vertex => at,
             StartAnchor::Centroid => {
-                let c = sw.centroid(Pose { x: 0.0, y: 0.0, heading: at.heading }, &sw.rest_shape());
+                let c = sw.centroid(Pose { x: 0.0, y: 0.0, heading: at.heading }, &self.start_theta(sw));
                 Pose { x: at.x - c[0], y: at.y - c[1], heading: at.heading }
             }
         }
@@ -384,6 +410,9 @@ impl Scenario {
     pub fn initial_state(&self) -> Result<BatchState> {
         let sw = self.swimmer.build()?;
         let mut s = BatchState::rest(&sw, self.batch);
+        if let Some(shape) = &self.start_shape {
+            s.theta = (0..self.batch).flat_map(|_| shape.iter().copied()).collect();
+        }
         for i in 0..self.batch {
             let p = self.start_pose_of(&sw, i);
             s.pose[3 * i..3 * i + 3].copy_from_slice(&[p.x, p.y, p.heading]);

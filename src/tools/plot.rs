@@ -13,12 +13,27 @@ static FONT: Once = Once::new();
 /// backends are different types and the closure is instantiated once for each.
 macro_rules! png_and_svg {
     ($stem:expr, $size:expr, $draw:expr) => {{
-        let png = $stem.with_extension("png");
-        let svg = $stem.with_extension("svg");
+        let png = with_suffix(&$stem, "png");
+        let svg = with_suffix(&$stem, "svg");
         ($draw)(BitMapBackend::new(&png, $size).into_drawing_area()).map_err(|e| drawing(&png, e))?;
         ($draw)(SVGBackend::new(&svg, $size).into_drawing_area()).map_err(|e| drawing(&svg, e))?;
         vec![png, svg]
     }};
+}
+
+/// `<stem>.<ext>`: the extension appended to the stem's name, so that a stem with a dot in it
+/// keeps it (`chain-0.3-stroke` gives `chain-0.3-stroke.png`, not `chain-0.png`); a stem that
+/// already ends in `.png` or `.svg` has that replaced.
+pub fn with_suffix(stem: &Path, ext: &str) -> PathBuf {
+    match stem.extension().and_then(|e| e.to_str()) {
+        Some("png" | "svg") => stem.with_extension(ext),
+        _ => {
+            let mut name = stem.as_os_str().to_owned();
+            name.push(".");
+            name.push(ext);
+            PathBuf::from(name)
+        }
+    }
 }
 
 /// A figure that could not be drawn or written (plotters reports both the same way).
@@ -174,6 +189,8 @@ pub struct Frame {
     pub closed: bool,
     /// Flow arrows: `(point, velocity)`.
     pub arrows: Vec<([f64; 2], [f64; 2])>,
+    /// Horizontal walls the body swims between, drawn as lines across the plot (`y` values).
+    pub walls: Vec<f64>,
 }
 
 fn frame_bounds(frames: &[Frame], pad: f64) -> ((f64, f64), (f64, f64)) {
@@ -184,6 +201,11 @@ fn frame_bounds(frames: &[Frame], pad: f64) -> ((f64, f64), (f64, f64)) {
         x1 = x1.max(p[0]);
         y0 = y0.min(p[1]);
         y1 = y1.max(p[1]);
+    }
+    // The walls in view.
+    for &y in frames.iter().flat_map(|f| f.walls.iter()) {
+        y0 = y0.min(y);
+        y1 = y1.max(y);
     }
     // Equal scales on both axes.
     let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
@@ -232,6 +254,9 @@ where
             chart.draw_series(LineSeries::new([(p[0], p[1]), q], BLACK.mix(0.6))).map_err(err)?;
             chart.draw_series([Circle::new(q, 1, BLACK.mix(0.6).filled())]).map_err(err)?;
         }
+        for &y in &f.walls {
+            chart.draw_series(LineSeries::new([(x0, y), (x1, y)], SOLID_EDGE.stroke_width(3))).map_err(err)?;
+        }
     }
     Ok(())
 }
@@ -267,7 +292,12 @@ pub fn gif_of_groups(path: &Path, title: &str, groups: &[&[Frame]], delay_ms: u3
     let all: Vec<&Frame> = groups.iter().flat_map(|g| g.iter()).collect();
     let every: Vec<Frame> = all
         .iter()
-        .map(|f| Frame { vertices: f.vertices.clone(), closed: f.closed, arrows: f.arrows.clone() })
+        .map(|f| Frame {
+            vertices: f.vertices.clone(),
+            closed: f.closed,
+            arrows: f.arrows.clone(),
+            walls: f.walls.clone(),
+        })
         .collect();
     let bounds = frame_bounds(&every, 0.15);
     let scale = arrow_scale(&every, bounds);
@@ -519,4 +549,17 @@ pub fn field_trajectories(stem: &Path, fig: &FieldFigure) -> Result<Vec<PathBuf>
         root.present().map_err(err)
     }
     Ok(png_and_svg!(stem, view.size, |root| render(root, fig, &view, &colours)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::with_suffix;
+    use std::path::{Path, PathBuf};
+
+    #[test]
+    fn a_stem_keeps_its_dots() {
+        assert_eq!(with_suffix(Path::new("d/chain-0.3-stroke"), "png"), PathBuf::from("d/chain-0.3-stroke.png"));
+        assert_eq!(with_suffix(Path::new("d/fig"), "svg"), PathBuf::from("d/fig.svg"));
+        assert_eq!(with_suffix(Path::new("d/fig.png"), "svg"), PathBuf::from("d/fig.svg"));
+    }
 }

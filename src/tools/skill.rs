@@ -172,12 +172,24 @@ pub fn evaluate(
     ))
 }
 
+/// The horizontal walls of a skill's scenario: its wall and, with a channel, the plate's flat
+/// lower surface.
+fn scenario_walls(sc: &crate::env::Scenario) -> Vec<f64> {
+    let mut walls: Vec<f64> = sc.effective_wall().map(|w| w.wall.y).into_iter().collect();
+    if let Some(ch) = sc.channel.as_ref().filter(|c| c.geometry.plate) {
+        walls.push(ch.geometry.height);
+    }
+    walls
+}
+
 /// Snapshots of one stroke from step `from` (`count` of them), the flow of each as arrows on a
-/// grid around the body.
+/// grid around the body (in free space only: between walls the free-space flow would be
+/// wrong, and the walls are drawn instead).
 pub fn stroke_frames(policy: &Policy, rec: &Recording, from: usize, period: usize, count: usize) -> Result<Vec<Frame>> {
     let cfg = &policy.meta.config;
     let sc = cfg.scenario()?;
     let sw = sc.swimmer.build()?;
+    let walls = scenario_walls(sc);
     let mut solver = Solver::new(sw, &sc.discretization, sc.mu)?.with_medium(sc.medium)?;
     let mut frames = Vec::new();
     for k in 0..count.max(1) {
@@ -195,13 +207,13 @@ pub fn stroke_frames(policy: &Policy, rec: &Recording, from: usize, period: usiz
             for j in -4i32..=4 {
                 let p = [cen[0] + h * f64::from(i), cen[1] + h * f64::from(j)];
                 let near = verts.iter().any(|v| (v[0] - p[0]).hypot(v[1] - p[1]) < 0.04 * sw.length());
-                if !near {
+                if !near && walls.is_empty() {
                     let u = sol.velocity_at([p[0], p[1], 0.0]);
                     arrows.push((p, [u[0], u[1]]));
                 }
             }
         }
-        frames.push(Frame { vertices: verts, closed: sw.topology() == Topology::Ring, arrows });
+        frames.push(Frame { vertices: verts, closed: sw.topology() == Topology::Ring, arrows, walls: walls.clone() });
     }
     Ok(frames)
 }
@@ -244,7 +256,7 @@ impl PairReport {
         self.vertices
             .iter()
             .step_by(every.max(1))
-            .map(|both| both.clone().map(|vertices| Frame { vertices, closed, arrows: vec![] }))
+            .map(|both| both.clone().map(|vertices| Frame { vertices, closed, arrows: vec![], walls: vec![] }))
             .collect()
     }
 }

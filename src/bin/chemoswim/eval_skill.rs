@@ -191,7 +191,8 @@ pub fn run(a: Args) -> Result<()> {
         let mut frames = skill::stroke_frames(&p, &rec, a.warmup, report.period_steps, 6)?;
         let last = frames.len() - 1;
         frames.iter_mut().take(last).for_each(|f| f.arrows.clear());
-        let title = format!("{name}: one stroke ({} steps), flow of the last snapshot", report.period_steps);
+        let flow = if frames[last].arrows.is_empty() { "between walls" } else { "flow of the last snapshot" };
+        let title = format!("{name}: one stroke ({} steps), {flow}", report.period_steps);
         for f in plot::snapshots(&stem, &title, &frames)? {
             eprintln!("wrote {}", f.display());
         }

@@ -288,8 +288,11 @@ fn mutated_shipped_configs_never_panic_and_every_refusal_names_its_key() {
         None => (0, number("CHEMOSWIM_FUZZ_CASES").unwrap_or(10_000) as usize),
     };
     let configs = shipped();
-    // Panics are caught and counted; keep their messages off the test's output.
-    std::panic::set_hook(Box::new(|_| {}));
+    // Panics are caught and counted; keep their messages off the test's output (a single case
+    // shows its panic).
+    if single.is_none() {
+        std::panic::set_hook(Box::new(|_| {}));
+    }
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(4);
     let (done_tx, done_rx) = mpsc::channel::<(u64, String, Result<Outcome, String>)>();
     let next = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(first));

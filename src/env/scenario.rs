@@ -69,6 +69,9 @@ fn one_swimmer() -> usize {
     1
 }
 
+/// The farthest a start may lie from the origin in either coordinate (units of L).
+pub const MAX_POSITION: f64 = 1e6;
+
 /// A scenario of the paper as a config file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -205,6 +208,7 @@ impl Scenario {
     /// Checks the values serde cannot.
     pub fn validate(&self) -> Result<()> {
         self.physics().validate()?;
+        // Before the channel's check of the start, which places the start shape.
         if let Some(shape) = &self.start_shape {
             let sw = self.swimmer.build()?;
             let bounds = self.batch_config()?.bounds()?;
@@ -272,6 +276,20 @@ impl Scenario {
         crate::error::check_finite("start", &[self.start.x, self.start.y, self.start.heading])?;
         for p in &self.formation {
             crate::error::check_finite("formation", &[p.x, p.y, p.heading])?;
+        }
+        // Far out the solve loses its precision: positions of 1e300 make the Stokeslet matrix
+        // singular (every point rounds to the same place).
+        let far = |p: &Pose| p.x.abs().max(p.y.abs()) > MAX_POSITION;
+        if far(&self.start) || self.formation.iter().any(far) {
+            let (key, p) = match self.formation.iter().find(|p| far(p)) {
+                Some(p) => ("formation", p),
+                None => ("start", &self.start),
+            };
+            return Err(invalid(
+                key,
+                format!("({}, {})", p.x, p.y),
+                format!("must lie within {MAX_POSITION} L of the origin"),
+            ));
         }
         if !(self.jitter.position.is_finite() && (0.0..=1e4).contains(&self.jitter.position)) {
             return Err(invalid("jitter.position", self.jitter.position, "must lie in [0, 1e4] (units of L)"));

@@ -113,8 +113,10 @@ impl Swimmer {
         if hinges > MAX_HINGES {
             return Err(invalid("hinges", hinges, format!("must be at most {MAX_HINGES}")));
         }
-        if !(length.is_finite() && length > 0.0) {
-            return Err(invalid("length", length, "must be a positive finite number"));
+        // Beyond these the solve loses its precision (the body's coordinates and its
+        // regularization length differ by more than the doubles resolve).
+        if !(length.is_finite() && (1e-6..=1e6).contains(&length)) {
+            return Err(invalid("length", length, "must lie in [1e-6, 1e6] (a finite, positive contour length)"));
         }
         Ok(Self { topology, hinges, length })
     }
@@ -252,7 +254,8 @@ impl Swimmer {
         check_finite("theta", theta)?;
         if self.topology == Topology::Ring {
             let g = self.closure_residual(theta);
-            let gap = (g[0] * g[0] + g[1] * g[1]).sqrt() / self.length;
+            // hypot: squares of a huge body's gap would overflow.
+            let gap = g[0].hypot(g[1]) / self.length;
             let tolerance = 1e-8;
             if gap > tolerance || g[2].abs() > tolerance {
                 return Err(Error::RingNotClosed { gap, sum_error: g[2], tolerance });

@@ -52,6 +52,11 @@ fn the_squeezed_strokes_follow_the_body_symmetries() {
     for k in 0..20 {
         assert_eq!(ring.act_confined(k, &theta, None).unwrap(), ring.act(k, &theta), "ring primitive {k}");
     }
+    // A confined ring skill along another polarity than 0 would be turned wrongly: refused.
+    let mut turned = policy("ring-forward");
+    turned.meta.config.scenario.as_mut().unwrap().env.reward.polarity = 3;
+    let err = RingPrimitives::new(policy("ring-forward")).unwrap().with_confined(turned).err().unwrap().to_string();
+    assert!(err.contains("polarity 0"), "{err}");
     // A confined skill of another body is refused by name.
     let err = ChainPrimitives::new(policy("chain-forward"), policy("chain-left-forward"))
         .unwrap()

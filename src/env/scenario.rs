@@ -428,9 +428,8 @@ impl Scenario {
     pub fn initial_state(&self) -> Result<BatchState> {
         let sw = self.swimmer.build()?;
         let mut s = BatchState::rest(&sw, self.batch);
-        if let Some(shape) = &self.start_shape {
-            s.theta = (0..self.batch).flat_map(|_| shape.iter().copied()).collect();
-        }
+        let shape = self.start_theta(&sw);
+        s.theta = (0..self.batch).flat_map(|_| shape.iter().copied()).collect();
         for i in 0..self.batch {
             let p = self.start_pose_of(&sw, i);
             s.pose[3 * i..3 * i + 3].copy_from_slice(&[p.x, p.y, p.heading]);

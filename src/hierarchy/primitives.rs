@@ -84,6 +84,16 @@ fn angles_only(p: &Policy) -> Result<()> {
     Ok(())
 }
 
+/// Refuses a ring skill that observes more than the angles or swims along another polarity
+/// than 0 (primitive k turns it by k vertices).
+fn polarity_zero(p: &Policy) -> Result<()> {
+    let sc = p.meta.config.scenario()?;
+    if sc.env.sensors.as_slice() != [crate::env::Sensor::Angles] || sc.env.reward.polarity != 0 {
+        return Err(invalid("primitive policy", &p.meta.config.name, "must observe the angles only, polarity 0"));
+    }
+    Ok(())
+}
+
 /// Refuses a confined skill of another body than the primitives'.
 fn same_body(confined: &Policy, skill: &Policy) -> Result<()> {
     angles_only(confined)?;
@@ -164,21 +174,15 @@ pub struct RingPrimitives {
 impl RingPrimitives {
     /// From the trained polarity-0 skill.
     pub fn new(skill: Policy) -> Result<Self> {
-        let sc = skill.meta.config.scenario()?;
-        if sc.env.sensors.as_slice() != [crate::env::Sensor::Angles] || sc.env.reward.polarity != 0 {
-            return Err(invalid(
-                "primitive policy",
-                &skill.meta.config.name,
-                "must observe the angles only, polarity 0",
-            ));
-        }
-        let n = sc.swimmer.hinges;
+        polarity_zero(&skill)?;
+        let n = skill.meta.config.scenario()?.swimmer.hinges;
         Ok(Self { skill, n, confined: None })
     }
 
     /// With a confined polarity-0 skill (primitive k's squeezed stroke is it turned by k).
     pub fn with_confined(mut self, skill: Policy) -> Result<Self> {
         same_body(&skill, &self.skill)?;
+        polarity_zero(&skill)?;
         self.confined = Some(skill);
         Ok(self)
     }

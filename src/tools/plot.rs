@@ -182,6 +182,7 @@ where
 }
 
 /// One picture of a swimmer: its body (vertex polyline) and optional flow arrows.
+#[derive(Debug, Clone)]
 pub struct Frame {
     /// Vertices (chain: open polyline; ring: closed).
     pub vertices: Vec<[f64; 2]>,
@@ -289,16 +290,7 @@ pub fn gif(path: &Path, title: &str, frames: &[Frame], delay_ms: u32) -> Result<
 /// same axes.
 pub fn gif_of_groups(path: &Path, title: &str, groups: &[&[Frame]], delay_ms: u32) -> Result<()> {
     register_font();
-    let all: Vec<&Frame> = groups.iter().flat_map(|g| g.iter()).collect();
-    let every: Vec<Frame> = all
-        .iter()
-        .map(|f| Frame {
-            vertices: f.vertices.clone(),
-            closed: f.closed,
-            arrows: f.arrows.clone(),
-            walls: f.walls.clone(),
-        })
-        .collect();
+    let every: Vec<Frame> = groups.iter().flat_map(|g| g.iter()).cloned().collect();
     let bounds = frame_bounds(&every, 0.15);
     let scale = arrow_scale(&every, bounds);
     let root =

@@ -1,51 +1,102 @@
 #!/usr/bin/env bash
-# GPU check for chemoswim on a machine with a real GPU (e.g. an NVIDIA H100): runs the GPU
-# parity tests and the bench sweep, writes the results under OUT (default ./gpu-check-out).
+# GPU check for chemoswim on a machine with a real GPU (e.g. an NVIDIA H100): the adapter and
+# its limits, the GPU parity suites at full length, the bench sweep (stored and matrix-free,
+# B = 1 ... 65,536, chain and ring), environment steps, the CPU baseline and a short GPU
+# training run with its learning curve; results under OUT (default ./gpu-check-out).
 #
-# With cargo on the machine it builds in release first; without (a bare device machine) it
-# runs binaries built elsewhere and carried in BIN_DIR (default ./.gpu-bin), made with
-#   cargo build --release && cargo test --release --no-run
-#   mkdir -p .gpu-bin && cp target/release/chemoswim .gpu-bin/ &&
-#   cp $(ls -t target/release/deps/gpu_parity-* | grep -v '\.d$' | head -1) .gpu-bin/gpu_parity
-# Budget: well under 8 minutes (parity ~1 min, sweep ~3 min on an H100).
+# With cargo on the machine it builds first; without (a bare device machine) it runs what
+# scripts/gpu-bundle.sh packed here: .gpu-bin.tar.xz (binaries) and .gl/ (the Vulkan loader's
+# Debian packages), both carried with the run. Budget: under 8 minutes (each part has its
+# own timeout; a part that times out is recorded and the rest goes on).
+#   on the device:  bash scripts/gpu-check.sh      (QUICK=1: a smoke run of every part)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT="${OUT:-./gpu-check-out}"
 BIN_DIR="${BIN_DIR:-./.gpu-bin}"
+QUICK="${QUICK:-0}"
 mkdir -p "$OUT"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 chmod 700 "$XDG_RUNTIME_DIR"
+begin=$(date +%s)
+stamp() { echo "[$(( $(date +%s) - begin )) s] $*" | tee -a "$OUT/log.txt"; }
+
+# The Vulkan loader, when the machine lacks it (the device tool's recipe).
+if ! ldconfig -p 2>/dev/null | grep -q libvulkan && ls .gl/*.deb >/dev/null 2>&1; then
+  for f in .gl/*.deb; do dpkg -x "$f" /; done
+  ldconfig
+  stamp "unpacked the Vulkan loader from .gl/"
+fi
+icd=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+[ -z "${VK_DRIVER_FILES:-}" ] && [ -f "$icd" ] && export VK_DRIVER_FILES="$icd"
 
 if command -v cargo >/dev/null 2>&1; then
-  cargo build --release 2>&1 | tail -2
-  cargo test --release --no-run 2>&1 | tail -2
-  BIN=target/release/chemoswim
-  PARITY=$(ls -t target/release/deps/gpu_parity-* | grep -v '\.d$' | head -1)
-else
-  BIN="$BIN_DIR/chemoswim"
-  PARITY="$BIN_DIR/gpu_parity"
+  scripts/gpu-bundle.sh > "$OUT/build.txt" 2>&1 || { stamp "build failed"; exit 1; }
 fi
-for f in "$BIN" "$PARITY"; do
-  [ -x "$f" ] || { echo "missing executable $f" | tee "$OUT/error.txt"; exit 1; }
+if [ ! -x "$BIN_DIR/chemoswim" ] && [ -f .gpu-bin.tar.xz ]; then
+  tar -xJf .gpu-bin.tar.xz
+fi
+BIN="$BIN_DIR/chemoswim"
+for f in "$BIN" "$BIN_DIR/gpu_parity" "$BIN_DIR/gpu_plate" "$BIN_DIR/gpu_wall"; do
+  [ -x "$f" ] || { stamp "missing executable $f (run scripts/gpu-bundle.sh and carry .gpu-bin.tar.xz)"; exit 1; }
 done
 
 {
   date -u
   nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>/dev/null || echo "nvidia-smi: not available"
+  nproc
+  lscpu 2>/dev/null | grep -E "Model name|^Flags" | cut -c1-200
 } > "$OUT/machine.txt"
+"$BIN" adapters > "$OUT/adapters.txt" 2>&1
+"$BIN" adapters --format json > "$OUT/adapters.json" 2>/dev/null
+stamp "adapters: $(head -1 "$OUT/adapters.txt")"
 
-# Parity tests must see the real adapter: CI=true makes a missing adapter a failure.
-CI=true timeout 300 "$PARITY" --test-threads 1 --nocapture > "$OUT/parity.txt" 2>&1
-echo "parity exit code $?" >> "$OUT/parity.txt"
+# Parity suites: CI=true makes a missing adapter a failure; full length.
+if [ "$QUICK" = 1 ]; then parity_env=""; else parity_env="CHEMOSWIM_FULL_PARITY=1"; fi
+for suite in gpu_parity gpu_plate gpu_wall; do
+  env CI=true $parity_env timeout 150 "$BIN_DIR/$suite" --test-threads 4 > "$OUT/$suite.txt" 2>&1
+  stamp "$suite exit $? ($(grep -h 'test result' "$OUT/$suite.txt" | tail -1))"
+done
 
-{
-  timeout 150 "$BIN" bench --backend gpu --swimmer chain --hinges 9 --sweep --steps 5 --repeats 5
-  timeout 150 "$BIN" bench --backend gpu --matrix-free --swimmer chain --hinges 9 --sweep --steps 5 --repeats 5 | tail -n +2
-  timeout 60 "$BIN" bench --backend gpu --swimmer ring --hinges 20 --batch 4096 --steps 5 --repeats 5 | tail -1
-  # Environment steps (sensors, rewards, info on top of the simulator).
-  timeout 60 "$BIN" bench --backend gpu --scenario configs/scenarios/skill-chain-forward.toml --batch 4096 --steps 5 --repeats 3 | tail -1
-  timeout 60 "$BIN" bench --backend gpu --scenario configs/scenarios/vortex-chain.toml --batch 4096 --steps 5 --repeats 3 | tail -1
-  timeout 60 "$BIN" bench --backend cpu --swimmer chain --hinges 9 --batch 64 --threads "$(nproc)" --steps 5 --repeats 5 | tail -1
-} > "$OUT/bench.txt" 2>&1
-cat "$OUT/machine.txt" "$OUT/bench.txt"
-tail -3 "$OUT/parity.txt"
+# The bench sweep: one JSON object per row into bench.jsonl, the text table into bench.txt.
+if [ "$QUICK" = 1 ]; then
+  batches="1 16"; env_batch=16; steps=1; repeats=1
+else
+  batches="1 16 256 4096 16384 65536"; env_batch=4096; steps=5; repeats=5
+fi
+bench() { # label, timeout, args...
+  local label=$1 limit=$2; shift 2
+  timeout "$limit" "$BIN" bench "$@" --format json >> "$OUT/bench.jsonl" 2>> "$OUT/bench-stderr.txt" \
+    || stamp "bench $label: exit $?"
+}
+for swimmer in "chain --hinges 9" "ring --hinges 20"; do
+  for mf in "" "--matrix-free"; do
+    for b in $batches; do
+      # shellcheck disable=SC2086
+      bench "$swimmer $mf B=$b" 60 --backend gpu --swimmer $swimmer $mf --batch "$b" --steps "$steps" --repeats "$repeats"
+    done
+  done
+done
+stamp "gpu bench sweep done"
+for sc in skill-chain-forward vortex-chain skill-ring-forward; do
+  bench "env $sc" 60 --backend gpu --scenario "configs/scenarios/$sc.toml" --batch "$env_batch" --steps "$steps" --repeats "$repeats"
+done
+bench "cpu baseline" 60 --backend cpu --swimmer chain --hinges 9 --batch 64 --threads "$(nproc)" --steps "$steps" --repeats "$repeats"
+stamp "env and cpu benches done"
+
+# A short GPU training run and its learning curve.
+config=configs/skills/chain-forward-gpu.toml
+if [ "$QUICK" = 1 ]; then
+  stop_after=1
+  config="$OUT/chain-forward-gpu-quick.toml"
+  sed 's/^batch = 4096/batch = 8/; s/^rollout_steps = 16 .*/rollout_steps = 4/; s/^minibatch = 8192/minibatch = 32/' \
+    configs/skills/chain-forward-gpu.toml > "$config"
+else
+  stop_after=30
+fi
+timeout 150 "$BIN" train --backend gpu --config "$config" --runs "$OUT/runs" \
+  --stop-after "$stop_after" > "$OUT/train.json" 2> "$OUT/train-stderr.txt"
+stamp "train exit $?"
+run=$(ls -d "$OUT"/runs/chain-forward-gpu* 2>/dev/null | head -1)
+[ -n "$run" ] && "$BIN" plot "$run" >> "$OUT/log.txt" 2>&1
+stamp "done"
+cat "$OUT/machine.txt" "$OUT/adapters.txt"

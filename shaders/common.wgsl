@@ -28,7 +28,8 @@ struct Params {
 @group(0) @binding(1) var<storage, read_write> sw: array<f32>;
 // Per swimmer, FLAGS_LEN u32 at off_flags(b) + FLAG_*: null, iterations, failed, contact (a
 // vertex at or below the wall, or on or inside the plate, in some solve of the step; the
-// swimmer is failed with it).
+// swimmer is failed with it), planned (the host wrote the step's rates into the stroke plan:
+// the `stop` rule), and the substeps done so far in the step.
 @group(0) @binding(2) var<storage, read_write> swu: array<u32>;
 // Per swimmer geometry: links (8 each) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf) |
 // plate (8: the image plane as (height of vertex 0 above it, body-frame normal), 1 when there
@@ -43,7 +44,8 @@ struct Params {
 @group(0) @binding(6) var<storage, read> tab_u: array<u32>;
 // Discretization, f32: force_s | quad_s | member_w | owner_w.
 @group(0) @binding(7) var<storage, read> tab_f: array<f32>;
-// Per swimmer scaled action (Omega_hat a), N values.
+// Per swimmer scaled action (Omega_hat a), N values; then, with the `stop` rule only, per
+// swimmer the stroke plan: the hinge rates of each RK stage of each substep (plan_base).
 @group(0) @binding(8) var<storage, read> act: array<f32>;
 
 const PI: f32 = 3.14159265358979;
@@ -56,11 +58,13 @@ const WORKGROUP_SIZE: u32 = 64u;
 // Workgroups per row of a dispatch with one workgroup per swimmer.
 const GROUPS_PER_ROW: u32 = 65535u;
 // The per-swimmer flags in swu.
-const FLAGS_LEN: u32 = 4u;
+const FLAGS_LEN: u32 = 6u;
 const FLAG_NULL: u32 = 0u;
 const FLAG_ITERATIONS: u32 = 1u;
 const FLAG_FAILED: u32 = 2u;
 const FLAG_CONTACT: u32 = 3u;
+const FLAG_PLANNED: u32 = 4u;
+const FLAG_SUBSTEP: u32 = 5u;
 // Kinds of the ambient flow, the first value of a swimmer's flow block (stored as f32).
 const FLOW_NONE: u32 = 0u;
 const FLOW_UNIFORM: u32 = 1u;
@@ -475,6 +479,9 @@ fn shape_admissible(th: ptr<function, array<f32, MAX_HINGES>>) -> bool {
 fn load_theta(off: u32, th: ptr<function, array<f32, MAX_HINGES>>) {
     for (var j = 0u; j < P.hinges; j++) { (*th)[j] = sw[off + 3u + j]; }
 }
+
+// Where swimmer b's stroke plan starts in act: after every action, 2 substeps N rates each.
+fn plan_base(b: u32) -> u32 { return P.batch * P.hinges + b * 2u * P.substeps * P.hinges; }
 
 fn load_action(b: u32, a: ptr<function, array<f32, MAX_HINGES>>) {
     for (var j = 0u; j < P.hinges; j++) { (*a)[j] = act[b * P.hinges + j]; }

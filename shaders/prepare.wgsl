@@ -1,5 +1,5 @@
 // Per swimmer (one invocation each), at the start of an RK stage: the hinge rates of the
-// stage state (zero for a null step) and the body-frame link geometry: direction, start,
+// stage state (zero for a null step, the host's for a planned one) and the body-frame link geometry: direction, start,
 // accumulated rate psi and deformation velocity of the start of every link.
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -14,6 +14,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     load_action(b, &a);
     if (swu[off_flags(b) + FLAG_NULL] == 1u || swu[off_flags(b) + FLAG_FAILED] == 1u) {
         for (var j = 0u; j < P.hinges; j++) { r[j] = 0.0; }
+    } else if (swu[off_flags(b) + FLAG_PLANNED] == 1u) {
+        // The host's rates for this stage (the `stop` rule's held stroke).
+        let at = plan_base(b) + (2u * swu[off_flags(b) + FLAG_SUBSTEP] + P.stage) * P.hinges;
+        for (var j = 0u; j < P.hinges; j++) { r[j] = act[at + j]; }
     } else {
         admissible_rates(&th, &a, &r);
     }

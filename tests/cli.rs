@@ -269,3 +269,62 @@ fn every_command_names_the_bad_file_and_its_key() {
     both(&["eval-skill", "--policy", policy.to_str().unwrap()], meta.to_str().unwrap(), "policy");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn backend_auto_takes_a_hardware_adapter_only() {
+    use chemoswim::gpu::{AdapterChoice, GpuContext, Opened};
+    let any = GpuContext::open(AdapterChoice::Any).expect("adapter survey");
+    let hardware = matches!(&any, Opened::Device(ctx) if !ctx.is_software());
+    drop(any);
+    let args = ["bench", "--backend", "auto", "--hinges", "3", "--steps", "1", "--repeats", "1", "--format", "json"];
+    let (ok, out, err) = run(&args);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let backend = v["backend"].as_str().unwrap();
+    if hardware {
+        assert_eq!(backend, "gpu", "{err}");
+        assert!(err.contains("auto took gpu"), "{err}");
+    } else {
+        // A software rasterizer (lavapipe under CI) is no GPU for `auto`, and it says why.
+        assert_eq!(backend, "cpu", "{err}");
+        assert!(
+            err.contains("auto uses cpu:") && (err.contains("only software adapters") || err.contains("no adapter")),
+            "{err}"
+        );
+    }
+    // `--backend gpu` still takes whatever adapter there is, and says when it is software.
+    if let Opened::Device(ctx) = GpuContext::open(AdapterChoice::Any).unwrap() {
+        let mut gpu = args.to_vec();
+        gpu[2] = "gpu";
+        let (ok, _, err) = run(&gpu);
+        assert!(ok, "{err}");
+        assert_eq!(err.contains("a software rasterizer"), ctx.is_software(), "{err}");
+    }
+}
+
+#[test]
+fn adapters_lists_what_each_backend_takes() {
+    let v = json(&["adapters", "--format", "json"]);
+    let rows = v.as_array().unwrap();
+    if rows.is_empty() {
+        assert!(std::env::var("CI").map_or(true, |v| v != "true"), "CI=true but no adapter is listed");
+        return;
+    }
+    assert_eq!(rows.iter().filter(|r| r["taken_by_gpu"] == true).count(), 1, "{v}");
+    assert!(rows.iter().filter(|r| r["taken_by_auto"] == true).count() <= 1, "{v}");
+    for r in rows {
+        // `auto` never takes a software rasterizer.
+        assert!(!(r["taken_by_auto"] == true && r["device_type"] == "Cpu"), "{r}");
+        let b = &r["largest_batch"];
+        let stored = b["chain_stored"].as_u64().unwrap();
+        // Matrix-free holds 4n instead of n^2 values per swimmer: more swimmers fit.
+        assert!(stored > 0 && b["chain_matrix_free"].as_u64().unwrap() > stored, "{r}");
+        let binding = r["limits"]["max_storage_buffer_binding_size"].as_u64().unwrap();
+        // The paper's chain stores an 85 x 85 f32 system per swimmer.
+        assert!(
+            stored * 85 * 85 * 4 <= binding
+                && (stored + 1) * 85 * 85 * 4 > binding.min(r["limits"]["max_buffer_size"].as_u64().unwrap()),
+            "{r}"
+        );
+    }
+}

@@ -4,6 +4,7 @@
 
 mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
+use chemoswim::gpu::layout::{FLAG_NULL, FLAGS_LEN};
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
 use chemoswim::sim::stokes::krylov::GmresConfig;
 use chemoswim::sim::stokes::{DiscretizationConfig, Medium, Solver};
@@ -42,7 +43,7 @@ fn kernel_parity_in(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig, 
     let b = 8;
     let state = random_batch(&sw, b, 11);
     let cfg = BatchConfig { discretization: disc, medium, ..BatchConfig::new(sw) };
-    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free };
+    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free, ..GpuSolve::default() };
     let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
     let mut r = rng(12);
     let actions = random_actions(&mut r, b * sw.hinges());
@@ -65,7 +66,7 @@ fn kernel_parity_in(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig, 
     for i in 0..b {
         // The shape kernel's null-action decision against the CPU's.
         let (pose, theta, rates, null) = cpu_step_of(&sw, &mut stepper, &state, &actions, i, 0.2);
-        assert_eq!(flags[4 * i] == 1, null, "swimmer {i}: null decision");
+        assert_eq!(flags[FLAGS_LEN as usize * i + FLAG_NULL as usize] == 1, null, "swimmer {i}: null decision");
         nulls += usize::from(null);
         let input = input(pose, &theta, &rates);
         let (k, rhs) = cpu.assembled_system(&input);
@@ -175,9 +176,17 @@ fn matrix_free_kernels_match_the_cpu() {
     kernel_parity(Swimmer::ring(20).unwrap(), true);
 }
 
-/// 200 RL steps of 64 random swimmers under random actions on both backends.
-fn end_to_end(sw: Swimmer, steps: usize, matrix_free: bool) {
-    end_to_end_in(sw, steps, 64, matrix_free, Medium::Newtonian);
+/// Set to run the long end-to-end parity tests at full length (200 steps of 64 swimmers; the
+/// device script does): on a 2-core machine under lavapipe they take ~3 min (chain) and
+/// ~10 min (ring) alone, so CI runs them with 16 swimmers, the ring for 50 steps.
+const FULL_PARITY: &str = "CHEMOSWIM_FULL_PARITY";
+
+/// `steps` RL steps of 64 random swimmers under random actions on both backends, or with fewer
+/// swimmers and `ci_steps` steps unless [`FULL_PARITY`] is set.
+fn end_to_end(sw: Swimmer, steps: usize, ci_steps: usize, matrix_free: bool) {
+    let (steps, b) = if std::env::var_os(FULL_PARITY).is_some() { (steps, 64) } else { (ci_steps, 16) };
+    eprintln!("{steps} steps of {b} swimmers ({FULL_PARITY} {})", if b == 64 { "set" } else { "unset: shortened" });
+    end_to_end_in(sw, steps, b, matrix_free, Medium::Newtonian);
 }
 
 fn end_to_end_in(sw: Swimmer, steps: usize, b: usize, matrix_free: bool, medium: Medium) {
@@ -222,7 +231,7 @@ fn end_to_end_in(sw: Swimmer, steps: usize, b: usize, matrix_free: bool, medium:
         nh,
         iterations as f64 / (steps * b) as f64
     );
-    // A null decision taken within f32 round-off of a bound may differ; at most 2 of 64.
+    // A null decision taken within f32 round-off of a bound may differ; at most 2 of 64 (or 16).
     assert!(flips <= 2, "{flips} swimmers took different null decisions");
     // f32 GMRES to a relative residual of 1e-6 against f64 LU: after 200 steps the measured
     // gap is 1.2e-5 (chain) and 2.8e-5 (ring) in pose, 2.5e-6 / 6.4e-6 rad in angles.
@@ -232,7 +241,7 @@ fn end_to_end_in(sw: Swimmer, steps: usize, b: usize, matrix_free: bool, medium:
 
 #[test]
 fn two_hundred_steps_agree_chain() {
-    end_to_end(Swimmer::chain(9).unwrap(), 200, false);
+    end_to_end(Swimmer::chain(9).unwrap(), 200, 200, false);
 }
 
 /// 100 steps of 16 chains in the gel (the same bounds on the gap as in Stokes flow).
@@ -243,12 +252,12 @@ fn steps_in_the_brinkman_medium_agree() {
 
 #[test]
 fn two_hundred_steps_agree_ring() {
-    end_to_end(Swimmer::ring(20).unwrap(), 200, false);
+    end_to_end(Swimmer::ring(20).unwrap(), 200, 50, false);
 }
 
 #[test]
 fn matrix_free_steps_agree() {
-    end_to_end(Swimmer::chain(9).unwrap(), 20, true);
+    end_to_end(Swimmer::chain(9).unwrap(), 20, 20, true);
 }
 
 #[test]
@@ -281,7 +290,7 @@ fn unconverged_gpu_solves_are_flagged_and_leave_the_state() {
     let sw = Swimmer::chain(9).unwrap();
     let state = random_batch(&sw, 4, 41);
     // f32 cannot reach 1e-12 in one short cycle: every swimmer must be flagged, not moved.
-    let solve = GpuSolve { tolerance: 1e-12, restart: 4, cycles: 1, matrix_free: false };
+    let solve = GpuSolve { tolerance: 1e-12, restart: 4, cycles: 1, ..GpuSolve::default() };
     let mut g = GpuBackend::new(ctx, BatchConfig::new(sw), solve, &state).unwrap();
     let actions = vec![0.3; 4 * 9];
     let out = g.step(&actions).unwrap();
@@ -310,8 +319,8 @@ fn step_output_carries_the_new_state() {
     assert_eq!((out.pose, out.theta), (now.pose, now.theta));
 }
 
-/// The environment on both backends: the shipped vortex (chain) and moving-source (ring)
-/// scenarios with jittered starts, 20 steps of random actions; observations (angles and
+/// The environment on both backends: the shipped vortex (chain) and moving-source (ring, under
+/// the `stop` rule) scenarios with jittered starts, 20 steps of random actions; observations (angles and
 /// hinge concentrations), rewards and centroids agree within the f32 tolerances above.
 #[test]
 fn environment_steps_agree_on_both_backends() {
@@ -321,8 +330,6 @@ fn environment_steps_agree_on_both_backends() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/scenarios/{name}.toml"));
         let mut s = Scenario::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
         s.batch = 6;
-        // The GPU has the paper's bound rule only.
-        s.null_rule.at_bound = chemoswim::sim::dynamics::AtBound::Null;
         s.jitter.position = 0.5;
         s.jitter.heading = 3.0;
         let mut cpu = s.build(&EnvBackend::Cpu { threads: 2 }).unwrap();
@@ -352,14 +359,99 @@ fn environment_steps_agree_on_both_backends() {
     }
 }
 
-#[test]
-fn the_gpu_refuses_the_stop_rule_it_does_not_implement() {
+/// The `stop` bound rule on the GPU (the host plans the held strokes in f64, the kernels swim
+/// them): `b` swimmers under persistent actions that drive their angles into the bounds (and a
+/// ring's vertices together) for `steps` steps on both backends, the GPU loaded with the CPU's
+/// state before each step, so that each step is compared from the same start. Asserts that
+/// the rule held strokes the paper's rule would have refused in at least a tenth of the
+/// swimmer-steps, at most 2 % different null decisions, one-step differences within 1e-5 rad
+/// in angles and 5e-5 in pose for at least 98 % of the swimmer-steps and within 1e-3 for all:
+/// the planner starts from the f32 state, and where two constraints of a ring are met within a
+/// round-off of each other it may hold the other one first (measured: at the 7 of 640 ring
+/// swimmer-steps beyond, the CPU's own plan from the f32-rounded start has rates 2e-3 to 2e-2
+/// away from its plan from the f64 start; the chain has none).
+fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
+    use chemoswim::sim::dynamics::{AtBound, State, StepPlan, Stepper};
     let Some(ctx) = gpu() else { return };
-    let sw = Swimmer::ring(20).unwrap();
+    let state = random_batch(&sw, b, 41);
     let mut cfg = BatchConfig::new(sw);
-    cfg.null_rule.at_bound = chemoswim::sim::dynamics::AtBound::Stop;
+    cfg.solve = SolveChoice::Direct;
+    cfg.null_rule.at_bound = AtBound::Stop;
+    cfg.null_rule.min_vertex_distance = Some(0.0095);
+    let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap();
+    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap();
+    // The paper's rule, to count the strokes it would have refused.
+    let paper = chemoswim::sim::dynamics::NullRule { at_bound: AtBound::Null, ..cfg.null_rule };
+    let solver = Solver::new(sw, &cfg.discretization, 1.0).unwrap();
+    let mut judge =
+        Stepper::new(solver, cfg.time, cfg.bounds().unwrap(), cfg.omega_hat).unwrap().with_null_rule(paper).unwrap();
+    let mut r = rng(42);
+    let nh = sw.hinges();
+    let (mut flips, mut held) = (0usize, 0usize);
+    let (mut worst_pos, mut worst_theta, mut parted) = (0f64, 0f64, 0usize);
+    let mut actions = random_actions(&mut r, b * nh);
+    for step in 0..steps {
+        // A new direction every 8 steps, held meanwhile: the angles run into their bounds.
+        if step % 8 == 0 {
+            actions = random_actions(&mut r, b * nh).iter().map(|a| a.signum() * 0.9).collect();
+        }
+        let before = cpu.state().unwrap();
+        g.load(&before).unwrap();
+        let oc = cpu.step(&actions).unwrap();
+        let og = g.step(&actions).unwrap();
+        assert!(og.failures.is_empty() && oc.failures.is_empty(), "step {step}: {:?} {:?}", og.failures, oc.failures);
+        for i in 0..b {
+            let p = &before.pose[3 * i..3 * i + 3];
+            let at = State {
+                pose: chemoswim::sim::swimmer::Pose { x: p[0], y: p[1], heading: p[2] },
+                theta: before.theta[i * nh..(i + 1) * nh].to_vec(),
+                time: 0.0,
+            };
+            let refused = matches!(judge.plan_rl_step(&at, &actions[i * nh..(i + 1) * nh]).unwrap(), StepPlan::Rest);
+            held += usize::from(refused && !oc.null[i]);
+            if oc.null[i] != og.null[i] {
+                flips += 1;
+                continue;
+            }
+            let largest = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f64, f64::max);
+            let d_pose = largest(&oc.pose[3 * i..3 * i + 3], &og.pose[3 * i..3 * i + 3]);
+            let d_theta = largest(&oc.theta[i * nh..(i + 1) * nh], &og.theta[i * nh..(i + 1) * nh]);
+            parted += usize::from(d_pose > 5e-5 || d_theta > 1e-5);
+            (worst_pos, worst_theta) = (worst_pos.max(d_pose), worst_theta.max(d_theta));
+        }
+    }
+    eprintln!(
+        "stop rule, {:?} N={nh}: {steps} steps x {b} swimmers, held {held}, largest one-step |d pose| \
+         {worst_pos:.2e}, |d theta| {worst_theta:.2e}, beyond 5e-5 / 1e-5: {parted}, null-decision flips {flips}",
+        sw.topology()
+    );
+    assert!(held * 10 >= steps * b, "only {held} of {} swimmer-steps were held by the rule", steps * b);
+    assert!(flips * 50 <= steps * b, "{flips} of {} swimmer-steps took different null decisions", steps * b);
+    assert!(parted * 50 <= steps * b, "{parted} of {} swimmer-steps differ by more than 5e-5 / 1e-5", steps * b);
+    assert!(worst_pos < 1e-3, "one step differs by {worst_pos:e} L / rad");
+    assert!(worst_theta < 1e-3, "one step's angles differ by {worst_theta:e} rad");
+}
+
+#[test]
+fn stop_rule_agrees_chain() {
+    stop_rule_agrees(Swimmer::chain(9).unwrap(), 40, 16);
+}
+
+#[test]
+fn stop_rule_agrees_ring() {
+    stop_rule_agrees(Swimmer::ring(20).unwrap(), 40, 16);
+}
+
+/// Strokes the `stop` rule holds are refused by the kernel parity tests' first solve only by
+/// what the rule refuses: the integrator the kernels lack is refused by name.
+#[test]
+fn the_gpu_refuses_the_integrator_it_does_not_implement() {
+    let Some(ctx) = gpu() else { return };
+    let sw = Swimmer::chain(5).unwrap();
+    let mut cfg = BatchConfig::new(sw);
+    cfg.time.integrator = chemoswim::sim::dynamics::Integrator::Rk4;
     let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &BatchState::rest(&sw, 2)).err().unwrap().to_string();
-    assert!(err.contains("null_rule.at_bound") && err.contains("CPU"), "{err}");
+    assert!(err.contains("time.integrator") && err.contains("rk4") && err.contains("CPU"), "{err}");
 }
 
 /// A chemotaxis evaluation of the shipped chain primitives on the GPU follows the CPU's:
@@ -392,4 +484,143 @@ fn chemotaxis_evaluation_agrees_on_both_backends() {
     eprintln!("chemotaxis evaluation: worst centroid difference {worst:.2e} L over 30 steps");
     // f32 against f64 over 30 steps of deterministic primitives (env parity: 7e-7 in 20 steps).
     assert!(worst < 1e-3, "{worst}");
+}
+
+/// Every shipped scenario runs on the GPU backend: 2 swimmers (those that share one fluid are
+/// refused by name: that solve is the CPU's), 3 steps of small random actions on both
+/// backends, observations and centroids within 1e-5 (walls, the plate and the `stop` rule
+/// included; measured at most 4.2e-7 and 1.3e-6 on lavapipe).
+#[test]
+fn every_shipped_scenario_runs_on_the_gpu() {
+    use chemoswim::env::{EnvBackend, Scenario};
+    let Some(ctx) = gpu() else { return };
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios");
+    let mut names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    names.sort();
+    let (mut ran, mut shared) = (0, 0);
+    for path in names {
+        let mut s = Scenario::from_toml(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        s.batch = 2;
+        let backend = EnvBackend::Gpu(ctx.clone(), GpuSolve::default());
+        if s.shared_fluid.is_some() {
+            s.batch = s.shared_fluid.and_then(|f| f.group).unwrap_or(2);
+            let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(err.contains("shared_fluid") && err.contains("CPU"), "{}: {err}", s.name);
+            shared += 1;
+            continue;
+        }
+        let mut cpu = s.build(&EnvBackend::Cpu { threads: 2 }).unwrap();
+        let mut gpu = s.build(&backend).unwrap_or_else(|e| panic!("{}: {e}", s.name));
+        let mut r = rng(51);
+        let (mut worst_obs, mut worst_c) = (0f32, 0f64);
+        for _ in 0..3 {
+            let a: Vec<f64> = random_actions(&mut r, 2 * s.swimmer.hinges).iter().map(|x| 0.3 * x).collect();
+            let (oc, og) = (cpu.step(&a).unwrap(), gpu.step(&a).unwrap());
+            assert_eq!(og.frozen_count, 0, "{}", s.name);
+            for (x, y) in oc.observations.iter().zip(&og.observations) {
+                worst_obs = worst_obs.max((x - y).abs() / x.abs().max(1.0));
+            }
+            for (x, y) in oc.info.iter().zip(&og.info) {
+                worst_c = worst_c.max((x.centroid[0] - y.centroid[0]).abs().max((x.centroid[1] - y.centroid[1]).abs()));
+            }
+        }
+        eprintln!("{}: worst observation {worst_obs:.2e}, centroid {worst_c:.2e}", s.name);
+        assert!(worst_obs < 1e-5 && worst_c < 1e-5, "{}: {worst_obs} {worst_c}", s.name);
+        ran += 1;
+    }
+    assert!(ran >= 25 && shared >= 1, "ran {ran}, refused {shared}");
+}
+
+/// A batch split into shards (here of at most 3 swimmers: 8 in shards of 2, 3 and 3) steps
+/// exactly as one shard: the same poses, angles, null flags and pressures bit for bit over
+/// 6 steps of the `stop` rule's chain, with a swimmer set and a fault injected by batch index.
+#[test]
+fn shards_step_exactly_as_one_batch() {
+    use chemoswim::sim::dynamics::AtBound;
+    let Some(ctx) = gpu() else { return };
+    let sw = Swimmer::chain(9).unwrap();
+    let state = random_batch(&sw, 8, 61);
+    let mut cfg = BatchConfig::new(sw);
+    cfg.null_rule.at_bound = AtBound::Stop;
+    let mut whole = GpuBackend::new(ctx.clone(), cfg, GpuSolve::default(), &state).unwrap();
+    let split = GpuSolve { shard: Some(3), ..GpuSolve::default() };
+    let mut parts = GpuBackend::new(ctx, cfg, split, &state).unwrap();
+    assert_eq!((whole.shard_sizes(), parts.shard_sizes()), (vec![8], vec![2, 3, 3]));
+    let mut r = rng(62);
+    let n = sw.hinges();
+    for step in 0..6 {
+        if step == 2 {
+            let theta = vec![0.1; n];
+            for g in [&mut whole, &mut parts] {
+                g.set_swimmer(6, &[0.5, -0.5, 1.0], &theta).unwrap();
+            }
+        }
+        if step == 4 {
+            whole.inject_state_fault(4).unwrap();
+            parts.inject_state_fault(4).unwrap();
+        }
+        let a: Vec<f64> = random_actions(&mut r, 8 * n).iter().map(|x| x.signum() * 0.9).collect();
+        let (ow, op) = (whole.step(&a).unwrap(), parts.step(&a).unwrap());
+        // Bit for bit (the faulted swimmer's NaN included).
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            (bits(&ow.pose), bits(&ow.theta), &ow.null),
+            (bits(&op.pose), bits(&op.theta), &op.null),
+            "step {step}"
+        );
+        assert_eq!(bits(&ow.mean_pressure), bits(&op.mean_pressure), "step {step}");
+        let failed = |o: &chemoswim::batch::StepOutput| o.failures.iter().map(|f| f.index).collect::<Vec<_>>();
+        assert_eq!(failed(&ow), failed(&op), "step {step}");
+        if step == 4 {
+            // The environment turns a non-finite state into its swimmer's failure; here the
+            // NaN must sit at the faulted swimmer's place only.
+            let bad: Vec<usize> = (0..8).filter(|&i| op.pose[3 * i..3 * i + 3].iter().any(|x| x.is_nan())).collect();
+            assert_eq!(bad, vec![4], "the fault lands at its batch index");
+        }
+    }
+    let (sw_, sp) = (whole.state().unwrap(), parts.state().unwrap());
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!((bits(&sw_.pose), bits(&sw_.theta)), (bits(&sp.pose), bits(&sp.theta)));
+    assert_eq!(whole.flags().unwrap(), parts.flags().unwrap());
+}
+
+/// Training on the GPU backend follows training on the CPU: 3 PPO iterations of a small chain
+/// (N = 5, 4 swimmers, 8-step rollouts) from the same seed on both, the mean reward of every
+/// iteration within 1e-4 of the CPU's (f32 pressures and observations: measured 3e-6 on
+/// lavapipe; a null decision flipped by round-off would move a mean by 1/32), and the GPU
+/// run's policy and metrics written.
+#[test]
+fn training_on_the_gpu_follows_the_cpu() {
+    use chemoswim::env::EnvBackend;
+    use chemoswim::hierarchy::train::{RunOptions, TrainConfig, read_metrics, train};
+    let Some(ctx) = gpu() else { return };
+    let text = "name = \"gpu-small\"\niterations = 3\nseed = 5\nthreads = 1\ncheckpoint_every = 3\n\
+                [scenario]\nname = \"gpu-small-chain\"\nbatch = 4\n[scenario.swimmer]\ntopology = \"chain\"\n\
+                hinges = 5\n[ppo]\nrollout_steps = 8\nminibatch = 8\nepochs = 2\n[net]\nhidden = [16, 16]\n";
+    let cfg = TrainConfig::from_toml(text, std::path::Path::new(".")).unwrap();
+    let dir = std::env::temp_dir().join(format!("chemoswim-gpu-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut runs = Vec::new();
+    for (tag, backend) in
+        [("cpu", EnvBackend::Cpu { threads: 1 }), ("gpu", EnvBackend::Gpu(ctx.clone(), GpuSolve::default()))]
+    {
+        let opts = RunOptions {
+            runs_dir: dir.join(tag),
+            resume: None,
+            backend,
+            stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+            progress: false,
+            max_iterations: None,
+        };
+        let summary = train(&cfg, &opts).unwrap();
+        assert_eq!(summary.iterations, 3, "{tag}");
+        assert!(summary.dir.join("policy").exists(), "{tag}: no policy written");
+        runs.push(read_metrics(&summary.dir).unwrap());
+    }
+    for (c, g) in runs[0].iter().zip(&runs[1]) {
+        let gap = (c.mean_reward - g.mean_reward).abs();
+        eprintln!("iteration {}: mean reward cpu {:.6} gpu {:.6}", c.iteration, c.mean_reward, g.mean_reward);
+        assert!(gap <= 1e-4 * c.mean_reward.abs().max(1.0), "iteration {}: {gap:e}", c.iteration);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

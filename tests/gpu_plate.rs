@@ -9,6 +9,7 @@
 
 mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend, SolveChoice};
+use chemoswim::gpu::layout::{FLAG_CONTACT, FLAG_FAILED, FLAG_NULL, FLAGS_LEN};
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
 use chemoswim::sim::channel::ChannelGeometry;
 use chemoswim::sim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
@@ -127,7 +128,7 @@ fn plate_kernel_parity(
     let b = 8;
     let state = channel_batch(&sw, b, seed, 0.01, 1.0);
     let cfg = BatchConfig::new(sw);
-    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free };
+    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free, ..GpuSolve::default() };
     let wall = with_floor.then(floor);
     let ob = obstacle(&sw, hydrodynamics);
     let mut g =
@@ -159,8 +160,12 @@ fn plate_kernel_parity(
     let mut pushed = 0;
     for i in 0..b {
         let (pose, theta, rates, null) = cpu_step_of(&sw, &mut stepper, &state, &actions, i, cfg.time.rl_step);
-        assert_eq!(flags[4 * i] == 1, null, "swimmer {i}: null decision");
-        assert_eq!(flags[4 * i + 3], 0, "swimmer {i}: contact flagged in the fluid");
+        assert_eq!(flags[FLAGS_LEN as usize * i + FLAG_NULL as usize] == 1, null, "swimmer {i}: null decision");
+        assert_eq!(
+            flags[FLAGS_LEN as usize * i + FLAG_CONTACT as usize],
+            0,
+            "swimmer {i}: contact flagged in the fluid"
+        );
         let input = input(pose, &theta, &rates);
         let sol = cpu.solve(&input).unwrap();
         let pb = &geo[i * l.geo_stride() + l.plate()..i * l.geo_stride() + l.plate() + 8];
@@ -372,8 +377,10 @@ fn a_stroke_into_the_plate_is_refused() {
     let out = g.step(&actions).unwrap();
     check("GPU, no steric", &out, &g.state().unwrap(), true, true);
     let flags = g.flags().unwrap();
-    assert_eq!((flags[2], flags[3]), (1, 1), "the GPU's contact flag: {flags:?}");
-    assert_eq!(&flags[6..8], &[0, 0]);
+    // Swimmer 0 failed in contact, swimmer 1 did neither.
+    let flag = |i: usize, k: u32| flags[FLAGS_LEN as usize * i + k as usize];
+    assert_eq!((flag(0, FLAG_FAILED), flag(0, FLAG_CONTACT)), (1, 1), "the GPU's contact flag: {flags:?}");
+    assert_eq!((flag(1, FLAG_FAILED), flag(1, FLAG_CONTACT)), (0, 0), "{flags:?}");
     // With the default law (f32 may decide otherwise than f64 this close to the plate).
     let ob = Some(obstacle(&sw, Default::default()));
     let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state)

@@ -7,6 +7,7 @@
 
 mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchState, BatchWall, CpuBackend, SolveChoice};
+use chemoswim::gpu::layout::{FLAG_CONTACT, FLAG_NULL, FLAGS_LEN};
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
 use chemoswim::sim::stokes::wall::{PlaneWall, Steric};
 use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
@@ -80,7 +81,7 @@ fn wall_kernel_parity(sw: Swimmer, matrix_free: bool, seed: u64) -> Worst {
     let b = 8;
     let state = near_wall_batch(&sw, b, seed, 0.05, 2.0);
     let cfg = BatchConfig::new(sw);
-    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free };
+    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free, ..GpuSolve::default() };
     let mut g = GpuBackend::new(ctx.clone(), cfg, solve, &state).unwrap().with_wall(Some(wall(true))).unwrap();
     let mut r = rng(seed + 1);
     let actions = random_actions(&mut r, b * sw.hinges());
@@ -109,8 +110,12 @@ fn wall_kernel_parity(sw: Swimmer, matrix_free: bool, seed: u64) -> Worst {
     let mut pushed = 0;
     for i in 0..b {
         let (pose, theta, rates, null) = cpu_step_of(&sw, &mut stepper, &state, &actions, i, cfg.time.rl_step);
-        assert_eq!(flags[4 * i] == 1, null, "swimmer {i}: null decision");
-        assert_eq!(flags[4 * i + 3], 0, "swimmer {i}: contact flagged above the wall");
+        assert_eq!(flags[FLAGS_LEN as usize * i + FLAG_NULL as usize] == 1, null, "swimmer {i}: null decision");
+        assert_eq!(
+            flags[FLAGS_LEN as usize * i + FLAG_CONTACT as usize],
+            0,
+            "swimmer {i}: contact flagged above the wall"
+        );
         let input = input(pose, &theta, &rates);
         let (k, rhs) = cpu.assembled_system(&input);
         let (k, rhs) = (k.to_vec(), rhs.to_vec());

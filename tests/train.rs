@@ -210,6 +210,12 @@ fn the_shipped_skill_configs_parse() {
         let s = channel.scenario().unwrap();
         assert!(channel.high.is_some() && s.channel.is_some() && s.obstacle().is_some(), "{name}");
     }
+    // The GPU's: chain-forward's body, sensors, reward and PPO constants in a batch of 4,096.
+    let gpu = TrainConfig::from_file(&dir.join("chain-forward-gpu.toml")).unwrap();
+    let water = TrainConfig::from_file(&dir.join("chain-forward.toml")).unwrap();
+    let (sg, sw) = (gpu.scenario().unwrap(), water.scenario().unwrap());
+    assert_eq!((sg.batch, sg.swimmer, &sg.env), (4096, sw.swimmer, &sw.env));
+    assert_eq!((gpu.ppo.gamma, gpu.ppo.clip, &gpu.net), (water.ppo.gamma, water.ppo.clip, &water.net));
     assert_eq!(TrainConfig::builtin().name, "chain-forward");
     TrainConfig::builtin().validate().unwrap();
 }

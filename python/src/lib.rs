@@ -25,18 +25,20 @@ fn err(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
-/// `backend`: "cpu", "gpu" (an error without an adapter) or "auto" (the GPU when there is one).
+/// `backend`: "cpu", "gpu" (the best adapter, a software one included; an error without any)
+/// or "auto" (a hardware GPU when there is one, else the CPU).
 fn backend(kind: &str, threads: usize) -> PyResult<EnvBackend> {
-    let gpu = || chemoswim::gpu::GpuContext::new().map_err(|e| PyRuntimeError::new_err(e.to_string()));
+    use chemoswim::gpu::{AdapterChoice, GpuContext, Opened};
+    let open = |choice| GpuContext::open(choice).map_err(|e| PyRuntimeError::new_err(e.to_string()));
     match kind {
         "cpu" => Ok(EnvBackend::Cpu { threads }),
-        "gpu" => match gpu()? {
-            Some(ctx) => Ok(EnvBackend::Gpu(ctx, Default::default())),
-            None => Err(PyRuntimeError::new_err("backend=\"gpu\": no GPU adapter on this machine")),
+        "gpu" => match open(AdapterChoice::Any)? {
+            Opened::Device(ctx) => Ok(EnvBackend::Gpu(ctx, Default::default())),
+            Opened::Missing(why) => Err(PyRuntimeError::new_err(format!("backend=\"gpu\": {why}"))),
         },
-        "auto" => Ok(match gpu()? {
-            Some(ctx) => EnvBackend::Gpu(ctx, Default::default()),
-            None => EnvBackend::Cpu { threads },
+        "auto" => Ok(match open(AdapterChoice::Hardware)? {
+            Opened::Device(ctx) => EnvBackend::Gpu(ctx, Default::default()),
+            Opened::Missing(_) => EnvBackend::Cpu { threads },
         }),
         other => Err(PyValueError::new_err(format!("backend must be \"cpu\", \"gpu\" or \"auto\", not {other:?}"))),
     }

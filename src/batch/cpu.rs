@@ -301,7 +301,8 @@ impl CpuBackend {
         Ok(self)
     }
 
-    fn lane(
+    /// The stepper of one swimmer of `cfg` (with the wall, obstacle and flow given).
+    pub(crate) fn lane(
         cfg: &BatchConfig,
         wall: Option<BatchWall>,
         obstacle: Option<BatchObstacle>,

@@ -36,7 +36,7 @@ pub(super) struct Buffers {
     pub mat: wgpu::Buffer,
     /// Per-swimmer right-hand side, solution and Krylov basis ([`Layout::vec_stride`]).
     pub vecs: wgpu::Buffer,
-    /// Per-swimmer scaled actions.
+    /// Per-swimmer scaled actions, then (with the `stop` rule) the stroke plans.
     pub act: wgpu::Buffer,
     /// The discretization's u32 table.
     pub tab_u: wgpu::Buffer,
@@ -53,10 +53,21 @@ fn bytes_for(floats: usize, batch: usize) -> u64 {
     (floats * batch * 4) as u64
 }
 
+/// 4-byte values per swimmer of the widest per-swimmer buffer (`plan`: the stroke plan's values
+/// per swimmer, after the actions).
+pub(super) fn widest_per_swimmer(layout: &Layout, plan: usize) -> usize {
+    layout.mat_stride().max(layout.vec_stride()).max(layout.geo_stride()).max(layout.hinges + plan)
+}
+
+/// Bytes of one storage binding under `limits`.
+pub(super) fn max_binding(limits: &wgpu::Limits) -> u64 {
+    limits.max_storage_buffer_binding_size.min(limits.max_buffer_size)
+}
+
 /// Refuses a batch whose widest per-swimmer buffer does not fit one storage binding.
-pub(super) fn check_fits(ctx: &GpuContext, layout: &Layout, batch: usize) -> Result<()> {
-    let max_binding = ctx.limits.max_storage_buffer_binding_size.min(ctx.limits.max_buffer_size);
-    let widest = layout.mat_stride().max(layout.vec_stride()).max(layout.geo_stride());
+pub(super) fn check_fits(ctx: &GpuContext, layout: &Layout, batch: usize, plan: usize) -> Result<()> {
+    let max_binding = max_binding(&ctx.limits);
+    let widest = widest_per_swimmer(layout, plan);
     if bytes_for(widest, batch) > max_binding {
         let fit = max_binding as usize / (4 * widest);
         return Err(invalid(
@@ -118,9 +129,17 @@ fn staging(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buffer {
 }
 
 impl Buffers {
-    /// The buffers of `batch` swimmers laid out as `layout`, the uniforms of both stages from
-    /// `params` (stage 0) and the tables of `disc`.
-    pub fn new(device: &wgpu::Device, layout: &Layout, batch: usize, params: &Params, disc: &Discretization) -> Self {
+    /// The buffers of `batch` swimmers laid out as `layout`, with `plan` values per swimmer of
+    /// stroke plan after the actions (0 without the `stop` rule), the uniforms of both stages
+    /// from `params` (stage 0) and the tables of `disc`.
+    pub fn new(
+        device: &wgpu::Device,
+        layout: &Layout,
+        batch: usize,
+        plan: usize,
+        params: &Params,
+        disc: &Discretization,
+    ) -> Self {
         let bytes = |floats: usize| bytes_for(floats, batch);
         let uniform = |stage: u32| {
             device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -146,7 +165,7 @@ impl Buffers {
             geo: storage(device, "geo", bytes(layout.geo_stride()), src),
             mat: storage(device, "mat", bytes(layout.mat_stride()), src),
             vecs: storage(device, "vecs", bytes(layout.vec_stride()), src),
-            act: storage(device, "act", bytes(layout.hinges), wgpu::BufferUsages::empty()),
+            act: storage(device, "act", bytes(layout.hinges + plan), wgpu::BufferUsages::empty()),
             tab_u: table("tab_u", bytemuck::cast_slice(&tab_u)),
             tab_f: table("tab_f", bytemuck::cast_slice(&tab_f)),
             read_sw: staging(device, "read_sw", bytes(layout.sw_stride())),

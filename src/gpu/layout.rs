@@ -80,7 +80,7 @@ wgsl_mirror! {
 }
 
 /// u32 per swimmer in `swu`: the flags below.
-pub const FLAGS_LEN: u32 = 4;
+pub const FLAGS_LEN: u32 = 6;
 /// Flag: the step is null (the shape path leaves the bounds or crosses links).
 pub const FLAG_NULL: u32 = 0;
 /// Flag: GMRES iterations of the step.
@@ -90,6 +90,12 @@ pub const FLAG_FAILED: u32 = 2;
 /// Flag: a vertex was at or below the wall, or on or inside the plate, in some solve of the
 /// step (the swimmer is failed with it).
 pub const FLAG_CONTACT: u32 = 3;
+/// Flag: the host planned the step's hinge rates (the `stop` rule held some hinges or vertex
+/// distances): `prepare` reads them from the stroke plan after the actions instead of
+/// projecting the action.
+pub const FLAG_PLANNED: u32 = 4;
+/// Flag: substeps of the step done so far (`finish` counts them; the stroke plan's index).
+pub const FLAG_SUBSTEP: u32 = 5;
 /// Kind of the ambient flow (first value of the swimmer's flow block): none.
 pub const FLOW_NONE: u32 = 0;
 /// Kind of the ambient flow: uniform `(kind, ux, uy, 0)`.
@@ -109,12 +115,14 @@ pub const WORKGROUP_SIZE: u32 = 64;
 pub const GROUPS_PER_ROW: u32 = 65535;
 
 /// Every named constant above with its WGSL name (the same), for the layout test.
-pub const SHARED_CONSTANTS: [(&str, u32); 13] = [
+pub const SHARED_CONSTANTS: [(&str, u32); 15] = [
     ("FLAGS_LEN", FLAGS_LEN),
     ("FLAG_NULL", FLAG_NULL),
     ("FLAG_ITERATIONS", FLAG_ITERATIONS),
     ("FLAG_FAILED", FLAG_FAILED),
     ("FLAG_CONTACT", FLAG_CONTACT),
+    ("FLAG_PLANNED", FLAG_PLANNED),
+    ("FLAG_SUBSTEP", FLAG_SUBSTEP),
     ("FLOW_NONE", FLOW_NONE),
     ("FLOW_UNIFORM", FLOW_UNIFORM),
     ("FLOW_VORTICES", FLOW_VORTICES),

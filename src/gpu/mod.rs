@@ -6,11 +6,14 @@
 //! and then, for each RK2 substep and stage, `prepare`, `plate` (with an obstacle only),
 //! `assemble`, a fixed number of `gmres` restart cycles and `finish`, submits it all at once
 //! and reads back the state, the mean vertex pressures and the per-swimmer diagnostics.
+//! Under the `stop` bound rule the shape check is submitted alone first and the CPU's stepper
+//! plans every stroke it refused (`shard.rs`, `plan_held_strokes`). A batch larger than one
+//! storage binding holds is split into shards ([`GpuBackend`]).
 //!
 //! The host side is split by stage: `context` gets the device, `params` builds the uniform
 //! from the config, `buffers` creates, uploads and reads back the buffers, `pipelines` holds
-//! the kernels by name and records a step, and [`layout`] mirrors what the host and the WGSL
-//! share (checked against the WGSL by `tests/gpu_layout.rs`).
+//! the kernels by name and records a step, `shard` steps one shard, and [`layout`] mirrors
+//! what the host and the WGSL share (checked against the WGSL by `tests/gpu_layout.rs`).
 //!
 //! # The wall
 //! With a [`BatchWall`] ([`Backend::set_wall`]) the params uniform carries the wall's height
@@ -55,7 +58,7 @@
 //! kernel runs the code it ran before the plate existed.
 
 pub use buffers::DebugBuffer;
-pub use context::GpuContext;
+pub use context::{AdapterChoice, AdapterSummary, GpuContext, KernelLimits, Opened, searched_backends, survey};
 pub use params::GpuSolve;
 pub use pipelines::{COMMON_WGSL, Kernel};
 
@@ -64,36 +67,28 @@ mod context;
 pub mod layout;
 mod params;
 mod pipelines;
+mod shard;
 
-use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, StepOutput, check_actions};
+use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, StepOutput, check_actions};
 use crate::error::{Result, invalid};
+use crate::sim::dynamics::AtBound;
 use crate::sim::stokes::Discretization;
-use crate::sim::stokes::flow::FlowConfig;
-use buffers::Buffers;
-use layout::{FLAG_CONTACT, FLAG_FAILED, FLAG_ITERATIONS, FLAG_NULL, FLAGS_LEN, Layout, Params};
-use pipelines::{Pipelines, StepPlan};
+use layout::{FLAGS_LEN, Layout};
+use shard::{Kernels, Shard};
+use std::ops::Range;
 use std::sync::Arc;
 
-/// The batched simulator on the GPU.
+/// The batched simulator on the GPU: the batch in shards of at most one storage binding's
+/// worth of swimmers each ([`GpuSolve::shard`]), sharing the device and the compiled kernels.
+/// A step submits every shard's kernels before it reads any back, so the device works through
+/// them in one go; swimmers never interact, so the results do not depend on the split.
 pub struct GpuBackend {
     ctx: Arc<GpuContext>,
-    cfg: BatchConfig,
-    solve: GpuSolve,
-    layout: Layout,
+    shards: Vec<Shard>,
+    /// Each shard's swimmers within the batch, in order.
+    ranges: Vec<Range<usize>>,
     batch: usize,
-    substeps: usize,
-    buffers: Buffers,
-    bind_groups: [wgpu::BindGroup; 2],
-    pipelines: Pipelines,
-    flows: Vec<Option<FlowConfig>>,
-    time: f64,
-    /// The uniform parameters of stage 0 (stage 1 differs in `stage` only).
-    params: Params,
-    wall: Option<BatchWall>,
-    obstacle: Option<BatchObstacle>,
-    /// RL steps taken, and the fault hook's step at which the device is destroyed.
-    steps: u64,
-    lose_device_at: Option<u64>,
+    hinges: usize,
 }
 
 /// The fault hook of the fault tests: with this variable set to K, a GPU backend destroys its
@@ -108,9 +103,44 @@ fn lose_device_at() -> Result<Option<u64>> {
     }
 }
 
+/// Floats per swimmer of the stroke plan of `cfg` (the `stop` rule's host-planned rates: two
+/// RK2 stages of N rates per substep), 0 under the paper's rule.
+fn plan_len(cfg: &BatchConfig) -> usize {
+    match cfg.null_rule.at_bound {
+        AtBound::Stop => 2 * params::substeps_of(cfg).0 * cfg.swimmer.hinges(),
+        AtBound::Null => 0,
+    }
+}
+
+/// The largest batch of `cfg`'s swimmers under `solve` whose buffers fit storage bindings of
+/// `limits` (an error for a config the kernels do not support).
+pub fn largest_batch(cfg: &BatchConfig, solve: &GpuSolve, limits: &wgpu::Limits) -> Result<usize> {
+    params::check_supported(cfg, solve)?;
+    let disc = Discretization::new(&cfg.swimmer, &cfg.discretization)?;
+    let layout = params::layout_of(cfg, solve, &disc)?;
+    Ok(buffers::max_binding(limits) as usize / (4 * buffers::widest_per_swimmer(&layout, plan_len(cfg))))
+}
+
 /// Flag `flag` (a `FLAG_` constant of [`layout`]) of swimmer `b` in the read-back `swu`.
 fn flag(swu: &[u32], b: usize, flag: u32) -> u32 {
     swu[FLAGS_LEN as usize * b + flag as usize]
+}
+
+/// Swimmers `range` of `state`.
+fn part_of(state: &BatchState, range: Range<usize>, hinges: usize) -> BatchState {
+    BatchState {
+        pose: state.pose[3 * range.start..3 * range.end].to_vec(),
+        theta: state.theta[hinges * range.start..hinges * range.end].to_vec(),
+        flow: state.flow[range].to_vec(),
+        time: state.time,
+    }
+}
+
+/// `batch` swimmers split into the fewest shards of at most `most` swimmers, of nearly equal
+/// sizes.
+fn shard_ranges(batch: usize, most: usize) -> Vec<Range<usize>> {
+    let count = batch.div_ceil(most.max(1)).max(1);
+    (0..count).map(|k| k * batch / count..(k + 1) * batch / count).collect()
 }
 
 impl GpuBackend {
@@ -118,40 +148,28 @@ impl GpuBackend {
     /// (`cfg.solve` is the CPU's choice and is not used here).
     pub fn new(ctx: Arc<GpuContext>, cfg: BatchConfig, solve: GpuSolve, state: &BatchState) -> Result<Self> {
         params::check_supported(&cfg, &solve)?;
-        let disc = Discretization::new(&cfg.swimmer, &cfg.discretization)?;
-        let layout = params::layout_of(&cfg, &solve, &disc)?;
+        state.validate(&cfg)?;
         let batch = state.len();
-        buffers::check_fits(&ctx, &layout, batch)?;
-        let (substeps, _) = params::substeps_of(&cfg);
-        let base = Params::for_batch(&cfg, &solve, &disc, &layout, batch)?;
-        let device = &ctx.device;
-        let (buffers, bind_groups, pipelines) = ctx.checked("setting up the GPU backend", || {
-            let buffers = Buffers::new(device, &layout, batch, &base, &disc);
-            let bind_group_layout = Buffers::bind_group_layout(device);
-            let bind_groups = buffers.bind_groups(device, &bind_group_layout);
-            let pipelines = Pipelines::new(device, &bind_group_layout);
-            (buffers, bind_groups, pipelines)
-        })?;
-        let mut backend = Self {
-            ctx,
-            cfg,
-            solve,
-            layout,
-            batch,
-            substeps,
-            buffers,
-            bind_groups,
-            pipelines,
-            flows: Vec::new(),
-            time: 0.0,
-            params: base,
-            wall: None,
-            obstacle: None,
-            steps: 0,
-            lose_device_at: lose_device_at()?,
-        };
-        backend.load(state)?;
-        Ok(backend)
+        if batch == 0 {
+            return Err(invalid("batch", 0, "the GPU backend needs at least one swimmer"));
+        }
+        let fits = largest_batch(&cfg, &solve, &ctx.limits)?;
+        if fits == 0 {
+            return Err(invalid(
+                "discretization",
+                "one swimmer",
+                format!("one swimmer's system does not fit a storage binding of {}", ctx.adapter),
+            ));
+        }
+        let most = solve.shard.map_or(fits, |s| s.min(fits));
+        let hinges = cfg.swimmer.hinges();
+        let kernels = Kernels::new(&ctx)?;
+        let ranges = shard_ranges(batch, most);
+        let shards = ranges
+            .iter()
+            .map(|r| Shard::new(ctx.clone(), cfg, solve, &part_of(state, r.clone(), hinges), &kernels))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self { ctx, shards, ranges, batch, hinges })
     }
 
     /// The same backend with every swimmer above `wall` ([`Backend::set_wall`]).
@@ -171,106 +189,67 @@ impl GpuBackend {
         &self.ctx.adapter
     }
 
-    /// Reads back a whole device buffer (diagnostics and the kernel parity tests).
+    /// Swimmers per shard, in order.
+    pub fn shard_sizes(&self) -> Vec<usize> {
+        self.shards.iter().map(Shard::len).collect()
+    }
+
+    /// Reads back a whole device buffer (diagnostics and the kernel parity tests), the shards'
+    /// one after the other.
     pub fn read_buffer(&self, which: DebugBuffer) -> Result<Vec<f32>> {
-        self.buffers.read_debug(&self.ctx, &self.layout, self.batch, which)
+        self.concat(|s| s.read_buffer(which))
     }
 
     /// Per swimmer the [`layout::FLAGS_LEN`] flags of the current step, at the `FLAG_`
-    /// offsets of [`layout`]: null, iterations, failed, contact (diagnostics).
+    /// offsets of [`layout`]: null, iterations, failed, contact, planned, substeps done
+    /// (diagnostics).
     pub fn flags(&self) -> Result<Vec<u32>> {
-        self.buffers.read_swu(&self.ctx, self.batch)
+        self.concat(Shard::flags)
     }
 
-    /// The buffer layout.
+    /// The buffer layout (the same in every shard).
     pub fn layout(&self) -> Layout {
-        self.layout
-    }
-
-    /// Encodes and runs the kernels of one RL step, or with `solve_only` just the first stage of
-    /// the first substep (what the kernel parity tests inspect).
-    fn run(&mut self, actions: &[f64], solve_only: bool) -> Result<()> {
-        let scaled: Vec<f32> = actions.iter().map(|a| (a.clamp(-1.0, 1.0) * self.cfg.omega_hat) as f32).collect();
-        self.ctx.queue.write_buffer(&self.buffers.act, 0, bytemuck::cast_slice(&scaled));
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass =
-                enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("rl step"), timestamp_writes: None });
-            let plan = StepPlan {
-                batch: self.batch,
-                substeps: self.substeps,
-                cycles: self.solve.cycles,
-                plate: self.obstacle.is_some(),
-                solve_only,
-            };
-            self.pipelines.record_step(&mut pass, &self.bind_groups, &plan);
-        }
-        self.ctx.queue.submit([enc.finish()]);
-        Ok(())
+        self.shards[0].layout()
     }
 
     /// Runs the first solve of an RL step only (shape check, prepare, assemble, GMRES, finish
     /// of stage 0), leaving the state unchanged; for the kernel parity tests.
     pub fn first_solve(&mut self, actions: &[f64]) -> Result<()> {
-        check_actions(actions, self.batch, self.layout.hinges)?;
-        // Stage 0 writes only the midpoint state, so y0 (the state) is unchanged.
-        self.run(actions, true)
+        check_actions(actions, self.batch, self.hinges)?;
+        for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
+            shard.first_solve(&actions[self.hinges * r.start..self.hinges * r.end])?;
+        }
+        Ok(())
     }
 
-    /// What a vertex of the swimmer at `pose` (x, y, heading) with angles `theta` touches: the
-    /// wall (on or below it) or the plate (on or inside it, or not a number), or `None` (the
-    /// host's check of a step's start, in f64 of the f32 state, as the CPU's
-    /// `Solver::contact`).
-    fn touches_wall(&self, pose: &[f64], theta: &[f64]) -> Option<String> {
-        if self.wall.is_none() && self.obstacle.is_none() {
-            return None;
+    /// `read` of every shard, concatenated.
+    fn concat<T>(&self, read: impl Fn(&Shard) -> Result<Vec<T>>) -> Result<Vec<T>> {
+        let mut all = Vec::new();
+        for shard in &self.shards {
+            all.extend(read(shard)?);
         }
-        let pose = crate::sim::swimmer::Pose { x: pose[0], y: pose[1], heading: pose[2] };
-        self.cfg.swimmer.vertices(pose, theta).iter().find_map(|&p| {
-            if let Some(w) = self.wall
-                && w.wall.reached(p)
-            {
-                return Some(format!(
-                    "a vertex is at or below the wall y = {}: the body has reached the wall",
-                    w.wall.y
-                ));
-            }
-            if let Some(o) = self.obstacle
-                && o.plate.reached(p)
-            {
-                return Some(format!(
-                    "a vertex at ({:.4}, {:.4}) is inside the plate: the body has reached the obstacle",
-                    p[0], p[1]
-                ));
-            }
-            None
-        })
+        Ok(all)
+    }
+
+    /// The shard holding swimmer `i`, and `i` within it.
+    fn locate(&mut self, i: usize) -> Result<(&mut Shard, usize)> {
+        if i >= self.batch {
+            return Err(invalid("swimmer", i, format!("the batch has {} swimmers", self.batch)));
+        }
+        let k = self.ranges.iter().position(|r| r.contains(&i)).unwrap_or(0);
+        Ok((&mut self.shards[k], i - self.ranges[k].start))
     }
 }
 
 impl Backend for GpuBackend {
     fn set_swimmer(&mut self, i: usize, pose: &[f64], theta: &[f64]) -> Result<()> {
-        if i >= self.batch {
-            return Err(invalid("swimmer", i, format!("the batch has {} swimmers", self.batch)));
-        }
-        crate::error::check_len("pose", pose, 3)?;
-        crate::error::check_len("theta", theta, self.layout.hinges)?;
-        crate::error::check_finite("pose", pose)?;
-        crate::error::check_finite("theta", theta)?;
-        // Only this swimmer's state block: the others' solver state (their warm starts) stays.
-        let y: Vec<f32> = pose.iter().chain(theta).map(|&v| v as f32).collect();
-        let at = i * self.layout.sw_stride() + self.layout.y0();
-        self.ctx.queue.write_buffer(&self.buffers.sw, (4 * at) as u64, bytemuck::cast_slice(&y));
-        Ok(())
+        let (shard, j) = self.locate(i)?;
+        shard.set_swimmer(j, pose, theta)
     }
 
     fn inject_state_fault(&mut self, i: usize) -> Result<()> {
-        if i >= self.batch {
-            return Err(invalid("fault", i, format!("the batch has {} swimmers", self.batch)));
-        }
-        let at = i * self.layout.sw_stride() + self.layout.y0();
-        self.ctx.queue.write_buffer(&self.buffers.sw, (4 * at) as u64, bytemuck::cast_slice(&[f32::NAN]));
-        Ok(())
+        let (shard, j) = self.locate(i)?;
+        shard.inject_state_fault(j)
     }
 
     fn describe(&self) -> String {
@@ -278,7 +257,6 @@ impl Backend for GpuBackend {
     }
 
     fn load(&mut self, state: &BatchState) -> Result<()> {
-        state.validate(&self.cfg)?;
         if state.len() != self.batch {
             return Err(invalid(
                 "batch",
@@ -286,140 +264,68 @@ impl Backend for GpuBackend {
                 format!("this GPU backend was built for {} swimmers", self.batch),
             ));
         }
-        self.buffers.upload_state(&self.ctx.queue, &self.layout, state);
-        self.flows = state.flow.clone();
-        self.time = state.time;
+        for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
+            shard.load(&part_of(state, r.clone(), self.hinges))?;
+        }
         Ok(())
     }
 
     fn state(&self) -> Result<BatchState> {
-        let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
-        let l = self.layout;
-        let n = l.hinges;
-        let mut out = BatchState {
-            pose: Vec::with_capacity(3 * self.batch),
-            theta: Vec::with_capacity(n * self.batch),
-            flow: self.flows.clone(),
-            time: self.time,
-        };
-        for b in 0..self.batch {
-            let o = b * l.sw_stride() + l.y0();
-            out.pose.extend(sw[o..o + 3].iter().map(|&v| f64::from(v)));
-            out.theta.extend(sw[o + 3..o + 3 + n].iter().map(|&v| f64::from(v)));
+        let mut all = BatchState { pose: Vec::new(), theta: Vec::new(), flow: Vec::new(), time: 0.0 };
+        for shard in &self.shards {
+            let part = shard.state()?;
+            all.pose.extend(part.pose);
+            all.theta.extend(part.theta);
+            all.flow.extend(part.flow);
+            all.time = part.time;
         }
-        Ok(out)
+        Ok(all)
     }
 
     fn step(&mut self, actions: &[f64]) -> Result<StepOutput> {
-        check_actions(actions, self.batch, self.layout.hinges)?;
-        self.steps += 1;
-        if self.lose_device_at == Some(self.steps) {
-            self.ctx.device.destroy();
+        check_actions(actions, self.batch, self.hinges)?;
+        // Every shard's kernels are queued before any read-back waits for them.
+        for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
+            shard.launch(&actions[self.hinges * r.start..self.hinges * r.end])?;
         }
-        self.run(actions, false)?;
-        let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
-        let swu = self.buffers.read_swu(&self.ctx, self.batch)?;
-        let l = self.layout;
-        let v = l.vertices;
-        let mut out = StepOutput {
-            null: vec![false; self.batch],
-            contact: vec![false; self.batch],
-            mean_pressure: vec![0.0; self.batch * v],
-            iterations: vec![0; self.batch],
-            max_residual: vec![0.0; self.batch],
-            failures: Vec::new(),
-            substeps: 0,
-            pose: Vec::with_capacity(3 * self.batch),
-            theta: Vec::with_capacity(l.hinges * self.batch),
-        };
-        let mut put_back = Vec::new();
-        for b in 0..self.batch {
-            let o = b * l.sw_stride();
-            let y0 = o + l.y0();
-            out.pose.extend(sw[y0..y0 + 3].iter().map(|&v| f64::from(v)));
-            out.theta.extend(sw[y0 + 3..y0 + 3 + l.hinges].iter().map(|&v| f64::from(v)));
-            out.null[b] = flag(&swu, b, FLAG_NULL) == 1;
-            out.iterations[b] = flag(&swu, b, FLAG_ITERATIONS);
-            let failed = flag(&swu, b, FLAG_FAILED) == 1;
-            let res = f64::from(sw[o + l.residual_max()]);
-            out.max_residual[b] = res;
-            for k in 0..v {
-                out.mean_pressure[b * v + k] = f64::from(sw[o + l.pressure() + k]);
-            }
-            let contact = failed && flag(&swu, b, FLAG_CONTACT) == 1;
-            let touching = if contact {
-                self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
-            } else {
-                None
-            };
-            if contact && touching.is_none() {
-                // The stroke would have reached the wall or the plate: refused as on the CPU,
-                // but the swimmer (put back where the step began) rests, where the CPU lets it
-                // drift rigidly under the contact force and the flow for the step.
-                out.null[b] = true;
-                out.contact[b] = true;
-            } else if let Some(why) = touching {
-                // As the CPU's Contact error for a body at the wall or in the plate when the
-                // step began.
-                out.failures.push(Failure { index: b, residual: f64::NAN, reason: format!("{why} (GPU)") });
-            } else if failed {
-                out.failures.push(Failure {
-                    index: b,
-                    residual: res,
-                    reason: format!(
-                        "GPU solve reached relative residual {res:.3e} (tolerance {:.1e}) or a non-finite motion",
-                        self.solve.tolerance
-                    ),
-                });
-            } else if (self.obstacle.is_some() || self.wall.is_some())
-                && self
-                    .touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
-                    .is_some()
-            {
-                // With a wall or the plate the step's end is checked too, as the CPU's `advance_in_fluid`
-                // does (the end of the last substep is no stage's start, so no kernel saw it):
-                // refused, and put back where the step began (`ystart`) to rest there.
-                let start = o + l.ystart();
-                let y = &sw[start..start + l.state_len()];
-                out.pose[3 * b..3 * b + 3].copy_from_slice(&[f64::from(y[0]), f64::from(y[1]), f64::from(y[2])]);
-                for (t, &v) in out.theta[b * l.hinges..(b + 1) * l.hinges].iter_mut().zip(&y[3..]) {
-                    *t = f64::from(v);
+        let mut all: Option<StepOutput> = None;
+        for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
+            let mut part = shard.collect()?;
+            part.failures.iter_mut().for_each(|f| f.index += r.start);
+            match all.as_mut() {
+                None => all = Some(part),
+                Some(a) => {
+                    a.null.extend(part.null);
+                    a.contact.extend(part.contact);
+                    a.mean_pressure.extend(part.mean_pressure);
+                    a.iterations.extend(part.iterations);
+                    a.max_residual.extend(part.max_residual);
+                    a.failures.extend(part.failures);
+                    a.substeps += part.substeps;
+                    a.pose.extend(part.pose);
+                    a.theta.extend(part.theta);
                 }
-                (out.null[b], out.contact[b]) = (true, true);
-                put_back.push((y0, y.to_vec()));
-            } else {
-                out.substeps += self.substeps;
             }
         }
-        for (y0, y) in put_back {
-            self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(&y));
-        }
-        self.time += self.cfg.time.rl_step;
-        Ok(out)
+        all.ok_or_else(|| invalid("batch", 0, "the GPU backend has no shard"))
     }
 
     fn set_wall(&mut self, wall: Option<BatchWall>) -> Result<()> {
-        self.params.set_wall(wall.as_ref())?;
-        self.buffers.write_params(&self.ctx.queue, &self.params);
-        self.wall = wall;
-        Ok(())
+        self.shards.iter_mut().try_for_each(|s| s.set_wall(wall))
     }
 
     fn wall(&self) -> Option<BatchWall> {
-        self.wall
+        self.shards[0].wall()
     }
 
     /// The plate on the GPU (see the module doc): steric force, contact and, with
     /// [`TangentPlane`](crate::sim::stokes::wall::PlateHydrodynamics::TangentPlane), its
     /// image plane, with or without a wall.
     fn set_obstacle(&mut self, obstacle: Option<BatchObstacle>) -> Result<()> {
-        self.params.set_obstacle(obstacle.as_ref())?;
-        self.buffers.write_params(&self.ctx.queue, &self.params);
-        self.obstacle = obstacle;
-        Ok(())
+        self.shards.iter_mut().try_for_each(|s| s.set_obstacle(obstacle))
     }
 
     fn obstacle(&self) -> Option<BatchObstacle> {
-        self.obstacle
+        self.shards[0].obstacle()
     }
 }

@@ -5,7 +5,7 @@
 use super::layout::{Layout, MAX_HINGES, MAX_RESTART, MAX_SYSTEM, Params};
 use crate::batch::{BatchConfig, BatchObstacle, BatchWall};
 use crate::error::{Result, invalid};
-use crate::sim::dynamics::{AtBound, AtContact};
+use crate::sim::dynamics::{AtContact, Integrator};
 use crate::sim::stokes::Discretization;
 use crate::sim::stokes::wall::PlateHydrodynamics;
 use crate::sim::swimmer::Topology;
@@ -23,11 +23,15 @@ pub struct GpuSolve {
     /// Recompute the no-slip rows in every matrix-vector product instead of storing the
     /// system: 7x the arithmetic, but 4n instead of n^2 values per swimmer.
     pub matrix_free: bool,
+    /// Most swimmers per shard (a set of buffers the kernels bind at once); `None`: as many
+    /// as one storage binding of the adapter holds. A larger batch is split into shards of
+    /// nearly equal size, stepped in one go.
+    pub shard: Option<usize>,
 }
 
 impl Default for GpuSolve {
     fn default() -> Self {
-        Self { tolerance: 1e-6, restart: 20, cycles: 3, matrix_free: false }
+        Self { tolerance: 1e-6, restart: 20, cycles: 3, matrix_free: false, shard: None }
     }
 }
 
@@ -44,11 +48,11 @@ pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()>
             "the GPU backend refuses strokes into the wall or the plate only (`refuse`); use the CPU backend",
         ));
     }
-    if cfg.null_rule.at_bound != AtBound::Null {
+    if cfg.time.integrator != Integrator::Rk2 {
         return Err(invalid(
-            "null_rule.at_bound",
-            "stop",
-            "is implemented on the CPU backend only; use the paper's `null` on the GPU",
+            "time.integrator",
+            format!("{:?}", cfg.time.integrator).to_lowercase(),
+            "the GPU kernels integrate with RK2 (the authors' midpoint rule); use the CPU backend",
         ));
     }
     let hinges = cfg.swimmer.hinges();
@@ -63,6 +67,9 @@ pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()>
     }
     if !(1..=64).contains(&solve.cycles) {
         return Err(invalid("gpu.cycles", solve.cycles, "must lie in 1..=64"));
+    }
+    if solve.shard == Some(0) {
+        return Err(invalid("gpu.shard", 0, "a shard holds at least one swimmer"));
     }
     Ok(())
 }

@@ -96,8 +96,21 @@ pub(super) struct StepPlan {
     pub cycles: usize,
     /// Whether the plate kernel runs (there is an obstacle).
     pub plate: bool,
-    /// Only the first stage of the first substep (what the kernel parity tests inspect).
-    pub solve_only: bool,
+    /// Whether the shape check runs first (it starts the step).
+    pub shape: bool,
+    /// The solves recorded after it.
+    pub solves: Solves,
+}
+
+/// The solves of an RL step that [`Pipelines::record_step`] records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Solves {
+    /// None (the host plans the strokes the `stop` rule holds before they run).
+    None,
+    /// Every stage of every substep.
+    All,
+    /// The first stage of the first substep (what the kernel parity tests inspect).
+    First,
 }
 
 impl Pipelines {
@@ -144,9 +157,9 @@ impl Pipelines {
         }
     }
 
-    /// Records an RL step into `pass`: `Shape` once, then for every substep and RK stage
-    /// (bound to that stage's uniform) `Prepare`, `Plate` (with an obstacle only),
-    /// `Assemble`, `cycles` of `Gmres` and `Finish`.
+    /// Records (the part `plan` names of) an RL step into `pass`: `Shape` once, then for every
+    /// substep and RK stage (bound to that stage's uniform) `Prepare`, `Plate` (with an
+    /// obstacle only), `Assemble`, `cycles` of `Gmres` and `Finish`.
     pub fn record_step(&self, pass: &mut wgpu::ComputePass<'_>, bind_groups: &[wgpu::BindGroup; 2], plan: &StepPlan) {
         let dispatch = |pass: &mut wgpu::ComputePass<'_>, kernel: Kernel, times: usize| {
             let (x, y) = kernel.workgroups(plan.batch);
@@ -156,8 +169,14 @@ impl Pipelines {
             }
         };
         pass.set_bind_group(0, &bind_groups[0], &[]);
-        dispatch(pass, Kernel::Shape, 1);
-        let (substeps, stages) = if plan.solve_only { (1, 1) } else { (plan.substeps, 2) };
+        if plan.shape {
+            dispatch(pass, Kernel::Shape, 1);
+        }
+        let (substeps, stages) = match plan.solves {
+            Solves::None => (0, 0),
+            Solves::All => (plan.substeps, 2),
+            Solves::First => (1, 1),
+        };
         for _ in 0..substeps {
             for bind_group in &bind_groups[..stages] {
                 pass.set_bind_group(0, bind_group, &[]);

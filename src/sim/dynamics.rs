@@ -568,6 +568,26 @@ impl Stepper {
         None
     }
 
+    /// The hinge rates of every RK stage of every substep (substep-major, then stage, then
+    /// hinge) along the shape path of `duration` from `state` under `law`, as
+    /// [`Self::advance`] takes them: what a backend that integrates the pose itself needs to
+    /// follow this stepper's shape path (the GPU under the `stop` rule).
+    pub fn shape_path_rates(&mut self, state: &State, duration: f64, law: &dyn RateLaw) -> Vec<f64> {
+        let mut probe = state.clone();
+        let (steps, dt) = self.substeps(duration);
+        let stages = self.time.integrator.stages();
+        let mut rates = Vec::with_capacity(steps * stages * state.theta.len());
+        for _ in 0..steps {
+            // Shape-only substeps never solve, so they cannot fail; they leave each stage's
+            // rates in `k`.
+            let _ = self.rk_step(&mut probe, dt, law, false);
+            for k in &self.k[..stages] {
+                rates.extend_from_slice(&k[3..]);
+            }
+        }
+        rates
+    }
+
     /// Integrates the shape alone over `duration` (the pose does not move; no solves).
     pub fn advance_shape(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) {
         let (steps, dt) = self.substeps(duration);

@@ -1,7 +1,7 @@
 //! Argument types every subcommand shares, and the `--backend` choice.
 
 use anyhow::{Result, bail};
-use chemoswim::gpu::GpuContext;
+use chemoswim::gpu::{AdapterChoice, GpuContext, Opened};
 use chemoswim::sim::stokes::Medium;
 use chemoswim::sim::swimmer::Topology;
 use clap::ValueEnum;
@@ -73,25 +73,27 @@ pub enum BackendArg {
     Gpu,
 }
 
-/// Resolves `--backend`: `Some(device)` for the GPU, `None` for the CPU. `auto` says which
-/// adapter it took; `gpu` without an adapter is an error.
+/// Resolves `--backend`: `Some(device)` for the GPU, `None` for the CPU. `gpu` takes the best
+/// adapter there is, a software one included, and is an error without any; `auto` takes a
+/// hardware adapter only and otherwise the CPU, saying which and why.
 pub fn choose_backend(arg: BackendArg) -> Result<Option<Arc<GpuContext>>> {
     match arg {
         BackendArg::Cpu => Ok(None),
-        BackendArg::Gpu => match GpuContext::new()? {
-            Some(ctx) => {
-                eprintln!("backend: gpu ({})", ctx.adapter);
+        BackendArg::Gpu => match GpuContext::open(AdapterChoice::Any)? {
+            Opened::Device(ctx) => {
+                let kind = if ctx.is_software() { ", a software rasterizer: --backend cpu is faster" } else { "" };
+                eprintln!("backend: gpu ({}{kind})", ctx.adapter);
                 Ok(Some(ctx))
             }
-            None => bail!("--backend gpu: no GPU adapter found (install a Vulkan driver, e.g. mesa-vulkan-drivers)"),
+            Opened::Missing(why) => bail!("--backend gpu: {why}"),
         },
-        BackendArg::Auto => match GpuContext::new()? {
-            Some(ctx) => {
+        BackendArg::Auto => match GpuContext::open(AdapterChoice::Hardware)? {
+            Opened::Device(ctx) => {
                 eprintln!("backend: auto took gpu ({})", ctx.adapter);
                 Ok(Some(ctx))
             }
-            None => {
-                eprintln!("backend: auto found no GPU adapter, using cpu");
+            Opened::Missing(why) => {
+                eprintln!("backend: auto uses cpu: {why} (--backend gpu takes a software adapter)");
                 Ok(None)
             }
         },

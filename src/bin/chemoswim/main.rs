@@ -1,6 +1,7 @@
 //! The `chemoswim` command line: one file per subcommand, each parsing its arguments and
 //! calling the library.
 
+mod adapters;
 mod args;
 mod bench;
 mod eval;
@@ -41,8 +42,11 @@ enum Command {
     /// evaluation per value (outputs in <output>/<param>=<value>/), then sweep.csv, sweep.json
     /// and a figure of the success rate against the value (against value / U for speeds).
     Sweep(eval::SweepCmd),
-    /// Times RL steps of a batch of swimmers on the CPU.
+    /// Times RL steps of a batch of swimmers on the CPU or the GPU.
     Bench(bench::Args),
+    /// Lists the GPU adapters, which one `--backend gpu` and `auto` take, their limits and
+    /// the largest batches that fit them.
+    Adapters(adapters::Args),
     /// Puts the results of a `--slurm` job's tasks together into the files the command
     /// writes when run here; names the tasks still missing (`--resubmit` submits them again).
     Collect(slurm::CollectArgs),
@@ -62,6 +66,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a).and_then(slurm::none_missing),
         Command::Sweep(a) => eval::run_sweep(a).and_then(slurm::none_missing),
         Command::Bench(a) => bench::run(a),
+        Command::Adapters(a) => adapters::run(a),
         Command::Collect(a) => slurm::collect(a, &|argv| match parse(argv)? {
             Command::Eval(mut e) => {
                 e.eval.collect = true;

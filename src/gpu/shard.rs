@@ -1,0 +1,432 @@
+//! One shard of the GPU backend: the buffers, bind groups and kernels' dispatches of up to one
+//! storage binding's worth of swimmers (see [`super::GpuBackend`], which holds the shards).
+
+use super::buffers::{self, Buffers};
+use super::context::GpuContext;
+use super::layout::{FLAG_CONTACT, FLAG_FAILED, FLAG_ITERATIONS, FLAG_NULL, FLAG_PLANNED, FLAGS_LEN, Layout, Params};
+use super::pipelines::{Pipelines, Solves, StepPlan};
+use super::{DebugBuffer, GpuSolve, flag, lose_device_at, params, plan_len};
+use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, StepOutput, check_actions};
+use crate::error::{Result, invalid};
+use crate::sim::dynamics::AtBound;
+use crate::sim::stokes::Discretization;
+use crate::sim::stokes::flow::FlowConfig;
+use std::sync::Arc;
+
+/// Up to one storage binding's worth of swimmers on the GPU.
+pub(super) struct Shard {
+    ctx: Arc<GpuContext>,
+    cfg: BatchConfig,
+    solve: GpuSolve,
+    layout: Layout,
+    batch: usize,
+    substeps: usize,
+    buffers: Buffers,
+    bind_groups: [wgpu::BindGroup; 2],
+    pipelines: Arc<Pipelines>,
+    flows: Vec<Option<FlowConfig>>,
+    time: f64,
+    /// The uniform parameters of stage 0 (stage 1 differs in `stage` only).
+    params: Params,
+    wall: Option<BatchWall>,
+    obstacle: Option<BatchObstacle>,
+    /// RL steps taken, and the fault hook's step at which the device is destroyed.
+    steps: u64,
+    lose_device_at: Option<u64>,
+    /// With the `stop` bound rule: the CPU stepper that plans, in f64, the held stroke of a
+    /// swimmer whose action the shape check refused (shape only, it never solves).
+    planner: Option<crate::sim::dynamics::Stepper>,
+}
+
+/// What every shard of a backend shares: the kernels compiled once and their bindings'
+/// layout.
+pub(super) struct Kernels {
+    pub bind_group_layout: wgpu::BindGroupLayout,
+    pub pipelines: Arc<Pipelines>,
+}
+
+impl Kernels {
+    /// Compiles every kernel on `ctx`'s device.
+    pub fn new(ctx: &GpuContext) -> Result<Self> {
+        ctx.checked("compiling the GPU kernels", || {
+            let bind_group_layout = Buffers::bind_group_layout(&ctx.device);
+            let pipelines = Arc::new(Pipelines::new(&ctx.device, &bind_group_layout));
+            Self { bind_group_layout, pipelines }
+        })
+    }
+}
+
+impl Shard {
+    /// A shard for `cfg` holding `state` (checked to fit one storage binding), running the
+    /// `kernels`; the iterative solve is set by `solve`.
+    pub fn new(
+        ctx: Arc<GpuContext>,
+        cfg: BatchConfig,
+        solve: GpuSolve,
+        state: &BatchState,
+        kernels: &Kernels,
+    ) -> Result<Self> {
+        params::check_supported(&cfg, &solve)?;
+        let disc = Discretization::new(&cfg.swimmer, &cfg.discretization)?;
+        let layout = params::layout_of(&cfg, &solve, &disc)?;
+        let batch = state.len();
+        let (substeps, _) = params::substeps_of(&cfg);
+        let planner = match cfg.null_rule.at_bound {
+            AtBound::Stop => Some(crate::batch::CpuBackend::lane(&cfg, None, None, None)?),
+            AtBound::Null => None,
+        };
+        let plan = plan_len(&cfg);
+        buffers::check_fits(&ctx, &layout, batch, plan)?;
+        let base = Params::for_batch(&cfg, &solve, &disc, &layout, batch)?;
+        let device = &ctx.device;
+        let (buffers, bind_groups) = ctx.checked("setting up the GPU backend", || {
+            let buffers = Buffers::new(device, &layout, batch, plan, &base, &disc);
+            let bind_groups = buffers.bind_groups(device, &kernels.bind_group_layout);
+            (buffers, bind_groups)
+        })?;
+        let mut shard = Self {
+            ctx,
+            cfg,
+            solve,
+            layout,
+            batch,
+            substeps,
+            buffers,
+            bind_groups,
+            pipelines: kernels.pipelines.clone(),
+            flows: Vec::new(),
+            time: 0.0,
+            params: base,
+            wall: None,
+            obstacle: None,
+            steps: 0,
+            lose_device_at: lose_device_at()?,
+            planner,
+        };
+        shard.load(state)?;
+        Ok(shard)
+    }
+
+    /// Swimmers in this shard.
+    pub fn len(&self) -> usize {
+        self.batch
+    }
+
+    /// Reads back a whole device buffer (diagnostics and the kernel parity tests).
+    pub fn read_buffer(&self, which: DebugBuffer) -> Result<Vec<f32>> {
+        self.buffers.read_debug(&self.ctx, &self.layout, self.batch, which)
+    }
+
+    /// Per swimmer the [`layout::FLAGS_LEN`] flags of the current step, at the `FLAG_`
+    /// offsets of [`layout`]: null, iterations, failed, contact (diagnostics).
+    pub fn flags(&self) -> Result<Vec<u32>> {
+        self.buffers.read_swu(&self.ctx, self.batch)
+    }
+
+    /// The buffer layout.
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// Encodes and runs the kernels of one RL step, or with `first_solve` just the first stage
+    /// of the first substep (what the kernel parity tests inspect). With the `stop` rule the
+    /// shape check is submitted alone first and the strokes it refused are planned on the host
+    /// ([`Self::plan_held_strokes`]) before the substeps run.
+    fn run(&mut self, actions: &[f64], first_solve: bool) -> Result<()> {
+        let scaled: Vec<f32> = actions.iter().map(|a| (a.clamp(-1.0, 1.0) * self.cfg.omega_hat) as f32).collect();
+        self.ctx.queue.write_buffer(&self.buffers.act, 0, bytemuck::cast_slice(&scaled));
+        let solves = if first_solve { Solves::First } else { Solves::All };
+        if self.planner.is_some() {
+            self.submit(true, Solves::None);
+            self.plan_held_strokes(actions)?;
+            self.submit(false, solves);
+        } else {
+            self.submit(true, solves);
+        }
+        Ok(())
+    }
+
+    /// Records and submits a part of an RL step: the shape check (with `shape`), then `solves`.
+    fn submit(&mut self, shape: bool, solves: Solves) {
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass =
+                enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("rl step"), timestamp_writes: None });
+            let plan = StepPlan {
+                batch: self.batch,
+                substeps: self.substeps,
+                cycles: self.solve.cycles,
+                plate: self.obstacle.is_some(),
+                shape,
+                solves,
+            };
+            self.pipelines.record_step(&mut pass, &self.bind_groups, &plan);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+    }
+
+    /// The `stop` rule on the GPU: every swimmer whose stroke the shape check refused is
+    /// planned by the CPU's stepper in f64 from its state at the step's start (the rule's
+    /// held hinges and vertex distances, the other rates projected onto what is left); a
+    /// stroke it can hold gets its stage rates written into the stroke plan and its flags set
+    /// to planned and not null, so that `prepare` takes them. The shape is kinematic, so the
+    /// host's shape path is the device's, up to f32 rounding; a stroke the f64 check finds
+    /// admissible after all is planned as it is.
+    fn plan_held_strokes(&mut self, actions: &[f64]) -> Result<()> {
+        let Some(planner) = self.planner.as_mut() else { return Ok(()) };
+        let swu = self.buffers.read_swu(&self.ctx, self.batch)?;
+        let refused: Vec<usize> = (0..self.batch).filter(|&b| flag(&swu, b, FLAG_NULL) == 1).collect();
+        if refused.is_empty() {
+            return Ok(());
+        }
+        let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
+        let (l, n) = (self.layout, self.layout.hinges);
+        let per_swimmer = 2 * self.substeps * n;
+        for b in refused {
+            let y = &sw[b * l.sw_stride() + l.y0()..][..l.state_len()];
+            let pose = crate::sim::swimmer::Pose { x: f64::from(y[0]), y: f64::from(y[1]), heading: f64::from(y[2]) };
+            let theta = y[3..].iter().map(|&v| f64::from(v)).collect();
+            let state = crate::sim::dynamics::State { pose, theta, time: self.time };
+            let action = &actions[b * n..(b + 1) * n];
+            let crate::sim::dynamics::StepPlan::Advance(law) = planner.plan_rl_step(&state, action)? else {
+                continue;
+            };
+            let rates: Vec<f32> =
+                planner.shape_path_rates(&state, self.cfg.time.rl_step, &law).iter().map(|&r| r as f32).collect();
+            debug_assert_eq!(rates.len(), per_swimmer);
+            let at = self.batch * n + b * per_swimmer;
+            self.ctx.queue.write_buffer(&self.buffers.act, (4 * at) as u64, bytemuck::cast_slice(&rates));
+            let mut flags = [0u32; FLAGS_LEN as usize];
+            flags[FLAG_PLANNED as usize] = 1;
+            let at = b * FLAGS_LEN as usize;
+            self.ctx.queue.write_buffer(&self.buffers.swu, (4 * at) as u64, bytemuck::cast_slice(&flags));
+        }
+        Ok(())
+    }
+
+    /// Submits the kernels of one RL step under `actions` (the shard's own) without waiting
+    /// for them; [`Self::collect`] reads the step back.
+    pub fn launch(&mut self, actions: &[f64]) -> Result<()> {
+        check_actions(actions, self.batch, self.layout.hinges)?;
+        self.steps += 1;
+        if self.lose_device_at == Some(self.steps) {
+            self.ctx.device.destroy();
+        }
+        self.run(actions, false)
+    }
+
+    /// Waits for the step [`Self::launch`] submitted and reads it back: the new state, the
+    /// flags and pressures, with the host's checks of contact at the step's end.
+    pub fn collect(&mut self) -> Result<StepOutput> {
+        let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
+        let swu = self.buffers.read_swu(&self.ctx, self.batch)?;
+        let l = self.layout;
+        let v = l.vertices;
+        let mut out = StepOutput {
+            null: vec![false; self.batch],
+            contact: vec![false; self.batch],
+            mean_pressure: vec![0.0; self.batch * v],
+            iterations: vec![0; self.batch],
+            max_residual: vec![0.0; self.batch],
+            failures: Vec::new(),
+            substeps: 0,
+            pose: Vec::with_capacity(3 * self.batch),
+            theta: Vec::with_capacity(l.hinges * self.batch),
+        };
+        let mut put_back = Vec::new();
+        for b in 0..self.batch {
+            let o = b * l.sw_stride();
+            let y0 = o + l.y0();
+            out.pose.extend(sw[y0..y0 + 3].iter().map(|&v| f64::from(v)));
+            out.theta.extend(sw[y0 + 3..y0 + 3 + l.hinges].iter().map(|&v| f64::from(v)));
+            out.null[b] = flag(&swu, b, FLAG_NULL) == 1;
+            out.iterations[b] = flag(&swu, b, FLAG_ITERATIONS);
+            let failed = flag(&swu, b, FLAG_FAILED) == 1;
+            let res = f64::from(sw[o + l.residual_max()]);
+            out.max_residual[b] = res;
+            for k in 0..v {
+                out.mean_pressure[b * v + k] = f64::from(sw[o + l.pressure() + k]);
+            }
+            let contact = failed && flag(&swu, b, FLAG_CONTACT) == 1;
+            let touching = if contact {
+                self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
+            } else {
+                None
+            };
+            if contact && touching.is_none() {
+                // The stroke would have reached the wall or the plate: refused as on the CPU,
+                // but the swimmer (put back where the step began) rests, where the CPU lets it
+                // drift rigidly under the contact force and the flow for the step.
+                out.null[b] = true;
+                out.contact[b] = true;
+            } else if let Some(why) = touching {
+                // As the CPU's Contact error for a body at the wall or in the plate when the
+                // step began.
+                out.failures.push(Failure { index: b, residual: f64::NAN, reason: format!("{why} (GPU)") });
+            } else if failed {
+                out.failures.push(Failure {
+                    index: b,
+                    residual: res,
+                    reason: format!(
+                        "GPU solve reached relative residual {res:.3e} (tolerance {:.1e}) or a non-finite motion",
+                        self.solve.tolerance
+                    ),
+                });
+            } else if (self.obstacle.is_some() || self.wall.is_some())
+                && self
+                    .touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
+                    .is_some()
+            {
+                // With a wall or the plate the step's end is checked too, as the CPU's `advance_in_fluid`
+                // does (the end of the last substep is no stage's start, so no kernel saw it):
+                // refused, and put back where the step began (`ystart`) to rest there.
+                let start = o + l.ystart();
+                let y = &sw[start..start + l.state_len()];
+                out.pose[3 * b..3 * b + 3].copy_from_slice(&[f64::from(y[0]), f64::from(y[1]), f64::from(y[2])]);
+                for (t, &v) in out.theta[b * l.hinges..(b + 1) * l.hinges].iter_mut().zip(&y[3..]) {
+                    *t = f64::from(v);
+                }
+                (out.null[b], out.contact[b]) = (true, true);
+                put_back.push((y0, y.to_vec()));
+            } else {
+                out.substeps += self.substeps;
+            }
+        }
+        for (y0, y) in put_back {
+            self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(&y));
+        }
+        self.time += self.cfg.time.rl_step;
+        Ok(out)
+    }
+
+    /// Runs the first solve of an RL step only (shape check, prepare, assemble, GMRES, finish
+    /// of stage 0), leaving the state unchanged; for the kernel parity tests.
+    pub fn first_solve(&mut self, actions: &[f64]) -> Result<()> {
+        check_actions(actions, self.batch, self.layout.hinges)?;
+        // Stage 0 writes only the midpoint state, so y0 (the state) is unchanged.
+        self.run(actions, true)
+    }
+
+    /// What a vertex of the swimmer at `pose` (x, y, heading) with angles `theta` touches: the
+    /// wall (on or below it) or the plate (on or inside it, or not a number), or `None` (the
+    /// host's check of a step's start, in f64 of the f32 state, as the CPU's
+    /// `Solver::contact`).
+    fn touches_wall(&self, pose: &[f64], theta: &[f64]) -> Option<String> {
+        if self.wall.is_none() && self.obstacle.is_none() {
+            return None;
+        }
+        let pose = crate::sim::swimmer::Pose { x: pose[0], y: pose[1], heading: pose[2] };
+        self.cfg.swimmer.vertices(pose, theta).iter().find_map(|&p| {
+            if let Some(w) = self.wall
+                && w.wall.reached(p)
+            {
+                return Some(format!(
+                    "a vertex is at or below the wall y = {}: the body has reached the wall",
+                    w.wall.y
+                ));
+            }
+            if let Some(o) = self.obstacle
+                && o.plate.reached(p)
+            {
+                return Some(format!(
+                    "a vertex at ({:.4}, {:.4}) is inside the plate: the body has reached the obstacle",
+                    p[0], p[1]
+                ));
+            }
+            None
+        })
+    }
+}
+
+impl Backend for Shard {
+    fn set_swimmer(&mut self, i: usize, pose: &[f64], theta: &[f64]) -> Result<()> {
+        if i >= self.batch {
+            return Err(invalid("swimmer", i, format!("the batch has {} swimmers", self.batch)));
+        }
+        crate::error::check_len("pose", pose, 3)?;
+        crate::error::check_len("theta", theta, self.layout.hinges)?;
+        crate::error::check_finite("pose", pose)?;
+        crate::error::check_finite("theta", theta)?;
+        // Only this swimmer's state block: the others' solver state (their warm starts) stays.
+        let y: Vec<f32> = pose.iter().chain(theta).map(|&v| v as f32).collect();
+        let at = i * self.layout.sw_stride() + self.layout.y0();
+        self.ctx.queue.write_buffer(&self.buffers.sw, (4 * at) as u64, bytemuck::cast_slice(&y));
+        Ok(())
+    }
+
+    fn inject_state_fault(&mut self, i: usize) -> Result<()> {
+        if i >= self.batch {
+            return Err(invalid("fault", i, format!("the batch has {} swimmers", self.batch)));
+        }
+        let at = i * self.layout.sw_stride() + self.layout.y0();
+        self.ctx.queue.write_buffer(&self.buffers.sw, (4 * at) as u64, bytemuck::cast_slice(&[f32::NAN]));
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        format!("gpu ({})", self.ctx.adapter)
+    }
+
+    fn load(&mut self, state: &BatchState) -> Result<()> {
+        state.validate(&self.cfg)?;
+        if state.len() != self.batch {
+            return Err(invalid(
+                "batch",
+                state.len(),
+                format!("this GPU backend was built for {} swimmers", self.batch),
+            ));
+        }
+        self.buffers.upload_state(&self.ctx.queue, &self.layout, state);
+        self.flows = state.flow.clone();
+        self.time = state.time;
+        Ok(())
+    }
+
+    fn state(&self) -> Result<BatchState> {
+        let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
+        let l = self.layout;
+        let n = l.hinges;
+        let mut out = BatchState {
+            pose: Vec::with_capacity(3 * self.batch),
+            theta: Vec::with_capacity(n * self.batch),
+            flow: self.flows.clone(),
+            time: self.time,
+        };
+        for b in 0..self.batch {
+            let o = b * l.sw_stride() + l.y0();
+            out.pose.extend(sw[o..o + 3].iter().map(|&v| f64::from(v)));
+            out.theta.extend(sw[o + 3..o + 3 + n].iter().map(|&v| f64::from(v)));
+        }
+        Ok(out)
+    }
+
+    fn step(&mut self, actions: &[f64]) -> Result<StepOutput> {
+        self.launch(actions)?;
+        self.collect()
+    }
+
+    fn set_wall(&mut self, wall: Option<BatchWall>) -> Result<()> {
+        self.params.set_wall(wall.as_ref())?;
+        self.buffers.write_params(&self.ctx.queue, &self.params);
+        self.wall = wall;
+        Ok(())
+    }
+
+    fn wall(&self) -> Option<BatchWall> {
+        self.wall
+    }
+
+    /// The plate on the GPU (see the module doc): steric force, contact and, with
+    /// [`TangentPlane`](crate::sim::stokes::wall::PlateHydrodynamics::TangentPlane), its
+    /// image plane, with or without a wall.
+    fn set_obstacle(&mut self, obstacle: Option<BatchObstacle>) -> Result<()> {
+        self.params.set_obstacle(obstacle.as_ref())?;
+        self.buffers.write_params(&self.ctx.queue, &self.params);
+        self.obstacle = obstacle;
+        Ok(())
+    }
+
+    fn obstacle(&self) -> Option<BatchObstacle> {
+        self.obstacle
+    }
+}

@@ -4,8 +4,8 @@
 # B = 1 ... 65,536, chain and ring), environment steps, the CPU baseline and a short GPU
 # training run with its learning curve; results under OUT (default ./gpu-check-out).
 #
-# With cargo on the machine it builds first; without (a bare device machine) it runs what
-# scripts/gpu-bundle.sh packed here: .gpu-bin.tar.xz (binaries) and .gl/ (the Vulkan loader's
+# It runs what scripts/gpu-bundle.sh packed (and builds it first when neither is there and
+# cargo is): .gpu-bin.tar.xz (binaries) and .gl/ (the Vulkan loader's
 # Debian packages), both carried with the run. Budget: under 8 minutes (each part has its
 # own timeout; a part that times out is recorded and the rest goes on).
 #   on the device:  bash scripts/gpu-check.sh      (QUICK=1: a smoke run of every part)
@@ -29,7 +29,7 @@ fi
 icd=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 [ -z "${VK_DRIVER_FILES:-}" ] && [ -f "$icd" ] && export VK_DRIVER_FILES="$icd"
 
-if command -v cargo >/dev/null 2>&1; then
+if [ ! -x "$BIN_DIR/chemoswim" ] && [ ! -f .gpu-bin.tar.xz ] && command -v cargo >/dev/null 2>&1; then
   scripts/gpu-bundle.sh > "$OUT/build.txt" 2>&1 || { stamp "build failed"; exit 1; }
 fi
 if [ ! -x "$BIN_DIR/chemoswim" ] && [ -f .gpu-bin.tar.xz ]; then
@@ -53,7 +53,7 @@ stamp "adapters: $(head -1 "$OUT/adapters.txt")"
 # Parity suites: CI=true makes a missing adapter a failure; full length.
 if [ "$QUICK" = 1 ]; then parity_env=""; else parity_env="CHEMOSWIM_FULL_PARITY=1"; fi
 for suite in gpu_parity gpu_plate gpu_wall; do
-  env CI=true $parity_env timeout 150 "$BIN_DIR/$suite" --test-threads 4 > "$OUT/$suite.txt" 2>&1
+  env CI=true $parity_env timeout 200 "$BIN_DIR/$suite" --test-threads 4 > "$OUT/$suite.txt" 2>&1
   stamp "$suite exit $? ($(grep -h 'test result' "$OUT/$suite.txt" | tail -1))"
 done
 

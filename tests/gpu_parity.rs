@@ -584,21 +584,13 @@ fn shards_step_exactly_as_one_batch() {
     assert_eq!(whole.flags().unwrap(), parts.flags().unwrap());
 }
 
-/// Training on the GPU backend follows training on the CPU: 3 PPO iterations of a small chain
-/// (N = 5, 4 swimmers, 8-step rollouts) from the same seed on both, the mean reward of every
-/// iteration within 1e-4 of the CPU's (f32 pressures and observations: measured 3e-6 on
-/// lavapipe; a null decision flipped by round-off would move a mean by 1/32), and the GPU
-/// run's policy and metrics written.
-#[test]
-fn training_on_the_gpu_follows_the_cpu() {
+/// The metrics of `text`'s training run on the CPU and on the GPU backend (3 iterations each).
+fn train_on_both(text: &str) -> Vec<Vec<chemoswim::hierarchy::train::Metrics>> {
     use chemoswim::env::EnvBackend;
     use chemoswim::hierarchy::train::{RunOptions, TrainConfig, read_metrics, train};
-    let Some(ctx) = gpu() else { return };
-    let text = "name = \"gpu-small\"\niterations = 3\nseed = 5\nthreads = 1\ncheckpoint_every = 3\n\
-                [scenario]\nname = \"gpu-small-chain\"\nbatch = 4\n[scenario.swimmer]\ntopology = \"chain\"\n\
-                hinges = 5\n[ppo]\nrollout_steps = 8\nminibatch = 8\nepochs = 2\n[net]\nhidden = [16, 16]\n";
+    let Some(ctx) = gpu() else { return Vec::new() };
     let cfg = TrainConfig::from_toml(text, std::path::Path::new(".")).unwrap();
-    let dir = std::env::temp_dir().join(format!("chemoswim-gpu-train-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("chemoswim-gpu-train-{}-{}", cfg.name, std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let mut runs = Vec::new();
     for (tag, backend) in
@@ -617,10 +609,75 @@ fn training_on_the_gpu_follows_the_cpu() {
         assert!(summary.dir.join("policy").exists(), "{tag}: no policy written");
         runs.push(read_metrics(&summary.dir).unwrap());
     }
-    for (c, g) in runs[0].iter().zip(&runs[1]) {
+    std::fs::remove_dir_all(&dir).unwrap();
+    runs
+}
+
+/// Training on the GPU backend follows training on the CPU: 3 PPO iterations of a small chain
+/// skill (N = 5, 4 swimmers, 8-step rollouts) from the same seed on both, the mean reward of
+/// every iteration within 1e-4 of the CPU's (f32 pressures and observations: measured 3e-6 on
+/// lavapipe; a null decision flipped by round-off would move a mean by 1/32), and the GPU
+/// run's policy and metrics written.
+#[test]
+fn training_on_the_gpu_follows_the_cpu() {
+    let text = "name = \"gpu-small\"\niterations = 3\nseed = 5\nthreads = 1\ncheckpoint_every = 3\n\
+                [scenario]\nname = \"gpu-small-chain\"\nbatch = 4\n[scenario.swimmer]\ntopology = \"chain\"\n\
+                hinges = 5\n[ppo]\nrollout_steps = 8\nminibatch = 8\nepochs = 2\n[net]\nhidden = [16, 16]\n";
+    let runs = train_on_both(text);
+    for (c, g) in runs.first().into_iter().flatten().zip(runs.get(1).into_iter().flatten()) {
         let gap = (c.mean_reward - g.mean_reward).abs();
         eprintln!("iteration {}: mean reward cpu {:.6} gpu {:.6}", c.iteration, c.mean_reward, g.mean_reward);
         assert!(gap <= 1e-4 * c.mean_reward.abs().max(1.0), "iteration {}: {gap:e}", c.iteration);
     }
-    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The upper level trains on the GPU backend as on the CPU: 3 iterations of the static-source
+/// chemotaxis over the shipped chain primitives (2 chains, a high-level step of 2 primitive
+/// strokes), the mean reward and the mean distance to the source of every iteration within
+/// 1e-4 (relative) of the CPU's.
+#[test]
+fn the_upper_level_trains_on_the_gpu_as_on_the_cpu() {
+    let text = r#"
+name = "gpu-high"
+iterations = 3
+seed = 5
+threads = 1
+checkpoint_every = 3
+[scenario]
+name = "static-small"
+batch = 2
+jitter = { heading = 3.0 }
+[scenario.swimmer]
+topology = "chain"
+hinges = 9
+[scenario.env]
+sensors = ["angles", "concentration"]
+[[scenario.env.field.sources]]
+strength = 1.0
+path = { kind = "static", x = 4.0, y = 0.0 }
+[high]
+interval = 2
+reselect_every = 3
+observation = "sensors"
+[ppo]
+rollout_steps = 3
+minibatch = 6
+epochs = 2
+[net]
+hidden = [16]
+"#;
+    let runs = train_on_both(text);
+    for (c, g) in runs.first().into_iter().flatten().zip(runs.get(1).into_iter().flatten()) {
+        let (dc, dg) = (c.stat("distance_to_target").unwrap(), g.stat("distance_to_target").unwrap());
+        eprintln!(
+            "iteration {}: mean reward cpu {:.6} gpu {:.6}, distance cpu {dc:.6} gpu {dg:.6}",
+            c.iteration, c.mean_reward, g.mean_reward
+        );
+        assert!(
+            (c.mean_reward - g.mean_reward).abs() <= 1e-4 * c.mean_reward.abs().max(1.0),
+            "iteration {}",
+            c.iteration
+        );
+        assert!((dc - dg).abs() <= 1e-4 * dc, "iteration {}: distance {dc} vs {dg}", c.iteration);
+    }
 }

@@ -559,8 +559,8 @@ fn a_distant_plate_changes_nothing_much() {
     assert!(worst < 1e-5, "{worst}");
 }
 
-/// The channel scenarios build and step on `--backend gpu`; `null_rule.at_contact = "yield"`
-/// stays CPU only, refused by name.
+/// The channel scenarios build and step on `--backend gpu`; `null_rule.at_contact =
+/// "constrain"` (hard contact) stays CPU only, refused by name.
 #[test]
 fn channel_scenarios_run_on_the_gpu_backend() {
     let Some(ctx) = gpu() else { return };
@@ -576,6 +576,8 @@ fn channel_scenarios_run_on_the_gpu_backend() {
     let c = out.info[0].centroid;
     assert!((c[0] + 3.0).abs() < 0.05 && (c[1] - 1.0).abs() < 0.05, "centroid {c:?}");
     s.null_rule.at_contact = chemoswim::sim::dynamics::AtContact::Yield;
+    s.build(&backend).unwrap();
+    s.null_rule.at_contact = chemoswim::sim::dynamics::AtContact::Constrain;
     let err = s.build(&backend).err().unwrap().to_string();
-    assert!(err.contains("null_rule.at_contact"), "{err}");
+    assert!(err.contains("null_rule.at_contact") && err.contains("constrain"), "{err}");
 }

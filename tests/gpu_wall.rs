@@ -404,10 +404,10 @@ fn a_refused_stroke_drifts_with_the_flow_on_the_cpu() {
     assert!((0..3).all(|k| (after.pose[3 + k] - state.pose[3 + k]).abs() < 1e-12), "the still swimmer moved");
 }
 
-/// `null_rule.at_contact = "yield"` (CPU only): a stroke that would reach the wall is retried
-/// at 1/2 and 1/4 of its rates. A straight chain 0.05 L above the wall curling at full rate
-/// reaches it; yielding, it bends by a half or a quarter of the full stroke's angle change and
-/// stays in the fluid. The GPU backend refuses the setting by name.
+/// `null_rule.at_contact = "yield"`: a stroke that would reach the wall is retried at 1/2 and
+/// 1/4 of its rates. A straight chain 0.05 L above the wall curling at full rate reaches it;
+/// yielding, it bends by a half or a quarter of the full stroke's angle change and stays in
+/// the fluid, on the GPU as on the CPU.
 #[test]
 fn a_yielding_stroke_bends_less_and_stays_in_the_fluid() {
     let sw = Swimmer::chain(9).unwrap();
@@ -430,6 +430,74 @@ fn a_yielding_stroke_bends_less_and_stays_in_the_fluid() {
     assert!([0.5, 0.25].iter().any(|f| (bent - f * full).abs() < 1e-9), "bent {bent} of {full}");
     assert!(lowest_vertex(&sw, &after.pose, &after.theta) > 0.0);
     let Some(ctx) = gpu() else { return };
-    let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).err().unwrap().to_string();
-    assert!(err.contains("null_rule.at_contact"), "{err}");
+    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap().with_wall(Some(wall(false))).unwrap();
+    let og = g.step(&vec![-1.0; n]).unwrap();
+    assert_eq!((og.contact, og.null), (vec![true], vec![false]), "{:?}", og.failures);
+    let on_gpu = g.state().unwrap();
+    let gap = on_gpu.theta.iter().zip(&after.theta).map(|(a, b)| (a - b).abs()).fold(0f64, f64::max);
+    assert!(gap < 1e-5, "the GPU bent {} where the CPU bent {bent} (gap {gap:e})", on_gpu.theta[0] - state.theta[0]);
+}
+
+/// The `yield` contact rule on the GPU: 16 chains lying along the wall 0.01-0.1 L above it,
+/// curling towards it at full or 0.6 of the full rate (some reach it, some only at a slower
+/// rate, some not at all), 3 steps, the GPU loaded with the CPU's state before each. A stroke
+/// refused at the wall is swum again at 1/2, then 1/4 of its rates on both backends: the
+/// outcome (advanced, yielded or refused) agrees in >= 90 % of the swimmer-steps, a step's
+/// angles within 1e-5 and its pose within 5e-5 where it ends more than 1e-3 L above the wall
+/// (one step of f32 against f64), and at least 8 swimmer-steps yielded. A stroke refused even at 1/4 holds its shape on both, but the CPU
+/// lets the body drift rigidly under the contact force where the GPU rests, so only its
+/// angles are compared.
+#[test]
+fn the_yield_rule_agrees_near_the_wall() {
+    use chemoswim::sim::dynamics::AtContact;
+    let Some(ctx) = gpu() else { return };
+    let sw = Swimmer::chain(9).unwrap();
+    let (b, n) = (16, sw.hinges());
+    let mut state = BatchState::rest(&sw, b);
+    for i in 0..b {
+        state.pose[3 * i] = 3.0 * i as f64;
+        state.pose[3 * i + 1] = WALL_Y + 0.01 + 0.09 * (i as f64 / (b - 1) as f64);
+    }
+    let mut cfg = BatchConfig::new(sw);
+    cfg.solve = SolveChoice::Direct;
+    cfg.null_rule.at_contact = AtContact::Yield;
+    let w = Some(wall(false));
+    let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap().with_wall(w).unwrap();
+    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap().with_wall(w).unwrap();
+    let actions: Vec<f64> = (0..b * n).map(|k| if (k / n) % 2 == 0 { -1.0 } else { -0.6 }).collect();
+    let (mut yielded, mut refused, mut differ, mut compared) = (0usize, 0usize, 0usize, 0usize);
+    let (mut worst_pos, mut worst_theta) = (0f64, 0f64);
+    let steps = 3;
+    for step in 0..steps {
+        g.load(&cpu.state().unwrap()).unwrap();
+        let (oc, og) = (cpu.step(&actions).unwrap(), g.step(&actions).unwrap());
+        assert!(oc.failures.is_empty() && og.failures.is_empty(), "step {step}: {:?} {:?}", oc.failures, og.failures);
+        let largest = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f64, f64::max);
+        for i in 0..b {
+            if (oc.null[i], oc.contact[i]) != (og.null[i], og.contact[i]) {
+                differ += 1;
+                continue;
+            }
+            worst_theta = worst_theta.max(largest(&oc.theta[i * n..(i + 1) * n], &og.theta[i * n..(i + 1) * n]));
+            if oc.contact[i] && oc.null[i] {
+                refused += 1;
+                continue;
+            }
+            yielded += usize::from(oc.contact[i]);
+            // f32 resolves the wall's images to ~1e-3 L of it (the parity tests above start
+            // at 0.02 L); chains that end a step nearer are compared in their angles only.
+            if lowest_vertex(&sw, &oc.pose[3 * i..3 * i + 3], &oc.theta[i * n..(i + 1) * n]) > 1e-3 {
+                compared += 1;
+                worst_pos = worst_pos.max(largest(&oc.pose[3 * i..3 * i + 3], &og.pose[3 * i..3 * i + 3]));
+            }
+        }
+    }
+    eprintln!(
+        "yield: {steps} steps x {b} chains along the wall, yielded {yielded}, refused {refused}, outcomes differing \
+         {differ}, largest one-step |d theta| {worst_theta:.2e}, |d pose| {worst_pos:.2e} over the {compared} \
+         ending > 1e-3 L above the wall"
+    );
+    assert!(yielded >= 8 && compared >= 8, "only {yielded} strokes yielded, {compared} compared in pose");
+    assert!(differ * 10 <= steps * b, "{differ} of {} outcomes differ", steps * b);
+    assert!(worst_pos < 5e-5 && worst_theta < 1e-5, "{worst_pos:e} {worst_theta:e}");
 }

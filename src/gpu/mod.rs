@@ -71,7 +71,7 @@ mod shard;
 
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, StepOutput, check_actions};
 use crate::error::{Result, invalid};
-use crate::sim::dynamics::AtBound;
+use crate::sim::dynamics::{AtBound, AtContact};
 use crate::sim::stokes::Discretization;
 use layout::{FLAGS_LEN, Layout};
 use shard::{Kernels, Shard};
@@ -103,13 +103,12 @@ fn lose_device_at() -> Result<Option<u64>> {
     }
 }
 
-/// Floats per swimmer of the stroke plan of `cfg` (the `stop` rule's host-planned rates: two
-/// RK2 stages of N rates per substep), 0 under the paper's rule.
+/// Floats per swimmer of the stroke plan of `cfg` (the host-planned rates of the `stop` bound
+/// rule and the `yield` contact rule: two RK2 stages of N rates per substep), 0 under the
+/// paper's rules.
 fn plan_len(cfg: &BatchConfig) -> usize {
-    match cfg.null_rule.at_bound {
-        AtBound::Stop => 2 * params::substeps_of(cfg).0 * cfg.swimmer.hinges(),
-        AtBound::Null => 0,
-    }
+    let planned = cfg.null_rule.at_bound == AtBound::Stop || cfg.null_rule.at_contact == AtContact::Yield;
+    if planned { 2 * params::substeps_of(cfg).0 * cfg.swimmer.hinges() } else { 0 }
 }
 
 /// The largest batch of `cfg`'s swimmers under `solve` whose buffers fit storage bindings of

@@ -41,11 +41,11 @@ pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()>
     if let Some(k) = cfg.shared_fluid {
         return Err(invalid("shared_fluid", k, "swimmers in one fluid run on the CPU backend only"));
     }
-    if cfg.null_rule.at_contact != AtContact::Refuse {
+    if cfg.null_rule.at_contact == AtContact::Constrain {
         return Err(invalid(
             "null_rule.at_contact",
-            format!("{:?}", cfg.null_rule.at_contact).to_lowercase(),
-            "the GPU backend refuses strokes into the wall or the plate only (`refuse`); use the CPU backend",
+            "constrain",
+            "hard contact (a complementarity problem per solve) runs on the CPU backend only; the GPU takes `refuse` and `yield`",
         ));
     }
     if cfg.time.integrator != Integrator::Rk2 {

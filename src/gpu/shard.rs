@@ -8,7 +8,7 @@ use super::pipelines::{Pipelines, Solves, StepPlan};
 use super::{DebugBuffer, GpuSolve, flag, lose_device_at, params, plan_len};
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, StepOutput, check_actions};
 use crate::error::{Result, invalid};
-use crate::sim::dynamics::AtBound;
+use crate::sim::dynamics::{AtBound, AtContact, RateLaw};
 use crate::sim::stokes::Discretization;
 use crate::sim::stokes::flow::FlowConfig;
 use std::sync::Arc;
@@ -33,9 +33,14 @@ pub(super) struct Shard {
     /// RL steps taken, and the fault hook's step at which the device is destroyed.
     steps: u64,
     lose_device_at: Option<u64>,
-    /// With the `stop` bound rule: the CPU stepper that plans, in f64, the held stroke of a
-    /// swimmer whose action the shape check refused (shape only, it never solves).
+    /// With the `stop` bound rule or the `yield` contact rule: the CPU stepper that plans, in
+    /// f64, the held stroke of a swimmer whose action the shape check refused, or the slower
+    /// stroke of one refused at a wall (shape only, it never solves).
     planner: Option<crate::sim::dynamics::Stepper>,
+    /// The actions of the step in flight (the planner's input).
+    actions: Vec<f64>,
+    /// With `yield`: where the solver's warm starts wait while strokes are retried.
+    warm_starts: Option<wgpu::Buffer>,
 }
 
 /// What every shard of a backend shares: the kernels compiled once and their bindings'
@@ -71,18 +76,27 @@ impl Shard {
         let layout = params::layout_of(&cfg, &solve, &disc)?;
         let batch = state.len();
         let (substeps, _) = params::substeps_of(&cfg);
-        let planner = match cfg.null_rule.at_bound {
-            AtBound::Stop => Some(crate::batch::CpuBackend::lane(&cfg, None, None, None)?),
-            AtBound::Null => None,
+        let yields = cfg.null_rule.at_contact == AtContact::Yield;
+        let planner = match (cfg.null_rule.at_bound, yields) {
+            (AtBound::Stop, _) | (_, true) => Some(crate::batch::CpuBackend::lane(&cfg, None, None, None)?),
+            (AtBound::Null, false) => None,
         };
         let plan = plan_len(&cfg);
         buffers::check_fits(&ctx, &layout, batch, plan)?;
         let base = Params::for_batch(&cfg, &solve, &disc, &layout, batch)?;
         let device = &ctx.device;
-        let (buffers, bind_groups) = ctx.checked("setting up the GPU backend", || {
+        let (buffers, bind_groups, warm_starts) = ctx.checked("setting up the GPU backend", || {
             let buffers = Buffers::new(device, &layout, batch, plan, &base, &disc);
             let bind_groups = buffers.bind_groups(device, &kernels.bind_group_layout);
-            (buffers, bind_groups)
+            let warm_starts = yields.then(|| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("warm starts"),
+                    size: buffers.vecs.size(),
+                    usage: wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                })
+            });
+            (buffers, bind_groups, warm_starts)
         })?;
         let mut shard = Self {
             ctx,
@@ -102,6 +116,8 @@ impl Shard {
             steps: 0,
             lose_device_at: lose_device_at()?,
             planner,
+            actions: Vec::new(),
+            warm_starts,
         };
         shard.load(state)?;
         Ok(shard)
@@ -136,7 +152,7 @@ impl Shard {
         let scaled: Vec<f32> = actions.iter().map(|a| (a.clamp(-1.0, 1.0) * self.cfg.omega_hat) as f32).collect();
         self.ctx.queue.write_buffer(&self.buffers.act, 0, bytemuck::cast_slice(&scaled));
         let solves = if first_solve { Solves::First } else { Solves::All };
-        if self.planner.is_some() {
+        if self.cfg.null_rule.at_bound == AtBound::Stop {
             self.submit(true, Solves::None);
             self.plan_held_strokes(actions)?;
             self.submit(false, solves);
@@ -147,7 +163,7 @@ impl Shard {
     }
 
     /// Records and submits a part of an RL step: the shape check (with `shape`), then `solves`.
-    fn submit(&mut self, shape: bool, solves: Solves) {
+    fn submit(&self, shape: bool, solves: Solves) {
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass =
@@ -212,6 +228,7 @@ impl Shard {
         if self.lose_device_at == Some(self.steps) {
             self.ctx.device.destroy();
         }
+        self.actions = actions.to_vec();
         self.run(actions, false)
     }
 
@@ -234,6 +251,8 @@ impl Shard {
             theta: Vec::with_capacity(l.hinges * self.batch),
         };
         let mut put_back = Vec::new();
+        // The swimmers whose stroke was refused at a wall or the plate.
+        let mut refused = Vec::new();
         for b in 0..self.batch {
             let o = b * l.sw_stride();
             let y0 = o + l.y0();
@@ -259,6 +278,7 @@ impl Shard {
                 // drift rigidly under the contact force and the flow for the step.
                 out.null[b] = true;
                 out.contact[b] = true;
+                refused.push(b);
             } else if let Some(why) = touching {
                 // As the CPU's Contact error for a body at the wall or in the plate when the
                 // step began.
@@ -288,6 +308,7 @@ impl Shard {
                 }
                 (out.null[b], out.contact[b]) = (true, true);
                 put_back.push((y0, y.to_vec()));
+                refused.push(b);
             } else {
                 out.substeps += self.substeps;
             }
@@ -295,8 +316,132 @@ impl Shard {
         for (y0, y) in put_back {
             self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(&y));
         }
+        if self.cfg.null_rule.at_contact == AtContact::Yield && !refused.is_empty() {
+            self.yield_at_walls(&mut out, refused, &sw, &swu)?;
+        }
         self.time += self.cfg.time.rl_step;
         Ok(out)
+    }
+
+    /// The `yield` contact rule, as the CPU's: the strokes refused at a wall or the plate are
+    /// swum again from the step's start at 1/2 and then 1/4 of their rates (the planner's
+    /// shape path under the slower law, in the stroke plan), and stay refused only if the
+    /// slowest still reaches it. The other swimmers are held out of the retries (flagged
+    /// failed, so no kernel moves them) and get back their flags and the solver's warm starts
+    /// (copied aside on the device), so their step is the one already read into `out`; `sw` and
+    /// `swu` are that first read-back.
+    fn yield_at_walls(&mut self, out: &mut StepOutput, mut refused: Vec<usize>, sw: &[f32], swu: &[u32]) -> Result<()> {
+        let (l, n, v) = (self.layout, self.layout.hinges, self.layout.vertices);
+        let per_swimmer = 2 * self.substeps * n;
+        let Some(warm_starts) = self.warm_starts.as_ref() else { return Ok(()) };
+        let mut copy = self.ctx.device.create_command_encoder(&Default::default());
+        copy.copy_buffer_to_buffer(&self.buffers.vecs, 0, warm_starts, 0, self.buffers.vecs.size());
+        self.ctx.queue.submit([copy.finish()]);
+        for factor in [0.5, 0.25] {
+            let Some(planner) = self.planner.as_mut() else { break };
+            // Everyone held still but the swimmers retried.
+            let mut flags = swu.to_vec();
+            for b in 0..self.batch {
+                flags[b * FLAGS_LEN as usize + FLAG_FAILED as usize] = 1;
+            }
+            for &b in &refused {
+                let start = b * l.sw_stride() + l.ystart();
+                let y = &sw[start..start + l.state_len()];
+                let pose =
+                    crate::sim::swimmer::Pose { x: f64::from(y[0]), y: f64::from(y[1]), heading: f64::from(y[2]) };
+                let theta = y[3..].iter().map(|&v| f64::from(v)).collect();
+                let state = crate::sim::dynamics::State { pose, theta, time: self.time };
+                let crate::sim::dynamics::StepPlan::Advance(law) =
+                    planner.plan_rl_step(&state, &self.actions[b * n..(b + 1) * n])?
+                else {
+                    continue;
+                };
+                let slower = |t: f64, theta: &[f64], out: &mut [f64]| {
+                    law.rates(t, theta, out);
+                    out.iter_mut().for_each(|r| *r *= factor);
+                };
+                let rates: Vec<f32> = planner
+                    .shape_path_rates(&state, self.cfg.time.rl_step, &slower)
+                    .iter()
+                    .map(|&r| r as f32)
+                    .collect();
+                let at = self.batch * n + b * per_swimmer;
+                self.ctx.queue.write_buffer(&self.buffers.act, (4 * at) as u64, bytemuck::cast_slice(&rates));
+                let f = &mut flags[b * FLAGS_LEN as usize..(b + 1) * FLAGS_LEN as usize];
+                f.fill(0);
+                f[FLAG_PLANNED as usize] = 1;
+                // The step's start, with fresh pressure and residual accumulators.
+                let y0 = b * l.sw_stride() + l.y0();
+                self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(y));
+                let acc = b * l.sw_stride() + l.pressure();
+                self.ctx.queue.write_buffer(
+                    &self.buffers.sw,
+                    (4 * acc) as u64,
+                    bytemuck::cast_slice(&vec![0f32; v + 2]),
+                );
+            }
+            self.ctx.queue.write_buffer(&self.buffers.swu, 0, bytemuck::cast_slice(&flags));
+            self.submit(false, Solves::All);
+            let again = self.buffers.read_sw(&self.ctx, &l, self.batch)?;
+            let flags_again = self.buffers.read_swu(&self.ctx, self.batch)?;
+            let mut still = Vec::new();
+            for &b in &refused {
+                let o = b * l.sw_stride();
+                let y0 = o + l.y0();
+                let (pose, theta) = (&again[y0..y0 + 3], &again[y0 + 3..y0 + 3 + n]);
+                let (pose, theta): (Vec<f64>, Vec<f64>) =
+                    (pose.iter().map(|&x| f64::from(x)).collect(), theta.iter().map(|&x| f64::from(x)).collect());
+                let planned = flag(&flags_again, b, FLAG_PLANNED) == 1;
+                let failed = flag(&flags_again, b, FLAG_FAILED) == 1;
+                if !planned || failed || self.touches_wall(&pose, &theta).is_some() {
+                    // Refused again (or the plan rests): back to the step's start.
+                    let start = o + l.ystart();
+                    self.ctx.queue.write_buffer(
+                        &self.buffers.sw,
+                        (4 * y0) as u64,
+                        bytemuck::cast_slice(&sw[start..start + l.state_len()]),
+                    );
+                    still.push(b);
+                    continue;
+                }
+                out.pose[3 * b..3 * b + 3].copy_from_slice(&pose);
+                out.theta[b * n..(b + 1) * n].copy_from_slice(&theta);
+                (out.null[b], out.contact[b]) = (false, true);
+                out.iterations[b] = flag(&flags_again, b, FLAG_ITERATIONS);
+                out.max_residual[b] = f64::from(again[o + l.residual_max()]);
+                for k in 0..v {
+                    out.mean_pressure[b * v + k] = f64::from(again[o + l.pressure() + k]);
+                }
+                out.substeps += self.substeps;
+            }
+            // The retried swimmers' warm starts are kept, everyone else's restored.
+            let mut copy = self.ctx.device.create_command_encoder(&Default::default());
+            let stride = (4 * l.vec_stride()) as u64;
+            for &b in &refused {
+                copy.copy_buffer_to_buffer(
+                    &self.buffers.vecs,
+                    b as u64 * stride,
+                    warm_starts,
+                    b as u64 * stride,
+                    stride,
+                );
+            }
+            copy.copy_buffer_to_buffer(warm_starts, 0, &self.buffers.vecs, 0, self.buffers.vecs.size());
+            self.ctx.queue.submit([copy.finish()]);
+            refused = still;
+            if refused.is_empty() {
+                break;
+            }
+        }
+        // The flags as the step left them, the retried swimmers' as their retry did.
+        let mut flags = swu.to_vec();
+        let last = self.buffers.read_swu(&self.ctx, self.batch)?;
+        for b in (0..self.batch).filter(|&b| out.contact[b] && !out.null[b]) {
+            let f = b * FLAGS_LEN as usize..(b + 1) * FLAGS_LEN as usize;
+            flags[f.clone()].copy_from_slice(&last[f]);
+        }
+        self.ctx.queue.write_buffer(&self.buffers.swu, 0, bytemuck::cast_slice(&flags));
+        Ok(())
     }
 
     /// Runs the first solve of an RL step only (shape check, prepare, assemble, GMRES, finish

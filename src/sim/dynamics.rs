@@ -151,8 +151,9 @@ pub enum AtContact {
     /// The stroke is refused (null): the shape holds still for the step.
     #[default]
     Refuse,
-    /// A setting of ours (CPU backend only): the hinges yield, the stroke is retried at 1/2 and
-    /// then 1/4 of its rates, and refused only if the slowest still reaches the wall.
+    /// A setting of ours: the hinges yield, the stroke is retried at 1/2 and then 1/4 of its
+    /// rates, and refused only if the slowest still reaches the wall (on the GPU the host plans
+    /// the slower strokes; a stroke refused at 1/4 rests there instead of drifting).
     Yield,
     /// A setting of ours (CPU backend only): hard contact. The stroke goes on; a vertex within
     /// `contact_reach` of a wall may not move into it, the body's rigid motion taking the
@@ -172,7 +173,8 @@ pub enum AtBound {
     /// The paper: the whole action is null, the swimmer does not move that step.
     #[default]
     Null,
-    /// A setting of ours (CPU backend only): the hinges that would pass their bound are held
+    /// A setting of ours (on the GPU the host plans the held strokes): the hinges that would
+    /// pass their bound are held
     /// still for the step, and the vertex pairs that would come closer than
     /// `min_vertex_distance` or a vertex that would pass through a link keep their distance
     /// (the other rates projected onto what is left, the ring's kept closed); the step is null

@@ -59,9 +59,9 @@ done
 
 # The bench sweep: one JSON object per row into bench.jsonl, the text table into bench.txt.
 if [ "$QUICK" = 1 ]; then
-  batches="1 16"; env_batch=16; steps=1; repeats=1
+  batches="1 16"; cgs2_batches="16"; env_batch=16; steps=1; repeats=1
 else
-  batches="1 16 256 4096 16384 65536"; env_batch=4096; steps=5; repeats=5
+  batches="1 16 256 4096 16384 65536"; cgs2_batches="4096 16384"; env_batch=4096; steps=5; repeats=5
 fi
 bench() { # label, timeout, args...
   local label=$1 limit=$2; shift 2
@@ -73,6 +73,12 @@ for swimmer in "chain --hinges 9" "ring --hinges 20"; do
     for b in $batches; do
       # shellcheck disable=SC2086
       bench "$swimmer $mf B=$b" 60 --backend gpu --swimmer $swimmer $mf --batch "$b" --steps "$steps" --repeats "$repeats"
+    done
+    # GMRES with classical Gram-Schmidt twice (fewer barriers) beside the default.
+    for b in $cgs2_batches; do
+      # shellcheck disable=SC2086
+      bench "$swimmer $mf cgs2 B=$b" 60 --backend gpu --swimmer $swimmer $mf --orthogonalization cgs2 --batch "$b" \
+        --steps "$steps" --repeats "$repeats"
     done
   done
 done

@@ -16,10 +16,11 @@ struct Params {
     alpha1: f32, alpha2: f32, cutoff: f32, steric: u32,
     // The plate obstacle (plate == 1; plate.wgsl): image plane on (plate_images == 1), its
     // outline (PlateObstacle's height, half_length, bump_amplitude, bump_half_width,
-    // thickness) and its own steric law (always on).
+    // thickness) and its own steric law (always on). cgs2 == 1: GMRES orthogonalizes by two
+    // passes of classical Gram-Schmidt instead of modified Gram-Schmidt (gmres.wgsl).
     plate: u32, plate_images: u32, plate_height: f32, plate_half_length: f32,
     plate_amplitude: f32, plate_half_width: f32, plate_thickness: f32, plate_alpha1: f32,
-    plate_alpha2: f32, plate_cutoff: f32, pad3: f32, pad4: f32,
+    plate_alpha2: f32, plate_cutoff: f32, cgs2: u32, pad4: f32,
 };
 
 @group(0) @binding(0) var<uniform> P: Params;

@@ -13,6 +13,8 @@ var<workgroup> cs: array<f32, MAX_RESTART>;
 var<workgroup> sn: array<f32, MAX_RESTART>;
 var<workgroup> yv: array<f32, MAX_RESTART>;
 var<workgroup> stop_flag: u32;
+// Per basis vector, the invocations' partial dot products of a classical Gram-Schmidt pass.
+var<workgroup> dots: array<f32, (MAX_RESTART + 1u) * WORKGROUP_SIZE>;
 
 fn reduce_sum(tid: u32, v: f32) -> f32 {
     red[tid] = v;
@@ -24,6 +26,36 @@ fn reduce_sum(tid: u32, v: f32) -> f32 {
     let r = red[0];
     workgroupBarrier();
     return r;
+}
+
+// One classical Gram-Schmidt pass of w against v_0..v_j: every <w, v_i> in one multi-valued
+// tree reduction, then w -= sum_i <w, v_i> v_i; the projections are written to (first pass)
+// or added to (second pass) column j of the Hessenberg matrix.
+fn cgs_pass(b: u32, tid: u32, j: u32, m: u32, first: bool) {
+    let n = P.n;
+    for (var i = 0u; i <= j; i++) {
+        var p = 0.0;
+        for (var e = tid; e < n; e += WORKGROUP_SIZE) { p += w[e] * vecs[off_v(b, i) + e]; }
+        dots[i * WORKGROUP_SIZE + tid] = p;
+    }
+    workgroupBarrier();
+    for (var s = WORKGROUP_SIZE / 2u; s > 0u; s >>= 1u) {
+        if (tid < s) {
+            for (var i = 0u; i <= j; i++) { dots[i * WORKGROUP_SIZE + tid] += dots[i * WORKGROUP_SIZE + tid + s]; }
+        }
+        workgroupBarrier();
+    }
+    for (var e = tid; e < n; e += WORKGROUP_SIZE) {
+        var acc = w[e];
+        for (var i = 0u; i <= j; i++) { acc -= dots[i * WORKGROUP_SIZE] * vecs[off_v(b, i) + e]; }
+        w[e] = acc;
+    }
+    if (tid == 0u) {
+        for (var i = 0u; i <= j; i++) {
+            h[i * m + j] = select(h[i * m + j], 0.0, first) + dots[i * WORKGROUP_SIZE];
+        }
+    }
+    workgroupBarrier();
 }
 
 // Entry k of the vector at `src`, times the preconditioner when `pre`.
@@ -135,14 +167,20 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     for (var j = 0u; j < m; j++) {
         // w = K D^-1 v_j
         apply(b, tid, off_v(b, j), true);
-        // Modified Gram-Schmidt against the basis so far.
-        for (var i2 = 0u; i2 <= j; i2++) {
-            var p = 0.0;
-            for (var e = tid; e < n; e += WORKGROUP_SIZE) { p += w[e] * vecs[off_v(b, i2) + e]; }
-            let hij = reduce_sum(tid, p);
-            for (var e = tid; e < n; e += WORKGROUP_SIZE) { w[e] -= hij * vecs[off_v(b, i2) + e]; }
-            if (tid == 0u) { h[i2 * m + j] = hij; }
-            workgroupBarrier();
+        if (P.cgs2 == 1u) {
+            // Classical Gram-Schmidt twice against the basis so far.
+            cgs_pass(b, tid, j, m, true);
+            cgs_pass(b, tid, j, m, false);
+        } else {
+            // Modified Gram-Schmidt against the basis so far.
+            for (var i2 = 0u; i2 <= j; i2++) {
+                var p = 0.0;
+                for (var e = tid; e < n; e += WORKGROUP_SIZE) { p += w[e] * vecs[off_v(b, i2) + e]; }
+                let hij = reduce_sum(tid, p);
+                for (var e = tid; e < n; e += WORKGROUP_SIZE) { w[e] -= hij * vecs[off_v(b, i2) + e]; }
+                if (tid == 0u) { h[i2 * m + j] = hij; }
+                workgroupBarrier();
+            }
         }
         var p2 = 0.0;
         for (var e = tid; e < n; e += WORKGROUP_SIZE) { p2 += w[e] * w[e]; }

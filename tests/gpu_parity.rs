@@ -39,11 +39,15 @@ fn kernel_parity_with(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig
 }
 
 fn kernel_parity_in(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig, medium: Medium) {
+    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free, ..GpuSolve::default() };
+    kernel_parity_of(sw, solve, disc, medium);
+}
+
+fn kernel_parity_of(sw: Swimmer, solve: GpuSolve, disc: DiscretizationConfig, medium: Medium) {
     let Some(ctx) = gpu() else { return };
     let b = 8;
     let state = random_batch(&sw, b, 11);
     let cfg = BatchConfig { discretization: disc, medium, ..BatchConfig::new(sw) };
-    let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, matrix_free, ..GpuSolve::default() };
     let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
     let mut r = rng(12);
     let actions = random_actions(&mut r, b * sw.hinges());
@@ -77,7 +81,7 @@ fn kernel_parity_in(sw: Swimmer, matrix_free: bool, disc: DiscretizationConfig, 
         // The rhs carries the f32 rates (the ring projection) summed along the body, where
         // they cancel (the ring's rates sum to zero): 5e-5 of the largest entry.
         assert!(rerr < 5e-5 * rmax.max(1e-3), "swimmer {i}: rhs differs by {rerr:e} (largest entry {rmax:e})");
-        if matrix_free {
+        if solve.matrix_free {
             // Only the balance rows and the diagonal are stored.
             let gm = &mat[i * 4 * n..(i + 1) * 4 * n];
             for r in 0..3 {
@@ -190,13 +194,17 @@ fn end_to_end(sw: Swimmer, steps: usize, ci_steps: usize, matrix_free: bool) {
 }
 
 fn end_to_end_in(sw: Swimmer, steps: usize, b: usize, matrix_free: bool, medium: Medium) {
+    end_to_end_of(sw, steps, b, GpuSolve { matrix_free, ..GpuSolve::default() }, medium);
+}
+
+fn end_to_end_of(sw: Swimmer, steps: usize, b: usize, solve: GpuSolve, medium: Medium) {
     let Some(ctx) = gpu() else { return };
     let state = random_batch(&sw, b, 21);
     let mut cfg = BatchConfig::new(sw);
     cfg.solve = SolveChoice::Direct;
     cfg.medium = medium;
     let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap();
-    let mut g = GpuBackend::new(ctx, cfg, GpuSolve { matrix_free, ..GpuSolve::default() }, &state).unwrap();
+    let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
     let mut r = rng(22);
     let nh = sw.hinges();
     let mut flipped = vec![false; b];
@@ -258,6 +266,29 @@ fn two_hundred_steps_agree_ring() {
 #[test]
 fn matrix_free_steps_agree() {
     end_to_end(Swimmer::chain(9).unwrap(), 20, 20, true);
+}
+
+/// The GMRES variant with classical Gram-Schmidt twice: the kernel parity of the first solve
+/// (chain and ring, stored and matrix-free) and 20 steps of 16 chains end to end, within the
+/// bounds of the default modified Gram-Schmidt.
+#[test]
+fn cgs2_kernels_match_the_cpu() {
+    use chemoswim::gpu::Orthogonalization;
+    for (sw, matrix_free) in
+        [(Swimmer::chain(9).unwrap(), false), (Swimmer::ring(20).unwrap(), false), (Swimmer::chain(9).unwrap(), true)]
+    {
+        let solve = GpuSolve {
+            tolerance: 1e-6,
+            restart: 30,
+            cycles: 4,
+            matrix_free,
+            orthogonalization: Orthogonalization::Cgs2,
+            ..GpuSolve::default()
+        };
+        kernel_parity_of(sw, solve, DiscretizationConfig::default(), Medium::Newtonian);
+    }
+    let cgs2 = GpuSolve { orthogonalization: Orthogonalization::Cgs2, ..GpuSolve::default() };
+    end_to_end_of(Swimmer::chain(9).unwrap(), 20, 16, cgs2, Medium::Newtonian);
 }
 
 #[test]

@@ -74,7 +74,7 @@ wgsl_mirror! {
         pub plate_alpha1: f32,
         pub plate_alpha2: f32,
         pub plate_cutoff: f32,
-        pub pad3: f32,
+        pub cgs2: u32,
         pub pad4: f32,
     }
 }

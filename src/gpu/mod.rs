@@ -59,7 +59,7 @@
 
 pub use buffers::DebugBuffer;
 pub use context::{AdapterChoice, AdapterSummary, GpuContext, KernelLimits, Opened, searched_backends, survey};
-pub use params::GpuSolve;
+pub use params::{GpuSolve, Orthogonalization};
 pub use pipelines::{COMMON_WGSL, Kernel};
 
 mod buffers;

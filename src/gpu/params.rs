@@ -27,11 +27,33 @@ pub struct GpuSolve {
     /// as one storage binding of the adapter holds. A larger batch is split into shards of
     /// nearly equal size, stepped in one go.
     pub shard: Option<usize>,
+    /// How GMRES orthogonalizes each new Krylov vector against the basis.
+    pub orthogonalization: Orthogonalization,
+}
+
+/// How the GPU's GMRES orthogonalizes a new Krylov vector against the basis so far.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Orthogonalization {
+    /// Modified Gram-Schmidt: one projection after the other, a workgroup reduction (and its
+    /// barriers) for each basis vector: j + 1 reductions at Arnoldi step j.
+    #[default]
+    Mgs,
+    /// Classical Gram-Schmidt twice ("twice is enough"): every projection of a pass in one
+    /// multi-valued reduction, two per Arnoldi step whatever j, for twice the dot products;
+    /// as accurate as MGS in practice.
+    Cgs2,
 }
 
 impl Default for GpuSolve {
     fn default() -> Self {
-        Self { tolerance: 1e-6, restart: 20, cycles: 3, matrix_free: false, shard: None }
+        Self {
+            tolerance: 1e-6,
+            restart: 20,
+            cycles: 3,
+            matrix_free: false,
+            shard: None,
+            orthogonalization: Orthogonalization::Mgs,
+        }
     }
 }
 
@@ -138,6 +160,7 @@ impl Params {
         p.dt = dt as f32;
         p.omega_hat = cfg.omega_hat as f32;
         p.tol = solve.tolerance as f32;
+        p.cgs2 = u32::from(solve.orthogonalization == Orthogonalization::Cgs2);
         p.lower = bounds.lower as f32;
         p.upper = bounds.upper as f32;
         p.min_dist = cfg.null_rule.min_vertex_distance.unwrap_or(0.0) as f32;

@@ -144,7 +144,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
         BenchBackend::Gpu(ctx, solve) => {
             let g = GpuBackend::new(ctx.clone(), bc, *solve, &state)?;
             let name = g.adapter().to_string();
-            let solver = if solve.matrix_free { "gmres-matrix-free" } else { "gmres-stored" };
+            let solver = gpu_solver_name(solve);
             (Box::new(g), "gpu", name, solver.to_string())
         }
     };
@@ -229,9 +229,7 @@ pub fn run_env(
     let median = times[times.len() / 2];
     let (kind, adapter, solver, threads) = match backend {
         EnvBackend::Cpu { threads } => ("cpu", "-".to_string(), "lu", *threads),
-        EnvBackend::Gpu(ctx, s) => {
-            ("gpu", ctx.adapter.clone(), if s.matrix_free { "gmres-matrix-free" } else { "gmres-stored" }, 0)
-        }
+        EnvBackend::Gpu(ctx, s) => ("gpu", ctx.adapter.clone(), gpu_solver_name(s), 0),
     };
     let rl = (batch * steps) as f64 / median;
     let substeps = (sc.time.rl_step / sc.time.substep_for(sw.topology())).round();
@@ -293,4 +291,16 @@ pub fn format_row(r: &BenchResult) -> String {
         r.mean_iterations,
         r.null_fraction
     )
+}
+
+/// The solver column of a GPU row: `gmres-stored` or `gmres-matrix-free`, with `-cgs2` for
+/// classical Gram-Schmidt twice.
+fn gpu_solver_name(solve: &GpuSolve) -> &'static str {
+    use crate::gpu::Orthogonalization::{Cgs2, Mgs};
+    match (solve.matrix_free, solve.orthogonalization) {
+        (false, Mgs) => "gmres-stored",
+        (true, Mgs) => "gmres-matrix-free",
+        (false, Cgs2) => "gmres-stored-cgs2",
+        (true, Cgs2) => "gmres-matrix-free-cgs2",
+    }
 }

@@ -4,7 +4,7 @@ use crate::args::{BackendArg, Format, SwimmerArg, choose_backend};
 use anyhow::Result;
 use chemoswim::batch::SolveChoice;
 use chemoswim::env::{EnvBackend, Scenario};
-use chemoswim::gpu::GpuSolve;
+use chemoswim::gpu::{GpuSolve, Orthogonalization};
 use chemoswim::sim::stokes::krylov::GmresConfig;
 use chemoswim::sim::stokes::{DiscretizationConfig, LaneKind};
 use chemoswim::sim::swimmer::{Swimmer, Topology};
@@ -48,6 +48,9 @@ pub struct Args {
     /// GPU backend: recompute the no-slip rows in every product instead of storing them.
     #[arg(long)]
     matrix_free: bool,
+    /// GPU backend: GMRES's orthogonalization, modified Gram-Schmidt or classical twice.
+    #[arg(long, value_enum, default_value = "mgs")]
+    orthogonalization: OrthogonalizationArg,
     /// Time environment steps of this scenario (sensors, rewards, info on top of the
     /// simulator) instead of the bare simulator; its swimmer replaces --swimmer/--hinges.
     #[arg(long)]
@@ -55,6 +58,13 @@ pub struct Args {
     /// Output format (json: one object per line).
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
+}
+
+/// `--orthogonalization`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum OrthogonalizationArg {
+    Mgs,
+    Cgs2,
 }
 
 /// The CPU backend's lane solves.
@@ -115,7 +125,17 @@ pub fn run(a: Args) -> Result<()> {
         repeats: a.repeats,
         discretization: DiscretizationConfig::default(),
         backend: match &gpu {
-            Some(ctx) => BenchBackend::Gpu(ctx.clone(), GpuSolve { matrix_free: a.matrix_free, ..GpuSolve::default() }),
+            Some(ctx) => BenchBackend::Gpu(
+                ctx.clone(),
+                GpuSolve {
+                    matrix_free: a.matrix_free,
+                    orthogonalization: match a.orthogonalization {
+                        OrthogonalizationArg::Mgs => Orthogonalization::Mgs,
+                        OrthogonalizationArg::Cgs2 => Orthogonalization::Cgs2,
+                    },
+                    ..GpuSolve::default()
+                },
+            ),
             None => BenchBackend::Cpu(cpu_solve, None),
         },
     };

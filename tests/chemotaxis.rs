@@ -1,6 +1,7 @@
 //! The high level: the coarse step's candidates, and the coarse step alone (no learning)
 //! bringing chains up the gradient with the shipped primitives.
 
+mod common;
 use chemoswim::env::Scenario;
 use chemoswim::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv, candidates};
 use chemoswim::hierarchy::primitives::ChainPrimitives;
@@ -110,36 +111,8 @@ fn the_upper_level_trains_and_resumes_exactly() {
     use chemoswim::env::EnvBackend;
     use chemoswim::hierarchy::train::TrainConfig;
     use chemoswim::hierarchy::train::{Metrics, RunOptions, read_metrics, train};
-    let text = r#"
-name = "high"
-iterations = 3
-seed = 5
-threads = 1
-checkpoint_every = 1
-[scenario]
-name = "static-small"
-batch = 2
-jitter = { heading = 3.0 }
-[scenario.swimmer]
-topology = "chain"
-hinges = 9
-[scenario.env]
-sensors = ["angles", "concentration"]
-[[scenario.env.field.sources]]
-strength = 1.0
-path = { kind = "static", x = 4.0, y = 0.0 }
-[high]
-interval = 2
-reselect_every = 3
-observation = "sensors"
-[ppo]
-rollout_steps = 3
-minibatch = 6
-epochs = 2
-[net]
-hidden = [16]
-"#;
-    let cfg = TrainConfig::from_toml(text, Path::new(".")).unwrap();
+    let text = common::small_high_training("high");
+    let cfg = TrainConfig::from_toml(&text, Path::new(".")).unwrap();
     let run = |tag: &str, max: Option<usize>, resume: bool| {
         let runs = std::env::temp_dir().join(format!("chemoswim-high-{tag}-{}", std::process::id()));
         if !resume {

@@ -668,36 +668,7 @@ fn training_on_the_gpu_follows_the_cpu() {
 /// 1e-4 (relative) of the CPU's.
 #[test]
 fn the_upper_level_trains_on_the_gpu_as_on_the_cpu() {
-    let text = r#"
-name = "gpu-high"
-iterations = 3
-seed = 5
-threads = 1
-checkpoint_every = 3
-[scenario]
-name = "static-small"
-batch = 2
-jitter = { heading = 3.0 }
-[scenario.swimmer]
-topology = "chain"
-hinges = 9
-[scenario.env]
-sensors = ["angles", "concentration"]
-[[scenario.env.field.sources]]
-strength = 1.0
-path = { kind = "static", x = 4.0, y = 0.0 }
-[high]
-interval = 2
-reselect_every = 3
-observation = "sensors"
-[ppo]
-rollout_steps = 3
-minibatch = 6
-epochs = 2
-[net]
-hidden = [16]
-"#;
-    let runs = train_on_both(text);
+    let runs = train_on_both(&small_high_training("gpu-high"));
     for (c, g) in runs.first().into_iter().flatten().zip(runs.get(1).into_iter().flatten()) {
         let (dc, dg) = (c.stat("distance_to_target").unwrap(), g.stat("distance_to_target").unwrap());
         eprintln!(

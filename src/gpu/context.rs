@@ -114,13 +114,7 @@ impl KernelLimits {
 /// Every adapter of [`searched_backends`], best first, with what `--backend gpu` and `auto`
 /// would take (no device is requested).
 pub fn survey() -> Vec<AdapterSummary> {
-    let backends = searched_backends();
-    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-        backends,
-        ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
-    });
-    let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
-    adapters.sort_by_key(|a| rank(a.get_info().device_type));
+    let adapters = adapters_best_first();
     let auto = adapters.iter().position(|a| a.get_info().device_type != wgpu::DeviceType::Cpu);
     adapters
         .iter()
@@ -138,6 +132,19 @@ pub fn survey() -> Vec<AdapterSummary> {
             }
         })
         .collect()
+}
+
+/// Every adapter of [`searched_backends`], sorted by [`rank`] (the order is stable, so equals
+/// keep wgpu's).
+fn adapters_best_first() -> Vec<wgpu::Adapter> {
+    let backends = searched_backends();
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends,
+        ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
+    });
+    let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
+    adapters.sort_by_key(|a| rank(a.get_info().device_type));
+    adapters
 }
 
 /// Preference among adapters: a discrete GPU first, a software one last.
@@ -172,12 +179,7 @@ impl GpuContext {
     /// A device request that fails is an [`Error::Gpu`].
     pub fn open(choice: AdapterChoice) -> Result<Opened> {
         let backends = searched_backends();
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-            backends,
-            ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
-        });
-        let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
-        adapters.sort_by_key(|a| rank(a.get_info().device_type));
+        let adapters = adapters_best_first();
         let seen: Vec<String> = adapters.iter().map(|a| describe(&a.get_info())).collect();
         let usable = adapters
             .into_iter()

@@ -43,6 +43,12 @@ pub(super) struct Shard {
     warm_starts: Option<wgpu::Buffer>,
 }
 
+/// The f64 stepper state of a swimmer's f32 state block `y` (pose, then angles) at `time`.
+fn state_of(y: &[f32], time: f64) -> crate::sim::dynamics::State {
+    let pose = crate::sim::swimmer::Pose { x: f64::from(y[0]), y: f64::from(y[1]), heading: f64::from(y[2]) };
+    crate::sim::dynamics::State { pose, theta: y[3..].iter().map(|&v| f64::from(v)).collect(), time }
+}
+
 /// What every shard of a backend shares: the kernels compiled once and their bindings'
 /// layout.
 pub(super) struct Kernels {
@@ -133,8 +139,8 @@ impl Shard {
         self.buffers.read_debug(&self.ctx, &self.layout, self.batch, which)
     }
 
-    /// Per swimmer the [`layout::FLAGS_LEN`] flags of the current step, at the `FLAG_`
-    /// offsets of [`layout`]: null, iterations, failed, contact (diagnostics).
+    /// Per swimmer the [`FLAGS_LEN`] flags of the current step (see
+    /// [`super::GpuBackend::flags`]).
     pub fn flags(&self) -> Result<Vec<u32>> {
         self.buffers.read_swu(&self.ctx, self.batch)
     }
@@ -199,10 +205,7 @@ impl Shard {
         let (l, n) = (self.layout, self.layout.hinges);
         let per_swimmer = 2 * self.substeps * n;
         for b in refused {
-            let y = &sw[b * l.sw_stride() + l.y0()..][..l.state_len()];
-            let pose = crate::sim::swimmer::Pose { x: f64::from(y[0]), y: f64::from(y[1]), heading: f64::from(y[2]) };
-            let theta = y[3..].iter().map(|&v| f64::from(v)).collect();
-            let state = crate::sim::dynamics::State { pose, theta, time: self.time };
+            let state = state_of(&sw[b * l.sw_stride() + l.y0()..][..l.state_len()], self.time);
             let action = &actions[b * n..(b + 1) * n];
             let crate::sim::dynamics::StepPlan::Advance(law) = planner.plan_rl_step(&state, action)? else {
                 continue;
@@ -347,10 +350,7 @@ impl Shard {
             for &b in &refused {
                 let start = b * l.sw_stride() + l.ystart();
                 let y = &sw[start..start + l.state_len()];
-                let pose =
-                    crate::sim::swimmer::Pose { x: f64::from(y[0]), y: f64::from(y[1]), heading: f64::from(y[2]) };
-                let theta = y[3..].iter().map(|&v| f64::from(v)).collect();
-                let state = crate::sim::dynamics::State { pose, theta, time: self.time };
+                let state = state_of(y, self.time);
                 let crate::sim::dynamics::StepPlan::Advance(law) =
                     planner.plan_rl_step(&state, &self.actions[b * n..(b + 1) * n])?
                 else {

@@ -249,3 +249,39 @@ pub fn timeless_json(path: &std::path::Path) -> serde_json::Value {
     strip(&mut v);
     v
 }
+
+/// A small upper-level training run `name`: static-source chemotaxis of 2 chains over the
+/// shipped primitives (a high-level step of 2 strokes), 3-step rollouts, one hidden layer of
+/// 16, 3 iterations with a checkpoint after each.
+pub fn small_high_training(name: &str) -> String {
+    format!(
+        "name = \"{name}\"\n{}",
+        r#"iterations = 3
+seed = 5
+threads = 1
+checkpoint_every = 1
+[scenario]
+name = "static-small"
+batch = 2
+jitter = { heading = 3.0 }
+[scenario.swimmer]
+topology = "chain"
+hinges = 9
+[scenario.env]
+sensors = ["angles", "concentration"]
+[[scenario.env.field.sources]]
+strength = 1.0
+path = { kind = "static", x = 4.0, y = 0.0 }
+[high]
+interval = 2
+reselect_every = 3
+observation = "sensors"
+[ppo]
+rollout_steps = 3
+minibatch = 6
+epochs = 2
+[net]
+hidden = [16]
+"#
+    )
+}

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Prepares, on the development machine, what scripts/gpu-check.sh needs on a bare device
-# machine (no Rust toolchain, no network): the release binaries (the CLI and the GPU parity
+# machine (no Rust toolchain, no network): the release binaries (the CLI, the CLI built with
+# the `burn-gpu` feature, whose PPO updates run on burn's wgpu backend, and the GPU parity
 # suites), stripped and packed into .gpu-bin.tar.xz, and the Vulkan loader's Debian packages
 # in .gl/. Both are ignored by git; carry them with the run (".gpu-bin.tar.xz", ".gl").
 #   scripts/gpu-bundle.sh            # then, on the device: bash scripts/gpu-check.sh
@@ -9,8 +10,11 @@ cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
 cargo build --release
 cargo test --release --no-run --test gpu_parity --test gpu_plate --test gpu_wall 2>&1 | tail -4
+# Its own target folder, so that the main build is not redone.
+CARGO_TARGET_DIR="$target-burn-gpu" cargo build --release --features burn-gpu
 rm -rf .gpu-bin && mkdir -p .gpu-bin
 cp "$target/release/chemoswim" .gpu-bin/
+cp "$target-burn-gpu/release/chemoswim" .gpu-bin/chemoswim-burn-gpu
 for suite in gpu_parity gpu_plate gpu_wall; do
   # The newest build of each suite (cargo keeps older hashes beside it).
   cp "$(ls -t "$target"/release/deps/"$suite"-* | grep -v '\.d$' | head -1)" ".gpu-bin/$suite"

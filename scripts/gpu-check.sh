@@ -18,7 +18,11 @@ mkdir -p "$OUT"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 chmod 700 "$XDG_RUNTIME_DIR"
 begin=$(date +%s)
+BUDGET="${BUDGET:-470}"   # seconds for everything (the device run's 8 minutes, less its start)
 stamp() { echo "[$(( $(date +%s) - begin )) s] $*" | tee -a "$OUT/log.txt"; }
+# A part's timeout: its own limit, or what is left of the budget (1 s when it is spent:
+# `timeout 0` would mean none).
+within() { local left=$(( BUDGET - ($(date +%s) - begin) )); [ "$left" -lt "$1" ] && echo $(( left > 5 ? left : 1 )) || echo "$1"; }
 
 # The Vulkan loader, when the machine lacks it (the device tool's recipe).
 if ! ldconfig -p 2>/dev/null | grep -q libvulkan && ls .gl/*.deb >/dev/null 2>&1; then
@@ -53,7 +57,7 @@ stamp "adapters: $(head -1 "$OUT/adapters.txt")"
 # Parity suites: CI=true makes a missing adapter a failure; full length.
 if [ "$QUICK" = 1 ]; then parity_env=""; else parity_env="CHEMOSWIM_FULL_PARITY=1"; fi
 for suite in gpu_parity gpu_plate gpu_wall; do
-  env CI=true $parity_env timeout 200 "$BIN_DIR/$suite" --test-threads 4 > "$OUT/$suite.txt" 2>&1
+  env CI=true $parity_env timeout "$(within 150)" "$BIN_DIR/$suite" --test-threads 4 > "$OUT/$suite.txt" 2>&1
   stamp "$suite exit $? ($(grep -h 'test result' "$OUT/$suite.txt" | tail -1))"
 done
 
@@ -64,7 +68,8 @@ else
   batches="1 16 256 4096 16384 65536"; cgs2_batches="4096 16384"; env_batch=4096; steps=5; repeats=5
 fi
 bench() { # label, timeout, args...
-  local label=$1 limit=$2; shift 2
+  local label=$1 limit; limit=$(within "$2"); shift 2
+  [ "$limit" -gt 1 ] || { stamp "bench $label: skipped, out of budget"; return; }
   timeout "$limit" "$BIN" bench "$@" --format json >> "$OUT/bench.jsonl" 2>> "$OUT/bench-stderr.txt" \
     || stamp "bench $label: exit $?"
 }
@@ -89,7 +94,8 @@ done
 bench "cpu baseline" 60 --backend cpu --swimmer chain --hinges 9 --batch 64 --threads "$(nproc)" --steps "$steps" --repeats "$repeats"
 stamp "env and cpu benches done"
 
-# A short GPU training run and its learning curve.
+# A short GPU training run and its learning curve; then the same with the PPO update on
+# burn's wgpu backend (the `burn-gpu` build) for its update time beside the CPU's.
 config=configs/skills/chain-forward-gpu.toml
 if [ "$QUICK" = 1 ]; then
   stop_after=1
@@ -97,12 +103,17 @@ if [ "$QUICK" = 1 ]; then
   sed 's/^batch = 4096/batch = 8/; s/^rollout_steps = 16 .*/rollout_steps = 4/; s/^minibatch = 8192/minibatch = 32/' \
     configs/skills/chain-forward-gpu.toml > "$config"
 else
-  stop_after=30
+  stop_after=20
 fi
-timeout 150 "$BIN" train --backend gpu --config "$config" --runs "$OUT/runs" \
+timeout "$(within 120)" "$BIN" train --backend gpu --config "$config" --runs "$OUT/runs" \
   --stop-after "$stop_after" > "$OUT/train.json" 2> "$OUT/train-stderr.txt"
 stamp "train exit $?"
-run=$(ls -d "$OUT"/runs/chain-forward-gpu* 2>/dev/null | head -1)
+run=$(ls -d "$OUT"/runs/chain-forward-gpu 2>/dev/null | head -1)
 [ -n "$run" ] && "$BIN" plot "$run" >> "$OUT/log.txt" 2>&1
+if [ -x "$BIN_DIR/chemoswim-burn-gpu" ]; then
+  timeout "$(within 90)" "$BIN_DIR/chemoswim-burn-gpu" train --backend gpu --config "$config" --runs "$OUT/runs-burn-gpu" \
+    --stop-after $(( stop_after / 2 > 0 ? stop_after / 2 : 1 )) > "$OUT/train-burn-gpu.json" 2> "$OUT/train-burn-gpu-stderr.txt"
+  stamp "train (burn-gpu) exit $?"
+fi
 stamp "done"
 cat "$OUT/machine.txt" "$OUT/adapters.txt"

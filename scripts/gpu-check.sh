@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # GPU check for chemoswim on a machine with a real GPU (e.g. an NVIDIA H100): the adapter and
-# its limits, the GPU parity suites at full length, the bench sweep (stored and matrix-free,
-# B = 1 ... 65,536, chain and ring), environment steps, the CPU baseline and a short GPU
+# its limits, the GPU parity suites at full length, the bench sweep (stored, in workgroup
+# memory and matrix-free; MGS and CGS2; B = 1 ... 65,536; chain and ring), environment steps, the CPU baseline and a short GPU
 # training run with its learning curve; results under OUT (default ./gpu-check-out).
 #
 # It runs what scripts/gpu-bundle.sh packed (and builds it first when neither is there and
@@ -84,6 +84,14 @@ for swimmer in "chain --hinges 9" "ring --hinges 20"; do
       # shellcheck disable=SC2086
       bench "$swimmer $mf cgs2 B=$b" 60 --backend gpu --swimmer $swimmer $mf --orthogonalization cgs2 --batch "$b" \
         --steps "$steps" --repeats "$repeats"
+    done
+  done
+  # The stored system in workgroup memory (refused by name where it does not fit: the ring).
+  for b in $cgs2_batches; do
+    for orth in mgs cgs2; do
+      # shellcheck disable=SC2086
+      bench "$swimmer local $orth B=$b" 60 --backend gpu --swimmer $swimmer --local-matrix --orthogonalization "$orth" \
+        --batch "$b" --steps "$steps" --repeats "$repeats"
     done
   done
 done

@@ -17,10 +17,12 @@ struct Params {
     // The plate obstacle (plate == 1; plate.wgsl): image plane on (plate_images == 1), its
     // outline (PlateObstacle's height, half_length, bump_amplitude, bump_half_width,
     // thickness) and its own steric law (always on). cgs2 == 1: GMRES orthogonalizes by two
-    // passes of classical Gram-Schmidt instead of modified Gram-Schmidt (gmres.wgsl).
+    // passes of classical Gram-Schmidt instead of modified Gram-Schmidt; local_matrix == 1: a
+    // GMRES cycle copies the stored system into workgroup memory once and multiplies from there
+    // (gmres.wgsl; LOCAL_MATRIX_CAPACITY, prepended by the host, is then at least n^2).
     plate: u32, plate_images: u32, plate_height: f32, plate_half_length: f32,
     plate_amplitude: f32, plate_half_width: f32, plate_thickness: f32, plate_alpha1: f32,
-    plate_alpha2: f32, plate_cutoff: f32, cgs2: u32, pad4: f32,
+    plate_alpha2: f32, plate_cutoff: f32, cgs2: u32, local_matrix: u32,
 };
 
 @group(0) @binding(0) var<uniform> P: Params;

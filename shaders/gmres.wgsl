@@ -15,6 +15,9 @@ var<workgroup> yv: array<f32, MAX_RESTART>;
 var<workgroup> stop_flag: u32;
 // Per basis vector, the invocations' partial dot products of a classical Gram-Schmidt pass.
 var<workgroup> dots: array<f32, (MAX_RESTART + 1u) * WORKGROUP_SIZE>;
+// The stored system, copied in once per cycle when P.local_matrix == 1 (the host sizes it:
+// one value when the variant is off).
+var<workgroup> kmat: array<f32, LOCAL_MATRIX_CAPACITY>;
 
 fn reduce_sum(tid: u32, v: f32) -> f32 {
     red[tid] = v;
@@ -68,7 +71,13 @@ fn z(src: u32, k: u32, pre: bool) -> f32 {
 fn apply(b: u32, tid: u32, src: u32, pre: bool) {
     let n = P.n;
     let nf = P.nf;
-    if (P.matrix_free == 0u) {
+    if (P.local_matrix == 1u) {
+        for (var i = tid; i < n; i += WORKGROUP_SIZE) {
+            var s = 0.0;
+            for (var k = 0u; k < n; k++) { s += kmat[i * n + k] * z(src, k, pre); }
+            w[i] = s;
+        }
+    } else if (P.matrix_free == 0u) {
         let km = off_mat(b);
         for (var i = tid; i < n; i += WORKGROUP_SIZE) {
             var s = 0.0;
@@ -142,6 +151,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     for (var i = tid; i < n; i += WORKGROUP_SIZE) {
         let d = diagonal(b, i);
         dinv[i] = select(1.0, 1.0 / d, abs(d) > 1e-30);
+    }
+    if (P.local_matrix == 1u) {
+        let km = off_mat(b);
+        for (var e = tid; e < n * n; e += WORKGROUP_SIZE) { kmat[e] = mat[km + e]; }
     }
     workgroupBarrier();
     let r0 = residual(b, tid);

@@ -314,9 +314,10 @@ fn the_named_constants_agree() {
     for (name, value) in SHARED_CONSTANTS {
         assert_eq!(common.get(name), Some(&value), "{name}: WGSL (shaders/common.wgsl) vs src/gpu/layout.rs");
     }
-    // Every u32 constant the kernels see is one of them (none of its own in a kernel).
+    // Every u32 constant the kernels see is one of them (none of its own in a kernel), but the
+    // capacity of GMRES's copy of the system, which the host writes itself (`wgsl_with`).
     for (file, module) in modules() {
-        for (name, value) in u32_constants(&module) {
+        for (name, value) in u32_constants(&module).into_iter().filter(|(n, _)| n != "LOCAL_MATRIX_CAPACITY") {
             assert!(
                 SHARED_CONSTANTS.contains(&(name.as_str(), value)),
                 "{file}: WGSL constant {name} = {value} is not among layout::SHARED_CONSTANTS"
@@ -349,4 +350,24 @@ fn every_kernel_has_its_entry_point_and_workgroup_size() {
         assert_eq!(entry.stage, naga::ShaderStage::Compute, "{kernel:?}");
         assert_eq!(entry.workgroup_size, [WORKGROUP_SIZE, 1, 1], "{kernel:?}: workgroup size");
     }
+}
+
+/// GMRES's workgroup memory: everything but the copy of the system is
+/// `GMRES_WORKGROUP_VALUES` 4-byte values (what the host leaves room for), and the copy takes
+/// exactly the capacity the host asks for.
+#[test]
+fn gmres_workgroup_memory_is_what_the_host_budgets() {
+    use chemoswim::gpu::layout::GMRES_WORKGROUP_VALUES;
+    let values = |capacity: u32| -> u32 {
+        let module = parse(&Kernel::Gmres.wgsl_with(capacity));
+        let ctx = module.to_ctx();
+        module
+            .global_variables
+            .iter()
+            .filter(|(_, g)| g.space == naga::AddressSpace::WorkGroup)
+            .map(|(_, g)| module.types[g.ty].inner.size(ctx) / 4)
+            .sum()
+    };
+    assert_eq!(values(1), GMRES_WORKGROUP_VALUES + 1);
+    assert_eq!(values(7225), GMRES_WORKGROUP_VALUES + 7225, "the paper's chain: 85 x 85");
 }

@@ -683,3 +683,45 @@ fn the_upper_level_trains_on_the_gpu_as_on_the_cpu() {
         assert!((dc - dg).abs() <= 1e-4 * dc, "iteration {}: distance {dc} vs {dg}", c.iteration);
     }
 }
+
+/// GMRES with its copy of the stored system in workgroup memory multiplies the same f32
+/// values in the same order as from device memory: the largest chain whose system fits the
+/// adapter's room steps bit for bit as with the default, 5 steps of 8 swimmers; the paper's
+/// chain is refused by name where it does not fit (lavapipe's 32 KiB).
+#[test]
+fn the_system_in_workgroup_memory_steps_as_from_device_memory() {
+    use chemoswim::gpu::local_matrix_room;
+    use chemoswim::sim::stokes::Discretization;
+    let Some(ctx) = gpu() else { return };
+    let room = local_matrix_room(&ctx.limits);
+    let n_of = |sw: &Swimmer| {
+        let d = Discretization::new(sw, &DiscretizationConfig::default()).unwrap();
+        (2 * d.force.len() + 3).pow(2)
+    };
+    let paper = Swimmer::chain(9).unwrap();
+    let local = GpuSolve { local_matrix: true, ..GpuSolve::default() };
+    let cfg = BatchConfig::new(paper);
+    let built = GpuBackend::new(ctx.clone(), cfg, local, &BatchState::rest(&paper, 2));
+    match built {
+        Ok(_) => assert!(n_of(&paper) <= room),
+        Err(e) => {
+            assert!(n_of(&paper) > room, "{e}");
+            assert!(e.to_string().contains("gpu.local_matrix"), "{e}");
+        }
+    }
+    let sw = (3..=9).rev().map(|h| Swimmer::chain(h).unwrap()).find(|sw| n_of(sw) <= room).unwrap();
+    eprintln!("workgroup room {room} values: chain N = {} ({} values) fits", sw.hinges(), n_of(&sw));
+    let state = random_batch(&sw, 8, 71);
+    let cfg = BatchConfig::new(sw);
+    let mut global = GpuBackend::new(ctx.clone(), cfg, GpuSolve::default(), &state).unwrap();
+    let mut shared = GpuBackend::new(ctx, cfg, local, &state).unwrap();
+    let mut r = rng(72);
+    for step in 0..5 {
+        let a = random_actions(&mut r, 8 * sw.hinges());
+        let (og, os) = (global.step(&a).unwrap(), shared.step(&a).unwrap());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!((bits(&og.pose), bits(&og.theta)), (bits(&os.pose), bits(&os.theta)), "step {step}");
+        assert_eq!((bits(&og.mean_pressure), &og.iterations), (bits(&os.mean_pressure), &os.iterations), "step {step}");
+    }
+    assert!(sw.hinges() >= 4, "only a chain of {} hinges fits: the test says little", sw.hinges());
+}

@@ -75,7 +75,7 @@ wgsl_mirror! {
         pub plate_alpha2: f32,
         pub plate_cutoff: f32,
         pub cgs2: u32,
-        pub pad4: f32,
+        pub local_matrix: u32,
     }
 }
 
@@ -108,6 +108,11 @@ pub const MAX_HINGES: u32 = 64;
 pub const MAX_SYSTEM: u32 = 512;
 /// Most Krylov vectors per GMRES restart cycle.
 pub const MAX_RESTART: u32 = 32;
+/// 4-byte values of workgroup memory the GMRES kernel declares besides its copy of the system
+/// (reduction scratch, the preconditioned product, the Jacobi diagonal, the Hessenberg matrix
+/// and Givens data, the Gram-Schmidt partial sums; checked against the WGSL by
+/// `tests/gpu_layout.rs`).
+pub const GMRES_WORKGROUP_VALUES: u32 = 4386;
 /// Invocations per workgroup of every kernel.
 pub const WORKGROUP_SIZE: u32 = 64;
 /// Workgroups per row of a dispatch with one workgroup per swimmer (larger batches take more

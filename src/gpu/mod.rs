@@ -111,13 +111,25 @@ fn plan_len(cfg: &BatchConfig) -> usize {
     if planned { 2 * params::substeps_of(cfg).0 * cfg.swimmer.hinges() } else { 0 }
 }
 
+/// The buffer layout of `cfg`'s swimmer under `solve` (an error for a config the kernels do
+/// not support).
+fn layout_for(cfg: &BatchConfig, solve: &GpuSolve) -> Result<Layout> {
+    params::check_supported(cfg, solve)?;
+    let disc = Discretization::new(&cfg.swimmer, &cfg.discretization)?;
+    params::layout_of(cfg, solve, &disc)
+}
+
 /// The largest batch of `cfg`'s swimmers under `solve` whose buffers fit storage bindings of
 /// `limits` (an error for a config the kernels do not support).
 pub fn largest_batch(cfg: &BatchConfig, solve: &GpuSolve, limits: &wgpu::Limits) -> Result<usize> {
-    params::check_supported(cfg, solve)?;
-    let disc = Discretization::new(&cfg.swimmer, &cfg.discretization)?;
-    let layout = params::layout_of(cfg, solve, &disc)?;
+    let layout = layout_for(cfg, solve)?;
     Ok(buffers::max_binding(limits) as usize / (4 * buffers::widest_per_swimmer(&layout, plan_len(cfg))))
+}
+
+/// The values of workgroup memory GMRES's copy of the system may take on an adapter with
+/// `limits` (what is left beside [`layout::GMRES_WORKGROUP_VALUES`]).
+pub fn local_matrix_room(limits: &wgpu::Limits) -> usize {
+    (limits.max_compute_workgroup_storage_size / 4).saturating_sub(layout::GMRES_WORKGROUP_VALUES) as usize
 }
 
 /// Flag `flag` (a `FLAG_` constant of [`layout`]) of swimmer `b` in the read-back `swu`.
@@ -162,7 +174,24 @@ impl GpuBackend {
         }
         let most = solve.shard.map_or(fits, |s| s.min(fits));
         let hinges = cfg.swimmer.hinges();
-        let kernels = Kernels::new(&ctx)?;
+        let capacity = if solve.local_matrix {
+            let (need, room) = (layout_for(&cfg, &solve)?.n.pow(2), local_matrix_room(&ctx.limits));
+            if need > room {
+                return Err(invalid(
+                    "gpu.local_matrix",
+                    true,
+                    format!(
+                        "the system's {need} values do not fit the workgroup memory {} leaves GMRES ({room} values); \
+                         leave it off",
+                        ctx.adapter
+                    ),
+                ));
+            }
+            need as u32
+        } else {
+            1
+        };
+        let kernels = Kernels::new(&ctx, capacity)?;
         let ranges = shard_ranges(batch, most);
         let shards = ranges
             .iter()

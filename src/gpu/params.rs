@@ -29,6 +29,11 @@ pub struct GpuSolve {
     pub shard: Option<usize>,
     /// How GMRES orthogonalizes each new Krylov vector against the basis.
     pub orthogonalization: Orthogonalization,
+    /// Copy the stored system into workgroup memory once per GMRES cycle and multiply from
+    /// there, instead of reading it from device memory at every iteration (n^2 values: the
+    /// paper's chain needs 29 KB beside GMRES's own 17.5 KB, within an NVIDIA GPU's 48 KB but
+    /// not lavapipe's 32 KB). An error where it does not fit, or with `matrix_free`.
+    pub local_matrix: bool,
 }
 
 /// How the GPU's GMRES orthogonalizes a new Krylov vector against the basis so far.
@@ -53,6 +58,7 @@ impl Default for GpuSolve {
             matrix_free: false,
             shard: None,
             orthogonalization: Orthogonalization::Mgs,
+            local_matrix: false,
         }
     }
 }
@@ -89,6 +95,9 @@ pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()>
     }
     if !(1..=64).contains(&solve.cycles) {
         return Err(invalid("gpu.cycles", solve.cycles, "must lie in 1..=64"));
+    }
+    if solve.local_matrix && solve.matrix_free {
+        return Err(invalid("gpu.local_matrix", true, "needs the stored system: matrix-free has none to copy"));
     }
     if solve.shard == Some(0) {
         return Err(invalid("gpu.shard", 0, "a shard holds at least one swimmer"));
@@ -161,6 +170,7 @@ impl Params {
         p.omega_hat = cfg.omega_hat as f32;
         p.tol = solve.tolerance as f32;
         p.cgs2 = u32::from(solve.orthogonalization == Orthogonalization::Cgs2);
+        p.local_matrix = u32::from(solve.local_matrix);
         p.lower = bounds.lower as f32;
         p.upper = bounds.upper as f32;
         p.min_dist = cfg.null_rule.min_vertex_distance.unwrap_or(0.0) as f32;

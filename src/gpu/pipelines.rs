@@ -57,9 +57,20 @@ impl Kernel {
         }
     }
 
-    /// The WGSL the device compiles: the prelude, then the kernel.
+    /// The WGSL the device compiles without the workgroup-memory system: the prelude, then
+    /// the kernel ([`Self::wgsl_with`] with a capacity of 1).
     pub fn wgsl(self) -> String {
-        format!("{COMMON_WGSL}\n{}", self.own_wgsl())
+        self.wgsl_with(1)
+    }
+
+    /// The WGSL with `local_matrix_capacity` values of workgroup memory for GMRES's copy of the
+    /// stored system (`LOCAL_MATRIX_CAPACITY`), then the prelude and the kernel.
+    pub fn wgsl_with(self, local_matrix_capacity: u32) -> String {
+        format!(
+            "const LOCAL_MATRIX_CAPACITY: u32 = {}u;\n{COMMON_WGSL}\n{}",
+            local_matrix_capacity.max(1),
+            self.own_wgsl()
+        )
     }
 
     /// Workgroups `(x, y)` of a dispatch over `batch` swimmers: one invocation per swimmer
@@ -114,8 +125,9 @@ pub(super) enum Solves {
 }
 
 impl Pipelines {
-    /// Compiles every kernel with the prelude for bindings laid out as `bind_group_layout`.
-    pub fn new(device: &wgpu::Device, bind_group_layout: &wgpu::BindGroupLayout) -> Self {
+    /// Compiles every kernel with the prelude for bindings laid out as `bind_group_layout`,
+    /// GMRES with `local_matrix_capacity` values of workgroup memory for the system.
+    pub fn new(device: &wgpu::Device, bind_group_layout: &wgpu::BindGroupLayout, local_matrix_capacity: u32) -> Self {
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("chemoswim"),
             bind_group_layouts: &[Some(bind_group_layout)],
@@ -124,7 +136,7 @@ impl Pipelines {
         let compile = |kernel: Kernel| {
             let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(kernel.name()),
-                source: wgpu::ShaderSource::Wgsl(kernel.wgsl().into()),
+                source: wgpu::ShaderSource::Wgsl(kernel.wgsl_with(local_matrix_capacity).into()),
             });
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(kernel.name()),

@@ -57,11 +57,12 @@ pub(super) struct Kernels {
 }
 
 impl Kernels {
-    /// Compiles every kernel on `ctx`'s device.
-    pub fn new(ctx: &GpuContext) -> Result<Self> {
+    /// Compiles every kernel on `ctx`'s device, GMRES with room for `local_matrix_capacity`
+    /// values of the system in workgroup memory.
+    pub fn new(ctx: &GpuContext, local_matrix_capacity: u32) -> Result<Self> {
         ctx.checked("compiling the GPU kernels", || {
             let bind_group_layout = Buffers::bind_group_layout(&ctx.device);
-            let pipelines = Arc::new(Pipelines::new(&ctx.device, &bind_group_layout));
+            let pipelines = Arc::new(Pipelines::new(&ctx.device, &bind_group_layout, local_matrix_capacity));
             Self { bind_group_layout, pipelines }
         })
     }

@@ -144,8 +144,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
         BenchBackend::Gpu(ctx, solve) => {
             let g = GpuBackend::new(ctx.clone(), bc, *solve, &state)?;
             let name = g.adapter().to_string();
-            let solver = gpu_solver_name(solve);
-            (Box::new(g), "gpu", name, solver.to_string())
+            (Box::new(g), "gpu", name, gpu_solver_name(solve))
         }
     };
     // One untimed step: pipelines, caches and warm starts.
@@ -228,7 +227,7 @@ pub fn run_env(
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
     let (kind, adapter, solver, threads) = match backend {
-        EnvBackend::Cpu { threads } => ("cpu", "-".to_string(), "lu", *threads),
+        EnvBackend::Cpu { threads } => ("cpu", "-".to_string(), "lu".to_string(), *threads),
         EnvBackend::Gpu(ctx, s) => ("gpu", ctx.adapter.clone(), gpu_solver_name(s), 0),
     };
     let rl = (batch * steps) as f64 / median;
@@ -237,7 +236,7 @@ pub fn run_env(
         layer: format!("env:{}", sc.name),
         backend: kind.into(),
         adapter,
-        solver: solver.into(),
+        solver,
         swimmer: sw.topology().name().into(),
         hinges: n,
         batch,
@@ -293,14 +292,17 @@ pub fn format_row(r: &BenchResult) -> String {
     )
 }
 
-/// The solver column of a GPU row: `gmres-stored` or `gmres-matrix-free`, with `-cgs2` for
-/// classical Gram-Schmidt twice.
-fn gpu_solver_name(solve: &GpuSolve) -> &'static str {
-    use crate::gpu::Orthogonalization::{Cgs2, Mgs};
-    match (solve.matrix_free, solve.orthogonalization) {
-        (false, Mgs) => "gmres-stored",
-        (true, Mgs) => "gmres-matrix-free",
-        (false, Cgs2) => "gmres-stored-cgs2",
-        (true, Cgs2) => "gmres-matrix-free-cgs2",
-    }
+/// The solver column of a GPU row: `gmres-stored`, `gmres-local` (the system in workgroup
+/// memory) or `gmres-matrix-free`, with `-cgs2` for classical Gram-Schmidt twice.
+fn gpu_solver_name(solve: &GpuSolve) -> String {
+    let storage = match (solve.matrix_free, solve.local_matrix) {
+        (true, _) => "matrix-free",
+        (false, true) => "local",
+        (false, false) => "stored",
+    };
+    let orthogonalization = match solve.orthogonalization {
+        crate::gpu::Orthogonalization::Mgs => "",
+        crate::gpu::Orthogonalization::Cgs2 => "-cgs2",
+    };
+    format!("gmres-{storage}{orthogonalization}")
 }

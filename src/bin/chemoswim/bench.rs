@@ -48,6 +48,10 @@ pub struct Args {
     /// GPU backend: recompute the no-slip rows in every product instead of storing them.
     #[arg(long)]
     matrix_free: bool,
+    /// GPU backend: GMRES copies the stored system into workgroup memory once per cycle
+    /// (an error where it does not fit the adapter's workgroup memory).
+    #[arg(long)]
+    local_matrix: bool,
     /// GPU backend: GMRES's orthogonalization, modified Gram-Schmidt or classical twice.
     #[arg(long, value_enum, default_value = "mgs")]
     orthogonalization: OrthogonalizationArg,
@@ -129,6 +133,7 @@ pub fn run(a: Args) -> Result<()> {
                 ctx.clone(),
                 GpuSolve {
                     matrix_free: a.matrix_free,
+                    local_matrix: a.local_matrix,
                     orthogonalization: match a.orthogonalization {
                         OrthogonalizationArg::Mgs => Orthogonalization::Mgs,
                         OrthogonalizationArg::Cgs2 => Orthogonalization::Cgs2,

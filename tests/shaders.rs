@@ -1,25 +1,30 @@
-//! Every WGSL kernel in shaders/ parses and validates with naga (no adapter needed).
+//! Every WGSL kernel in shaders/ parses and validates with naga (no adapter needed), as the
+//! host loads it: the prelude alone, and each kernel with the prelude and the constants the
+//! host prepends (GMRES also with room for the paper's chain's system in workgroup memory).
+
+use chemoswim::gpu::{COMMON_WGSL, Kernel};
+
+fn validate(what: &str, source: &str) {
+    let module =
+        naga::front::wgsl::parse_str(source).unwrap_or_else(|e| panic!("{what}: {}", e.emit_to_string(source)));
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{what}: {}", e.emit_to_string(source)));
+}
 
 #[test]
 fn every_shader_parses_and_validates() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-    let common = std::fs::read_to_string(dir.join("common.wgsl")).unwrap();
-    let mut checked = 0;
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_none_or(|e| e != "wgsl") {
-            continue;
-        }
-        let own = std::fs::read_to_string(&path).unwrap();
-        // Kernels are loaded with the common prelude prepended; the prelude alone must also
-        // be valid WGSL.
-        let source = if path.file_name().unwrap() == "common.wgsl" { own } else { format!("{common}\n{own}") };
-        let module = naga::front::wgsl::parse_str(&source)
-            .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&source)));
-        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
-            .validate(&module)
-            .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&source)));
+    assert_eq!(std::fs::read_to_string(dir.join("common.wgsl")).unwrap(), COMMON_WGSL, "the host's prelude is stale");
+    validate("common.wgsl", COMMON_WGSL);
+    let mut checked = 1;
+    for kernel in Kernel::ALL {
+        validate(&format!("{}.wgsl", kernel.name()), &kernel.wgsl());
         checked += 1;
     }
-    assert!(checked >= 6, "expected the prelude and five kernels, found {checked}");
+    validate("gmres.wgsl with the system in workgroup memory", &Kernel::Gmres.wgsl_with(85 * 85));
+    let files = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "wgsl"));
+    assert_eq!(checked, files.count(), "every file in shaders/ is the prelude or a kernel");
 }

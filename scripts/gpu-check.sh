@@ -86,11 +86,13 @@ for swimmer in "chain --hinges 9" "ring --hinges 20"; do
         --steps "$steps" --repeats "$repeats"
     done
   done
-  # The stored system in workgroup memory (refused by name where it does not fit: the ring).
+  # The stored system in workgroup memory (refused by name where it does not fit: the ring),
+  # and subgroup reductions, alone and together.
   for b in $cgs2_batches; do
-    for orth in mgs cgs2; do
+    for variant in "--local-matrix" "--local-matrix --orthogonalization cgs2" "--subgroup-reductions" \
+      "--local-matrix --subgroup-reductions"; do
       # shellcheck disable=SC2086
-      bench "$swimmer local $orth B=$b" 60 --backend gpu --swimmer $swimmer --local-matrix --orthogonalization "$orth" \
+      bench "$swimmer $variant B=$b" 60 --backend gpu --swimmer $swimmer $variant \
         --batch "$b" --steps "$steps" --repeats "$repeats"
     done
   done

@@ -19,17 +19,8 @@ var<workgroup> dots: array<f32, (MAX_RESTART + 1u) * WORKGROUP_SIZE>;
 // one value when the variant is off).
 var<workgroup> kmat: array<f32, LOCAL_MATRIX_CAPACITY>;
 
-fn reduce_sum(tid: u32, v: f32) -> f32 {
-    red[tid] = v;
-    workgroupBarrier();
-    for (var s = WORKGROUP_SIZE / 2u; s > 0u; s >>= 1u) {
-        if (tid < s) { red[tid] += red[tid + s]; }
-        workgroupBarrier();
-    }
-    let r = red[0];
-    workgroupBarrier();
-    return r;
-}
+// reduce_sum(tid, v), the workgroup sum of v over `red`, comes before this kernel: a tree
+// (reduce_tree.wgsl) or subgroup additions (reduce_subgroup.wgsl), as the host chooses.
 
 // One classical Gram-Schmidt pass of w against v_0..v_j: every <w, v_i> in one multi-valued
 // tree reduction, then w -= sum_i <w, v_i> v_i; the projections are written to (first pass)

@@ -334,7 +334,8 @@ fn every_kernel_has_its_entry_point_and_workgroup_size() {
         .filter_map(|e| {
             let path = e.unwrap().path();
             let stem = path.file_stem()?.to_str()?.to_string();
-            (path.extension()? == "wgsl" && stem != "common").then_some(stem)
+            // The prelude and GMRES's two reductions are loaded with the kernels, not alone.
+            (path.extension()? == "wgsl" && stem != "common" && !stem.starts_with("reduce_")).then_some(stem)
         })
         .collect();
     files.sort();
@@ -359,7 +360,8 @@ fn every_kernel_has_its_entry_point_and_workgroup_size() {
 fn gmres_workgroup_memory_is_what_the_host_budgets() {
     use chemoswim::gpu::layout::GMRES_WORKGROUP_VALUES;
     let values = |capacity: u32| -> u32 {
-        let module = parse(&Kernel::Gmres.wgsl_with(capacity));
+        let options = chemoswim::gpu::KernelOptions { local_matrix_capacity: capacity, subgroup_reductions: false };
+        let module = parse(&Kernel::Gmres.wgsl_with(options));
         let ctx = module.to_ctx();
         module
             .global_variables

@@ -291,6 +291,30 @@ fn cgs2_kernels_match_the_cpu() {
     end_to_end_of(Swimmer::chain(9).unwrap(), 20, 16, cgs2, Medium::Newtonian);
 }
 
+/// GMRES's workgroup sums by subgroup additions (where the device has subgroups; refused by
+/// name where not): the kernel parity of the first solve (chain and ring) and 20 steps of 16
+/// chains end to end, within the bounds of the tree's sums.
+#[test]
+fn subgroup_reductions_match_the_cpu() {
+    let Some(ctx) = gpu() else { return };
+    let subgroups = GpuSolve { subgroup_reductions: true, ..GpuSolve::default() };
+    if !ctx.has_subgroups() {
+        let sw = Swimmer::chain(9).unwrap();
+        let err = GpuBackend::new(ctx, BatchConfig::new(sw), subgroups, &BatchState::rest(&sw, 2)).err().unwrap();
+        assert!(err.to_string().contains("gpu.subgroup_reductions"), "{err}");
+        eprintln!(
+            "skip: {} offers no subgroups (refused by name)",
+            chemoswim::gpu::GpuContext::new().unwrap().unwrap().adapter
+        );
+        return;
+    }
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
+        let solve = GpuSolve { tolerance: 1e-6, restart: 30, cycles: 4, ..subgroups };
+        kernel_parity_of(sw, solve, DiscretizationConfig::default(), Medium::Newtonian);
+    }
+    end_to_end_of(Swimmer::chain(9).unwrap(), 20, 16, subgroups, Medium::Newtonian);
+}
+
 #[test]
 fn cpu_gmres_counts_compare() {
     // The CPU fallback's iterative path: same algorithm in f64, close to the direct solve.

@@ -16,6 +16,8 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// The adapter is a software rasterizer (device type `Cpu`).
     software: bool,
+    /// The device has subgroup operations.
+    subgroups: bool,
     /// Why the device was lost, once it has been (its lost callback writes it).
     lost: Arc<std::sync::Mutex<Option<String>>>,
 }
@@ -193,8 +195,14 @@ impl GpuContext {
         };
         let info = adapter.get_info();
         let limits = adapter.limits();
-        let desc =
-            wgpu::DeviceDescriptor { label: Some("chemoswim"), required_limits: limits.clone(), ..Default::default() };
+        // Subgroups where offered (GMRES may reduce with them; see `GpuSolve`).
+        let features = adapter.features() & wgpu::Features::SUBGROUP;
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("chemoswim"),
+            required_limits: limits.clone(),
+            required_features: features,
+            ..Default::default()
+        };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc))
             .map_err(|e| Error::Gpu(format!("device request failed on {}: {e}", describe(&info))))?;
         let lost = Arc::new(std::sync::Mutex::new(None));
@@ -206,7 +214,13 @@ impl GpuContext {
         });
         let software = info.device_type == wgpu::DeviceType::Cpu;
         let adapter = format!("{} ({:?})", info.name, info.backend);
-        Ok(Opened::Device(Arc::new(Self { device, queue, adapter, limits, software, lost })))
+        let subgroups = features.contains(wgpu::Features::SUBGROUP);
+        Ok(Opened::Device(Arc::new(Self { device, queue, adapter, limits, software, subgroups, lost })))
+    }
+
+    /// Whether the device was created with subgroup operations.
+    pub fn has_subgroups(&self) -> bool {
+        self.subgroups
     }
 
     /// Whether the adapter is a software rasterizer (device type `Cpu`).

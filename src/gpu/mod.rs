@@ -60,7 +60,7 @@
 pub use buffers::DebugBuffer;
 pub use context::{AdapterChoice, AdapterSummary, GpuContext, KernelLimits, Opened, searched_backends, survey};
 pub use params::{GpuSolve, Orthogonalization};
-pub use pipelines::{COMMON_WGSL, Kernel};
+pub use pipelines::{COMMON_WGSL, Kernel, KernelOptions, REDUCE_SUBGROUP_WGSL, REDUCE_TREE_WGSL};
 
 mod buffers;
 mod context;
@@ -191,7 +191,15 @@ impl GpuBackend {
         } else {
             1
         };
-        let kernels = Kernels::new(&ctx, capacity)?;
+        if solve.subgroup_reductions && !ctx.has_subgroups() {
+            return Err(invalid(
+                "gpu.subgroup_reductions",
+                true,
+                format!("{} offers no subgroup operations; leave it off", ctx.adapter),
+            ));
+        }
+        let options = KernelOptions { local_matrix_capacity: capacity, subgroup_reductions: solve.subgroup_reductions };
+        let kernels = Kernels::new(&ctx, options)?;
         let ranges = shard_ranges(batch, most);
         let shards = ranges
             .iter()

@@ -34,6 +34,9 @@ pub struct GpuSolve {
     /// paper's chain needs 29 KB beside GMRES's own 17.5 KB, within an NVIDIA GPU's 48 KB but
     /// not lavapipe's 32 KB). An error where it does not fit, or with `matrix_free`.
     pub local_matrix: bool,
+    /// GMRES's workgroup sums by subgroup additions (2 barriers each instead of a tree's 7);
+    /// an error where the device offers no subgroups.
+    pub subgroup_reductions: bool,
 }
 
 /// How the GPU's GMRES orthogonalizes a new Krylov vector against the basis so far.
@@ -59,6 +62,7 @@ impl Default for GpuSolve {
             shard: None,
             orthogonalization: Orthogonalization::Mgs,
             local_matrix: false,
+            subgroup_reductions: false,
         }
     }
 }

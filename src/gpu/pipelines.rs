@@ -5,6 +5,25 @@ use super::layout::{GROUPS_PER_ROW, WORKGROUP_SIZE};
 
 /// The WGSL prelude every kernel is loaded with (parameters, buffer layout, helpers).
 pub const COMMON_WGSL: &str = include_str!("../../shaders/common.wgsl");
+/// GMRES's workgroup sum by a tree of halvings (the default).
+pub const REDUCE_TREE_WGSL: &str = include_str!("../../shaders/reduce_tree.wgsl");
+/// GMRES's workgroup sum by subgroup additions (needs the device's subgroup feature).
+pub const REDUCE_SUBGROUP_WGSL: &str = include_str!("../../shaders/reduce_subgroup.wgsl");
+
+/// What the host chooses when it compiles the kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KernelOptions {
+    /// Values of workgroup memory for GMRES's copy of the stored system (1: the copy is off).
+    pub local_matrix_capacity: u32,
+    /// GMRES's workgroup sums by subgroup additions instead of a tree.
+    pub subgroup_reductions: bool,
+}
+
+impl Default for KernelOptions {
+    fn default() -> Self {
+        Self { local_matrix_capacity: 1, subgroup_reductions: false }
+    }
+}
 
 /// One WGSL compute kernel (a file of `shaders/`, entry point [`Kernel::ENTRY_POINT`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,18 +76,24 @@ impl Kernel {
         }
     }
 
-    /// The WGSL the device compiles without the workgroup-memory system: the prelude, then
-    /// the kernel ([`Self::wgsl_with`] with a capacity of 1).
+    /// The WGSL the device compiles with the default [`KernelOptions`].
     pub fn wgsl(self) -> String {
-        self.wgsl_with(1)
+        self.wgsl_with(KernelOptions::default())
     }
 
-    /// The WGSL with `local_matrix_capacity` values of workgroup memory for GMRES's copy of the
-    /// stored system (`LOCAL_MATRIX_CAPACITY`), then the prelude and the kernel.
-    pub fn wgsl_with(self, local_matrix_capacity: u32) -> String {
+    /// The WGSL the device compiles with `options`: the capacity of GMRES's copy of the system
+    /// in workgroup memory (`LOCAL_MATRIX_CAPACITY`), the prelude, GMRES's reduction
+    /// (`reduce_tree.wgsl` or `reduce_subgroup.wgsl`; naga 30 takes subgroup operations on
+    /// the device's feature alone, without WGSL's `enable subgroups;`) and the kernel.
+    pub fn wgsl_with(self, options: KernelOptions) -> String {
+        let reduction = match (self, options.subgroup_reductions) {
+            (Kernel::Gmres, true) => REDUCE_SUBGROUP_WGSL,
+            (Kernel::Gmres, false) => REDUCE_TREE_WGSL,
+            _ => "",
+        };
         format!(
-            "const LOCAL_MATRIX_CAPACITY: u32 = {}u;\n{COMMON_WGSL}\n{}",
-            local_matrix_capacity.max(1),
+            "const LOCAL_MATRIX_CAPACITY: u32 = {}u;\n{COMMON_WGSL}\n{reduction}\n{}",
+            options.local_matrix_capacity.max(1),
             self.own_wgsl()
         )
     }
@@ -126,8 +151,8 @@ pub(super) enum Solves {
 
 impl Pipelines {
     /// Compiles every kernel with the prelude for bindings laid out as `bind_group_layout`,
-    /// GMRES with `local_matrix_capacity` values of workgroup memory for the system.
-    pub fn new(device: &wgpu::Device, bind_group_layout: &wgpu::BindGroupLayout, local_matrix_capacity: u32) -> Self {
+    /// with `options`.
+    pub fn new(device: &wgpu::Device, bind_group_layout: &wgpu::BindGroupLayout, options: KernelOptions) -> Self {
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("chemoswim"),
             bind_group_layouts: &[Some(bind_group_layout)],
@@ -136,7 +161,7 @@ impl Pipelines {
         let compile = |kernel: Kernel| {
             let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(kernel.name()),
-                source: wgpu::ShaderSource::Wgsl(kernel.wgsl_with(local_matrix_capacity).into()),
+                source: wgpu::ShaderSource::Wgsl(kernel.wgsl_with(options).into()),
             });
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(kernel.name()),

@@ -4,7 +4,7 @@
 use super::buffers::{self, Buffers};
 use super::context::GpuContext;
 use super::layout::{FLAG_CONTACT, FLAG_FAILED, FLAG_ITERATIONS, FLAG_NULL, FLAG_PLANNED, FLAGS_LEN, Layout, Params};
-use super::pipelines::{Pipelines, Solves, StepPlan};
+use super::pipelines::{KernelOptions, Pipelines, Solves, StepPlan};
 use super::{DebugBuffer, GpuSolve, flag, lose_device_at, params, plan_len};
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, StepOutput, check_actions};
 use crate::error::{Result, invalid};
@@ -57,12 +57,11 @@ pub(super) struct Kernels {
 }
 
 impl Kernels {
-    /// Compiles every kernel on `ctx`'s device, GMRES with room for `local_matrix_capacity`
-    /// values of the system in workgroup memory.
-    pub fn new(ctx: &GpuContext, local_matrix_capacity: u32) -> Result<Self> {
+    /// Compiles every kernel on `ctx`'s device with `options`.
+    pub fn new(ctx: &GpuContext, options: KernelOptions) -> Result<Self> {
         ctx.checked("compiling the GPU kernels", || {
             let bind_group_layout = Buffers::bind_group_layout(&ctx.device);
-            let pipelines = Arc::new(Pipelines::new(&ctx.device, &bind_group_layout, local_matrix_capacity));
+            let pipelines = Arc::new(Pipelines::new(&ctx.device, &bind_group_layout, options));
             Self { bind_group_layout, pipelines }
         })
     }

@@ -293,7 +293,8 @@ pub fn format_row(r: &BenchResult) -> String {
 }
 
 /// The solver column of a GPU row: `gmres-stored`, `gmres-local` (the system in workgroup
-/// memory) or `gmres-matrix-free`, with `-cgs2` for classical Gram-Schmidt twice.
+/// memory) or `gmres-matrix-free`, with `-cgs2` for classical Gram-Schmidt twice and `-sg` for
+/// subgroup reductions.
 fn gpu_solver_name(solve: &GpuSolve) -> String {
     let storage = match (solve.matrix_free, solve.local_matrix) {
         (true, _) => "matrix-free",
@@ -304,5 +305,6 @@ fn gpu_solver_name(solve: &GpuSolve) -> String {
         crate::gpu::Orthogonalization::Mgs => "",
         crate::gpu::Orthogonalization::Cgs2 => "-cgs2",
     };
-    format!("gmres-{storage}{orthogonalization}")
+    let subgroups = if solve.subgroup_reductions { "-sg" } else { "" };
+    format!("gmres-{storage}{orthogonalization}{subgroups}")
 }

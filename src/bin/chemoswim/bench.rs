@@ -52,6 +52,10 @@ pub struct Args {
     /// (an error where it does not fit the adapter's workgroup memory).
     #[arg(long)]
     local_matrix: bool,
+    /// GPU backend: GMRES's workgroup sums by subgroup additions (an error where the device
+    /// has no subgroups).
+    #[arg(long)]
+    subgroup_reductions: bool,
     /// GPU backend: GMRES's orthogonalization, modified Gram-Schmidt or classical twice.
     #[arg(long, value_enum, default_value = "mgs")]
     orthogonalization: OrthogonalizationArg,
@@ -134,6 +138,7 @@ pub fn run(a: Args) -> Result<()> {
                 GpuSolve {
                     matrix_free: a.matrix_free,
                     local_matrix: a.local_matrix,
+                    subgroup_reductions: a.subgroup_reductions,
                     orthogonalization: match a.orthogonalization {
                         OrthogonalizationArg::Mgs => Orthogonalization::Mgs,
                         OrthogonalizationArg::Cgs2 => Orthogonalization::Cgs2,

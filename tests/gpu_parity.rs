@@ -671,8 +671,8 @@ fn train_on_both(text: &str) -> Vec<Vec<chemoswim::hierarchy::train::Metrics>> {
 /// Training on the GPU backend follows training on the CPU: 3 PPO iterations of a small chain
 /// skill (N = 5, 4 swimmers, 8-step rollouts) from the same seed on both, the mean reward of
 /// every iteration within 1e-4 of the CPU's (f32 pressures and observations: measured 3e-6 on
-/// lavapipe; a null decision flipped by round-off would move a mean by 1/32), and the GPU
-/// run's policy and metrics written.
+/// lavapipe; a null decision flipped by round-off would move a mean by 1/32), the GPU run's
+/// reward rising (it learns), and its policy and metrics written.
 #[test]
 fn training_on_the_gpu_follows_the_cpu() {
     let text = "name = \"gpu-small\"\niterations = 3\nseed = 5\nthreads = 1\ncheckpoint_every = 3\n\
@@ -683,6 +683,14 @@ fn training_on_the_gpu_follows_the_cpu() {
         let gap = (c.mean_reward - g.mean_reward).abs();
         eprintln!("iteration {}: mean reward cpu {:.6} gpu {:.6}", c.iteration, c.mean_reward, g.mean_reward);
         assert!(gap <= 1e-4 * c.mean_reward.abs().max(1.0), "iteration {}: {gap:e}", c.iteration);
+    }
+    // And it learns: the GPU run's reward rises over the 3 iterations (-0.072 to 0.106).
+    if let Some(g) = runs.get(1) {
+        assert!(
+            g[2].mean_reward > g[0].mean_reward + 0.05,
+            "{:?}",
+            g.iter().map(|m| m.mean_reward).collect::<Vec<_>>()
+        );
     }
 }
 

@@ -177,6 +177,29 @@ impl BatchState {
         }
     }
 
+    /// No swimmer yet, at time 0 (to [`Self::append`] to).
+    pub fn empty() -> Self {
+        Self { pose: Vec::new(), theta: Vec::new(), flow: Vec::new(), time: 0.0 }
+    }
+
+    /// Swimmers `range` of this batch of `hinges`-hinged swimmers.
+    pub fn part(&self, range: std::ops::Range<usize>, hinges: usize) -> Self {
+        Self {
+            pose: self.pose[3 * range.start..3 * range.end].to_vec(),
+            theta: self.theta[hinges * range.start..hinges * range.end].to_vec(),
+            flow: self.flow[range].to_vec(),
+            time: self.time,
+        }
+    }
+
+    /// `other`'s swimmers after these, at `other`'s time.
+    pub fn append(&mut self, other: Self) {
+        self.pose.extend(other.pose);
+        self.theta.extend(other.theta);
+        self.flow.extend(other.flow);
+        self.time = other.time;
+    }
+
     /// Number of swimmers.
     pub fn len(&self) -> usize {
         self.flow.len()
@@ -244,6 +267,24 @@ pub struct StepOutput {
     pub pose: Vec<f64>,
     /// Angles after the step, `[B x N]`.
     pub theta: Vec<f64>,
+}
+
+impl StepOutput {
+    /// The step of `other`'s swimmers after these (its failures' indices shifted by the
+    /// swimmers already here).
+    pub fn append(&mut self, mut other: Self) {
+        let offset = self.null.len();
+        other.failures.iter_mut().for_each(|f| f.index += offset);
+        self.null.extend(other.null);
+        self.contact.extend(other.contact);
+        self.mean_pressure.extend(other.mean_pressure);
+        self.iterations.extend(other.iterations);
+        self.max_residual.extend(other.max_residual);
+        self.failures.extend(other.failures);
+        self.substeps += other.substeps;
+        self.pose.extend(other.pose);
+        self.theta.extend(other.theta);
+    }
 }
 
 /// Advances a batch by RL steps.

@@ -487,7 +487,7 @@ impl Scenario {
         }
         let cfg = first.batch_config()?;
         let mut solved: Vec<(crate::sim::field::PointSources, SharedField)> = Vec::new();
-        let mut state = BatchState { pose: vec![], theta: vec![], flow: vec![], time: 0.0 };
+        let mut state = BatchState::empty();
         let (mut fields, mut owner) = (Vec::new(), Vec::new());
         for (k, s) in scenarios.iter().enumerate() {
             let part = s.initial_state()?;
@@ -495,9 +495,7 @@ impl Scenario {
                 let p = &part.pose[3 * i..3 * i + 3];
                 s.check_in_channel(Pose { x: p[0], y: p[1], heading: p[2] }, &format!("start of swimmer {i}"))?;
             }
-            state.pose.extend(part.pose);
-            state.theta.extend(part.theta);
-            state.flow.extend(part.flow);
+            state.append(part);
             let field: Option<SharedField> = match (&s.channel, &s.env.field) {
                 (Some(ch), Some(src)) => match solved.iter().find(|(p, _)| p == src) {
                     Some((_, f)) => Some(f.clone()),

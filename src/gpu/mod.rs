@@ -103,12 +103,16 @@ fn lose_device_at() -> Result<Option<u64>> {
     }
 }
 
-/// Floats per swimmer of the stroke plan of `cfg` (the host-planned rates of the `stop` bound
-/// rule and the `yield` contact rule: two RK2 stages of N rates per substep), 0 under the
-/// paper's rules.
+/// Whether the host plans strokes for `cfg`: the held strokes of the `stop` bound rule, the
+/// slower ones of the `yield` contact rule.
+fn plans_strokes(cfg: &BatchConfig) -> bool {
+    cfg.null_rule.at_bound == AtBound::Stop || cfg.null_rule.at_contact == AtContact::Yield
+}
+
+/// Floats per swimmer of the stroke plan of `cfg` (two RK2 stages of N rates per substep when
+/// the host [`plans_strokes`]), else 0.
 fn plan_len(cfg: &BatchConfig) -> usize {
-    let planned = cfg.null_rule.at_bound == AtBound::Stop || cfg.null_rule.at_contact == AtContact::Yield;
-    if planned { 2 * params::substeps_of(cfg).0 * cfg.swimmer.hinges() } else { 0 }
+    if plans_strokes(cfg) { 2 * params::substeps_of(cfg).0 * cfg.swimmer.hinges() } else { 0 }
 }
 
 /// The buffer layout of `cfg`'s swimmer under `solve` (an error for a config the kernels do
@@ -122,8 +126,13 @@ fn layout_for(cfg: &BatchConfig, solve: &GpuSolve) -> Result<Layout> {
 /// The largest batch of `cfg`'s swimmers under `solve` whose buffers fit storage bindings of
 /// `limits` (an error for a config the kernels do not support).
 pub fn largest_batch(cfg: &BatchConfig, solve: &GpuSolve, limits: &wgpu::Limits) -> Result<usize> {
-    let layout = layout_for(cfg, solve)?;
-    Ok(buffers::max_binding(limits) as usize / (4 * buffers::widest_per_swimmer(&layout, plan_len(cfg))))
+    Ok(batch_fitting(&layout_for(cfg, solve)?, cfg, limits))
+}
+
+/// The largest batch of swimmers laid out as `layout` (of `cfg`) that fits storage bindings of
+/// `limits`.
+fn batch_fitting(layout: &Layout, cfg: &BatchConfig, limits: &wgpu::Limits) -> usize {
+    buffers::max_binding(limits) as usize / (4 * buffers::widest_per_swimmer(layout, plan_len(cfg)))
 }
 
 /// The values of workgroup memory GMRES's copy of the system may take on an adapter with
@@ -137,16 +146,6 @@ fn flag(swu: &[u32], b: usize, flag: u32) -> u32 {
     swu[FLAGS_LEN as usize * b + flag as usize]
 }
 
-/// Swimmers `range` of `state`.
-fn part_of(state: &BatchState, range: Range<usize>, hinges: usize) -> BatchState {
-    BatchState {
-        pose: state.pose[3 * range.start..3 * range.end].to_vec(),
-        theta: state.theta[hinges * range.start..hinges * range.end].to_vec(),
-        flow: state.flow[range].to_vec(),
-        time: state.time,
-    }
-}
-
 /// `batch` swimmers split into the fewest shards of at most `most` swimmers, of nearly equal
 /// sizes.
 fn shard_ranges(batch: usize, most: usize) -> Vec<Range<usize>> {
@@ -158,13 +157,13 @@ impl GpuBackend {
     /// A GPU simulator for `cfg` holding `state`; the iterative solve is set by `solve`
     /// (`cfg.solve` is the CPU's choice and is not used here).
     pub fn new(ctx: Arc<GpuContext>, cfg: BatchConfig, solve: GpuSolve, state: &BatchState) -> Result<Self> {
-        params::check_supported(&cfg, &solve)?;
+        let layout = layout_for(&cfg, &solve)?;
         state.validate(&cfg)?;
         let batch = state.len();
         if batch == 0 {
             return Err(invalid("batch", 0, "the GPU backend needs at least one swimmer"));
         }
-        let fits = largest_batch(&cfg, &solve, &ctx.limits)?;
+        let fits = batch_fitting(&layout, &cfg, &ctx.limits);
         if fits == 0 {
             return Err(invalid(
                 "discretization",
@@ -175,7 +174,7 @@ impl GpuBackend {
         let most = solve.shard.map_or(fits, |s| s.min(fits));
         let hinges = cfg.swimmer.hinges();
         let capacity = if solve.local_matrix {
-            let (need, room) = (layout_for(&cfg, &solve)?.n.pow(2), local_matrix_room(&ctx.limits));
+            let (need, room) = (layout.n.pow(2), local_matrix_room(&ctx.limits));
             if need > room {
                 return Err(invalid(
                     "gpu.local_matrix",
@@ -203,7 +202,7 @@ impl GpuBackend {
         let ranges = shard_ranges(batch, most);
         let shards = ranges
             .iter()
-            .map(|r| Shard::new(ctx.clone(), cfg, solve, &part_of(state, r.clone(), hinges), &kernels))
+            .map(|r| Shard::new(ctx.clone(), cfg, solve, &state.part(r.clone(), hinges), &kernels))
             .collect::<Result<Vec<_>>>()?;
         Ok(Self { ctx, shards, ranges, batch, hinges })
     }
@@ -301,19 +300,15 @@ impl Backend for GpuBackend {
             ));
         }
         for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
-            shard.load(&part_of(state, r.clone(), self.hinges))?;
+            shard.load(&state.part(r.clone(), self.hinges))?;
         }
         Ok(())
     }
 
     fn state(&self) -> Result<BatchState> {
-        let mut all = BatchState { pose: Vec::new(), theta: Vec::new(), flow: Vec::new(), time: 0.0 };
+        let mut all = BatchState::empty();
         for shard in &self.shards {
-            let part = shard.state()?;
-            all.pose.extend(part.pose);
-            all.theta.extend(part.theta);
-            all.flow.extend(part.flow);
-            all.time = part.time;
+            all.append(shard.state()?);
         }
         Ok(all)
     }
@@ -325,22 +320,11 @@ impl Backend for GpuBackend {
             shard.launch(&actions[self.hinges * r.start..self.hinges * r.end])?;
         }
         let mut all: Option<StepOutput> = None;
-        for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
-            let mut part = shard.collect()?;
-            part.failures.iter_mut().for_each(|f| f.index += r.start);
+        for shard in &mut self.shards {
+            let part = shard.collect()?;
             match all.as_mut() {
                 None => all = Some(part),
-                Some(a) => {
-                    a.null.extend(part.null);
-                    a.contact.extend(part.contact);
-                    a.mean_pressure.extend(part.mean_pressure);
-                    a.iterations.extend(part.iterations);
-                    a.max_residual.extend(part.max_residual);
-                    a.failures.extend(part.failures);
-                    a.substeps += part.substeps;
-                    a.pose.extend(part.pose);
-                    a.theta.extend(part.theta);
-                }
+                Some(a) => a.append(part),
             }
         }
         all.ok_or_else(|| invalid("batch", 0, "the GPU backend has no shard"))

@@ -5,7 +5,7 @@ use super::buffers::{self, Buffers};
 use super::context::GpuContext;
 use super::layout::{FLAG_CONTACT, FLAG_FAILED, FLAG_ITERATIONS, FLAG_NULL, FLAG_PLANNED, FLAGS_LEN, Layout, Params};
 use super::pipelines::{KernelOptions, Pipelines, Solves, StepPlan};
-use super::{DebugBuffer, GpuSolve, flag, lose_device_at, params, plan_len};
+use super::{DebugBuffer, GpuSolve, flag, lose_device_at, params, plan_len, plans_strokes};
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, StepOutput, check_actions};
 use crate::error::{Result, invalid};
 use crate::sim::dynamics::{AtBound, AtContact, RateLaw};
@@ -83,10 +83,8 @@ impl Shard {
         let batch = state.len();
         let (substeps, _) = params::substeps_of(&cfg);
         let yields = cfg.null_rule.at_contact == AtContact::Yield;
-        let planner = match (cfg.null_rule.at_bound, yields) {
-            (AtBound::Stop, _) | (_, true) => Some(crate::batch::CpuBackend::lane(&cfg, None, None, None)?),
-            (AtBound::Null, false) => None,
-        };
+        let planner =
+            if plans_strokes(&cfg) { Some(crate::batch::CpuBackend::lane(&cfg, None, None, None)?) } else { None };
         let plan = plan_len(&cfg);
         buffers::check_fits(&ctx, &layout, batch, plan)?;
         let base = Params::for_batch(&cfg, &solve, &disc, &layout, batch)?;
@@ -250,8 +248,8 @@ impl Shard {
             max_residual: vec![0.0; self.batch],
             failures: Vec::new(),
             substeps: 0,
-            pose: Vec::with_capacity(3 * self.batch),
-            theta: Vec::with_capacity(l.hinges * self.batch),
+            pose: vec![0.0; 3 * self.batch],
+            theta: vec![0.0; l.hinges * self.batch],
         };
         let mut put_back = Vec::new();
         // The swimmers whose stroke was refused at a wall or the plate.
@@ -259,16 +257,10 @@ impl Shard {
         for b in 0..self.batch {
             let o = b * l.sw_stride();
             let y0 = o + l.y0();
-            out.pose.extend(sw[y0..y0 + 3].iter().map(|&v| f64::from(v)));
-            out.theta.extend(sw[y0 + 3..y0 + 3 + l.hinges].iter().map(|&v| f64::from(v)));
+            self.read_swimmer(&mut out, b, &sw, &swu);
             out.null[b] = flag(&swu, b, FLAG_NULL) == 1;
-            out.iterations[b] = flag(&swu, b, FLAG_ITERATIONS);
             let failed = flag(&swu, b, FLAG_FAILED) == 1;
-            let res = f64::from(sw[o + l.residual_max()]);
-            out.max_residual[b] = res;
-            for k in 0..v {
-                out.mean_pressure[b * v + k] = f64::from(sw[o + l.pressure() + k]);
-            }
+            let res = out.max_residual[b];
             let contact = failed && flag(&swu, b, FLAG_CONTACT) == 1;
             let touching = if contact {
                 self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
@@ -324,6 +316,22 @@ impl Shard {
         }
         self.time += self.cfg.time.rl_step;
         Ok(out)
+    }
+
+    /// Swimmer `b`'s pose, angles, GMRES iterations, largest residual and mean vertex
+    /// pressures from the read-backs `sw` and `swu` into `out`.
+    fn read_swimmer(&self, out: &mut StepOutput, b: usize, sw: &[f32], swu: &[u32]) {
+        let (l, n, v) = (self.layout, self.layout.hinges, self.layout.vertices);
+        let o = b * l.sw_stride();
+        let y = &sw[o + l.y0()..][..l.state_len()];
+        for (t, &x) in out.pose[3 * b..3 * b + 3].iter_mut().chain(&mut out.theta[b * n..(b + 1) * n]).zip(y) {
+            *t = f64::from(x);
+        }
+        out.iterations[b] = flag(swu, b, FLAG_ITERATIONS);
+        out.max_residual[b] = f64::from(sw[o + l.residual_max()]);
+        for (p, &x) in out.mean_pressure[b * v..(b + 1) * v].iter_mut().zip(&sw[o + l.pressure()..]) {
+            *p = f64::from(x);
+        }
     }
 
     /// The `yield` contact rule, as the CPU's: the strokes refused at a wall or the plate are
@@ -388,12 +396,11 @@ impl Shard {
             for &b in &refused {
                 let o = b * l.sw_stride();
                 let y0 = o + l.y0();
-                let (pose, theta) = (&again[y0..y0 + 3], &again[y0 + 3..y0 + 3 + n]);
-                let (pose, theta): (Vec<f64>, Vec<f64>) =
-                    (pose.iter().map(|&x| f64::from(x)).collect(), theta.iter().map(|&x| f64::from(x)).collect());
+                let end = state_of(&again[y0..][..l.state_len()], self.time);
+                let pose = [end.pose.x, end.pose.y, end.pose.heading];
                 let planned = flag(&flags_again, b, FLAG_PLANNED) == 1;
                 let failed = flag(&flags_again, b, FLAG_FAILED) == 1;
-                if !planned || failed || self.touches_wall(&pose, &theta).is_some() {
+                if !planned || failed || self.touches_wall(&pose, &end.theta).is_some() {
                     // Refused again (or the plan rests): back to the step's start.
                     let start = o + l.ystart();
                     self.ctx.queue.write_buffer(
@@ -404,14 +411,8 @@ impl Shard {
                     still.push(b);
                     continue;
                 }
-                out.pose[3 * b..3 * b + 3].copy_from_slice(&pose);
-                out.theta[b * n..(b + 1) * n].copy_from_slice(&theta);
+                self.read_swimmer(out, b, &again, &flags_again);
                 (out.null[b], out.contact[b]) = (false, true);
-                out.iterations[b] = flag(&flags_again, b, FLAG_ITERATIONS);
-                out.max_residual[b] = f64::from(again[o + l.residual_max()]);
-                for k in 0..v {
-                    out.mean_pressure[b * v + k] = f64::from(again[o + l.pressure() + k]);
-                }
                 out.substeps += self.substeps;
             }
             // The retried swimmers' warm starts are kept, everyone else's restored.

@@ -87,9 +87,9 @@ fn angles_only(p: &Policy) -> Result<()> {
 /// Refuses a ring skill that observes more than the angles or swims along another polarity
 /// than 0 (primitive k turns it by k vertices).
 fn polarity_zero(p: &Policy) -> Result<()> {
-    let sc = p.meta.config.scenario()?;
-    if sc.env.sensors.as_slice() != [crate::env::Sensor::Angles] || sc.env.reward.polarity != 0 {
-        return Err(invalid("primitive policy", &p.meta.config.name, "must observe the angles only, polarity 0"));
+    angles_only(p)?;
+    if p.meta.config.scenario()?.env.reward.polarity != 0 {
+        return Err(invalid("primitive policy", &p.meta.config.name, "must swim along polarity 0"));
     }
     Ok(())
 }

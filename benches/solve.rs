@@ -52,7 +52,7 @@ fn bench_lane_solve(c: &mut Criterion) {
             .map(|l| {
                 let raw: Vec<f64> = (0..sw.hinges()).map(|i| 0.3 * (i as f64 + l as f64).sin()).collect();
                 let theta = match sw.topology() {
-                    chemoswim::Topology::Chain => raw,
+                    chemoswim::Topology::Chain | chemoswim::Topology::Star => raw,
                     chemoswim::Topology::Ring => sw.closed_shape_near(&raw).unwrap(),
                 };
                 let a: Vec<f64> = (0..sw.hinges()).map(|i| (i as f64 - l as f64).cos()).collect();

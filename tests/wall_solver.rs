@@ -146,6 +146,7 @@ fn mirror_image_about_a_line_normal_to_the_wall_mirrors_the_motion() {
                     let last = pose.heading + theta[..n - 1].iter().sum::<f64>();
                     (rev(&theta), rev(&rates), -last, rates[..n - 1].iter().sum())
                 }
+                chemoswim::Topology::Star => unreachable!("only the chain and the ring are looped over"),
             };
             let mp = Pose { x: 2.0 * c - pose.x, y: pose.y, heading };
             let b = s.solve(&input(mp, &mt, &mr)).unwrap().motion;

@@ -422,9 +422,11 @@ impl VecEnv {
             .sensors
             .iter()
             .map(|s| match (s, self.swimmer.topology()) {
-                (Sensor::Angles, _) | (Sensor::Concentration, _) => n,
+                (Sensor::Angles, _) => n,
+                (Sensor::Concentration, _) => self.swimmer.sensor_vertices().len(),
                 (Sensor::Pressure, Topology::Chain) => 2,
                 (Sensor::Pressure, Topology::Ring) => n,
+                (Sensor::Pressure, Topology::Star) => self.swimmer.arms(),
             })
             .sum()
     }
@@ -441,6 +443,7 @@ impl VecEnv {
                     (Sensor::Angles, _) => out.extend(self.angles(i)),
                     (Sensor::Pressure, Topology::Chain) => out.extend([p[0] as f32, p[v - 1] as f32]),
                     (Sensor::Pressure, Topology::Ring) => out.extend(p.iter().map(|&x| x as f32)),
+                    (Sensor::Pressure, Topology::Star) => out.extend(self.swimmer.tips().iter().map(|&t| p[t] as f32)),
                     (Sensor::Concentration, _) => out.extend(self.hinge_concentrations(i).iter().map(|&c| c as f32)),
                 }
             }
@@ -456,32 +459,28 @@ impl VecEnv {
         Pose { x: p[0], y: p[1], heading: p[2] }
     }
 
-    /// The sensor points of swimmer `i`: hinges (chain: vertices 1..=N) or vertices (ring).
+    /// The sensor points of swimmer `i`: hinges (chain: vertices 1..=N) or vertices (ring,
+    /// star).
     pub fn hinge_points(&self, i: usize) -> Vec<[f64; 2]> {
         let n = self.swimmer.hinges();
-        let mut verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
-        match self.swimmer.topology() {
-            Topology::Chain => verts[1..=n].to_vec(),
-            Topology::Ring => {
-                verts.truncate(n);
-                verts
-            }
-        }
+        let verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
+        self.swimmer.sensor_vertices().map(|v| verts[v]).collect()
     }
 
     /// Concentrations at the sensor points of swimmer `i` (zeros without a field).
     pub fn hinge_concentrations(&self, i: usize) -> Vec<f64> {
-        let Some(field) = &self.fields[i] else { return vec![0.0; self.swimmer.hinges()] };
+        let Some(field) = &self.fields[i] else { return vec![0.0; self.swimmer.sensor_vertices().len()] };
         self.hinge_points(i).iter().map(|&x| field.concentration(x, self.state.time)).collect()
     }
 
     /// Concentration gradients at the sensor points of swimmer `i` (zeros without a field).
     pub fn hinge_gradients(&self, i: usize) -> Vec<[f64; 2]> {
-        let Some(field) = &self.fields[i] else { return vec![[0.0; 2]; self.swimmer.hinges()] };
+        let Some(field) = &self.fields[i] else { return vec![[0.0; 2]; self.swimmer.sensor_vertices().len()] };
         self.hinge_points(i).iter().map(|&x| field.gradient(x, self.state.time)).collect()
     }
 
-    /// Concentrations at the two chain tips (rear, front) or, for the ring, at its vertices.
+    /// Concentrations at the two chain tips (rear, front), at the ring's vertices or at the
+    /// star's arm tips.
     pub fn tip_concentrations(&self, i: usize) -> Vec<f64> {
         let Some(field) = &self.fields[i] else { return vec![0.0; 2] };
         let n = self.swimmer.hinges();
@@ -489,6 +488,7 @@ impl VecEnv {
         let pts = match self.swimmer.topology() {
             Topology::Chain => vec![verts[0], verts[verts.len() - 1]],
             Topology::Ring => verts[..n].to_vec(),
+            Topology::Star => self.swimmer.tips().iter().map(|&t| verts[t]).collect(),
         };
         pts.iter().map(|&x| field.concentration(x, self.state.time)).collect()
     }
@@ -499,6 +499,14 @@ impl VecEnv {
         match self.swimmer.topology() {
             Topology::Chain => {
                 let (rear, front) = (p[0], p[p.len() - 1]);
+                if r.backward { rear - front } else { front - rear }
+            }
+            // A star swims towards arm 0's tip: the front is that tip, the rear the mean of
+            // the other tips.
+            Topology::Star => {
+                let tips = self.swimmer.tips();
+                let front = p[tips[0]];
+                let rear = tips[1..].iter().map(|&t| p[t]).sum::<f64>() / (tips.len() - 1).max(1) as f64;
                 if r.backward { rear - front } else { front - rear }
             }
             Topology::Ring => {
@@ -671,7 +679,7 @@ impl VecEnv {
         let observations = self.checked_observations(&mut failures);
         let v = self.swimmer.vertices_count();
         let null_reward = self.cfg.reward.null_reward.unwrap_or(match self.swimmer.topology() {
-            Topology::Chain => -1.0,
+            Topology::Chain | Topology::Star => -1.0,
             Topology::Ring => 0.0,
         });
         let scale = self.cfg.reward.lambda / (self.cfg.mu * self.cfg.omega_hat);

@@ -154,7 +154,7 @@ impl HighLevelConfig {
     /// The authors' settings for a topology.
     pub fn paper(topology: crate::sim::swimmer::Topology) -> Self {
         let interval = match topology {
-            crate::sim::swimmer::Topology::Chain => 5,
+            crate::sim::swimmer::Topology::Chain | crate::sim::swimmer::Topology::Star => 5,
             crate::sim::swimmer::Topology::Ring => 20,
         };
         Self {

@@ -291,6 +291,8 @@ pub fn default_primitives(topology: Topology) -> Vec<PathBuf> {
     let names: &[&str] = match topology {
         Topology::Chain => &["chain-forward", "chain-left-forward"],
         Topology::Ring => &["ring-forward"],
+        // No star primitives ship yet: loading them says what it takes.
+        Topology::Star => &[],
     };
     let base = if Path::new("policies").is_dir() {
         PathBuf::from("policies")

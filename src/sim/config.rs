@@ -11,10 +11,18 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SwimmerConfig {
-    /// `chain` or `ring`.
+    /// `chain`, `ring` or `star`.
     pub topology: Topology,
-    /// Number of hinges `N >= 3` (ring: number of vertices).
+    /// Number of hinges `N >= 3` (ring: number of vertices); a star's follows from its arms
+    /// (`K M - 1`) and may be left out.
+    #[serde(default)]
     pub hinges: usize,
+    /// A star's number of arms `K` (star only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arms: Option<usize>,
+    /// A star's links per arm `M` (star only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arm_links: Option<usize>,
     /// Contour length `L` (default 1).
     #[serde(default = "one")]
     pub length: f64,
@@ -71,6 +79,39 @@ impl PhysicsConfig {
 impl SwimmerConfig {
     /// Builds the swimmer.
     pub fn build(&self) -> Result<Swimmer> {
-        Swimmer::new(self.topology, self.hinges, self.length)
+        match (self.topology, self.arms, self.arm_links) {
+            (Topology::Star, Some(arms), Some(arm_links)) => {
+                let sw = Swimmer::star(arms, arm_links, self.length)?;
+                if self.hinges != 0 && self.hinges != sw.hinges() {
+                    return Err(invalid(
+                        "hinges",
+                        self.hinges,
+                        format!("a star of {arms} arms of {arm_links} links has {} (leave it out)", sw.hinges()),
+                    ));
+                }
+                Ok(sw)
+            }
+            (Topology::Star, ..) => Err(invalid("topology", "star", "needs `arms` and `arm_links`")),
+            (_, None, None) => {
+                if self.hinges == 0 {
+                    return Err(invalid("hinges", 0, "is required for a chain or ring (N >= 3)"));
+                }
+                Swimmer::new(self.topology, self.hinges, self.length)
+            }
+            (t, ..) => Err(invalid("arms", t.name(), "`arms` and `arm_links` belong to a star only")),
+        }
+    }
+
+    /// The config of a built swimmer with `bound`.
+    pub fn of(swimmer: &Swimmer, bound: BoundKind) -> Self {
+        let star = swimmer.topology() == Topology::Star;
+        Self {
+            topology: swimmer.topology(),
+            hinges: swimmer.hinges(),
+            arms: star.then(|| swimmer.arms()),
+            arm_links: star.then(|| swimmer.arm_links()),
+            length: swimmer.length(),
+            bound,
+        }
     }
 }

@@ -62,7 +62,7 @@ impl TimeConfig {
     /// The substep for a topology, with the paper's default.
     pub fn substep_for(&self, topology: Topology) -> f64 {
         self.substep.unwrap_or(match topology {
-            Topology::Chain => 0.02,
+            Topology::Chain | Topology::Star => 0.02,
             Topology::Ring => 0.01,
         })
     }

@@ -145,7 +145,7 @@ impl ResolvedGait {
             Gait::Reciprocal { .. } | Gait::Csv { .. } => vec![0.0; n],
         };
         match self.swimmer.topology() {
-            Topology::Chain => offsets.iter().map(|o| rest + o).collect(),
+            Topology::Chain | Topology::Star => offsets.iter().map(|o| rest + o).collect(),
             Topology::Ring => self.swimmer.closed_shape_near(&offsets).expect("length matches"),
         }
     }

@@ -1,5 +1,5 @@
-//! Swimmer geometry: chain and ring topologies, shape angles, poses, joint bounds, link
-//! crossing and the ring's closure constraint.
+//! Swimmer geometry: chain, ring and star topologies, shape angles, poses, joint bounds,
+//! link crossing and the ring's closure constraint.
 //!
 //! # Conventions (used everywhere in chemoswim)
 //! - Links are numbered from the rear tip: link 1 (index 0 in code) is the rear link.
@@ -13,12 +13,21 @@
 //! - Ring: `N` links of length `L / N` forming a closed counter-clockwise polygon; the
 //!   shape variables are the turning angles, which sum to `2 pi`; regular at
 //!   `theta_i = 2 pi / N`.
+//! - Star: `K` arms of `M` equal links each, joined at a hub (vertex 0); `K M` links of
+//!   length `L / (K M)`, `N = K M - 1` shape angles. Link `a M + m` is arm `a`'s link `m`
+//!   counted from the hub; its end is vertex `a M + m + 1`, so an arm's tip is vertex
+//!   `(a + 1) M`. Along an arm, `theta[k - 1]` is link `k`'s turning angle relative to link
+//!   `k - 1` (as in the chain); at the hub, `theta[a M - 1]` is arm `a`'s first link's
+//!   direction relative to link 1 *less its rest direction* `2 pi a / K`, so the rest shape
+//!   (straight arms evenly spread) is `theta = 0`, and a star of one arm is the chain.
+//!   The pose is the hub's position plus the direction of arm 0's first link.
 
 use crate::error::{Error, Result, check_finite, check_len, invalid};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
-/// Chain (open, sperm-like) or ring (closed, neutrophil-like).
+/// Chain (open, sperm-like), ring (closed, neutrophil-like) or star (arms joined at a hub,
+/// octopus-like).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Topology {
@@ -26,6 +35,8 @@ pub enum Topology {
     Chain,
     /// Closed polygon of `N` links.
     Ring,
+    /// `K` arms of `M` links joined at a hub (a tree), `N = K M - 1` angles.
+    Star,
 }
 
 impl Topology {
@@ -34,6 +45,7 @@ impl Topology {
         match self {
             Topology::Chain => "chain",
             Topology::Ring => "ring",
+            Topology::Star => "star",
         }
     }
 }
@@ -92,12 +104,14 @@ impl Default for BoundKind {
     }
 }
 
-/// A swimmer's body plan: topology, number of hinges, contour length.
+/// A swimmer's body plan: topology, number of hinges, contour length (and a star's arms).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Swimmer {
     topology: Topology,
     hinges: usize,
     length: f64,
+    /// `K` for a star, 1 otherwise (the chain is a star of one arm).
+    arms: usize,
 }
 
 /// The most hinges a body may have: far beyond any body of the paper (9 and 20), and small
@@ -105,8 +119,32 @@ pub struct Swimmer {
 pub const MAX_HINGES: usize = 1024;
 
 impl Swimmer {
-    /// A swimmer with `hinges >= 3` and contour length `length > 0`.
+    /// A chain or ring with `hinges >= 3` and contour length `length > 0` (a star is built by
+    /// [`Self::star`]: its hinges follow from its arms).
     pub fn new(topology: Topology, hinges: usize, length: f64) -> Result<Self> {
+        if topology == Topology::Star {
+            return Err(invalid(
+                "topology",
+                "star",
+                "a star is built from its arms and links per arm (arms, arm_links)",
+            ));
+        }
+        Self::checked(topology, hinges, length, 1)
+    }
+
+    /// A star of `arms` arms of `arm_links` links each, contour length `length` (all arms
+    /// together); at least 4 links in all (3 angles).
+    pub fn star(arms: usize, arm_links: usize, length: f64) -> Result<Self> {
+        if !(1..=MAX_HINGES).contains(&arms) {
+            return Err(invalid("arms", arms, format!("must lie in 1..={MAX_HINGES}")));
+        }
+        if !(1..=MAX_HINGES).contains(&arm_links) {
+            return Err(invalid("arm_links", arm_links, format!("must lie in 1..={MAX_HINGES}")));
+        }
+        Self::checked(Topology::Star, arms * arm_links - 1, length, arms)
+    }
+
+    fn checked(topology: Topology, hinges: usize, length: f64, arms: usize) -> Result<Self> {
         if hinges < 3 {
             return Err(Error::TooFewHinges { topology: topology.name(), got: hinges });
         }
@@ -118,7 +156,7 @@ impl Swimmer {
         if !(length.is_finite() && (1e-6..=1e6).contains(&length)) {
             return Err(invalid("length", length, "must lie in [1e-6, 1e6] (a finite, positive contour length)"));
         }
-        Ok(Self { topology, hinges, length })
+        Ok(Self { topology, hinges, length, arms })
     }
 
     /// Chain with `hinges` hinges and unit contour length.
@@ -131,9 +169,73 @@ impl Swimmer {
         Self::new(Topology::Ring, hinges, 1.0)
     }
 
-    /// Chain or ring.
+    /// Chain, ring or star.
     pub fn topology(&self) -> Topology {
         self.topology
+    }
+
+    /// Number of arms: `K` for a star, 1 for a chain or ring.
+    pub fn arms(&self) -> usize {
+        self.arms
+    }
+
+    /// Links per arm (`M` of a star; all links of a chain or ring).
+    pub fn arm_links(&self) -> usize {
+        self.links() / self.arms
+    }
+
+    /// The link (0-based) that link `k` hangs from: `None` for link 1, the previous link
+    /// along a chain, ring or arm, link 1 for the first link of a star's other arms.
+    pub fn link_parent(&self, k: usize) -> Option<usize> {
+        match k {
+            0 => None,
+            _ if self.starts_arm(k) => Some(0),
+            _ => Some(k - 1),
+        }
+    }
+
+    /// The vertex where link `k` starts: `k`, or the hub (0) for a star arm's first link.
+    pub fn link_start(&self, k: usize) -> usize {
+        if self.starts_arm(k) { 0 } else { k }
+    }
+
+    /// The vertex where link `k` ends: `k + 1` (the ring's last link ends at vertex 0).
+    pub fn link_end(&self, k: usize) -> usize {
+        if self.topology == Topology::Ring { (k + 1) % self.hinges } else { k + 1 }
+    }
+
+    /// The vertices whose concentrations the sensors read: the hinges of a chain (vertices
+    /// 1..=N), every vertex of a ring or a star.
+    pub fn sensor_vertices(&self) -> std::ops::Range<usize> {
+        match self.topology {
+            Topology::Chain => 1..self.hinges + 1,
+            Topology::Ring | Topology::Star => 0..self.vertices_count(),
+        }
+    }
+
+    /// Whether link `k > 0` is the first link of a star's arm (it hangs from the hub).
+    fn starts_arm(&self, k: usize) -> bool {
+        self.topology == Topology::Star && k > 0 && k.is_multiple_of(self.arm_links())
+    }
+
+    /// Direction of link `k > 0` in the body frame from its parent's direction and its angle:
+    /// the parent's plus the angle, and for a star arm's first link its rest direction.
+    fn link_direction(&self, k: usize, parent: f64, theta: f64) -> f64 {
+        if self.starts_arm(k) {
+            parent + (2.0 * PI * (k / self.arm_links()) as f64 / self.arms as f64 + theta)
+        } else {
+            parent + theta
+        }
+    }
+
+    /// The tips of a star's arms (vertices `(a + 1) M`), the two tips of a chain (rear,
+    /// front); none for a ring.
+    pub fn tips(&self) -> Vec<usize> {
+        match self.topology {
+            Topology::Chain => vec![0, self.hinges + 1],
+            Topology::Ring => Vec::new(),
+            Topology::Star => (1..=self.arms).map(|a| a * self.arm_links()).collect(),
+        }
     }
 
     /// Number of hinges `N` (= number of shape angles).
@@ -146,18 +248,19 @@ impl Swimmer {
         self.length
     }
 
-    /// Number of links: `N + 1` (chain) or `N` (ring).
+    /// Number of links: `N + 1` (chain, star) or `N` (ring).
     pub fn links(&self) -> usize {
         match self.topology {
-            Topology::Chain => self.hinges + 1,
+            Topology::Chain | Topology::Star => self.hinges + 1,
             Topology::Ring => self.hinges,
         }
     }
 
-    /// Number of vertices: `N + 2` (chain: rear tip, hinges, front tip) or `N` (ring).
+    /// Number of vertices: `N + 2` (chain: rear tip, hinges, front tip; star: hub, then each
+    /// arm's vertices out to its tip) or `N` (ring).
     pub fn vertices_count(&self) -> usize {
         match self.topology {
-            Topology::Chain => self.hinges + 2,
+            Topology::Chain | Topology::Star => self.hinges + 2,
             Topology::Ring => self.hinges,
         }
     }
@@ -167,24 +270,28 @@ impl Swimmer {
         self.length / self.links() as f64
     }
 
-    /// The angle of the rest shape: 0 (straight chain) or `2 pi / N` (regular ring).
+    /// The angle of the rest shape: 0 (straight chain, straight evenly spread star) or
+    /// `2 pi / N` (regular ring).
     pub fn rest_angle(&self) -> f64 {
         match self.topology {
-            Topology::Chain => 0.0,
+            Topology::Chain | Topology::Star => 0.0,
             Topology::Ring => 2.0 * PI / self.hinges as f64,
         }
     }
 
-    /// The rest shape: straight chain or regular polygon.
+    /// The rest shape: straight chain, regular polygon or straight arms evenly spread.
     pub fn rest_shape(&self) -> Vec<f64> {
         vec![self.rest_angle(); self.hinges]
     }
 
-    /// The default half-width of the joint bound: `2 pi / (N + 1)` or `pi / 3`.
+    /// The default half-width of the joint bound: `2 pi / (N + 1)` (chain), `pi / 3` (ring)
+    /// or `pi / (K + 1)` (star: neighbouring arms never meet at the hub, and an arm bends at
+    /// most that much per hinge).
     pub fn default_theta_hat(&self) -> f64 {
         match self.topology {
             Topology::Chain => 2.0 * PI / (self.hinges + 1) as f64,
             Topology::Ring => PI / 3.0,
+            Topology::Star => PI / (self.arms + 1) as f64,
         }
     }
 
@@ -205,8 +312,18 @@ impl Swimmer {
         Ok(JointBounds { lower: rest - alpha * hat, upper: rest + hat })
     }
 
-    /// Link directions in the body frame (link 1 along x): `phi[k] = sum_{j<k} theta[j]`.
+    /// Link directions in the body frame (link 1 along x): `phi[k] = sum_{j<k} theta[j]`
+    /// (a star: the sum along the path from link 1, with each arm's rest direction).
     pub fn body_directions(&self, theta: &[f64], phi: &mut [f64]) {
+        if self.topology == Topology::Star {
+            for k in 0..self.links() {
+                phi[k] = match self.link_parent(k) {
+                    None => 0.0,
+                    Some(p) => self.link_direction(k, phi[p], theta[k - 1]),
+                };
+            }
+            return;
+        }
         let mut acc = 0.0;
         for (k, p) in phi.iter_mut().enumerate().take(self.links()) {
             *p = acc;
@@ -217,10 +334,21 @@ impl Swimmer {
     }
 
     /// Vertex positions in the lab frame: chain `N + 2` points from the rear tip to the
-    /// front tip, ring `N` points from vertex 0.
+    /// front tip, ring `N` points from vertex 0, star the hub then each arm from the hub out.
     pub fn vertices(&self, pose: Pose, theta: &[f64]) -> Vec<[f64; 2]> {
         let l = self.link_length();
         let mut out = Vec::with_capacity(self.vertices_count());
+        if self.topology == Topology::Star {
+            let mut phi = vec![0.0; self.links()];
+            self.body_directions(theta, &mut phi);
+            out.push([pose.x, pose.y]);
+            for (k, p) in phi.iter().enumerate() {
+                let from = out[self.link_start(k)];
+                let dir = pose.heading + p;
+                out.push([from[0] + l * dir.cos(), from[1] + l * dir.sin()]);
+            }
+            return out;
+        }
         let (mut x, mut y, mut dir) = (pose.x, pose.y, pose.heading);
         out.push([x, y]);
         for k in 0..self.vertices_count() - 1 {
@@ -240,8 +368,8 @@ impl Swimmer {
         let n = self.links();
         let mut c = [0.0, 0.0];
         for k in 0..n {
-            let a = v[k];
-            let b = v[(k + 1) % v.len()];
+            let a = v[self.link_start(k)];
+            let b = v[self.link_end(k)];
             c[0] += 0.5 * (a[0] + b[0]);
             c[1] += 0.5 * (a[1] + b[1]);
         }
@@ -286,6 +414,9 @@ impl Swimmer {
     pub fn crossing(&self, theta: &[f64]) -> Option<(usize, usize)> {
         let v = self.vertices(Pose::default(), theta);
         let n = self.links();
+        if self.topology == Topology::Star {
+            return self.star_crossing(&v);
+        }
         let seg = |k: usize| (v[k], v[(k + 1) % v.len()]);
         // Adjacent links fold onto each other at a turning angle of +-pi.
         if let Some(i) = theta.iter().position(|t| t.abs() > PI - 1e-9) {
@@ -294,6 +425,29 @@ impl Swimmer {
         self.non_adjacent_pairs_of(n).find(|&(a, b)| {
             let ((p1, p2), (q1, q2)) = (seg(a), seg(b));
             segments_intersect(p1, p2, q1, q2)
+        })
+    }
+
+    /// [`Self::crossing`] of a star: links that share a vertex cross when folded onto each
+    /// other (their directions away from the shared vertex agree), the others when their
+    /// segments meet.
+    fn star_crossing(&self, v: &[[f64; 2]]) -> Option<(usize, usize)> {
+        let n = self.links();
+        let ends = |k: usize| (self.link_start(k), self.link_end(k));
+        (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).find(|&(a, b)| {
+            let ((a0, a1), (b0, b1)) = (ends(a), ends(b));
+            let shared = [a0, a1].into_iter().find(|x| *x == b0 || *x == b1);
+            match shared {
+                Some(s) => {
+                    let away = |(p, q): (usize, usize)| {
+                        let (from, to) = if p == s { (p, q) } else { (q, p) };
+                        (v[to][1] - v[from][1]).atan2(v[to][0] - v[from][0])
+                    };
+                    let gap = (away((a0, a1)) - away((b0, b1))).rem_euclid(2.0 * PI);
+                    gap.min(2.0 * PI - gap) < 1e-9
+                }
+                None => segments_intersect(v[a0], v[a1], v[b0], v[b1]),
+            }
         })
     }
 
@@ -311,8 +465,17 @@ impl Swimmer {
     }
 
     /// The vertex pairs `(i, j)`, `i < j`, not joined by a link.
-    fn non_adjacent_pairs(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
-        self.non_adjacent_pairs_of(self.vertices_count())
+    fn non_adjacent_pairs(&self) -> Box<dyn Iterator<Item = (usize, usize)> + '_> {
+        if self.topology == Topology::Star {
+            let nv = self.vertices_count();
+            // Vertex j > 0 is joined to the start of the link that ends there (link j - 1).
+            return Box::new(
+                (0..nv)
+                    .flat_map(move |i| (i + 1..nv).map(move |j| (i, j)))
+                    .filter(move |&(i, j)| self.link_start(j - 1) != i),
+            );
+        }
+        Box::new(self.non_adjacent_pairs_of(self.vertices_count()))
     }
 
     /// The pairs `(i, j)`, `i < j`, of `count` vertices or of `count` links in body order that
@@ -347,8 +510,13 @@ impl Swimmer {
         for (m, p) in phi.iter().enumerate() {
             prefix[m + 1] = prefix[m] + l * (-ux * p.sin() + uy * p.cos());
         }
-        // u . d v_k / d theta_j = prefix[k] - prefix[j + 1] for j + 1 < k, else 0.
-        let along = |k: usize, j: usize| if j + 1 < k { prefix[k] - prefix[j + 1] } else { 0.0 };
+        // u . d v_k / d theta_j = prefix[k] - prefix[j + 1] for j + 1 < k, else 0. A star's
+        // vertex k > 0 hangs from the links of its own arm, from the hub out to link k - 1
+        // (contiguous numbers), so only an angle of that arm moves it.
+        let m = self.arm_links();
+        let along = |k: usize, j: usize| {
+            if j + 1 < k && (k - 1) / m == (j + 1) / m { prefix[k] - prefix[j + 1] } else { 0.0 }
+        };
         for (j, g) in grad.iter_mut().enumerate() {
             *g = along(gap.vertex, j) - (1.0 - t) * along(gap.from, j) - t * along(gap.to, j);
         }
@@ -358,8 +526,7 @@ impl Swimmer {
     /// The gaps to watch when links `a` and `b` cross: each link's end vertices against the
     /// other link, those that are not its own ends.
     pub fn crossing_gaps(&self, a: usize, b: usize) -> Vec<Gap> {
-        let nv = self.vertices_count();
-        let ends = |k: usize| (k, (k + 1) % nv);
+        let ends = |k: usize| (self.link_start(k), self.link_end(k));
         let (la, lb) = (ends(a), ends(b));
         let mut out = Vec::new();
         for (link, other) in [(la, lb), (lb, la)] {
@@ -373,9 +540,9 @@ impl Swimmer {
     }
 
     /// Ring closure residual `(gap_x, gap_y, sum(theta) - 2 pi)`; zero for a closed ring.
-    /// For the chain this is meaningless and returns zeros.
+    /// For the chain and the star this is meaningless and returns zeros.
     pub fn closure_residual(&self, theta: &[f64]) -> [f64; 3] {
-        if self.topology == Topology::Chain {
+        if self.topology != Topology::Ring {
             return [0.0; 3];
         }
         let l = self.link_length();
@@ -416,7 +583,7 @@ impl Swimmer {
             return self.admissible_rates(theta, a, omega_hat, out);
         }
         let n = self.hinges;
-        if self.topology == Topology::Chain && hold.gaps.is_empty() {
+        if self.topology != Topology::Ring && hold.gaps.is_empty() {
             out.copy_from_slice(a);
             for &i in &hold.hinges {
                 out[i] = 0.0;
@@ -473,7 +640,7 @@ impl Swimmer {
     /// `max |Omega_i| <= omega_hat` when it exceeds it.
     pub fn admissible_rates(&self, theta: &[f64], a: &[f64], omega_hat: f64, out: &mut [f64]) {
         out.copy_from_slice(a);
-        if self.topology == Topology::Chain {
+        if self.topology != Topology::Ring {
             return;
         }
         let n = self.hinges;
@@ -487,9 +654,10 @@ impl Swimmer {
     }
 
     /// Pulls ring angles back onto the closure manifold by minimal-norm Gauss-Newton steps
-    /// (removes the integrator's drift). Returns the final residual norm. No-op for chains.
+    /// (removes the integrator's drift). Returns the final residual norm. No-op for chains and
+    /// stars.
     pub fn project_closed(&self, theta: &mut [f64]) -> f64 {
-        if self.topology == Topology::Chain {
+        if self.topology != Topology::Ring {
             return 0.0;
         }
         let n = self.hinges;

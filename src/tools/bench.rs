@@ -101,7 +101,7 @@ fn wave_settings(sw: &Swimmer) -> (f64, f64, f64) {
     let wave = 0.8 * sw.default_theta_hat().min(0.625);
     match sw.topology() {
         crate::sim::swimmer::Topology::Ring => (2.0, 0.5, wave),
-        crate::sim::swimmer::Topology::Chain => (1.0, 1.6 * wave, wave),
+        crate::sim::swimmer::Topology::Chain | crate::sim::swimmer::Topology::Star => (1.0, 1.6 * wave, wave),
     }
 }
 

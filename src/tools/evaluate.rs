@@ -859,11 +859,13 @@ pub fn scenario_with(text: &str, key: &str, value: f64) -> Result<Scenario> {
 
 /// The swimming speed the sweep's x axis is scaled by (`U` in `U_v / U`): the shipped
 /// primitives' speeds measured on this code (README): the chain's forward skill
-/// 0.0231 Omega_hat L, the ring's (deterministic) 0.0111 Omega_hat d.
-pub fn reference_speed(topology: Topology) -> f64 {
+/// 0.0231 Omega_hat L, the ring's (deterministic) 0.0111 Omega_hat d; none for the star (no
+/// primitive of it ships).
+pub fn reference_speed(topology: Topology) -> Option<f64> {
     match topology {
-        Topology::Chain => 0.0231,
-        Topology::Ring => 0.0111,
+        Topology::Chain => Some(0.0231),
+        Topology::Ring => Some(0.0111),
+        Topology::Star => None,
     }
 }
 

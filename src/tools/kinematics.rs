@@ -107,6 +107,7 @@ pub fn solve(req: &KinematicsRequest) -> Result<KinematicsReport> {
     let (rear, front) = match sw.topology() {
         Topology::Chain => (p[0], p[p.len() - 1]),
         Topology::Ring => (p[0], p[p.len() / 2]),
+        Topology::Star => (p[0], p[sw.tips()[0]]),
     };
     let d = solver.discretization();
     Ok(KinematicsReport {

@@ -57,7 +57,14 @@ impl SimulateConfig {
     pub fn builtin() -> Self {
         let omega = 1.6;
         Self {
-            swimmer: SwimmerConfig { topology: Topology::Chain, hinges: 9, length: 1.0, bound: BoundKind::default() },
+            swimmer: SwimmerConfig {
+                topology: Topology::Chain,
+                hinges: 9,
+                arms: None,
+                arm_links: None,
+                length: 1.0,
+                bound: BoundKind::default(),
+            },
             discretization: DiscretizationConfig::default(),
             time: TimeConfig::default(),
             null_rule: NullRule::default(),

@@ -16,7 +16,7 @@ pub fn random_shape(sw: &Swimmer, rng: &mut StdRng, fraction: f64) -> Vec<f64> {
         let half = 0.5 * (b.upper - b.lower) * fraction;
         let delta: Vec<f64> = (0..sw.hinges()).map(|_| rng.random_range(-half..half)).collect();
         let theta = match sw.topology() {
-            Topology::Chain => delta,
+            Topology::Chain | Topology::Star => delta,
             Topology::Ring => sw.closed_shape_near(&delta).unwrap(),
         };
         if sw.validate_shape(&theta, &b).is_ok() {

@@ -115,8 +115,9 @@ pub fn run(a: Args) -> Result<()> {
         None => None,
     };
     let topology: Topology = a.swimmer.into();
+    // `--swimmer` offers no star (Swimmer::new would refuse it by name).
     let n = a.hinges.unwrap_or(match topology {
-        Topology::Chain => 9,
+        Topology::Chain | Topology::Star => 9,
         Topology::Ring => 20,
     });
     let cpu_solve = if a.iterative {

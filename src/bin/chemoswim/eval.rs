@@ -234,7 +234,9 @@ pub fn run_sweep(a: SweepCmd) -> Result<Option<Missing>> {
     let (text, sc) = Scenario::read(&a.scenario)?;
     let (controller, opts) = a.eval.resolve()?;
     // The x axis in units of the swimming speed when the swept value is a speed.
-    let speed = a.speed.or_else(|| a.param.ends_with("speed").then(|| evaluate::reference_speed(sc.swimmer.topology)));
+    let speed = a
+        .speed
+        .or_else(|| a.param.ends_with("speed").then(|| evaluate::reference_speed(sc.swimmer.topology)).flatten());
     let load = |topology: Topology| a.eval.primitives(topology);
     let param = &a.param;
     let dir = a.output.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("sweep-{}-{param}", sc.name)));

@@ -3,13 +3,16 @@
 //!
 //! Points are laid out in arc length along the body, `K` intervals per link (so `K + 1`
 //! points on a link with its ends, neighbours sharing the hinge point). A chain with
-//! `N + 1` links has `(N + 1) K + 1` points, a ring `N K`. The layout is fixed in the body and
-//! does not depend on the shape, so it is built once.
+//! `N + 1` links has `(N + 1) K + 1` points, a ring `N K`, a star the hub's point and then
+//! each arm's `M K` points from the hub out (`K M K + 1`, as many as the chain of as many
+//! links). The layout is fixed in the body and does not depend on the shape, so it is built
+//! once.
 //!
 //! - **Nearest neighbour** (Smith 2018; Gallagher & Smith 2021), the default: a coarse set of
 //!   force points carries the unknown force densities; a finer set of quadrature points
 //!   evaluates the boundary integral, each carrying the density of its nearest force point.
-//!   "Nearest" is measured in arc length, which equals the Euclidean distance of the straight
+//!   "Nearest" is measured in arc length (a star's: along the body, through the hub between
+//!   arms), which equals the Euclidean distance of the straight
 //!   body (where the authors computed it) and keeps the assignment fixed. A quadrature point
 //!   equally near two force points gives half its weight to each, so mirror-symmetric
 //!   configurations give exactly mirror-symmetric systems.
@@ -129,7 +132,7 @@ impl Discretization {
     /// Resolves `config` for `swimmer`.
     pub fn new(swimmer: &Swimmer, config: &DiscretizationConfig) -> Result<Self> {
         let (kf_default, kq_default) = match swimmer.topology() {
-            Topology::Chain => (4, 8),
+            Topology::Chain | Topology::Star => (4, 8),
             Topology::Ring => (2, 4),
         };
         let kf = config.force_per_link.unwrap_or(kf_default);
@@ -159,13 +162,31 @@ impl Discretization {
         let closed = swimmer.topology() == Topology::Ring;
         let nq = quad.len();
         let half_tips = !closed && config.quadrature_weights == QuadratureWeights::Trapezoid;
-        let quad_weight: Vec<f64> =
-            (0..nq).map(|q| if half_tips && (q == 0 || q == nq - 1) { 0.5 * hq } else { hq }).collect();
+        let star = swimmer.topology() == Topology::Star;
+        // A star's tips end each arm (every `M kq`-th point after the hub; the hub too when
+        // the star has one arm); a chain's are its ends.
+        let arm_points = swimmer.arm_links() * kq;
+        let tip = |q: usize| {
+            if star {
+                (q == 0 && swimmer.arms() == 1) || (q > 0 && q.is_multiple_of(arm_points))
+            } else {
+                q == 0 || q == nq - 1
+            }
+        };
+        let quad_weight: Vec<f64> = (0..nq).map(|q| if half_tips && tip(q) { 0.5 * hq } else { hq }).collect();
 
-        // Arc positions along the whole body; the ring's distance wraps around.
+        // Arc positions along the whole body; the ring's distance wraps around. A star's
+        // position is (arm, arc from the hub), and two arms meet at the hub.
         let total = swimmer.length();
-        let arc = |p: &BodyPoint| p.link as f64 * l + p.s;
-        let dist = |a: f64, b: f64| {
+        let m = swimmer.arm_links();
+        let arc = |p: &BodyPoint| {
+            if star { (p.link / m, (p.link % m) as f64 * l + p.s) } else { (0, p.link as f64 * l + p.s) }
+        };
+        let dist = |(ka, a): (usize, f64), (kb, b): (usize, f64)| {
+            if ka != kb {
+                // Through the hub (the hub's own point has arc 0 on arm 0).
+                return a + b;
+            }
             let d = (a - b).abs();
             if closed { d.min(total - d) } else { d }
         };
@@ -218,13 +239,26 @@ impl Discretization {
     }
 }
 
-/// `k` intervals per link along the body; the hinge point belongs to the following link.
+/// `k` intervals per link along the body; the hinge point belongs to the following link. A
+/// star's hub point (index 0) belongs to link 1; each arm then follows from its first link's
+/// second point to its tip.
 fn layout(swimmer: &Swimmer, k: usize) -> Vec<BodyPoint> {
     let links = swimmer.links();
     let l = swimmer.link_length();
     let h = l / k as f64;
+    if swimmer.topology() == Topology::Star {
+        let m = swimmer.arm_links();
+        let mut out = vec![BodyPoint { link: 0, s: 0.0 }];
+        for arm in 0..swimmer.arms() {
+            for r in 1..=m * k {
+                let within = (r / k).min(m - 1);
+                out.push(BodyPoint { link: arm * m + within, s: (r - within * k) as f64 * h });
+            }
+        }
+        return out;
+    }
     let count = match swimmer.topology() {
-        Topology::Chain => links * k + 1,
+        Topology::Chain | Topology::Star => links * k + 1,
         Topology::Ring => links * k,
     };
     (0..count)

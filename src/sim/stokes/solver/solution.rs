@@ -115,7 +115,8 @@ impl Solver {
         let mut acc = [0.0; 2];
         for k in 0..links {
             let d = self.geometry.dir[k];
-            let mid = [self.geometry.start[k][0] + 0.5 * l * d[0], self.geometry.start[k][1] + 0.5 * l * d[1]];
+            let st = self.geometry.start[self.swimmer.link_start(k)];
+            let mid = [st[0] + 0.5 * l * d[0], st[1] + 0.5 * l * d[1]];
             let vd = self.deformation_velocity(k, 0.5 * l);
             acc[0] += u - om * mid[1] + vd[0];
             acc[1] += v + om * mid[0] + vd[1];

@@ -12,7 +12,7 @@ fn shapes(sw: &Swimmer, lanes: usize) -> Vec<(Pose, Vec<f64>, Vec<f64>)> {
             let n = sw.hinges();
             let theta: Vec<f64> = (0..n).map(|i| 0.3 * (0.7 * i as f64 + l as f64).sin()).collect();
             let theta = match sw.topology() {
-                crate::sim::swimmer::Topology::Chain => theta,
+                crate::sim::swimmer::Topology::Chain | crate::sim::swimmer::Topology::Star => theta,
                 crate::sim::swimmer::Topology::Ring => sw.closed_shape_near(&theta).unwrap(),
             };
             let rates: Vec<f64> = (0..n).map(|i| (1.3 * i as f64 - l as f64).cos()).collect();

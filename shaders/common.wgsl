@@ -23,6 +23,8 @@ struct Params {
     plate: u32, plate_images: u32, plate_height: f32, plate_half_length: f32,
     plate_amplitude: f32, plate_half_width: f32, plate_thickness: f32, plate_alpha1: f32,
     plate_alpha2: f32, plate_cutoff: f32, cgs2: u32, local_matrix: u32,
+    // A star's arms and links per arm (arms == 1: a chain or ring, no branch at the hub).
+    arms: u32, arm_links: u32, pad0: u32, pad1: u32,
 };
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -252,6 +254,11 @@ fn carried_block_wall(b: u32, x: vec2<f32>, j: u32, fr: vec4<f32>) -> vec4<f32> 
 // Body-frame position of vertex k: the start of link k, or for a chain's last vertex the end
 // of the last link.
 fn vertex_body(b: u32, k: u32) -> vec2<f32> {
+    if (P.arms > 1u && k > 0u) {
+        // A star's vertex k > 0 ends link k - 1 (an arm's first link starts at the hub).
+        let o = off_links(b) + 8u * (k - 1u);
+        return vec2<f32>(geo[o + 2u], geo[o + 3u]) + P.link_length * vec2<f32>(geo[o], geo[o + 1u]);
+    }
     if (k < P.links) {
         let o = off_links(b) + 8u * k;
         return vec2<f32>(geo[o + 2u], geo[o + 3u]);
@@ -428,8 +435,32 @@ fn project_closed(th: ptr<function, array<f32, MAX_HINGES>>) {
     }
 }
 
+// ---- A star's arms (P.arms > 1; Swimmer's link_parent, link_start, link_direction) ----
+
+// Whether link k > 0 is the first link of a star's arm: it hangs from the hub (vertex 0) and
+// link 1, its angle measured from its rest direction 2 pi a / K.
+fn starts_arm(k: u32) -> bool {
+    return P.arms > 1u && k > 0u && k % P.arm_links == 0u;
+}
+
+fn arm_rest(k: u32) -> f32 {
+    return 2.0 * PI * f32(k / P.arm_links) / f32(P.arms);
+}
+
+// The vertex where link k starts: k, or the hub for an arm's first link.
+fn link_start(k: u32) -> u32 { return select(k, 0u, starts_arm(k)); }
+
 // Vertex k of the shape in the body frame (vertex 0 at the origin, link 1 along x).
 fn vertices(th: ptr<function, array<f32, MAX_HINGES>>, v: ptr<function, array<vec2<f32>, 72>>) -> u32 {
+    if (P.arms > 1u) {
+        (*v)[0] = vec2<f32>(0.0);
+        var dir = 0.0;
+        for (var k = 0u; k < P.links; k++) {
+            if (starts_arm(k)) { dir = arm_rest(k) + (*th)[k - 1u]; } else if (k > 0u) { dir += (*th)[k - 1u]; }
+            (*v)[k + 1u] = (*v)[link_start(k)] + P.link_length * vec2<f32>(cos(dir), sin(dir));
+        }
+        return P.links + 1u;
+    }
     let count = select(P.hinges + 2u, P.hinges, P.ring == 1u);
     var p = vec2<f32>(0.0);
     var dir = 0.0;
@@ -462,6 +493,7 @@ fn shape_admissible(th: ptr<function, array<f32, MAX_HINGES>>) -> bool {
     var v: array<vec2<f32>, 72>;
     let count = vertices(th, &v);
     let links = P.links;
+    if (P.arms > 1u) { return star_admissible(&v); }
     for (var a = 0u; a < links; a++) {
         for (var b = a + 2u; b < links; b++) {
             if (P.ring == 1u && a == 0u && b == links - 1u) { continue; }
@@ -473,6 +505,39 @@ fn shape_admissible(th: ptr<function, array<f32, MAX_HINGES>>) -> bool {
             for (var j = i + 2u; j < count; j++) {
                 if (P.ring == 1u && i == 0u && j == count - 1u) { continue; }
                 if (distance(v[i], v[j]) < P.min_dist * P.length) { return false; }
+            }
+        }
+    }
+    return true;
+}
+
+// shape_admissible's crossing and distance rules for a star: links that share a vertex
+// fold when their directions away from it agree, others cross when their segments meet;
+// vertices not joined by a link keep the smallest distance.
+fn star_admissible(v: ptr<function, array<vec2<f32>, 72>>) -> bool {
+    let links = P.links;
+    for (var a = 0u; a < links; a++) {
+        for (var b = a + 1u; b < links; b++) {
+            let a0 = link_start(a);
+            let b0 = link_start(b);
+            let a1 = a + 1u;
+            let b1 = b + 1u;
+            // Only the hub (a0 == b0 == 0) or a hinge (a1 == b0) can be shared, a < b.
+            if (a0 == b0) {
+                let da = normalize((*v)[a1] - (*v)[a0]);
+                let db = normalize((*v)[b1] - (*v)[b0]);
+                if (dot(da, db) > 1.0 - 1e-6) { return false; }
+                continue;
+            }
+            if (a1 == b0) { continue; }
+            if (segments_cross((*v)[a0], (*v)[a1], (*v)[b0], (*v)[b1])) { return false; }
+        }
+    }
+    if (P.min_dist_on == 1u) {
+        for (var i = 0u; i < links + 1u; i++) {
+            for (var j = i + 1u; j < links + 1u; j++) {
+                if (link_start(j - 1u) == i) { continue; }
+                if (distance((*v)[i], (*v)[j]) < P.min_dist * P.length) { return false; }
             }
         }
     }

@@ -28,6 +28,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var phi = 0.0;
     var psi = 0.0;
     for (var k = 0u; k < P.links; k++) {
+        if (starts_arm(k)) {
+            // A star's arm starts again at the hub, turned from link 1 (whose own rate is 0).
+            phi = arm_rest(k) + th[k - 1u];
+            psi = r[k - 1u];
+            start = vec2<f32>(0.0);
+            vstart = vec2<f32>(0.0);
+        }
         let d = vec2<f32>(cos(phi), sin(phi));
         let o = off_links(b) + 8u * k;
         geo[o] = d.x;
@@ -40,7 +47,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         geo[o + 7u] = 0.0;
         start += l * d;
         vstart += l * psi * vec2<f32>(-d.y, d.x);
-        if (k < P.hinges) {
+        if (k < P.hinges && !starts_arm(k + 1u)) {
             phi += th[k];
             psi += r[k];
         }

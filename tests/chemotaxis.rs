@@ -125,6 +125,7 @@ fn the_upper_level_trains_and_resumes_exactly() {
             stop: Default::default(),
             progress: false,
             max_iterations: max,
+            extend_to: None,
         };
         train(&cfg, &opts).unwrap();
         runs

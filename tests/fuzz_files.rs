@@ -245,6 +245,7 @@ fn run_options(
         stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
         progress: false,
         max_iterations: max,
+        extend_to: None,
     }
 }
 

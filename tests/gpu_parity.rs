@@ -149,6 +149,24 @@ fn kernels_match_the_cpu_ring() {
     kernel_parity(Swimmer::ring(20).unwrap(), false);
 }
 
+/// The star's arms branch at the hub in the link placement, the vertices, the crossing rule
+/// and the wall's vertex list; the same tolerances as the chain's (stored and matrix-free).
+#[test]
+fn kernels_match_the_cpu_star() {
+    for (k, m) in [(3, 3), (4, 2)] {
+        let sw = Swimmer::star(k, m, 1.0).unwrap();
+        kernel_parity(sw, false);
+        kernel_parity(sw, true);
+    }
+}
+
+/// 50 steps of three-armed stars under random actions (null decisions at the bounds and at
+/// crossing arms included), within the chain's bounds.
+#[test]
+fn steps_agree_star() {
+    end_to_end(Swimmer::star(3, 3, 1.0).unwrap(), 200, 50, false);
+}
+
 /// The Brinkman medium's kernel (its series below alpha R = 2 and closed form above: alpha = 3
 /// on the chain of length 1 and alpha = 10 on the ring reach both) in the assembled matrix,
 /// the solve and the pressures, with the same tolerances as the Stokeslet's.
@@ -658,6 +676,7 @@ fn train_on_both(text: &str) -> Vec<Vec<chemoswim::hierarchy::train::Metrics>> {
             stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
             progress: false,
             max_iterations: None,
+            extend_to: None,
         };
         let summary = train(&cfg, &opts).unwrap();
         assert_eq!(summary.iterations, 3, "{tag}");

@@ -45,6 +45,7 @@ fn opts(runs: &Path, resume: Option<PathBuf>, max: Option<usize>) -> RunOptions 
         stop: Arc::new(AtomicBool::new(false)),
         progress: false,
         max_iterations: max,
+        extend_to: None,
     }
 }
 
@@ -69,6 +70,24 @@ fn a_resumed_run_matches_the_uninterrupted_one() {
     assert_eq!(pa.act(&obs, 2), pb.act(&obs, 2), "the same final policy");
     std::fs::remove_dir_all(a).unwrap();
     std::fs::remove_dir_all(b).unwrap();
+}
+
+#[test]
+fn a_finished_run_trains_on_to_a_new_total() {
+    let cfg = TrainConfig::from_toml(SMALL, Path::new(".")).unwrap();
+    let runs = tmp("extend");
+    assert_eq!(train(&cfg, &opts(&runs, None, None)).unwrap().iterations, 4);
+    let dir = runs.join("small");
+    let more = RunOptions { extend_to: Some(6), ..opts(&runs, Some(dir.clone()), None) };
+    let summary = train(&cfg, &more).unwrap();
+    assert_eq!(summary.iterations, 6);
+    assert_eq!(read_metrics(&dir).unwrap().len(), 6);
+    // The frozen config keeps the new total for a later resume.
+    assert_eq!(TrainConfig::from_file(&dir.join("config.toml")).unwrap().iterations, 6);
+    let fewer = RunOptions { extend_to: Some(5), ..opts(&runs, Some(dir.clone()), None) };
+    let err = train(&cfg, &fewer).unwrap_err().to_string();
+    assert!(err.contains("has done 6"), "{err}");
+    std::fs::remove_dir_all(runs).unwrap();
 }
 
 /// Writes the small config with other `iterations` and `checkpoint_every` into `dir`.

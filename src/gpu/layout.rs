@@ -76,6 +76,10 @@ wgsl_mirror! {
         pub plate_cutoff: f32,
         pub cgs2: u32,
         pub local_matrix: u32,
+        pub arms: u32,
+        pub arm_links: u32,
+        pub pad0: u32,
+        pub pad1: u32,
     }
 }
 

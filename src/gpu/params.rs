@@ -70,13 +70,6 @@ impl Default for GpuSolve {
 /// Refuses what the kernels do not implement or cannot hold: the CPU's other null rules,
 /// too many hinges, and solve settings out of range.
 pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()> {
-    if cfg.swimmer.topology() == Topology::Star {
-        return Err(invalid(
-            "topology",
-            "star",
-            "the GPU kernels place chains and rings only; a star runs on the CPU backend",
-        ));
-    }
     if let Some(k) = cfg.shared_fluid {
         return Err(invalid("shared_fluid", k, "swimmers in one fluid run on the CPU backend only"));
     }
@@ -170,6 +163,8 @@ impl Params {
         layout.write_sizes(&mut p);
         p.batch = batch as u32;
         p.ring = u32::from(sw.topology() == Topology::Ring);
+        p.arms = sw.arms() as u32;
+        p.arm_links = sw.arm_links() as u32;
         p.stage = 0;
         p.substeps = substeps as u32;
         p.min_dist_on = u32::from(cfg.null_rule.min_vertex_distance.is_some());

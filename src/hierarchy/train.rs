@@ -154,6 +154,9 @@ pub struct RunOptions {
     pub progress: bool,
     /// Stop after this many iterations of this invocation (tests of resume; None: run to the end).
     pub max_iterations: Option<usize>,
+    /// A resumed run's new total of iterations (a finished run trains on; the learning rate's
+    /// schedule stretches to the new total). None: the frozen config's.
+    pub extend_to: Option<usize>,
 }
 
 /// The swimmers' environment of a training config.
@@ -208,7 +211,22 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
     let (dir, cfg, resume) = match &opts.resume {
         Some(dir) => {
             let path = dir.join("config.toml");
-            let frozen = TrainConfig::from_file(&path)?;
+            let mut frozen = TrainConfig::from_file(&path)?;
+            if let Some(total) = opts.extend_to.filter(|&t| t != frozen.iterations) {
+                let done = crate::rl::checkpoint::read_latest(dir)?.1.iteration;
+                if total < done {
+                    return Err(invalid(
+                        "iterations",
+                        total,
+                        format!("the run in {} has done {done} already", dir.display()),
+                    ));
+                }
+                // The frozen config records the new total, so that a later resume keeps it.
+                frozen.iterations = total;
+                frozen.validate()?;
+                let text = toml::to_string(&frozen).map_err(|e| invalid("config", &frozen.name, e.to_string()))?;
+                write_atomic(&path, text.as_bytes()).map_err(|e| io_error(&path, &e))?;
+            }
             (dir.clone(), frozen, true)
         }
         None => {

@@ -204,6 +204,29 @@ impl Swimmer {
         if self.topology == Topology::Ring { (k + 1) % self.hinges } else { k + 1 }
     }
 
+    /// The body as polylines through its vertices, for pictures: the chain from its rear tip
+    /// to its front tip, the ring round and back to vertex 0, each arm of a star from the hub.
+    pub fn outline(&self) -> Vec<Vec<usize>> {
+        let nv = self.vertices_count();
+        match self.topology {
+            Topology::Chain => vec![(0..nv).collect()],
+            Topology::Ring => vec![(0..nv).chain([0]).collect()],
+            Topology::Star => {
+                let m = self.arm_links();
+                (0..self.arms).map(|a| std::iter::once(0).chain(a * m + 1..=(a + 1) * m).collect()).collect()
+            }
+        }
+    }
+
+    /// The vertex at the front: the chain's front tip, the star's arm 0 tip; none for a ring.
+    pub fn front(&self) -> Option<usize> {
+        match self.topology {
+            Topology::Chain => Some(self.hinges + 1),
+            Topology::Ring => None,
+            Topology::Star => Some(self.arm_links()),
+        }
+    }
+
     /// The vertices whose concentrations the sensors read: the hinges of a chain (vertices
     /// 1..=N), every vertex of a ring or a star.
     pub fn sensor_vertices(&self) -> std::ops::Range<usize> {

@@ -184,10 +184,13 @@ where
 /// One picture of a swimmer: its body (vertex polyline) and optional flow arrows.
 #[derive(Debug, Clone)]
 pub struct Frame {
-    /// Vertices (chain: open polyline; ring: closed).
+    /// Vertices.
     pub vertices: Vec<[f64; 2]>,
-    /// Whether the polyline closes (ring).
-    pub closed: bool,
+    /// The body as polylines through the vertices (`Swimmer::outline`: the chain one, the
+    /// ring one that closes, the star one per arm from the hub).
+    pub outline: Vec<Vec<usize>>,
+    /// The vertex drawn as the front (the chain's front tip, the star's arm 0 tip).
+    pub front: Option<usize>,
     /// Flow arrows: `(point, velocity)`.
     pub arrows: Vec<([f64; 2], [f64; 2])>,
     /// Horizontal walls the body swims between, drawn as lines across the plot (`y` values).
@@ -240,14 +243,13 @@ where
         // Older snapshots lighter.
         let shade = 0.25 + 0.75 * (k + 1) as f64 / n as f64;
         let colour = RGBColor((40.0 * shade) as u8, (90.0 * shade) as u8, (220.0 * shade) as u8).mix(shade);
-        let mut pts: Vec<(f64, f64)> = f.vertices.iter().map(|p| (p[0], p[1])).collect();
-        if f.closed && !pts.is_empty() {
-            pts.push(pts[0]);
+        let pts: Vec<(f64, f64)> = f.vertices.iter().map(|p| (p[0], p[1])).collect();
+        for line in &f.outline {
+            let path = line.iter().filter_map(|&v| pts.get(v).copied());
+            chart.draw_series(LineSeries::new(path, colour.stroke_width(3))).map_err(err)?;
         }
-        chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(3))).map_err(err)?;
         chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, colour.filled()))).map_err(err)?;
-        if let Some(&(x, y)) = pts.last().filter(|_| !f.closed) {
-            // The front tip.
+        if let Some(&(x, y)) = f.front.and_then(|v| pts.get(v)) {
             chart.draw_series([Circle::new((x, y), 5, RED.filled())]).map_err(err)?;
         }
         for &(p, u) in &f.arrows {

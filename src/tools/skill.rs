@@ -7,7 +7,7 @@ use crate::hierarchy::train::{Policy, build_env};
 use crate::rl::env::RlEnv;
 use crate::sim::stokes::Solver;
 use crate::sim::stokes::solver::SolveInput;
-use crate::sim::swimmer::{Pose, Topology};
+use crate::sim::swimmer::Pose;
 use crate::tools::plot::Frame;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -213,7 +213,7 @@ pub fn stroke_frames(policy: &Policy, rec: &Recording, from: usize, period: usiz
                 }
             }
         }
-        frames.push(Frame { vertices: verts, closed: sw.topology() == Topology::Ring, arrows, walls: walls.clone() });
+        frames.push(Frame { vertices: verts, outline: sw.outline(), front: sw.front(), arrows, walls: walls.clone() });
     }
     Ok(frames)
 }
@@ -244,19 +244,27 @@ pub struct PairReport {
     /// written to JSON).
     #[serde(skip)]
     pub vertices: Vec<[Vec<[f64; 2]>; 2]>,
-    /// Whether the bodies are closed (rings).
+    /// The bodies' outline and front (see [`Frame`]).
     #[serde(skip)]
-    pub closed: bool,
+    pub outline: (Vec<Vec<usize>>, Option<usize>),
 }
 
 impl PairReport {
     /// The pair at every `every`-th recorded step, as pictures' frames.
     pub fn frames(&self, every: usize) -> Vec<[Frame; 2]> {
-        let closed = self.closed;
+        let (outline, front) = &self.outline;
         self.vertices
             .iter()
             .step_by(every.max(1))
-            .map(|both| both.clone().map(|vertices| Frame { vertices, closed, arrows: vec![], walls: vec![] }))
+            .map(|both| {
+                both.clone().map(|vertices| Frame {
+                    vertices,
+                    outline: outline.clone(),
+                    front: *front,
+                    arrows: vec![],
+                    walls: vec![],
+                })
+            })
             .collect()
     }
 }
@@ -371,6 +379,6 @@ pub fn side_by_side(policy: &Policy, distance: f64, offset: usize, warmup: usize
         final_distance: (end[0][0] - end[1][0]).hypot(end[0][1] - end[1][1]),
         null_fraction: [nulls[0] as f64 / steps as f64, nulls[1] as f64 / steps as f64],
         vertices,
-        closed: sw.topology() == Topology::Ring,
+        outline: (sw.outline(), sw.front()),
     })
 }

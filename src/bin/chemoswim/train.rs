@@ -23,7 +23,7 @@ pub struct Args {
     /// Where run folders are created.
     #[arg(long, default_value = "runs")]
     runs: PathBuf,
-    /// Override the config's iterations.
+    /// Override the config's iterations (with --resume: the run's new total, to train a finished run on).
     #[arg(long)]
     iterations: Option<usize>,
     /// Override the run name.
@@ -266,6 +266,7 @@ pub fn run(a: Args) -> Result<()> {
         stop,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
         max_iterations: a.stop_after,
+        extend_to: a.resume.as_ref().and(a.iterations),
     };
     let summary = train(&cfg, &opts).with_context(|| match &resume {
         Some(dir) => format!("--resume {}", dir.display()),

@@ -182,7 +182,7 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         // Keep the test short: two swimmers, or one group of those that share a fluid.
         s.batch = s.shared_fluid.map_or(2, |f| f.group.unwrap_or(2));
         let mut e = s.build_cpu(1).unwrap();
-        let n = s.swimmer.hinges;
+        let n = e.swimmer().shape_len();
         let out = e.step(&vec![0.0; s.batch * n]).unwrap();
         if s.name.starts_with("skill-") {
             assert!(s.env.field.is_none() && out.info.iter().all(|i| i.distance_to_target.is_none()));
@@ -193,8 +193,8 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         count += 1;
     }
     assert_eq!(
-        count, 30,
-        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, the gel's four skills and static source, the groups of four and eight with their comparisons, the skill in pairs, and the chain's and the ring's skills between walls"
+        count, 31,
+        "the paper's skills (Fig. 2), scenarios of Figs. 3-6, the ring-in-the-mouth diagnostic, the gel's four skills and static source, the groups of four and eight with their comparisons, the skill in pairs, the chain's and the ring's skills between walls, and the star's skill"
     );
 }
 

@@ -527,6 +527,17 @@ fn the_gpu_refuses_the_integrator_it_does_not_implement() {
     assert!(err.contains("time.integrator") && err.contains("rk4") && err.contains("CPU"), "{err}");
 }
 
+/// Extensible links are placed on the CPU only: refused by name, not swum rigid.
+#[test]
+fn the_gpu_refuses_extensible_links() {
+    let Some(ctx) = gpu() else { return };
+    let extension = chemoswim::sim::swimmer::Extension { strain: 0.3, rate: 1.0 };
+    let sw = Swimmer::ring(12).unwrap().with_extension(extension).unwrap();
+    let cfg = BatchConfig::new(sw);
+    let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &BatchState::rest(&sw, 2)).err().unwrap().to_string();
+    assert!(err.contains("extension") && err.contains("CPU"), "{err}");
+}
+
 /// A chemotaxis evaluation of the shipped chain primitives on the GPU follows the CPU's:
 /// 2 chains, 6 high-level steps (30 low-level steps) of the coarse baseline.
 #[test]
@@ -587,7 +598,7 @@ fn every_shipped_scenario_runs_on_the_gpu() {
         let mut r = rng(51);
         let (mut worst_obs, mut worst_c) = (0f32, 0f64);
         for _ in 0..3 {
-            let a: Vec<f64> = random_actions(&mut r, 2 * s.swimmer.hinges).iter().map(|x| 0.3 * x).collect();
+            let a: Vec<f64> = random_actions(&mut r, 2 * cpu.swimmer().shape_len()).iter().map(|x| 0.3 * x).collect();
             let (oc, og) = (cpu.step(&a).unwrap(), gpu.step(&a).unwrap());
             assert_eq!(og.frozen_count, 0, "{}", s.name);
             for (x, y) in oc.observations.iter().zip(&og.observations) {

@@ -64,7 +64,7 @@ fn matrix<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>, rows: usize) 
 
 /// `actions` as the flat `[B x N]` rates of `env`, refused with its shape when it has another.
 fn actions_of(env: &VecEnv, actions: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<f64>> {
-    let (b, n) = (env.len(), env.swimmer().hinges());
+    let (b, n) = (env.len(), env.swimmer().shape_len());
     if actions.shape() != [b, n] {
         return Err(PyValueError::new_err(format!("actions must have shape ({b}, {n}), not {:?}", actions.shape())));
     }
@@ -108,7 +108,7 @@ impl LowLevelEnv {
     /// Values per action (the hinges).
     #[getter]
     fn action_len(&self) -> PyResult<usize> {
-        Ok(locked(&self.env)?.swimmer().hinges())
+        Ok(locked(&self.env)?.swimmer().shape_len())
     }
 
     /// `cpu (...)` or `gpu (adapter)`.

@@ -117,7 +117,7 @@ impl CpuBackend {
 
     /// One RL step with groups of `k` swimmers in one fluid each (see the module doc).
     fn step_in_shared_fluid(&mut self, k: usize, actions: &[f64]) -> Vec<Result<StepReport>> {
-        let n = self.cfg.swimmer.hinges();
+        let n = self.cfg.swimmer.shape_len();
         let duration = self.cfg.time.rl_step;
         let groups: Vec<Vec<Result<StepReport>>> = self.pool.install(|| {
             self.lanes
@@ -208,7 +208,7 @@ impl CpuBackend {
 
     /// One RL step with the advancing swimmers in lane groups (see the module doc).
     fn step_in_lanes(&mut self, kind: LaneKind, actions: &[f64]) -> Result<Vec<Result<StepReport>>> {
-        let n = self.cfg.swimmer.hinges();
+        let n = self.cfg.swimmer.shape_len();
         let plans: Vec<Result<StepPlan>> = self.pool.install(|| {
             self.lanes
                 .par_iter_mut()
@@ -333,7 +333,7 @@ impl CpuBackend {
 impl Backend for CpuBackend {
     fn set_swimmer(&mut self, i: usize, pose: &[f64], theta: &[f64]) -> Result<()> {
         let n = self.lanes.len();
-        let hinges = self.cfg.swimmer.hinges();
+        let hinges = self.cfg.swimmer.shape_len();
         let lane = self.lanes.get_mut(i).ok_or_else(|| invalid("swimmer", i, format!("the batch has {n} swimmers")))?;
         crate::error::check_len("pose", pose, 3)?;
         crate::error::check_len("theta", theta, hinges)?;
@@ -367,7 +367,7 @@ impl Backend for CpuBackend {
                 format!("must divide the batch of {} swimmers (groups of swimmers share a fluid)", state.len()),
             ));
         }
-        let n = self.cfg.swimmer.hinges();
+        let n = self.cfg.swimmer.shape_len();
         let mut lanes = Vec::with_capacity(state.len());
         for i in 0..state.len() {
             let p = &state.pose[3 * i..3 * i + 3];
@@ -389,7 +389,7 @@ impl Backend for CpuBackend {
     fn state(&self) -> Result<BatchState> {
         let mut out = BatchState {
             pose: Vec::with_capacity(3 * self.lanes.len()),
-            theta: Vec::with_capacity(self.cfg.swimmer.hinges() * self.lanes.len()),
+            theta: Vec::with_capacity(self.cfg.swimmer.shape_len() * self.lanes.len()),
             flow: Vec::new(),
             time: self.time,
         };
@@ -402,7 +402,7 @@ impl Backend for CpuBackend {
     }
 
     fn step(&mut self, actions: &[f64]) -> Result<StepOutput> {
-        let n = self.cfg.swimmer.hinges();
+        let n = self.cfg.swimmer.shape_len();
         let b = self.lanes.len();
         check_actions(actions, b, n)?;
         let results: Vec<std::result::Result<StepReport, Error>> = match (self.cfg.shared_fluid, self.lanes()) {

@@ -213,7 +213,7 @@ impl BatchState {
     /// Checks sizes and that every swimmer's state is valid.
     pub fn validate(&self, cfg: &BatchConfig) -> Result<()> {
         let b = self.len();
-        let n = cfg.swimmer.hinges();
+        let n = cfg.swimmer.shape_len();
         if b == 0 {
             return Err(invalid("batch", 0, "must hold at least one swimmer"));
         }

@@ -354,14 +354,14 @@ impl VecEnv {
     /// The joint angles of swimmer `i` as offsets from the rest shape (the angles sensor, and
     /// what the primitives observe).
     pub fn angles(&self, i: usize) -> Vec<f32> {
-        let n = self.swimmer.hinges();
-        let rest = self.swimmer.rest_angle();
-        self.state.theta[i * n..(i + 1) * n].iter().map(|t| (t - rest) as f32).collect()
+        let n = self.swimmer.shape_len();
+        let rest = self.swimmer.rest_shape();
+        self.state.theta[i * n..(i + 1) * n].iter().zip(&rest).map(|(t, r)| (t - r) as f32).collect()
     }
 
     /// Centroid of swimmer `i`.
     pub fn centroid(&self, i: usize) -> [f64; 2] {
-        let n = self.swimmer.hinges();
+        let n = self.swimmer.shape_len();
         self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n])
     }
 
@@ -417,7 +417,7 @@ impl VecEnv {
 
     /// Length of one observation.
     pub fn observation_len(&self) -> usize {
-        let n = self.swimmer.hinges();
+        let n = self.swimmer.shape_len();
         self.cfg
             .sensors
             .iter()
@@ -425,7 +425,7 @@ impl VecEnv {
                 (Sensor::Angles, _) => n,
                 (Sensor::Concentration, _) => self.swimmer.sensor_vertices().len(),
                 (Sensor::Pressure, Topology::Chain) => 2,
-                (Sensor::Pressure, Topology::Ring) => n,
+                (Sensor::Pressure, Topology::Ring) => self.swimmer.vertices_count(),
                 (Sensor::Pressure, Topology::Star) => self.swimmer.arms(),
             })
             .sum()
@@ -462,7 +462,7 @@ impl VecEnv {
     /// The sensor points of swimmer `i`: hinges (chain: vertices 1..=N) or vertices (ring,
     /// star).
     pub fn hinge_points(&self, i: usize) -> Vec<[f64; 2]> {
-        let n = self.swimmer.hinges();
+        let n = self.swimmer.shape_len();
         let verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
         self.swimmer.sensor_vertices().map(|v| verts[v]).collect()
     }
@@ -483,11 +483,11 @@ impl VecEnv {
     /// star's arm tips.
     pub fn tip_concentrations(&self, i: usize) -> Vec<f64> {
         let Some(field) = &self.fields[i] else { return vec![0.0; 2] };
-        let n = self.swimmer.hinges();
+        let n = self.swimmer.shape_len();
         let verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
         let pts = match self.swimmer.topology() {
             Topology::Chain => vec![verts[0], verts[verts.len() - 1]],
-            Topology::Ring => verts[..n].to_vec(),
+            Topology::Ring => verts,
             Topology::Star => self.swimmer.tips().iter().map(|&t| verts[t]).collect(),
         };
         pts.iter().map(|&x| field.concentration(x, self.state.time)).collect()
@@ -528,7 +528,7 @@ impl VecEnv {
     /// Swimmer `i`'s axis: the unit vector from its rear to its front as the reward weighs
     /// them ([`Self::pressure_difference`] of the vertices' coordinates); zero if they meet.
     pub fn axis(&self, i: usize) -> [f64; 2] {
-        let n = self.swimmer.hinges();
+        let n = self.swimmer.shape_len();
         let verts = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
         let v = self.swimmer.vertices_count();
         let xs: Vec<f64> = verts[..v].iter().map(|p| p[0]).collect();
@@ -542,18 +542,26 @@ impl VecEnv {
     fn null_overshoot(&self, theta: &[f64], action: &[f64]) -> f64 {
         let (Some(k), Some(b)) = (self.cfg.reward.null_overshoot, self.cfg.bounds) else { return 0.0 };
         let w = self.cfg.omega_hat;
-        let scaled = crate::sim::dynamics::scaled_action(action, w);
+        let scaled = self.swimmer.scale_action(action, w);
         let mut rates = vec![0.0; theta.len()];
         self.swimmer.admissible_rates(theta, &scaled, w, &mut rates);
-        let excess: f64 = theta
-            .iter()
-            .zip(&rates)
-            .map(|(t, r)| {
-                let end = t + r * self.rl_step;
-                (end - b.upper).max(0.0) + (b.lower - end).max(0.0)
-            })
-            .sum();
-        k * excess / (b.upper - b.lower)
+        // The angles' and the strains' excess over their bounds, each in units of its bound's
+        // width.
+        let n = self.swimmer.shape_len();
+        let excess = |range: std::ops::Range<usize>| -> f64 {
+            range
+                .map(|i| {
+                    let end = theta[i] + rates[i] * self.rl_step;
+                    let (lower, upper) = b.range_at(i);
+                    (end - upper).max(0.0) + (lower - end).max(0.0)
+                })
+                .sum()
+        };
+        let strains = match b.strain {
+            Some(s) => excess(n..theta.len()) / (2.0 * s.max),
+            None => 0.0,
+        };
+        k * (excess(0..n) / (b.upper - b.lower) + strains)
     }
 
     /// Whatever a backend's own checks missed: a swimmer whose state or pressure after the step
@@ -565,7 +573,7 @@ impl VecEnv {
         was_frozen: &[bool],
         failures: &mut Vec<crate::batch::Failure>,
     ) -> Result<()> {
-        let (n, v) = (self.swimmer.hinges(), self.swimmer.vertices_count());
+        let (n, v) = (self.swimmer.shape_len(), self.swimmer.vertices_count());
         for (i, &was) in was_frozen.iter().enumerate() {
             let (pose, theta) = (3 * i..3 * i + 3, i * n..(i + 1) * n);
             let pressure = i * v..(i + 1) * v;
@@ -624,7 +632,7 @@ impl VecEnv {
 
     /// One step with `actions [B x N]` in `[-1, 1]` (clipped by the backend).
     pub fn step(&mut self, actions: &[f64]) -> Result<EnvStep> {
-        let n = self.swimmer.hinges();
+        let n = self.swimmer.shape_len();
         let b = self.len();
         check_len("actions", actions, b * n)?;
         // A swimmer whose action is not a number fails here, named, and is frozen; the others

@@ -70,6 +70,13 @@ impl Default for GpuSolve {
 /// Refuses what the kernels do not implement or cannot hold: the CPU's other null rules,
 /// too many hinges, and solve settings out of range.
 pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()> {
+    if cfg.swimmer.extension().is_some() {
+        return Err(invalid(
+            "swimmer.extension",
+            "extensible links",
+            "the GPU kernels place rigid links only; extensible bodies run on the CPU backend",
+        ));
+    }
     if let Some(k) = cfg.shared_fluid {
         return Err(invalid("shared_fluid", k, "swimmers in one fluid run on the CPU backend only"));
     }

@@ -275,10 +275,10 @@ impl HighLevelEnv {
         if !topo_ok || (matches!(prims, Primitives::Ring(_)) && prims.len() != env.swimmer().hinges()) {
             return Err(invalid("primitives", prims.len(), "do not match the scenario's swimmer"));
         }
-        if prims.hinges() != env.swimmer().hinges() {
+        if prims.hinges() != env.swimmer().shape_len() {
             return Err(invalid(
                 "swimmer.hinges",
-                env.swimmer().hinges(),
+                env.swimmer().shape_len(),
                 format!("the primitives were trained on a body of {} hinges", prims.hinges()),
             ));
         }
@@ -456,8 +456,8 @@ impl RlEnv for HighLevelEnv {
     fn observation_len(&self) -> usize {
         match self.cfg.observation {
             ObservationMode::Paper => self.prims.len(),
-            ObservationMode::Sensors => self.env.swimmer().hinges() + self.prims.len(),
-            ObservationMode::Aligned => self.env.swimmer().hinges(),
+            ObservationMode::Sensors => self.env.swimmer().shape_len() + self.prims.len(),
+            ObservationMode::Aligned => self.env.swimmer().shape_len(),
         }
     }
 
@@ -494,7 +494,7 @@ impl RlEnv for HighLevelEnv {
     }
 
     fn step(&mut self, actions: &[f32]) -> Result<Transition> {
-        let (b, p, n) = (self.batch(), self.prims.len(), self.env.swimmer().hinges());
+        let (b, p, n) = (self.batch(), self.prims.len(), self.env.swimmer().shape_len());
         if actions.len() != b {
             return Err(invalid("actions", actions.len(), format!("need one per swimmer ({b})")));
         }

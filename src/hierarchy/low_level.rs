@@ -15,7 +15,7 @@ impl RlEnv for VecEnv {
     }
 
     fn action_space(&self) -> ActionSpace {
-        ActionSpace::Continuous { dim: self.swimmer().hinges() }
+        ActionSpace::Continuous { dim: self.swimmer().shape_len() }
     }
 
     fn observe(&self) -> Vec<f32> {

@@ -4,7 +4,7 @@
 use crate::error::{Result, invalid};
 use crate::sim::dynamics::{NullRule, TimeConfig};
 use crate::sim::stokes::{DiscretizationConfig, Medium};
-use crate::sim::swimmer::{BoundKind, Swimmer, Topology};
+use crate::sim::swimmer::{BoundKind, Extension, Swimmer, Topology};
 use serde::{Deserialize, Serialize};
 
 /// The swimmer's body plan and joint bound.
@@ -29,6 +29,9 @@ pub struct SwimmerConfig {
     /// Joint bound (default symmetric with the topology's `theta_hat`).
     #[serde(default)]
     pub bound: BoundKind,
+    /// Extensible links (`[swimmer.extension] strain = 0.3, rate = 1`): rigid when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub extension: Option<Extension>,
 }
 
 /// Serde default of the unit settings (`length`, `omega_hat`, `mu`).
@@ -79,6 +82,14 @@ impl PhysicsConfig {
 impl SwimmerConfig {
     /// Builds the swimmer.
     pub fn build(&self) -> Result<Swimmer> {
+        let body = self.body()?;
+        match self.extension {
+            Some(e) => body.with_extension(e),
+            None => Ok(body),
+        }
+    }
+
+    fn body(&self) -> Result<Swimmer> {
         match (self.topology, self.arms, self.arm_links) {
             (Topology::Star, Some(arms), Some(arm_links)) => {
                 let sw = Swimmer::star(arms, arm_links, self.length)?;
@@ -112,6 +123,7 @@ impl SwimmerConfig {
             arm_links: star.then(|| swimmer.arm_links()),
             length: swimmer.length(),
             bound,
+            extension: swimmer.extension(),
         }
     }
 }

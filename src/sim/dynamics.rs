@@ -209,12 +209,6 @@ impl StepReport {
     }
 }
 
-/// An action in `[-1, 1]^N` (clipped) as raw hinge rates `Omega_hat a`, before the
-/// admissible projection.
-pub fn scaled_action(action: &[f64], omega_hat: f64) -> Vec<f64> {
-    action.iter().map(|a| a.clamp(-1.0, 1.0) * omega_hat).collect()
-}
-
 /// Advances one swimmer in time.
 pub struct Stepper {
     solver: Solver,
@@ -254,7 +248,7 @@ impl Stepper {
         if !(omega_hat.is_finite() && omega_hat > 0.0) {
             return Err(invalid("omega_hat", omega_hat, "must be a positive finite number"));
         }
-        let n = solver.swimmer().hinges();
+        let n = solver.swimmer().shape_len();
         let dim = 3 + n;
         let vertices = solver.swimmer().vertices_count();
         Ok(Self {
@@ -350,10 +344,10 @@ impl Stepper {
     /// What [`Self::rl_step`] will do with `action` from `state`, decided from the shape alone
     /// (no solves): rest (the null action) or advance with the held rates.
     pub fn plan_rl_step(&mut self, state: &State, action: &[f64]) -> Result<StepPlan> {
-        let n = self.swimmer().hinges();
+        let n = self.swimmer().shape_len();
         check_len("action", action, n)?;
         check_finite("action", action)?;
-        let scaled = scaled_action(action, self.omega_hat);
+        let scaled = self.swimmer().scale_action(action, self.omega_hat);
         let mut law = HeldRates { swimmer: *self.swimmer(), scaled, omega_hat: self.omega_hat, hold: None };
         let duration = self.time.rl_step;
         if self.shape_path_admissible(state, duration, &law) {
@@ -448,7 +442,7 @@ impl Stepper {
 
     /// The null step: the swimmer keeps its pose and shape for `duration`.
     fn rest(&mut self, state: &mut State, duration: f64, contact: bool) -> Result<StepReport> {
-        let n = self.swimmer().hinges();
+        let n = self.swimmer().shape_len();
         let mut mean_pressure = Vec::new();
         if self.record_pressure {
             // The swimmer rests: its pressure is that of zero rates (non-zero only in a flow).
@@ -490,7 +484,7 @@ impl Stepper {
     /// constraints instead of stopping dead. `None` when no set works.
     fn shape_hold(&mut self, state: &State, duration: f64, scaled: &[f64]) -> Option<ShapeHold> {
         let swimmer = *self.swimmer();
-        let (omega_hat, n) = (self.omega_hat, swimmer.hinges());
+        let (omega_hat, n) = (self.omega_hat, swimmer.shape_len());
         let min_distance = self.null_rule.min_vertex_distance.map(|d| d * swimmer.length());
         // The drift correction acts over about one RL step.
         let mut hold = ShapeHold { relax_rate: 1.0 / duration, ..ShapeHold::default() };
@@ -501,7 +495,7 @@ impl Stepper {
             };
             let held = |hold: &ShapeHold, gap: Gap| hold.gaps.iter().any(|g| g.gap == gap);
             let out: Vec<usize> =
-                (0..n).filter(|&i| !self.bounds.contains(theta[i]) && !hold.hinges.contains(&i)).collect();
+                (0..n).filter(|&i| !self.bounds.contains_at(i, theta[i]) && !hold.hinges.contains(&i)).collect();
             let mut gaps: Vec<Gap> = match min_distance {
                 Some(d) => swimmer
                     .close_vertex_pairs(&theta, d)
@@ -602,7 +596,7 @@ impl Stepper {
     /// Whether a shape satisfies the bounds, has no crossing links and keeps its vertices apart.
     pub fn shape_admissible(&self, theta: &[f64]) -> bool {
         let sw = self.swimmer();
-        if theta.iter().any(|&t| !self.bounds.contains(t)) || sw.crossing(theta).is_some() {
+        if theta.iter().enumerate().any(|(i, &t)| !self.bounds.contains_at(i, t)) || sw.crossing(theta).is_some() {
             return false;
         }
         match self.null_rule.min_vertex_distance {

@@ -67,7 +67,9 @@ impl Gait {
 
     /// Checks the gait against the swimmer and the rate bound and loads any table.
     pub fn resolve(&self, swimmer: Swimmer, omega_hat: f64) -> Result<ResolvedGait> {
-        let n = swimmer.hinges();
+        // A profile or table covers every shape variable (the strains too, when the links
+        // stretch); the wave and the square stroke move the angles only.
+        let n = swimmer.shape_len();
         let finite_pos = |key: &str, v: f64| {
             if v.is_finite() && v > 0.0 { Ok(()) } else { Err(invalid(key, v, "must be a positive finite number")) }
         };
@@ -137,24 +139,28 @@ impl ResolvedGait {
     pub fn initial_shape(&self) -> Vec<f64> {
         let n = self.swimmer.hinges();
         let rest = self.swimmer.rest_angle();
-        let offsets: Vec<f64> = match &self.gait {
+        let mut offsets: Vec<f64> = match &self.gait {
             Gait::TravellingWave { amplitude, wavenumber, .. } => {
                 (0..n).map(|i| amplitude * (-wavenumber * i as f64).sin()).collect()
             }
             Gait::Square { amplitude, .. } => vec![-amplitude; n],
             Gait::Reciprocal { .. } | Gait::Csv { .. } => vec![0.0; n],
         };
+        // Unstretched links.
+        offsets.resize(self.swimmer.shape_len(), 0.0);
         match self.swimmer.topology() {
-            Topology::Chain | Topology::Star => offsets.iter().map(|o| rest + o).collect(),
+            Topology::Chain | Topology::Star => {
+                offsets.iter().enumerate().map(|(i, o)| if i < n { rest + o } else { *o }).collect()
+            }
             Topology::Ring => self.swimmer.closed_shape_near(&offsets).expect("length matches"),
         }
     }
 
     fn raw_rates(&self, t: f64, out: &mut [f64]) {
-        let n = out.len();
+        let n = self.swimmer.hinges();
         match &self.gait {
             Gait::TravellingWave { amplitude, omega, wavenumber } => {
-                for (i, o) in out.iter_mut().enumerate() {
+                for (i, o) in out.iter_mut().enumerate().take(n) {
                     *o = amplitude * omega * (omega * t - wavenumber * i as f64).cos();
                 }
             }
@@ -163,7 +169,7 @@ impl ResolvedGait {
                 let phase = (t / period).rem_euclid(1.0);
                 let leg = ((phase * 4.0).floor() as usize).min(3);
                 let half = n / 2;
-                for (i, o) in out.iter_mut().enumerate() {
+                for (i, o) in out.iter_mut().enumerate().take(n) {
                     let rear = i < half;
                     *o = match (leg, rear) {
                         (0, true) | (1, false) => rate,

@@ -21,6 +21,11 @@
 //!   direction relative to link 1 *less its rest direction* `2 pi a / K`, so the rest shape
 //!   (straight arms evenly spread) is `theta = 0`, and a star of one arm is the chain.
 //!   The pose is the hub's position plus the direction of arm 0's first link.
+//! - Extensible links (any topology, [`Extension`]): the shape vector grows by one strain
+//!   per link after the angles, `theta[N + k] = l_k / l_0 - 1` for link `k` of rest length
+//!   `l_0`, bounded by `|strain| <= Extension::strain` and driven at most at
+//!   `Extension::rate Omega_hat`. [`Swimmer::shape_len`] is the vector's length (`N` when the
+//!   links are rigid). Points fixed in the body stay at the same fraction of their link.
 
 use crate::error::{Error, Result, check_finite, check_len, invalid};
 use serde::{Deserialize, Serialize};
@@ -62,20 +67,62 @@ pub struct Pose {
     pub heading: f64,
 }
 
-/// Lower and upper bound of every joint angle.
+/// Lower and upper bound of every joint angle (and of an extensible body's strains).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct JointBounds {
     /// Smallest admissible angle.
     pub lower: f64,
     /// Largest admissible angle.
     pub upper: f64,
+    /// The strains' bound of an extensible body.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strain: Option<StrainBound>,
+}
+
+/// The bound of the strains `theta[from..]` of an extensible body: `|strain| <= max`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StrainBound {
+    /// Index of the first strain in the shape vector (= the number of angles).
+    pub from: usize,
+    /// Largest strain.
+    pub max: f64,
 }
 
 impl JointBounds {
-    /// Whether `theta` lies within the bounds (inclusive, with a round-off margin).
+    /// Whether the angle `theta` lies within the bounds (inclusive, with a round-off margin).
     pub fn contains(&self, theta: f64) -> bool {
         theta >= self.lower - 1e-12 && theta <= self.upper + 1e-12
     }
+
+    /// The bounds of shape variable `i`: an angle's, or a strain's.
+    pub fn range_at(&self, i: usize) -> (f64, f64) {
+        match self.strain {
+            Some(s) if i >= s.from => (-s.max, s.max),
+            _ => (self.lower, self.upper),
+        }
+    }
+
+    /// Whether shape variable `i` at `x` lies within its bounds (round-off margin as
+    /// [`Self::contains`]).
+    pub fn contains_at(&self, i: usize, x: f64) -> bool {
+        let (lo, hi) = self.range_at(i);
+        x >= lo - 1e-12 && x <= hi + 1e-12
+    }
+}
+
+/// Links that stretch and shrink: how far (strain) and how fast (strain rate).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Extension {
+    /// The largest strain `|l / l_0 - 1|` of a link, in (0, 0.9].
+    pub strain: f64,
+    /// The largest strain rate, in units of `Omega_hat` (default 1), in (0, 100].
+    #[serde(default = "unit_rate")]
+    pub rate: f64,
+}
+
+fn unit_rate() -> f64 {
+    1.0
 }
 
 /// How the joint bound of a swimmer is chosen.
@@ -112,6 +159,8 @@ pub struct Swimmer {
     length: f64,
     /// `K` for a star, 1 otherwise (the chain is a star of one arm).
     arms: usize,
+    /// Extensible links, if any.
+    extension: Option<Extension>,
 }
 
 /// The most hinges a body may have: far beyond any body of the paper (9 and 20), and small
@@ -156,7 +205,63 @@ impl Swimmer {
         if !(length.is_finite() && (1e-6..=1e6).contains(&length)) {
             return Err(invalid("length", length, "must lie in [1e-6, 1e6] (a finite, positive contour length)"));
         }
-        Ok(Self { topology, hinges, length, arms })
+        Ok(Self { topology, hinges, length, arms, extension: None })
+    }
+
+    /// The same body with extensible links.
+    pub fn with_extension(mut self, extension: Extension) -> Result<Self> {
+        let Extension { strain, rate } = extension;
+        if !(strain.is_finite() && strain > 0.0 && strain <= 0.9) {
+            return Err(invalid("extension.strain", strain, "must lie in (0, 0.9]"));
+        }
+        if !(rate.is_finite() && rate > 0.0 && rate <= 100.0) {
+            return Err(invalid("extension.rate", rate, "must lie in (0, 100] (units of omega_hat)"));
+        }
+        self.extension = Some(extension);
+        Ok(self)
+    }
+
+    /// The links' extension, if they stretch.
+    pub fn extension(&self) -> Option<Extension> {
+        self.extension
+    }
+
+    /// Length of the shape vector: the angles, then (extensible links) one strain per link.
+    pub fn shape_len(&self) -> usize {
+        self.hinges + if self.extension.is_some() { self.links() } else { 0 }
+    }
+
+    /// Current length of link `k` in the shape `theta` (its rest length when rigid).
+    pub fn link_length_at(&self, k: usize, theta: &[f64]) -> f64 {
+        match self.extension {
+            None => self.link_length(),
+            Some(_) => self.link_length() * (1.0 + theta[self.hinges + k]),
+        }
+    }
+
+    /// An action in `[-1, 1]` per shape variable as rates: hinge rates up to `omega_hat`,
+    /// strain rates up to `Extension::rate omega_hat`.
+    pub fn scale_action(&self, action: &[f64], omega_hat: f64) -> Vec<f64> {
+        let strain_rate = self.extension.map_or(omega_hat, |e| e.rate * omega_hat);
+        action
+            .iter()
+            .enumerate()
+            .map(|(i, a)| a.clamp(-1.0, 1.0) * if i < self.hinges { omega_hat } else { strain_rate })
+            .collect()
+    }
+
+    /// Rescales `rates` so that none exceeds its bound (hinge rates `omega_hat`, strain rates
+    /// `Extension::rate omega_hat`) when one does, keeping their direction (the ring's rule).
+    fn cap(&self, rates: &mut [f64], omega_hat: f64) {
+        let Some(e) = self.extension else { return cap_rates(rates, omega_hat) };
+        let limit = |i: usize| if i < self.hinges { omega_hat } else { e.rate * omega_hat };
+        let s = rates
+            .iter()
+            .enumerate()
+            .fold(1.0f64, |s, (i, r)| if r.abs() > limit(i) { s.min(limit(i) / r.abs()) } else { s });
+        if s < 1.0 {
+            rates.iter_mut().for_each(|v| *v *= s);
+        }
     }
 
     /// Chain with `hinges` hinges and unit contour length.
@@ -302,9 +407,12 @@ impl Swimmer {
         }
     }
 
-    /// The rest shape: straight chain, regular polygon or straight arms evenly spread.
+    /// The rest shape: straight chain, regular polygon or straight arms evenly spread (and
+    /// unstretched links).
     pub fn rest_shape(&self) -> Vec<f64> {
-        vec![self.rest_angle(); self.hinges]
+        let mut out = vec![self.rest_angle(); self.hinges];
+        out.resize(self.shape_len(), 0.0);
+        out
     }
 
     /// The default half-width of the joint bound: `2 pi / (N + 1)` (chain), `pi / 3` (ring)
@@ -332,7 +440,8 @@ impl Swimmer {
             return Err(invalid("bound.alpha", alpha, "must lie in [0, 1]"));
         }
         let rest = self.rest_angle();
-        Ok(JointBounds { lower: rest - alpha * hat, upper: rest + hat })
+        let strain = self.extension.map(|e| StrainBound { from: self.hinges, max: e.strain });
+        Ok(JointBounds { lower: rest - alpha * hat, upper: rest + hat, strain })
     }
 
     /// Link directions in the body frame (link 1 along x): `phi[k] = sum_{j<k} theta[j]`
@@ -350,7 +459,7 @@ impl Swimmer {
         let mut acc = 0.0;
         for (k, p) in phi.iter_mut().enumerate().take(self.links()) {
             *p = acc;
-            if k < theta.len() {
+            if k < self.hinges {
                 acc += theta[k];
             }
         }
@@ -360,16 +469,19 @@ impl Swimmer {
     /// front tip, ring `N` points from vertex 0, star the hub then each arm from the hub out.
     pub fn vertices(&self, pose: Pose, theta: &[f64]) -> Vec<[f64; 2]> {
         let l = self.link_length();
-        let mut out = Vec::with_capacity(self.vertices_count());
-        if self.topology == Topology::Star {
+        let mut out = Vec::with_capacity(self.vertices_count() + 1);
+        if self.topology == Topology::Star || self.extension.is_some() {
             let mut phi = vec![0.0; self.links()];
             self.body_directions(theta, &mut phi);
             out.push([pose.x, pose.y]);
             for (k, p) in phi.iter().enumerate() {
                 let from = out[self.link_start(k)];
                 let dir = pose.heading + p;
-                out.push([from[0] + l * dir.cos(), from[1] + l * dir.sin()]);
+                let lk = self.link_length_at(k, theta);
+                out.push([from[0] + lk * dir.cos(), from[1] + lk * dir.sin()]);
             }
+            // The ring's last link ends at vertex 0 again.
+            out.truncate(self.vertices_count());
             return out;
         }
         let (mut x, mut y, mut dir) = (pose.x, pose.y, pose.heading);
@@ -401,7 +513,7 @@ impl Swimmer {
 
     /// Checks length, finiteness and (ring) closure of a shape, without bounds.
     pub fn check_shape(&self, theta: &[f64]) -> Result<()> {
-        check_len("theta", theta, self.hinges)?;
+        check_len("theta", theta, self.shape_len())?;
         check_finite("theta", theta)?;
         if self.topology == Topology::Ring {
             let g = self.closure_residual(theta);
@@ -418,13 +530,9 @@ impl Swimmer {
     /// Checks a shape fully: [`Self::check_shape`], the bounds and link crossing.
     pub fn validate_shape(&self, theta: &[f64], bounds: &JointBounds) -> Result<()> {
         self.check_shape(theta)?;
-        if let Some(index) = theta.iter().position(|&t| !bounds.contains(t)) {
-            return Err(Error::AngleOutOfBound {
-                index,
-                value: theta[index],
-                lower: bounds.lower,
-                upper: bounds.upper,
-            });
+        if let Some(index) = theta.iter().enumerate().position(|(i, &t)| !bounds.contains_at(i, t)) {
+            let (lower, upper) = bounds.range_at(index);
+            return Err(Error::AngleOutOfBound { index, value: theta[index], lower, upper });
         }
         if let Some((a, b)) = self.crossing(theta) {
             return Err(Error::LinksCross { a: a + 1, b: b + 1 });
@@ -442,7 +550,7 @@ impl Swimmer {
         }
         let seg = |k: usize| (v[k], v[(k + 1) % v.len()]);
         // Adjacent links fold onto each other at a turning angle of +-pi.
-        if let Some(i) = theta.iter().position(|t| t.abs() > PI - 1e-9) {
+        if let Some(i) = theta[..self.hinges].iter().position(|t| t.abs() > PI - 1e-9) {
             return Some((i, (i + 1) % n));
         }
         self.non_adjacent_pairs_of(n).find(|&(a, b)| {
@@ -528,10 +636,12 @@ impl Swimmer {
         self.body_directions(theta, &mut phi);
         let (t, dx, dy, d) = nearest_on_gap(&self.vertices(Pose::default(), theta), gap);
         let (ux, uy) = if d > 0.0 { (dx / d, dy / d) } else { (0.0, 0.0) };
-        // u . w_m, and its prefix sums: prefix[k] = sum_{m < k} u . w_m.
+        // u . w_m, and its prefix sums: prefix[k] = sum_{m < k} u . w_m (w_m with link m's
+        // current length when the links stretch).
         let mut prefix = vec![0.0; phi.len() + 1];
         for (m, p) in phi.iter().enumerate() {
-            prefix[m + 1] = prefix[m] + l * (-ux * p.sin() + uy * p.cos());
+            let lm = if self.extension.is_some() { self.link_length_at(m, theta) } else { l };
+            prefix[m + 1] = prefix[m] + lm * (-ux * p.sin() + uy * p.cos());
         }
         // u . d v_k / d theta_j = prefix[k] - prefix[j + 1] for j + 1 < k, else 0. A star's
         // vertex k > 0 hangs from the links of its own arm, from the hub out to link k - 1
@@ -540,8 +650,18 @@ impl Swimmer {
         let along = |k: usize, j: usize| {
             if j + 1 < k && (k - 1) / m == (j + 1) / m { prefix[k] - prefix[j + 1] } else { 0.0 }
         };
-        for (j, g) in grad.iter_mut().enumerate() {
+        for (j, g) in grad.iter_mut().enumerate().take(self.hinges) {
             *g = along(gap.vertex, j) - (1.0 - t) * along(gap.from, j) - t * along(gap.to, j);
+        }
+        if self.extension.is_some() {
+            // A strain of link j stretches it along its direction: d v_k / d e_j = l_0 d_j
+            // for the links j on the path to vertex k.
+            let stretch = |k: usize, j: usize| {
+                if j < k && (k - 1) / m == j / m { l * (ux * phi[j].cos() + uy * phi[j].sin()) } else { 0.0 }
+            };
+            for (j, g) in grad.iter_mut().skip(self.hinges).enumerate() {
+                *g = stretch(gap.vertex, j) - (1.0 - t) * stretch(gap.from, j) - t * stretch(gap.to, j);
+            }
         }
         d
     }
@@ -570,17 +690,23 @@ impl Swimmer {
         }
         let l = self.link_length();
         let (mut gx, mut gy, mut dir) = (0.0, 0.0, 0.0f64);
-        for t in theta {
-            gx += l * dir.cos();
-            gy += l * dir.sin();
+        for (k, t) in theta[..self.hinges].iter().enumerate() {
+            let lk = if self.extension.is_some() { self.link_length_at(k, theta) } else { l };
+            gx += lk * dir.cos();
+            gy += lk * dir.sin();
             dir += t;
         }
         [gx, gy, dir - 2.0 * PI]
     }
 
-    /// Jacobian of [`Self::closure_residual`] with respect to the angles, three rows of
-    /// length `N` stored row by row: `d gap / d theta_j = l sum_{k > j} (-sin phi_k, cos phi_k)`.
+    /// Jacobian of [`Self::closure_residual`] with respect to the shape variables, three rows
+    /// of length [`Self::shape_len`] stored row by row: `d gap / d theta_j = sum_{k > j} l_k
+    /// (-sin phi_k, cos phi_k)` for an angle, `d gap / d e_k = l_0 (cos phi_k, sin phi_k)` for
+    /// link `k`'s strain (the angle sum does not move with a strain).
     pub fn closure_jacobian(&self, theta: &[f64], jac: &mut [f64]) {
+        if self.extension.is_some() {
+            return self.extensible_closure_jacobian(theta, jac);
+        }
         let n = self.hinges;
         let l = self.link_length();
         let mut phi = vec![0.0; n];
@@ -596,6 +722,26 @@ impl Swimmer {
         }
     }
 
+    fn extensible_closure_jacobian(&self, theta: &[f64], jac: &mut [f64]) {
+        let (n, w, l) = (self.hinges, self.shape_len(), self.link_length());
+        let mut phi = vec![0.0; n];
+        self.body_directions(theta, &mut phi);
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for j in (0..n).rev() {
+            jac[j] = -sx;
+            jac[w + j] = sy;
+            jac[2 * w + j] = 1.0;
+            let lj = self.link_length_at(j, theta);
+            sx += lj * phi[j].sin();
+            sy += lj * phi[j].cos();
+        }
+        for (k, p) in phi.iter().enumerate() {
+            jac[n + k] = l * p.cos();
+            jac[w + n + k] = l * p.sin();
+            jac[2 * w + n + k] = 0.0;
+        }
+    }
+
     /// [`Swimmer::admissible_rates`] under a [`ShapeHold`]: the rates nearest `a` (least
     /// squares) that keep a ring closed, leave the held angles unchanged and move each held
     /// gap's length towards its target at `hold.relax_rate` (through a pseudo-inverse,
@@ -605,7 +751,7 @@ impl Swimmer {
         if hold.is_empty() {
             return self.admissible_rates(theta, a, omega_hat, out);
         }
-        let n = self.hinges;
+        let n = self.shape_len();
         if self.topology != Topology::Ring && hold.gaps.is_empty() {
             out.copy_from_slice(a);
             for &i in &hold.hinges {
@@ -652,28 +798,28 @@ impl Swimmer {
         for &i in &hold.hinges {
             out[i] = 0.0;
         }
-        cap_rates(out, omega_hat);
+        self.cap(out, omega_hat);
     }
 
     /// Maps a raw rate vector `a` (already scaled by `Omega_hat`) to admissible hinge rates.
     ///
-    /// Chain: unchanged. Ring: the minimal-norm projection onto the rates that keep the
+    /// Chain, star: unchanged. Ring: the minimal-norm projection onto the rates that keep the
     /// polygon closed, `Omega = (I - J^+ J) a` with `J` the closure Jacobian (the gap rows
     /// and the row of ones, as in the authors' code), then rescaled so that
-    /// `max |Omega_i| <= omega_hat` when it exceeds it.
+    /// `max |Omega_i| <= omega_hat` when it exceeds it (strain rates against their own bound).
     pub fn admissible_rates(&self, theta: &[f64], a: &[f64], omega_hat: f64, out: &mut [f64]) {
         out.copy_from_slice(a);
         if self.topology != Topology::Ring {
             return;
         }
-        let n = self.hinges;
+        let n = self.shape_len();
         let mut jac = vec![0.0; 3 * n];
         self.closure_jacobian(theta, &mut jac);
         let lambda = solve_normal(&jac, n, a);
         for (j, o) in out.iter_mut().enumerate() {
             *o -= jac[j] * lambda[0] + jac[n + j] * lambda[1] + jac[2 * n + j] * lambda[2];
         }
-        cap_rates(out, omega_hat);
+        self.cap(out, omega_hat);
     }
 
     /// Pulls ring angles back onto the closure manifold by minimal-norm Gauss-Newton steps
@@ -683,7 +829,7 @@ impl Swimmer {
         if self.topology != Topology::Ring {
             return 0.0;
         }
-        let n = self.hinges;
+        let n = self.shape_len();
         let mut jac = vec![0.0; 3 * n];
         let mut norm = f64::INFINITY;
         for _ in 0..8 {
@@ -705,8 +851,8 @@ impl Swimmer {
     /// A random-free helper for tests and examples: a closed ring shape obtained by projecting
     /// `rest + delta` onto the closure manifold.
     pub fn closed_shape_near(&self, delta: &[f64]) -> Result<Vec<f64>> {
-        check_len("delta", delta, self.hinges)?;
-        let mut theta: Vec<f64> = delta.iter().map(|d| self.rest_angle() + d).collect();
+        check_len("delta", delta, self.shape_len())?;
+        let mut theta: Vec<f64> = self.rest_shape().iter().zip(delta).map(|(r, d)| r + d).collect();
         self.project_closed(&mut theta);
         Ok(theta)
     }

@@ -117,7 +117,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchResult> {
         return Err(invalid("steps", cfg.steps, "must be at least 1"));
     }
     let sw = cfg.swimmer;
-    let n = sw.hinges();
+    let n = sw.shape_len();
     let mut bc = BatchConfig::new(sw);
     bc.discretization = cfg.discretization;
     let ring = sw.topology() == crate::sim::swimmer::Topology::Ring;
@@ -209,7 +209,7 @@ pub fn run_env(
     sc.batch = batch;
     let mut env = sc.build(backend)?;
     let sw = *env.swimmer();
-    let n = sw.hinges();
+    let n = sw.shape_len();
     let (waves, amplitude, _) = wave_settings(&sw);
     env.step(&actions(0, batch, n, waves, amplitude))?;
     let (mut times, mut nulls, mut total) = (Vec::new(), 0usize, 0usize);

@@ -64,6 +64,7 @@ impl SimulateConfig {
                 arm_links: None,
                 length: 1.0,
                 bound: BoundKind::default(),
+                extension: None,
             },
             discretization: DiscretizationConfig::default(),
             time: TimeConfig::default(),

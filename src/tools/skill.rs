@@ -310,7 +310,7 @@ pub fn side_by_side(policy: &Policy, distance: f64, offset: usize, warmup: usize
     cfg.threads = 1;
     let mut env = build_env(&cfg, &crate::env::EnvBackend::Cpu { threads: 1 })?;
     let mut snap = env.snapshot();
-    let n = env.swimmer().hinges();
+    let n = env.swimmer().shape_len();
     snap.state.pose.copy_from_slice(&[0.0, 0.5 * distance, 0.0, 0.0, -0.5 * distance, 0.0]);
     snap.state.theta[n..].copy_from_slice(lead.thetas.last().expect("the lead run's last shape"));
     env.restore(&snap)?;

@@ -13,6 +13,13 @@ pub(super) struct BodyGeometry {
     pub(super) start: Vec<[f64; 2]>,
     /// Direction of each link (radians; only a star reads it, to branch at the hub).
     pub(super) phi: Vec<f64>,
+    /// Each link's length over its rest length, and that ratio's rate (1 and 0 when rigid).
+    pub(super) stretch: Vec<f64>,
+    /// See [`Self::stretch`].
+    pub(super) stretch_rate: Vec<f64>,
+    /// An extensible body's quadrature weights at rest (members', owners'), which every
+    /// placement scales by the stretch of each quadrature point's link; `None` when rigid.
+    pub(super) rest_weights: Option<(Vec<f64>, Vec<f64>)>,
     /// Rotation rate of each link relative to link 1 (sum of the hinge rates before it).
     pub(super) psi: Vec<f64>,
     /// Deformation velocity of each vertex, indexed as [`Self::start`].
@@ -34,6 +41,9 @@ impl BodyGeometry {
             dir: vec![[0.0; 2]; links],
             start: vec![[0.0; 2]; links + 1],
             phi: vec![0.0; links],
+            stretch: vec![1.0; links],
+            stretch_rate: vec![0.0; links],
+            rest_weights: None,
             psi: vec![0.0; links],
             vstart: vec![[0.0; 2]; links + 1],
             xf: vec![[0.0; 2]; m],
@@ -52,9 +62,11 @@ impl Solver {
         let g = &mut self.geometry;
         g.start[0] = [0.0; 2];
         g.vstart[0] = [0.0; 2];
-        if self.swimmer.topology() == Topology::Star {
-            // A tree: each link from its parent's direction and its start vertex.
-            let sw = self.swimmer;
+        let sw = self.swimmer;
+        let extensible = sw.extension().is_some();
+        if sw.topology() == Topology::Star || extensible {
+            // A tree (the path of a chain or ring is one): each link from its parent's
+            // direction and its start vertex, at its current length.
             sw.body_directions(theta, &mut g.phi);
             for k in 0..links {
                 let (s, c) = g.phi[k].sin_cos();
@@ -63,25 +75,52 @@ impl Solver {
                     None => 0.0,
                     Some(p) => g.psi[p] + rates[k - 1],
                 };
+                if extensible {
+                    let i = sw.hinges() + k;
+                    (g.stretch[k], g.stretch_rate[k]) = (1.0 + theta[i], rates[i]);
+                }
+                let (lk, ldot) = (l * g.stretch[k], l * g.stretch_rate[k]);
                 let (from, v) = (g.start[sw.link_start(k)], g.vstart[sw.link_start(k)]);
                 let w = g.psi[k];
-                g.start[k + 1] = [from[0] + l * c, from[1] + l * s];
-                g.vstart[k + 1] = [v[0] - l * w * s, v[1] + l * w * c];
+                g.start[k + 1] = [from[0] + lk * c, from[1] + lk * s];
+                g.vstart[k + 1] = if extensible {
+                    [v[0] - lk * w * s + ldot * c, v[1] + lk * w * c + ldot * s]
+                } else {
+                    [v[0] - l * w * s, v[1] + l * w * c]
+                };
             }
         } else {
             self.place_path(theta, rates);
         }
         let g = &mut self.geometry;
-        let sw = self.swimmer;
-        for (x, p) in g.xf.iter_mut().zip(&self.disc.force) {
+        // A point keeps its fraction of its link: its arc from the link's start stretches.
+        let at = |p: &crate::sim::stokes::discretization::BodyPoint, g: &BodyGeometry| {
             let (st, d) = (g.start[sw.link_start(p.link)], g.dir[p.link]);
-            *x = [st[0] + p.s * d[0], st[1] + p.s * d[1]];
+            let s = if extensible { p.s * g.stretch[p.link] } else { p.s };
+            [st[0] + s * d[0], st[1] + s * d[1]]
+        };
+        for (j, p) in self.disc.force.iter().enumerate() {
+            g.xf[j] = at(p, g);
         }
         for (q, p) in self.disc.quad.iter().enumerate() {
-            let (st, d) = (g.start[sw.link_start(p.link)], g.dir[p.link]);
-            g.xq[q] = [st[0] + p.s * d[0], st[1] + p.s * d[1]];
+            g.xq[q] = at(p, g);
             g.qx[q] = g.xq[q][0];
             g.qy[q] = g.xq[q][1];
+        }
+        if let Some((members, owners)) = &g.rest_weights {
+            // The quadrature weights are arc lengths: they stretch with their links.
+            let disc = &mut self.disc;
+            let link_of = |q: usize| disc.quad[q].link;
+            let stretch: Vec<f64> = (0..disc.quad.len()).map(|q| g.stretch[link_of(q)]).collect();
+            for (m, &w) in disc.members.iter_mut().zip(members) {
+                m.1 = w * stretch[m.0];
+            }
+            for (q, s) in stretch.iter().enumerate() {
+                let range = disc.owner_start[q]..disc.owner_start[q + 1];
+                for (o, &w) in disc.owners[range.clone()].iter_mut().zip(&owners[range]) {
+                    o.1 = w * s;
+                }
+            }
         }
     }
 
@@ -108,6 +147,11 @@ impl Solver {
     pub(super) fn deformation_velocity(&self, link: usize, s: f64) -> [f64; 2] {
         let g = &self.geometry;
         let (v, d, w) = (g.vstart[self.swimmer.link_start(link)], g.dir[link], g.psi[link]);
+        if self.swimmer.extension().is_some() {
+            // The point slides along its stretching link as well as turning with it.
+            let (s, sdot) = (s * g.stretch[link], s * g.stretch_rate[link]);
+            return [v[0] - s * w * d[1] + sdot * d[0], v[1] + s * w * d[0] + sdot * d[1]];
+        }
         [v[0] - s * w * d[1], v[1] + s * w * d[0]]
     }
 

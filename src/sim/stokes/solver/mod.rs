@@ -202,13 +202,18 @@ impl Solver {
         let links = swimmer.links();
         let (m, nq) = (disc.force.len(), disc.quad.len());
         let n = 2 * m + 3;
+        let mut geometry = BodyGeometry::new(links, m, nq);
+        if swimmer.extension().is_some() {
+            geometry.rest_weights =
+                Some((disc.members.iter().map(|m| m.1).collect(), disc.owners.iter().map(|o| o.1).collect()));
+        }
         Ok(Self {
             swimmer,
             mu,
             medium: Medium::Newtonian,
             mode: SolveMode::Fast,
             surroundings: Surroundings { wall: None, obstacle: None, load: None },
-            geometry: BodyGeometry::new(links, m, nq),
+            geometry,
             system: BorderedSystem::new(m, nq),
             images: ImageScratch::new(links, nq),
             lu: LuScratch::new(n),
@@ -353,7 +358,7 @@ impl Solver {
 
     /// Checks the input's lengths and values (not bounds: the solve is defined for any shape).
     pub fn check_input(&self, input: &SolveInput) -> Result<()> {
-        let n = self.swimmer.hinges();
+        let n = self.swimmer.shape_len();
         check_len("rates", input.rates, n)?;
         check_finite("rates", input.rates)?;
         self.swimmer.check_shape(input.theta)?;

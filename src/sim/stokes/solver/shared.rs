@@ -191,6 +191,13 @@ impl SharedFluid {
                     "swimmers in one fluid need the direct solve without hard contact (at_contact = \"constrain\")",
                 ));
             }
+            if s.swimmer.extension().is_some() {
+                return Err(invalid(
+                    "shared fluid",
+                    format!("swimmer {a}"),
+                    "swimmers with extensible links swim alone (their coupled solve is not built)",
+                ));
+            }
             if !Self::same_surroundings(s, solvers[0]) {
                 return Err(invalid(
                     "shared fluid",

@@ -116,7 +116,9 @@ impl Solver {
         for k in 0..links {
             let d = self.geometry.dir[k];
             let st = self.geometry.start[self.swimmer.link_start(k)];
-            let mid = [st[0] + 0.5 * l * d[0], st[1] + 0.5 * l * d[1]];
+            // A stretched link's midpoint is half its current length out.
+            let half = if self.swimmer.extension().is_some() { 0.5 * l * self.geometry.stretch[k] } else { 0.5 * l };
+            let mid = [st[0] + half * d[0], st[1] + half * d[1]];
             let vd = self.deformation_velocity(k, 0.5 * l);
             acc[0] += u - om * mid[1] + vd[0];
             acc[1] += v + om * mid[0] + vd[1];

@@ -203,7 +203,9 @@ impl LaneSolver {
     /// Whether `solver`'s settings can be solved in lanes at all: the direct solve without hard
     /// contact.
     pub fn solves(solver: &Solver) -> bool {
-        matches!(solver.mode, SolveMode::Fast) && solver.hard_contact.rule.is_none()
+        matches!(solver.mode, SolveMode::Fast)
+            && solver.hard_contact.rule.is_none()
+            && solver.swimmer.extension().is_none()
     }
 
     /// What [`Solver::solve_motion`] gives, for up to [`Self::lanes`] swimmers at once:

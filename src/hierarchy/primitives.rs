@@ -204,23 +204,27 @@ impl RingPrimitives {
 
     /// As [`RingPrimitives::act`], the actions sampled from the policy when `rng` is given.
     pub fn act_with(&self, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
-        Self::rotated(&self.skill, k, theta, rng)
+        Self::rotated(&self.skill, self.n, k, theta, rng)
     }
 
     /// The squeezed stroke of primitive `k` (the confined skill turned by k), or none without
     /// a confined skill.
     pub fn act_confined(&self, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Option<Vec<f32>> {
-        Some(Self::rotated(self.confined.as_ref()?, k, theta, rng))
+        Some(Self::rotated(self.confined.as_ref()?, self.n, k, theta, rng))
     }
 
-    fn rotated(skill: &Policy, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
-        let n = theta.len();
-        let rotated: Vec<f32> = (0..n).map(|i| theta[(i + k) % n]).collect();
+    fn rotated(skill: &Policy, n: usize, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
+        // The angles, then (extensible links) the strains: each block of N turns with the ring
+        // (link i runs from vertex i to vertex i + 1, so its strain turns as the angles do).
+        let turn = |x: &[f32], by: usize| -> Vec<f32> {
+            x.chunks(n).flat_map(|b| (0..b.len()).map(move |i| b[(i + by) % b.len()])).collect()
+        };
+        let rotated = turn(theta, k % n);
         let a = match rng {
             Some(rng) => skill.sample(&rotated, 1, rng, false),
             None => skill.act(&rotated, 1),
         };
-        (0..n).map(|i| a[(i + n - k % n) % n]).collect()
+        turn(&a, (n - k % n) % n)
     }
 }
 

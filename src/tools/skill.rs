@@ -54,6 +54,33 @@ pub struct Recording {
     pub rewards: Vec<f64>,
     /// Null flag of each step.
     pub nulls: Vec<bool>,
+    /// Duration of one step.
+    pub rl_step: f64,
+}
+
+impl Recording {
+    /// The recording as CSV: one row per step (row 0: the start) with the time, the pose, the
+    /// shape variables and the step's action, reward and null flag (empty on row 0).
+    pub fn to_csv(&self) -> String {
+        let d = self.thetas.first().map_or(0, Vec::len);
+        let mut out = String::from("step,time,x,y,heading");
+        (1..=d).for_each(|j| out.push_str(&format!(",theta_{j}")));
+        (1..=d).for_each(|j| out.push_str(&format!(",action_{j}")));
+        out.push_str(",reward,null\n");
+        for (k, (p, th)) in self.poses.iter().zip(&self.thetas).enumerate() {
+            out.push_str(&format!("{k},{},{},{},{}", k as f64 * self.rl_step, p.x, p.y, p.heading));
+            th.iter().for_each(|t| out.push_str(&format!(",{t}")));
+            match k.checked_sub(1) {
+                Some(s) => {
+                    self.actions[s].iter().for_each(|a| out.push_str(&format!(",{a}")));
+                    out.push_str(&format!(",{},{}\n", self.rewards[s], u8::from(self.nulls[s])));
+                }
+                // The start has no action, reward or null flag.
+                None => out.push_str(&format!("{}\n", ",".repeat(d + 2))),
+            }
+        }
+        out
+    }
 }
 
 /// Runs `policy` on one swimmer of its training scenario for `steps` steps from the rest start,
@@ -76,6 +103,7 @@ pub fn record(policy: &Policy, steps: usize, stochastic: Option<u64>) -> Result<
         actions: vec![],
         rewards: vec![],
         nulls: vec![],
+        rl_step: env.rl_step(),
     };
     let mut rng: StdRng = SeedableRng::seed_from_u64(stochastic.unwrap_or(0));
     for _ in 0..steps {

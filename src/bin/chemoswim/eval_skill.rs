@@ -27,6 +27,10 @@ pub struct Args {
     /// step of the run).
     #[arg(long)]
     gif: Option<PathBuf>,
+    /// Write the run step by step (time, pose, shape variables, actions, rewards, null flags)
+    /// to <TRACE>.csv and the shape variables over the last two strokes to <TRACE>.png/.svg.
+    #[arg(long, conflicts_with_all = ["alphas", "side_by_side"])]
+    trace: Option<PathBuf>,
     /// Sample the actions from the policy (with this seed) instead of taking its mean.
     #[arg(long)]
     stochastic: Option<u64>,
@@ -201,6 +205,23 @@ pub fn run(a: Args) -> Result<()> {
         let frames = skill::stroke_frames(&p, &rec, a.warmup, 2 * report.period_steps, 2 * report.period_steps)?;
         plot::gif(&path, &name, &frames, 100)?;
         eprintln!("wrote {}", path.display());
+    }
+    if let Some(stem) = a.trace {
+        let csv = stem.with_extension("csv");
+        chemoswim::util::fs::write_atomic(&csv, rec.to_csv().as_bytes()).with_context(|| csv.display().to_string())?;
+        eprintln!("wrote {}", csv.display());
+        // The last two strokes, each shape variable against time.
+        let from = rec.thetas.len().saturating_sub(2 * report.period_steps + 1);
+        let lines: Vec<(String, Vec<(f64, f64)>)> = (0..rec.thetas[0].len())
+            .map(|j| {
+                let points = (from..rec.thetas.len()).map(|k| (k as f64 * rec.rl_step, rec.thetas[k][j])).collect();
+                (format!("theta_{}", j + 1), points)
+            })
+            .collect();
+        let title = format!("{name}: the shape over two strokes ({} steps each)", report.period_steps);
+        for f in plot::series(&stem, &title, "time (1 / Omega_hat)", "shape variable", &lines)? {
+            eprintln!("wrote {}", f.display());
+        }
     }
     match a.format {
         Format::Json => print_json(&report)?,

@@ -443,6 +443,13 @@ fn starts_arm(k: u32) -> bool {
     return P.arms > 1u && k > 0u && k % P.arm_links == 0u;
 }
 
+// Arm a's hub angle (a taken mod K; arm 0's is zero).
+fn hub_angle(th: ptr<function, array<f32, MAX_HINGES>>, a: u32) -> f32 {
+    let arm = a % P.arms;
+    if (arm == 0u) { return 0.0; }
+    return (*th)[arm * P.arm_links - 1u];
+}
+
 fn arm_rest(k: u32) -> f32 {
     return 2.0 * PI * f32(k / P.arm_links) / f32(P.arms);
 }
@@ -488,7 +495,16 @@ fn segments_cross(p1: vec2<f32>, p2: vec2<f32>, q1: vec2<f32>, q2: vec2<f32>) ->
 // The null-action test of a shape: bounds, link crossing, optional smallest vertex distance.
 fn shape_admissible(th: ptr<function, array<f32, MAX_HINGES>>) -> bool {
     for (var j = 0u; j < P.hinges; j++) {
-        if ((*th)[j] < P.lower || (*th)[j] > P.upper || abs((*th)[j]) > PI - 1e-6) { return false; }
+        // A star's hub angle (measured from arm 0) has no bound of its own: the separations
+        // of neighbouring arms are bounded below.
+        let hub = starts_arm(j + 1u);
+        if ((!hub && ((*th)[j] < P.lower || (*th)[j] > P.upper)) || abs((*th)[j]) > PI - 1e-6) { return false; }
+    }
+    if (P.arms > 1u) {
+        for (var a = 0u; a < P.arms; a++) {
+            let d = hub_angle(th, a + 1u) - hub_angle(th, a);
+            if (d < P.lower || d > P.upper) { return false; }
+        }
     }
     var v: array<vec2<f32>, 72>;
     let count = vertices(th, &v);

@@ -284,6 +284,75 @@ fn a_gap_gradient_of_the_star_matches_finite_differences() {
     }
 }
 
+/// Relabelling the arms (the star primitives' symmetry) describes the same body: turned by k
+/// arms, with the pose moved to arm k's first link, the star has the same vertices and, under
+/// the turned rates, the same centroid velocity; its frame turns with arm k's hub rate added.
+#[test]
+fn turning_a_star_by_whole_arms_is_the_same_body() {
+    use chemoswim::hierarchy::primitives::star_turned;
+    let mut r = rng(16);
+    for (k_arms, m) in [(3, 3), (4, 2)] {
+        let sw = Swimmer::star(k_arms, m, 1.0).unwrap();
+        let mut s = solver(sw, QuadratureWeights::Uniform);
+        for by in 0..k_arms {
+            let theta = random_shape(&sw, &mut r, 0.6);
+            let rates: Vec<f64> = (0..sw.hinges()).map(|_| r.random_range(-1.0..1.0)).collect();
+            let (tt, tr) = (star_turned(&theta, k_arms, m, by), star_turned(&rates, k_arms, m, by));
+            assert_eq!(star_turned(&tt, k_arms, m, (k_arms - by) % k_arms), theta, "turning back");
+            let pose = random_pose(&mut r);
+            let hub = |v: &[f64], a: usize| if a == 0 { 0.0 } else { v[a * m - 1] };
+            let turned_pose =
+                Pose { heading: pose.heading + 2.0 * PI * by as f64 / k_arms as f64 + hub(&theta, by), ..pose };
+            let (va, vb) = (sw.vertices(pose, &theta), sw.vertices(turned_pose, &tt));
+            for (j, q) in vb.iter().enumerate().skip(1) {
+                // Vertex j of the turned star is vertex j + by M (mod the arms) of the original.
+                let arm = (j - 1) / m;
+                let p = va[((arm + by) % k_arms) * m + (j - 1) % m + 1];
+                assert!((p[0] - q[0]).hypot(p[1] - q[1]) < 1e-13, "K = {k_arms}, by {by}, vertex {j}");
+            }
+            let (a, b) =
+                (s.solve(&input(pose, &theta, &rates)).unwrap(), s.solve(&input(turned_pose, &tt, &tr)).unwrap());
+            let (ca, cb) = (a.centroid_velocity, b.centroid_velocity);
+            assert!((ca[0] - cb[0]).hypot(ca[1] - cb[1]) < 1e-11, "centroid {ca:?} vs {cb:?}");
+            let spin = a.motion.rotation_rate + hub(&rates, by);
+            assert!((b.motion.rotation_rate - spin).abs() < 1e-11);
+        }
+    }
+}
+
+/// The hub's bound is on the separations of neighbouring arms, so it holds for every
+/// labelling of the arms: a shape and its turned copies are admissible together.
+#[test]
+fn the_hub_bound_is_the_same_for_every_labelling_of_the_arms() {
+    use chemoswim::hierarchy::primitives::star_turned;
+    let sw = Swimmer::star(3, 3, 1.0).unwrap();
+    let b = sw.bounds(BoundKind::default()).unwrap();
+    let hat = b.upper;
+    let mut r = rng(17);
+    let (mut inside, mut outside) = (0, 0);
+    for _ in 0..2000 {
+        let theta: Vec<f64> = (0..sw.hinges()).map(|_| r.random_range(-1.5 * hat..1.5 * hat)).collect();
+        let ok = b.violations(&theta).is_empty();
+        for by in 1..3 {
+            assert_eq!(b.violations(&star_turned(&theta, 3, 3, by)).is_empty(), ok, "{theta:?} turned by {by}");
+        }
+        if ok { inside += 1 } else { outside += 1 }
+    }
+    assert!(inside > 30 && outside > 100, "{inside} inside, {outside} outside");
+    // Arm 2 turned hat + 0.1 away from arm 0 (arm 1 following by 0.3) breaks the bound between
+    // arms 2 and 0 only (arm 0's side has no variable: arm 2's hub angle is held); arms 1 and 2
+    // turned together by 0.6 break none.
+    let mut t = sw.rest_shape();
+    (t[2], t[5]) = (-0.3, -(hat + 0.1));
+    assert_eq!(b.violations(&t), vec![5]);
+    let (mut u, mut w) = (sw.rest_shape(), sw.rest_shape());
+    (u[2], u[5]) = (0.6, 0.6);
+    assert!(0.6 < hat && b.violations(&u).is_empty());
+    // Arm 1 against arm 2: both hub angles are held.
+    (w[2], w[5]) = (0.5, -0.5);
+    assert_eq!(b.violations(&w), vec![2, 5]);
+}
+
 #[test]
 fn star_configs_say_what_they_lack() {
     let parse = |text: &str| toml::from_str::<SwimmerConfig>(text).unwrap().build();

@@ -207,6 +207,11 @@ pub fn candidates(prims: &Primitives, env: &VecEnv, i: usize) -> Vec<usize> {
             // Primitive k's front half is vertices k..k+N/2-1.
             (0..n).filter(|&k| (v + n - k) % n < n / 2).collect()
         }
+        Primitives::Star(s) => {
+            // Towards the arm whose tip senses the most.
+            let c = env.tip_concentrations(i);
+            vec![(0..s.len().min(c.len())).fold(0, |best, a| if c[a] > c[best] { a } else { best })]
+        }
     }
 }
 
@@ -271,6 +276,7 @@ impl HighLevelEnv {
             (&prims, env.swimmer().topology()),
             (Primitives::Chain(_), crate::sim::swimmer::Topology::Chain)
                 | (Primitives::Ring(_), crate::sim::swimmer::Topology::Ring)
+                | (Primitives::Star(_), crate::sim::swimmer::Topology::Star)
         );
         if !topo_ok || (matches!(prims, Primitives::Ring(_)) && prims.len() != env.swimmer().hinges()) {
             return Err(invalid("primitives", prims.len(), "do not match the scenario's swimmer"));
@@ -456,8 +462,9 @@ impl RlEnv for HighLevelEnv {
     fn observation_len(&self) -> usize {
         match self.cfg.observation {
             ObservationMode::Paper => self.prims.len(),
-            ObservationMode::Sensors => self.env.swimmer().shape_len() + self.prims.len(),
-            ObservationMode::Aligned => self.env.swimmer().shape_len(),
+            // The relative concentrations at the sensor points.
+            ObservationMode::Sensors => self.env.swimmer().sensor_vertices().len() + self.prims.len(),
+            ObservationMode::Aligned => self.env.swimmer().sensor_vertices().len(),
         }
     }
 

@@ -5,6 +5,9 @@
 //! - Fore-aft flip (the chain numbered from its other end): the order reverses and, since a
 //!   left turn walked backwards is a right turn, the signs change too: `F(x)_i = -x_{N-1-i}`.
 //! - Ring rotation by k (vertex k relabelled 0): `R_k(x)_i = x_{(i+k) mod N}`.
+//! - Star rotation by k arms (arm k relabelled 0, [`star_turned`]): each arm's bends move with
+//!   it, and a hub angle, measured from arm 0, becomes `h'_j = h_{(j+k) mod K} - h_k`
+//!   (`h_0 = 0`). A star's strains, if its links stretch, move with their arms.
 //!
 //! A primitive `T p T^-1` runs policy `p` on the transformed angles and maps its action back.
 //! Observations are the joint angles (offsets from the rest shape), the skills' only sensor.
@@ -228,12 +231,77 @@ impl RingPrimitives {
     }
 }
 
+/// The star's K primitives: primitive k is the forward skill (towards arm 0's tip) turned by k
+/// arms, so that it swims towards arm k's tip.
+pub struct StarPrimitives {
+    skill: Policy,
+    arms: usize,
+    arm_links: usize,
+}
+
+impl StarPrimitives {
+    /// From the trained forward skill of a star.
+    pub fn new(skill: Policy) -> Result<Self> {
+        angles_only(&skill)?;
+        let body = skill.meta.config.scenario()?.swimmer;
+        let (Some(arms), Some(arm_links)) = (body.arms, body.arm_links) else {
+            return Err(invalid("primitive policy", &skill.meta.config.name, "was not trained on a star"));
+        };
+        Ok(Self { skill, arms, arm_links })
+    }
+
+    /// Number of primitives (= K).
+    pub fn len(&self) -> usize {
+        self.arms
+    }
+
+    /// Whether there are none (never).
+    pub fn is_empty(&self) -> bool {
+        self.arms == 0
+    }
+
+    /// The action of primitive `k` at angles `theta`, sampled when `rng` is given.
+    pub fn act_with(&self, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
+        let (arms, m) = (self.arms, self.arm_links);
+        let turned = star_turned(theta, arms, m, k % arms);
+        let a = match rng {
+            Some(rng) => self.skill.sample(&turned, 1, rng, false),
+            None => self.skill.act(&turned, 1),
+        };
+        star_turned(&a, arms, m, (arms - k % arms) % arms)
+    }
+}
+
+/// A star's shape vector (angles, then any strains) relabelled so that arm `by` is arm 0 (see
+/// the module doc). Linear, and turning by `K - by` undoes it.
+pub fn star_turned<T: Copy + std::ops::Sub<Output = T> + Default>(x: &[T], arms: usize, m: usize, by: usize) -> Vec<T> {
+    let angles = arms * m - 1;
+    // Hub angle of arm a (arm 0's is zero by definition) and bend j of arm a.
+    let hub = |a: usize| if a == 0 { T::default() } else { x[a * m - 1] };
+    let bend = |a: usize, j: usize| x[a * m + j];
+    let mut out = Vec::with_capacity(x.len());
+    for j in 0..arms {
+        let old = (j + by) % arms;
+        if j > 0 {
+            out.push(hub(old) - hub(by));
+        }
+        out.extend((0..m - 1).map(|b| bend(old, b)));
+    }
+    for j in 0..(x.len() - angles) / m.max(1) {
+        let old = (j + by) % arms;
+        out.extend_from_slice(&x[angles + old * m..angles + (old + 1) * m]);
+    }
+    out
+}
+
 /// The primitives of one body plan.
 pub enum Primitives {
     /// The chain's six.
     Chain(Box<ChainPrimitives>),
     /// The ring's N.
     Ring(Box<RingPrimitives>),
+    /// The star's K.
+    Star(Box<StarPrimitives>),
 }
 
 impl Primitives {
@@ -242,6 +310,7 @@ impl Primitives {
         match self {
             Primitives::Chain(_) => 6,
             Primitives::Ring(r) => r.len(),
+            Primitives::Star(s) => s.len(),
         }
     }
 
@@ -255,6 +324,7 @@ impl Primitives {
         match self {
             Primitives::Chain(c) => c.forward.meta.observation_len,
             Primitives::Ring(r) => r.skill.meta.observation_len,
+            Primitives::Star(s) => s.skill.meta.observation_len,
         }
     }
 
@@ -264,6 +334,7 @@ impl Primitives {
         Ok(match self {
             Primitives::Chain(c) => c.act_with(ChainPrimitive::from_index(index + 1)?, theta, rng),
             Primitives::Ring(r) => r.act_with(index, theta, rng),
+            Primitives::Star(s) => s.act_with(index, theta, rng),
         })
     }
 
@@ -272,6 +343,7 @@ impl Primitives {
         match self {
             Primitives::Chain(c) => c.confined.is_some(),
             Primitives::Ring(r) => r.confined.is_some(),
+            Primitives::Star(_) => false,
         }
     }
 
@@ -281,6 +353,7 @@ impl Primitives {
         let squeezed = match self {
             Primitives::Chain(c) => c.act_confined(ChainPrimitive::from_index(index + 1)?, theta, rng.as_deref_mut()),
             Primitives::Ring(r) => r.act_confined(index, theta, rng.as_deref_mut()),
+            Primitives::Star(_) => None,
         };
         match squeezed {
             Some(a) => Ok(a),
@@ -295,8 +368,7 @@ pub fn default_primitives(topology: Topology) -> Vec<PathBuf> {
     let names: &[&str] = match topology {
         Topology::Chain => &["chain-forward", "chain-left-forward"],
         Topology::Ring => &["ring-forward"],
-        // No star primitives ship yet: loading them says what it takes.
-        Topology::Star => &[],
+        Topology::Star => &["star-forward"],
     };
     let base = if Path::new("policies").is_dir() {
         PathBuf::from("policies")
@@ -325,10 +397,11 @@ pub fn load_primitives(topology: Topology, dirs: &[PathBuf]) -> Result<Primitive
             }
             Ok(Primitives::Ring(Box::new(r)))
         }
+        (Topology::Star, [s]) => Ok(Primitives::Star(Box::new(StarPrimitives::new(Policy::load(s)?)?))),
         _ => Err(invalid(
             "primitives",
             dirs.len(),
-            "the chain takes two policy folders (forward, left-forward), the ring one, each optionally followed by a confined skill's",
+            "the chain takes two policy folders (forward, left-forward), the ring one, each optionally followed by a confined skill's; the star one (its forward skill)",
         )),
     }
 }

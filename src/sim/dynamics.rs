@@ -495,7 +495,7 @@ impl Stepper {
             };
             let held = |hold: &ShapeHold, gap: Gap| hold.gaps.iter().any(|g| g.gap == gap);
             let out: Vec<usize> =
-                (0..n).filter(|&i| !self.bounds.contains_at(i, theta[i]) && !hold.hinges.contains(&i)).collect();
+                self.bounds.violations(&theta).into_iter().filter(|i| !hold.hinges.contains(i)).collect();
             let mut gaps: Vec<Gap> = match min_distance {
                 Some(d) => swimmer
                     .close_vertex_pairs(&theta, d)
@@ -596,7 +596,7 @@ impl Stepper {
     /// Whether a shape satisfies the bounds, has no crossing links and keeps its vertices apart.
     pub fn shape_admissible(&self, theta: &[f64]) -> bool {
         let sw = self.swimmer();
-        if theta.iter().enumerate().any(|(i, &t)| !self.bounds.contains_at(i, t)) || sw.crossing(theta).is_some() {
+        if !self.bounds.violations(theta).is_empty() || sw.crossing(theta).is_some() {
             return false;
         }
         match self.null_rule.min_vertex_distance {

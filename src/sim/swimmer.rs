@@ -77,6 +77,20 @@ pub struct JointBounds {
     /// The strains' bound of an extensible body.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub strain: Option<StrainBound>,
+    /// A star's hub: `lower..upper` bounds the deviation of the angle between neighbouring
+    /// arms from its rest `2 pi / K` (the same rule for every labelling of the arms), not each
+    /// hub angle, which is measured from arm 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hub: Option<HubBound>,
+}
+
+/// Where a star's hub angles sit in the shape vector: `theta[a M - 1]` for arms `a = 1..K`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HubBound {
+    /// Arms `K`.
+    pub arms: usize,
+    /// Links per arm `M`.
+    pub arm_links: usize,
 }
 
 /// The bound of the strains `theta[from..]` of an extensible body: `|strain| <= max`.
@@ -94,12 +108,34 @@ impl JointBounds {
         theta >= self.lower - 1e-12 && theta <= self.upper + 1e-12
     }
 
-    /// The bounds of shape variable `i`: an angle's, or a strain's.
+    /// The bounds of shape variable `i`: an angle's, or a strain's (a star's hub angle has
+    /// none of its own: [`Self::violations`] bounds the arms' separations).
     pub fn range_at(&self, i: usize) -> (f64, f64) {
-        match self.strain {
-            Some(s) if i >= s.from => (-s.max, s.max),
+        match (self.strain, self.hub) {
+            (Some(s), _) if i >= s.from => (-s.max, s.max),
+            (_, Some(h)) if (i + 1).is_multiple_of(h.arm_links) && i + 1 < h.arms * h.arm_links => (-PI, PI),
             _ => (self.lower, self.upper),
         }
+    }
+
+    /// The shape variables that break a bound in `theta`: each variable outside its own
+    /// range and, for a star, the hub angles on both sides of two neighbouring arms whose
+    /// separation deviates from its rest by more than the bound (arm 0's side has no
+    /// variable: its hub angle is zero by definition).
+    pub fn violations(&self, theta: &[f64]) -> Vec<usize> {
+        let mut out: Vec<usize> =
+            theta.iter().enumerate().filter(|(i, t)| !self.contains_at(*i, **t)).map(|(i, _)| i).collect();
+        if let Some(h) = self.hub {
+            let (k, m) = (h.arms, h.arm_links);
+            let hub = |a: usize| if a.is_multiple_of(k) { None } else { Some(a % k * m - 1) };
+            let angle = |a: usize| hub(a).map_or(0.0, |i| theta[i]);
+            for a in 0..k {
+                if !self.contains(angle(a + 1) - angle(a)) {
+                    out.extend(hub(a).into_iter().chain(hub(a + 1)).filter(|i| !out.contains(i)).collect::<Vec<_>>());
+                }
+            }
+        }
+        out
     }
 
     /// Whether shape variable `i` at `x` lies within its bounds (round-off margin as
@@ -441,7 +477,9 @@ impl Swimmer {
         }
         let rest = self.rest_angle();
         let strain = self.extension.map(|e| StrainBound { from: self.hinges, max: e.strain });
-        Ok(JointBounds { lower: rest - alpha * hat, upper: rest + hat, strain })
+        let hub = (self.topology == Topology::Star && self.arms > 1)
+            .then(|| HubBound { arms: self.arms, arm_links: self.arm_links() });
+        Ok(JointBounds { lower: rest - alpha * hat, upper: rest + hat, strain, hub })
     }
 
     /// Link directions in the body frame (link 1 along x): `phi[k] = sum_{j<k} theta[j]`
@@ -530,8 +568,12 @@ impl Swimmer {
     /// Checks a shape fully: [`Self::check_shape`], the bounds and link crossing.
     pub fn validate_shape(&self, theta: &[f64], bounds: &JointBounds) -> Result<()> {
         self.check_shape(theta)?;
-        if let Some(index) = theta.iter().enumerate().position(|(i, &t)| !bounds.contains_at(i, t)) {
-            let (lower, upper) = bounds.range_at(index);
+        if let Some(&index) = bounds.violations(theta).first() {
+            // A star's hub angle reports the separation's bound it breaks.
+            let (lower, upper) = match bounds.range_at(index) {
+                (lo, _) if lo == -PI => (bounds.lower, bounds.upper),
+                range => range,
+            };
             return Err(Error::AngleOutOfBound { index, value: theta[index], lower, upper });
         }
         if let Some((a, b)) = self.crossing(theta) {

@@ -205,6 +205,37 @@ fn eval_and_sweep_refuse_bad_requests_before_running() {
     refused(&["eval", "--scenario", "/no/such.toml"], "/no/such.toml");
 }
 
+/// `--trace` writes the run row by row (the star's 8 angles, its actions, rewards) and the
+/// shape over two strokes; the star's pictures draw it arm by arm.
+#[test]
+fn eval_skill_traces_the_run_of_a_star() {
+    let dir = std::env::temp_dir().join(format!("chemoswim-trace-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let stem = dir.join("star");
+    let policy = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/star-forward");
+    let v = json(&[
+        "eval-skill",
+        "--policy",
+        policy,
+        "--warmup",
+        "5",
+        "--steps",
+        "40",
+        "--trace",
+        stem.to_str().unwrap(),
+        "--picture",
+        dir.join("stroke").to_str().unwrap(),
+    ]);
+    assert!(v["path_speed"].as_f64().unwrap() > 0.0);
+    let csv = std::fs::read_to_string(dir.join("star.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 1 + 46, "a header, the start and 45 steps");
+    let columns = rows[0].split(',').count();
+    assert_eq!(columns, 5 + 8 + 8 + 2, "{}", rows[0]);
+    assert!(rows.iter().all(|r| r.split(',').count() == columns));
+    assert!(dir.join("star.png").exists() && dir.join("star.svg").exists() && dir.join("stroke.png").exists());
+}
+
 #[test]
 fn eval_skill_side_by_side_draws_and_animates_the_pair() {
     let dir = std::env::temp_dir().join(format!("chemoswim-pair-{}", std::process::id()));

@@ -570,8 +570,8 @@ fn chemotaxis_evaluation_agrees_on_both_backends() {
     assert!(worst < 1e-3, "{worst}");
 }
 
-/// Every shipped scenario runs on the GPU backend: 2 swimmers (those that share one fluid are
-/// refused by name: that solve is the CPU's), 3 steps of small random actions on both
+/// Every shipped scenario runs on the GPU backend: 2 swimmers (those that share one fluid and
+/// those with extensible links are refused by name: their solves are the CPU's), 3 steps of small random actions on both
 /// backends, observations and centroids within 1e-5 (walls, the plate and the `stop` rule
 /// included; measured at most 4.2e-7 and 1.3e-6 on lavapipe).
 #[test]
@@ -590,6 +590,13 @@ fn every_shipped_scenario_runs_on_the_gpu() {
             s.batch = s.shared_fluid.and_then(|f| f.group).unwrap_or(2);
             let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
             assert!(err.contains("shared_fluid") && err.contains("CPU"), "{}: {err}", s.name);
+            shared += 1;
+            continue;
+        }
+        if s.swimmer.extension.is_some() {
+            // Extensible links are placed on the CPU only.
+            let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(err.contains("extension") && err.contains("CPU"), "{}: {err}", s.name);
             shared += 1;
             continue;
         }

@@ -192,6 +192,12 @@ fn a_mirrored_stroke_gives_the_mirrored_motion() {
         let rates: Vec<f64> = (0..sw.hinges()).map(|_| r.random_range(-1.0..1.0)).collect();
         let pose = Pose { x: 0.3, y: -0.2, heading: 0.0 };
         let a = s.solve(&input(pose, &theta, &rates)).unwrap();
+        // The primitives' mirror is this one, and undoes itself.
+        use chemoswim::hierarchy::primitives::star_mirrored;
+        assert_eq!(star_mirrored(&theta, k, m), mirror(&theta));
+        assert_eq!(star_mirrored(&star_mirrored(&theta, k, m), k, m), theta);
+        let b_ = sw.bounds(BoundKind::default()).unwrap();
+        assert_eq!(b_.violations(&theta).is_empty(), b_.violations(&mirror(&theta)).is_empty());
         let mirrored = Pose { x: 0.3, y: 0.2, heading: 0.0 };
         let b = s.solve(&input(mirrored, &mirror(&theta), &mirror(&rates))).unwrap();
         let (ua, ub) = (a.motion.velocity, b.motion.velocity);

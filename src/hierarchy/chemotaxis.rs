@@ -208,9 +208,10 @@ pub fn candidates(prims: &Primitives, env: &VecEnv, i: usize) -> Vec<usize> {
             (0..n).filter(|&k| (v + n - k) % n < n / 2).collect()
         }
         Primitives::Star(s) => {
-            // Towards the arm whose tip senses the most.
+            // Towards the arm whose tip senses the most, turning either way.
             let c = env.tip_concentrations(i);
-            vec![(0..s.len().min(c.len())).fold(0, |best, a| if c[a] > c[best] { a } else { best })]
+            let best = (0..(s.len() / 2).min(c.len())).fold(0, |best, a| if c[a] > c[best] { a } else { best });
+            vec![2 * best, 2 * best + 1]
         }
     }
 }

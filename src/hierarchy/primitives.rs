@@ -8,6 +8,8 @@
 //! - Star rotation by k arms (arm k relabelled 0, [`star_turned`]): each arm's bends move with
 //!   it, and a hub angle, measured from arm 0, becomes `h'_j = h_{(j+k) mod K} - h_k`
 //!   (`h_0 = 0`). A star's strains, if its links stretch, move with their arms.
+//! - Star mirror (reflection across arm 0's axis, [`star_mirrored`]): arm `a` and arm
+//!   `K - a` trade places and every angle changes sign (strains keep theirs).
 //!
 //! A primitive `T p T^-1` runs policy `p` on the transformed angles and maps its action back.
 //! Observations are the joint angles (offsets from the rest shape), the skills' only sensor.
@@ -231,8 +233,10 @@ impl RingPrimitives {
     }
 }
 
-/// The star's K primitives: primitive k is the forward skill (towards arm 0's tip) turned by k
-/// arms, so that it swims towards arm k's tip.
+/// The star's 2K primitives in circular order: primitive `2k` is the forward skill (towards arm
+/// 0's tip) turned by k arms, so that it swims towards arm k's tip, and `2k + 1` its mirror
+/// image about that arm, which swims the same way turning the other way (as the chain's left
+/// and right).
 pub struct StarPrimitives {
     skill: Policy,
     arms: usize,
@@ -250,9 +254,9 @@ impl StarPrimitives {
         Ok(Self { skill, arms, arm_links })
     }
 
-    /// Number of primitives (= K).
+    /// Number of primitives (= 2K).
     pub fn len(&self) -> usize {
-        self.arms
+        2 * self.arms
     }
 
     /// Whether there are none (never).
@@ -260,15 +264,23 @@ impl StarPrimitives {
         self.arms == 0
     }
 
-    /// The action of primitive `k` at angles `theta`, sampled when `rng` is given.
-    pub fn act_with(&self, k: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
+    /// The action of primitive `index` at angles `theta`, sampled when `rng` is given: the
+    /// skill on the shape turned by `index / 2` arms (and mirrored when `index` is odd), its
+    /// action mapped back.
+    pub fn act_with(&self, index: usize, theta: &[f32], rng: Option<&mut StdRng>) -> Vec<f32> {
         let (arms, m) = (self.arms, self.arm_links);
-        let turned = star_turned(theta, arms, m, k % arms);
-        let a = match rng {
-            Some(rng) => self.skill.sample(&turned, 1, rng, false),
-            None => self.skill.act(&turned, 1),
+        let (k, mirrored) = ((index / 2) % arms, index % 2 == 1);
+        let t = |x: &[f32]| {
+            let turned = star_turned(x, arms, m, k);
+            if mirrored { star_mirrored(&turned, arms, m) } else { turned }
         };
-        star_turned(&a, arms, m, (arms - k % arms) % arms)
+        let a = match rng {
+            Some(rng) => self.skill.sample(&t(theta), 1, rng, false),
+            None => self.skill.act(&t(theta), 1),
+        };
+        // The inverse: mirror back (an involution), then turn back.
+        let back = if mirrored { star_mirrored(&a, arms, m) } else { a };
+        star_turned(&back, arms, m, (arms - k) % arms)
     }
 }
 
@@ -289,6 +301,24 @@ pub fn star_turned<T: Copy + std::ops::Sub<Output = T> + Default>(x: &[T], arms:
     }
     for j in 0..(x.len() - angles) / m.max(1) {
         let old = (j + by) % arms;
+        out.extend_from_slice(&x[angles + old * m..angles + (old + 1) * m]);
+    }
+    out
+}
+
+/// A star's shape vector mirrored across arm 0's axis (see the module doc): an involution.
+pub fn star_mirrored<T: Copy + std::ops::Neg<Output = T>>(x: &[T], arms: usize, m: usize) -> Vec<T> {
+    let angles = arms * m - 1;
+    let mut out = Vec::with_capacity(x.len());
+    for j in 0..arms {
+        let old = (arms - j) % arms;
+        if j > 0 {
+            out.push(-x[old * m - 1]);
+        }
+        out.extend((0..m - 1).map(|b| -x[old * m + b]));
+    }
+    for j in 0..(x.len() - angles) / m.max(1) {
+        let old = (arms - j) % arms;
         out.extend_from_slice(&x[angles + old * m..angles + (old + 1) * m]);
     }
     out

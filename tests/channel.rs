@@ -367,7 +367,7 @@ fn bad_settings_are_refused_naming_the_key() {
     };
     assert_eq!(refused(channel(4.0), &moving), "source.path");
     assert_eq!(refused(channel(4.0), &source(4.0, -0.5)), "source.y");
-    assert_eq!(refused(channel(4.0), &source(0.0, 1.0)), "source");
+    assert_eq!(refused(channel(4.0), &source(0.0, 1.0)), "source.path");
     assert_eq!(refused(channel(4.0), &source(4.0, 1.98)), "source");
     assert_eq!(refused(channel(4.0), &source(f64::NAN, 1.0)), "source.x");
     // The message names the key too.

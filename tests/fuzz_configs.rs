@@ -240,7 +240,7 @@ fn run_case(kind: Kind, text: &str, dir: &Path) -> Outcome {
                 Ok(e) => e,
                 Err(e) => return refused(e.to_string()),
             };
-            let n = env.swimmer().hinges();
+            let n = env.swimmer().shape_len();
             match env.step(&vec![0.3; s.batch * n]) {
                 Ok(_) => Outcome::Accepted,
                 Err(e) => refused(e.to_string()),

@@ -19,7 +19,7 @@ fn scenario(name: &str, batch: usize) -> Scenario {
 /// observations, rewards) and a float checksum.
 fn trajectory(env: &mut VecEnv, steps: usize) -> (Vec<u64>, f64) {
     let mut rng = StdRng::seed_from_u64(7);
-    let width = env.swimmer().hinges() * env.len();
+    let width = env.swimmer().shape_len() * env.len();
     let mut bits = Vec::new();
     let mut checksum = 0.0;
     for _ in 0..steps {

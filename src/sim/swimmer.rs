@@ -452,8 +452,8 @@ impl Swimmer {
     }
 
     /// The default half-width of the joint bound: `2 pi / (N + 1)` (chain), `pi / 3` (ring)
-    /// or `pi / (K + 1)` (star: neighbouring arms never meet at the hub, and an arm bends at
-    /// most that much per hinge).
+    /// or `pi / (K + 1)` (star: bounding the separations of neighbouring arms by it keeps
+    /// them apart at the hub, and an arm bends at most that much per hinge).
     pub fn default_theta_hat(&self) -> f64 {
         match self.topology {
             Topology::Chain => 2.0 * PI / (self.hinges + 1) as f64,

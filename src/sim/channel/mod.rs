@@ -151,7 +151,7 @@ impl ChannelField {
                 return Err(invalid("source.y", y, "must be above the floor y = 0"));
             }
             if g.in_plate(x, y) {
-                return Err(invalid("source", format!("({x}, {y})"), "lies inside the plate"));
+                return Err(invalid("source.path", format!("(x, y) = ({x}, {y})"), "lies inside the plate"));
             }
             list.push((s.strength, [x, y]));
         }

@@ -436,6 +436,42 @@ fn the_overshoot_penalty_grows_with_the_refused_push() {
     assert!(err.contains("reward.null_overshoot"), "{err}");
 }
 
+/// `reward.bound_push`: under the `stop` rule a step held at a bound is taken (not null) and
+/// pays in proportion to how far its action pushed past it, angles and strains alike; the
+/// same step without the setting pays its pressure reward alone.
+#[test]
+fn a_held_push_past_the_bounds_pays_when_asked() {
+    let mut s = shipped("skill-chain-forward");
+    s.batch = 1;
+    s.swimmer.extension = Some(chemoswim::sim::swimmer::Extension { strain: 0.3, rate: 1.0 });
+    s.null_rule.at_bound = chemoswim::sim::dynamics::AtBound::Stop;
+    let reward_of = |s: &chemoswim::env::Scenario, a: &[f64]| {
+        let mut e = s.build_cpu(1).unwrap();
+        let mut snap = e.snapshot();
+        // Link 1's strain 0.01 below its bound.
+        snap.state.theta[9] = 0.29;
+        e.restore(&snap).unwrap();
+        let out = e.step(a).unwrap();
+        (f64::from(out.rewards[0]), out.info[0].null, e.state().theta[9])
+    };
+    let mut push = vec![0.0; 19];
+    push[9] = 1.0;
+    let (plain, null, strain) = reward_of(&s, &push);
+    assert!(!null && (strain - 0.29).abs() < 1e-12, "the stop rule holds the strain still for the step: {strain}");
+    s.env.reward.bound_push = Some(3.0);
+    let (paid, ..) = reward_of(&s, &push);
+    // The excess: rate dt - 0.01 (a chain's rates are its action, the strain rate's bound
+    // Omega_hat), over the strain bound's width 0.6.
+    let want = 3.0 * (s.time.rl_step - 0.01) / 0.6;
+    assert!((plain - paid - want).abs() < 1e-5, "{plain} - {paid} vs {want}");
+    let (inside, ..) = reward_of(&s, &[0.0; 19]);
+    s.env.reward.bound_push = None;
+    assert_eq!(reward_of(&s, &[0.0; 19]).0, inside, "no push, no price");
+    s.env.reward.bound_push = Some(f64::NAN);
+    let err = s.build_cpu(1).err().unwrap().to_string();
+    assert!(err.contains("bound_push"), "{err}");
+}
+
 /// `reward.measure = "progress"`: a step pays lambda times the centroid's velocity along the
 /// body's rear-to-front axis at its start (in Omega_hat L), for the chain and the ring; the
 /// same stroke rewarded backward pays the opposite, a mirrored stroke the same.

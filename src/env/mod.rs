@@ -68,6 +68,11 @@ pub struct RewardConfig {
     /// gets no gradient out; this one points back inside. None: the flat reward alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub null_overshoot: Option<f64>,
+    /// A step taken (not null) pays `bound_push` times the same excess. Under the `stop` rule
+    /// a policy whose mean action pushes past the bounds is held there without a null step
+    /// (no null reward tells it): this points it back inside. None: nothing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound_push: Option<f64>,
     /// What a (not null) step is rewarded for: the tip pressure difference (the paper's) or
     /// the progress along the body's axis.
     #[serde(default, skip_serializing_if = "is_pressure")]
@@ -106,6 +111,7 @@ impl Default for RewardConfig {
             halves: RingHalves::Paper,
             null_reward: None,
             null_overshoot: None,
+            bound_push: None,
             measure: RewardMeasure::Pressure,
         }
     }
@@ -256,16 +262,15 @@ impl VecEnv {
                 format!("must be below N = {}", swimmer.hinges()),
             ));
         }
-        if let Some(k) = cfg.reward.null_overshoot {
+        for (key, k) in
+            [("reward.null_overshoot", cfg.reward.null_overshoot), ("reward.bound_push", cfg.reward.bound_push)]
+        {
+            let Some(k) = k else { continue };
             if !(k.is_finite() && k >= 0.0) {
-                return Err(invalid("reward.null_overshoot", k, "must be finite and not negative"));
+                return Err(invalid(key, k, "must be finite and not negative"));
             }
             if cfg.bounds.is_none() {
-                return Err(invalid(
-                    "reward.null_overshoot",
-                    k,
-                    "needs the joint bounds (build the environment from a scenario)",
-                ));
+                return Err(invalid(key, k, "needs the joint bounds (build the environment from a scenario)"));
             }
         }
         if !(cfg.reward.lambda.is_finite() && cfg.mu > 0.0 && cfg.omega_hat > 0.0) {
@@ -538,16 +543,16 @@ impl VecEnv {
         if len > 0.0 { [dx / len, dy / len] } else { [0.0, 0.0] }
     }
 
-    /// `reward.null_overshoot` times the bound excess of an action from `theta` (0 without it).
-    fn null_overshoot(&self, theta: &[f64], action: &[f64]) -> f64 {
-        let (Some(k), Some(b)) = (self.cfg.reward.null_overshoot, self.cfg.bounds) else { return 0.0 };
+    /// `k` times the bound excess of an action from `theta` (0 without `k` or bounds).
+    fn overshoot(&self, k: Option<f64>, theta: &[f64], action: &[f64]) -> f64 {
+        let (Some(k), Some(b)) = (k, self.cfg.bounds) else { return 0.0 };
         let w = self.cfg.omega_hat;
         let scaled = self.swimmer.scale_action(action, w);
         let mut rates = vec![0.0; theta.len()];
         self.swimmer.admissible_rates(theta, &scaled, w, &mut rates);
         // The angles' and the strains' excess over their bounds, each in units of its bound's
         // width.
-        let n = self.swimmer.shape_len();
+        let n = self.swimmer.hinges();
         let excess = |range: std::ops::Range<usize>| -> f64 {
             range
                 .map(|i| {
@@ -668,7 +673,9 @@ impl VecEnv {
             RewardMeasure::Progress => (0..b).map(|i| self.axis(i)).collect(),
         };
         // The start's angles, for the overshoot penalty only.
-        let theta0 = if self.cfg.reward.null_overshoot.is_some() { self.state.theta.clone() } else { Vec::new() };
+        let r = &self.cfg.reward;
+        let theta0 =
+            if r.null_overshoot.is_some() || r.bound_push.is_some() { self.state.theta.clone() } else { Vec::new() };
         let was_frozen = self.frozen.clone();
         let mut out = self.backend.step(&a)?;
         for f in &out.failures {
@@ -703,15 +710,21 @@ impl VecEnv {
                 0.0
             } else if null {
                 let over = match theta0.get(i * n..(i + 1) * n) {
-                    Some(theta) => self.null_overshoot(theta, &a[i * n..(i + 1) * n]),
+                    Some(theta) => self.overshoot(self.cfg.reward.null_overshoot, theta, &a[i * n..(i + 1) * n]),
                     None => 0.0,
                 };
                 (null_reward - over) as f32
-            } else if let Some(e) = axes.get(i) {
-                let progress = ((c[0] - c0[0]) * e[0] + (c[1] - c0[1]) * e[1]) / self.rl_step;
-                (self.cfg.reward.lambda * progress / self.cfg.omega_hat) as f32
             } else {
-                (scale * dp) as f32
+                let earned = if let Some(e) = axes.get(i) {
+                    let progress = ((c[0] - c0[0]) * e[0] + (c[1] - c0[1]) * e[1]) / self.rl_step;
+                    self.cfg.reward.lambda * progress / self.cfg.omega_hat
+                } else {
+                    scale * dp
+                };
+                match (self.cfg.reward.bound_push, theta0.get(i * n..(i + 1) * n)) {
+                    (Some(k), Some(theta)) => (earned - self.overshoot(Some(k), theta, &a[i * n..(i + 1) * n])) as f32,
+                    _ => earned as f32,
+                }
             });
             info.push(SwimmerInfo {
                 centroid: c,

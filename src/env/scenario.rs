@@ -463,6 +463,11 @@ impl Scenario {
         }
         for s in scenarios {
             s.validate()?;
+            if std::ptr::eq(s, first) {
+                // Not against itself: a NaN setting differs from itself and would be blamed
+                // on the mix instead of named where it is checked.
+                continue;
+            }
             let differs = [
                 ("swimmer", s.swimmer != first.swimmer),
                 ("discretization", s.discretization != first.discretization),

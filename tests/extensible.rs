@@ -145,10 +145,7 @@ fn a_reciprocal_length_stroke_gives_no_net_displacement() {
         assert!(far > 1e-3, "the stroke moved the chain only {far}");
         state.pose.x.hypot(state.pose.y) + state.pose.heading.abs()
     };
-    let (coarse, fine) = (drift(0.05), drift(0.025));
-    println!("drift {coarse:e} (substep 0.05), {fine:e} (0.025)");
-    assert!(fine < 1e-4, "drift {coarse} then {fine}");
-    assert!(coarse < 1e-13 || fine < coarse / 3.0, "drift {coarse} then {fine}");
+    assert_drift_converges(drift(0.05), drift(0.025), 1e-4);
 }
 
 #[test]

@@ -228,11 +228,7 @@ fn a_reciprocal_stroke_returns_the_star_to_where_it_started() {
         assert!(state.theta.iter().all(|t| t.abs() < 1e-3), "the shape returns: {:?}", state.theta);
         state.pose.x.hypot(state.pose.y) + state.pose.heading.abs()
     };
-    let (coarse, fine) = (drift(0.05), drift(0.025));
-    println!("drift {coarse:e} (substep 0.05), {fine:e} (0.025)");
-    assert!(fine < 1e-5, "drift {coarse} then {fine}");
-    // Above round-off, the drift is the integrator's: it falls with the substep.
-    assert!(coarse < 1e-13 || fine < coarse / 3.0, "drift {coarse} then {fine}");
+    assert_drift_converges(drift(0.05), drift(0.025), 1e-5);
 }
 
 #[test]

@@ -359,9 +359,14 @@ impl VecEnv {
     /// The joint angles of swimmer `i` as offsets from the rest shape (the angles sensor, and
     /// what the primitives observe).
     pub fn angles(&self, i: usize) -> Vec<f32> {
-        let n = self.swimmer.shape_len();
-        let rest = self.swimmer.rest_shape();
-        self.state.theta[i * n..(i + 1) * n].iter().zip(&rest).map(|(t, r)| (t - r) as f32).collect()
+        let (n, angles, rest) = (self.swimmer.shape_len(), self.swimmer.hinges(), self.swimmer.rest_angle());
+        // The angles from their rest, the strains (rest 0) as they are; per step, no allocation
+        // beyond the observation.
+        self.state.theta[i * n..(i + 1) * n]
+            .iter()
+            .enumerate()
+            .map(|(j, t)| if j < angles { (t - rest) as f32 } else { *t as f32 })
+            .collect()
     }
 
     /// Centroid of swimmer `i`.
@@ -543,9 +548,9 @@ impl VecEnv {
         if len > 0.0 { [dx / len, dy / len] } else { [0.0, 0.0] }
     }
 
-    /// `k` times the bound excess of an action from `theta` (0 without `k` or bounds).
-    fn overshoot(&self, k: Option<f64>, theta: &[f64], action: &[f64]) -> f64 {
-        let (Some(k), Some(b)) = (k, self.cfg.bounds) else { return 0.0 };
+    /// `k` times the bound excess of an action from `theta` (0 without bounds).
+    fn overshoot(&self, k: f64, theta: &[f64], action: &[f64]) -> f64 {
+        let Some(b) = self.cfg.bounds else { return 0.0 };
         let w = self.cfg.omega_hat;
         let scaled = self.swimmer.scale_action(action, w);
         let mut rates = vec![0.0; theta.len()];
@@ -709,9 +714,9 @@ impl VecEnv {
             rewards.push(if frozen {
                 0.0
             } else if null {
-                let over = match theta0.get(i * n..(i + 1) * n) {
-                    Some(theta) => self.overshoot(self.cfg.reward.null_overshoot, theta, &a[i * n..(i + 1) * n]),
-                    None => 0.0,
+                let over = match (self.cfg.reward.null_overshoot, theta0.get(i * n..(i + 1) * n)) {
+                    (Some(k), Some(theta)) => self.overshoot(k, theta, &a[i * n..(i + 1) * n]),
+                    _ => 0.0,
                 };
                 (null_reward - over) as f32
             } else {
@@ -722,7 +727,7 @@ impl VecEnv {
                     scale * dp
                 };
                 match (self.cfg.reward.bound_push, theta0.get(i * n..(i + 1) * n)) {
-                    (Some(k), Some(theta)) => (earned - self.overshoot(Some(k), theta, &a[i * n..(i + 1) * n])) as f32,
+                    (Some(k), Some(theta)) => (earned - self.overshoot(k, theta, &a[i * n..(i + 1) * n])) as f32,
                     _ => earned as f32,
                 }
             });

@@ -286,39 +286,49 @@ impl StarPrimitives {
 
 /// A star's shape vector (angles, then any strains) relabelled so that arm `by` is arm 0 (see
 /// the module doc). Linear, and turning by `K - by` undoes it.
-pub fn star_turned<T: Copy + std::ops::Sub<Output = T> + Default>(x: &[T], arms: usize, m: usize, by: usize) -> Vec<T> {
-    let angles = arms * m - 1;
-    // Hub angle of arm a (arm 0's is zero by definition) and bend j of arm a.
-    let hub = |a: usize| if a == 0 { T::default() } else { x[a * m - 1] };
-    let bend = |a: usize, j: usize| x[a * m + j];
-    let mut out = Vec::with_capacity(x.len());
-    for j in 0..arms {
-        let old = (j + by) % arms;
-        if j > 0 {
-            out.push(hub(old) - hub(by));
-        }
-        out.extend((0..m - 1).map(|b| bend(old, b)));
-    }
-    for j in 0..(x.len() - angles) / m.max(1) {
-        let old = (j + by) % arms;
-        out.extend_from_slice(&x[angles + old * m..angles + (old + 1) * m]);
-    }
-    out
+pub fn star_turned<T: Copy + std::ops::Sub<Output = T> + std::ops::Neg<Output = T> + Default>(
+    x: &[T],
+    arms: usize,
+    m: usize,
+    by: usize,
+) -> Vec<T> {
+    star_relabelled(x, arms, m, |j| (j + by) % arms, by, false)
 }
 
 /// A star's shape vector mirrored across arm 0's axis (see the module doc): an involution.
-pub fn star_mirrored<T: Copy + std::ops::Neg<Output = T>>(x: &[T], arms: usize, m: usize) -> Vec<T> {
+pub fn star_mirrored<T: Copy + std::ops::Sub<Output = T> + std::ops::Neg<Output = T> + Default>(
+    x: &[T],
+    arms: usize,
+    m: usize,
+) -> Vec<T> {
+    star_relabelled(x, arms, m, |j| (arms - j) % arms, 0, true)
+}
+
+/// The shape vector of the same star with its arms relabelled: new arm `j` is old arm
+/// `old_of(j)`, hub angles measured from old arm `reference` (the new arm 0), every angle
+/// negated when `mirrored`; each arm's strains move with it unchanged.
+fn star_relabelled<T: Copy + std::ops::Sub<Output = T> + std::ops::Neg<Output = T> + Default>(
+    x: &[T],
+    arms: usize,
+    m: usize,
+    old_of: impl Fn(usize) -> usize,
+    reference: usize,
+    mirrored: bool,
+) -> Vec<T> {
     let angles = arms * m - 1;
+    // Hub angle of arm a (arm 0's is zero by definition).
+    let hub = |a: usize| if a == 0 { T::default() } else { x[a * m - 1] };
+    let sign = |v: T| if mirrored { -v } else { v };
     let mut out = Vec::with_capacity(x.len());
     for j in 0..arms {
-        let old = (arms - j) % arms;
+        let old = old_of(j);
         if j > 0 {
-            out.push(-x[old * m - 1]);
+            out.push(sign(hub(old) - hub(reference)));
         }
-        out.extend((0..m - 1).map(|b| -x[old * m + b]));
+        out.extend((0..m - 1).map(|b| sign(x[old * m + b])));
     }
     for j in 0..(x.len() - angles) / m.max(1) {
-        let old = (arms - j) % arms;
+        let old = old_of(j);
         out.extend_from_slice(&x[angles + old * m..angles + (old + 1) * m]);
     }
     out

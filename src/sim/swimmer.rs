@@ -105,7 +105,7 @@ pub struct StrainBound {
 impl JointBounds {
     /// Whether the angle `theta` lies within the bounds (inclusive, with a round-off margin).
     pub fn contains(&self, theta: f64) -> bool {
-        theta >= self.lower - 1e-12 && theta <= self.upper + 1e-12
+        within(theta, self.lower, self.upper)
     }
 
     /// The bounds of shape variable `i`: an angle's, or a strain's (a star's hub angle has
@@ -113,7 +113,7 @@ impl JointBounds {
     pub fn range_at(&self, i: usize) -> (f64, f64) {
         match (self.strain, self.hub) {
             (Some(s), _) if i >= s.from => (-s.max, s.max),
-            (_, Some(h)) if (i + 1).is_multiple_of(h.arm_links) && i + 1 < h.arms * h.arm_links => (-PI, PI),
+            (_, Some(h)) if h.is_hub_angle(i) => (-PI, PI),
             _ => (self.lower, self.upper),
         }
     }
@@ -126,8 +126,8 @@ impl JointBounds {
         let mut out: Vec<usize> =
             theta.iter().enumerate().filter(|(i, t)| !self.contains_at(*i, **t)).map(|(i, _)| i).collect();
         if let Some(h) = self.hub {
-            let (k, m) = (h.arms, h.arm_links);
-            let hub = |a: usize| if a.is_multiple_of(k) { None } else { Some(a % k * m - 1) };
+            let k = h.arms;
+            let hub = |a: usize| if a.is_multiple_of(k) { None } else { Some(a % k * h.arm_links - 1) };
             let angle = |a: usize| hub(a).map_or(0.0, |i| theta[i]);
             for a in 0..k {
                 if !self.contains(angle(a + 1) - angle(a)) {
@@ -142,8 +142,20 @@ impl JointBounds {
     /// [`Self::contains`]).
     pub fn contains_at(&self, i: usize, x: f64) -> bool {
         let (lo, hi) = self.range_at(i);
-        x >= lo - 1e-12 && x <= hi + 1e-12
+        within(x, lo, hi)
     }
+}
+
+impl HubBound {
+    /// Whether shape variable `i` is a hub angle (`i = a M - 1` for an arm `a >= 1`).
+    pub fn is_hub_angle(&self, i: usize) -> bool {
+        (i + 1).is_multiple_of(self.arm_links) && i + 1 < self.arms * self.arm_links
+    }
+}
+
+/// `lo <= x <= hi` with the bounds' round-off margin.
+fn within(x: f64, lo: f64, hi: f64) -> bool {
+    x >= lo - 1e-12 && x <= hi + 1e-12
 }
 
 /// Links that stretch and shrink: how far (strain) and how fast (strain rate).

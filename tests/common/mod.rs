@@ -285,3 +285,12 @@ hidden = [16]
 "#
     )
 }
+
+/// The drift of a reciprocal stroke after one period at two substeps (`fine` at half of
+/// `coarse`'s): below `limit`, and, above round-off, falling with the substep as the
+/// integrator's error does (at least threefold for RK2).
+pub fn assert_drift_converges(coarse: f64, fine: f64, limit: f64) {
+    println!("drift {coarse:e} (coarse substep), {fine:e} (half of it)");
+    assert!(fine < limit, "drift {coarse} then {fine}");
+    assert!(coarse < 1e-13 || fine < coarse / 3.0, "drift {coarse} then {fine}");
+}

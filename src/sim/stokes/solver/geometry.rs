@@ -109,16 +109,16 @@ impl Solver {
         }
         if let Some((members, owners)) = &g.rest_weights {
             // The quadrature weights are arc lengths: they stretch with their links.
+            // (In place, every solve: no buffer beside the weights themselves.)
             let disc = &mut self.disc;
-            let link_of = |q: usize| disc.quad[q].link;
-            let stretch: Vec<f64> = (0..disc.quad.len()).map(|q| g.stretch[link_of(q)]).collect();
+            let quad = &disc.quad;
             for (m, &w) in disc.members.iter_mut().zip(members) {
-                m.1 = w * stretch[m.0];
+                m.1 = w * g.stretch[quad[m.0].link];
             }
-            for (q, s) in stretch.iter().enumerate() {
+            for (q, p) in quad.iter().enumerate() {
                 let range = disc.owner_start[q]..disc.owner_start[q + 1];
                 for (o, &w) in disc.owners[range.clone()].iter_mut().zip(&owners[range]) {
-                    o.1 = w * s;
+                    o.1 = w * g.stretch[p.link];
                 }
             }
         }

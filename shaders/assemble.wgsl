@@ -10,15 +10,20 @@
 // wrote to geo, join the wall's, and with its image plane (P.plate_images == 1) the no-slip
 // blocks gain that plane's images too (carried_block_images).
 
+// The body point at rest arc length s along `link`: a point keeps its fraction of its link,
+// so its arc stretches with the link.
 fn point(b: u32, link: u32, s: f32) -> vec2<f32> {
     let o = off_links(b) + 8u * link;
-    return vec2<f32>(geo[o + 2u], geo[o + 3u]) + s * vec2<f32>(geo[o], geo[o + 1u]);
+    return vec2<f32>(geo[o + 2u], geo[o + 3u]) + (s * geo[o + 7u]) * vec2<f32>(geo[o], geo[o + 1u]);
 }
 
+// Its deformation velocity: turning with the link and, stretching, sliding along it.
 fn deformation(b: u32, link: u32, s: f32) -> vec2<f32> {
     let o = off_links(b) + 8u * link;
     let d = vec2<f32>(geo[o], geo[o + 1u]);
-    return vec2<f32>(geo[o + 5u], geo[o + 6u]) + s * geo[o + 4u] * vec2<f32>(-d.y, d.x);
+    var v = vec2<f32>(geo[o + 5u], geo[o + 6u]) + (s * geo[o + 7u]) * geo[o + 4u] * vec2<f32>(-d.y, d.x);
+    if (extensible()) { v += s * sw[off_rates(b) + P.hinges + link] * d; }
+    return v;
 }
 
 // The external force (body frame) and torque about vertex 0 on the body from the steric
@@ -153,7 +158,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         var t = vec2<f32>(0.0);
         for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
             let q = tab_u[t_member_q() + m];
-            let wm = tab_f[tf_member_w() + m];
+            let wm = tab_f[tf_member_w() + m] * quad_stretch(b, q);
             w += wm;
             t += wm * vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
         }

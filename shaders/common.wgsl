@@ -24,19 +24,24 @@ struct Params {
     plate_amplitude: f32, plate_half_width: f32, plate_thickness: f32, plate_alpha1: f32,
     plate_alpha2: f32, plate_cutoff: f32, cgs2: u32, local_matrix: u32,
     // A star's arms and links per arm (arms == 1: a chain or ring, no branch at the hub).
-    arms: u32, arm_links: u32, pad0: u32, pad1: u32,
+    // shape: the shape variables, the angles then (extensible links, shape > hinges) one
+    // strain per link, bounded by |strain| <= strain, each strain rate by strain_rate.
+    arms: u32, arm_links: u32, shape: u32, strain: f32,
+    strain_rate: f32, pad0: u32, pad1: u32, pad2: u32,
 };
 
 @group(0) @binding(0) var<uniform> P: Params;
 // Per swimmer, f32: y0 | ytmp | k1 | ystart | rates | flow(4) | pressure(V) |
-// residual of the last solve | largest residual of the step. y = (x, y, heading, theta).
+// residual of the last solve | largest residual of the step. y = (x, y, heading, shape), the
+// shape's angles then any strains; rates: the shape's.
 @group(0) @binding(1) var<storage, read_write> sw: array<f32>;
 // Per swimmer, FLAGS_LEN u32 at off_flags(b) + FLAG_*: null, iterations, failed, contact (a
 // vertex at or below the wall, or on or inside the plate, in some solve of the step; the
 // swimmer is failed with it), planned (the host wrote the step's rates into the stroke plan:
 // the `stop` rule), and the substeps done so far in the step.
 @group(0) @binding(2) var<storage, read_write> swu: array<u32>;
-// Per swimmer geometry: links (8 each) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf) |
+// Per swimmer geometry: links (8 each: direction, start, psi, deformation velocity of the
+// start, stretch l / l_0) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf) |
 // plate (8: the image plane as (height of vertex 0 above it, body-frame normal), 1 when there
 // is one, the plate's steric force and torque (body frame), 1 for a vertex on or inside it).
 @group(0) @binding(3) var<storage, read_write> geo: array<f32>;
@@ -80,14 +85,14 @@ const MAX_HINGES: u32 = 64u;
 const MAX_SYSTEM: u32 = 512u;
 const MAX_RESTART: u32 = 32u;
 
-fn state_len() -> u32 { return 3u + P.hinges; }
-fn sw_stride() -> u32 { return 4u * state_len() + P.hinges + 4u + P.vertices + 2u; }
+fn state_len() -> u32 { return 3u + P.shape; }
+fn sw_stride() -> u32 { return 4u * state_len() + P.shape + 4u + P.vertices + 2u; }
 fn off_y0(b: u32) -> u32 { return b * sw_stride(); }
 fn off_ytmp(b: u32) -> u32 { return b * sw_stride() + state_len(); }
 fn off_k1(b: u32) -> u32 { return b * sw_stride() + 2u * state_len(); }
 fn off_ystart(b: u32) -> u32 { return b * sw_stride() + 3u * state_len(); }
 fn off_rates(b: u32) -> u32 { return b * sw_stride() + 4u * state_len(); }
-fn off_flow(b: u32) -> u32 { return off_rates(b) + P.hinges; }
+fn off_flow(b: u32) -> u32 { return off_rates(b) + P.shape; }
 fn off_pressure(b: u32) -> u32 { return off_flow(b) + 4u; }
 fn off_residual(b: u32) -> u32 { return off_pressure(b) + P.vertices; }
 fn off_residual_max(b: u32) -> u32 { return off_residual(b) + 1u; }
@@ -129,6 +134,20 @@ fn tf_force_s() -> u32 { return 0u; }
 fn tf_quad_s() -> u32 { return P.nf; }
 fn tf_member_w() -> u32 { return P.nf + P.nq; }
 fn tf_owner_w() -> u32 { return P.nf + P.nq + P.nm; }
+
+// ---- Extensible links (P.shape > P.hinges: a strain per link after the angles) ----
+
+fn extensible() -> bool { return P.shape > P.hinges; }
+
+// The stretch l / l_0 of link k as prepare.wgsl placed it (1 for a rigid link).
+fn link_stretch(b: u32, k: u32) -> f32 { return geo[off_links(b) + 8u * k + 7u]; }
+
+// What quadrature point q's weights are multiplied by: its link's stretch (the weights are
+// arc lengths, which stretch with the link; the tables hold the rest weights).
+fn quad_stretch(b: u32, q: u32) -> f32 {
+    if (!extensible()) { return 1.0; }
+    return link_stretch(b, tab_u[t_quad_link() + q]);
+}
 
 // The regular rests (C, z C', D) of the regularized Brinkmanlet at z = alpha R
 // (src/sim/stokes/medium.rs): their Taylor series below z = 2, where the closed forms cancel,
@@ -180,7 +199,7 @@ fn carried_block(b: u32, x: vec2<f32>, j: u32) -> vec3<f32> {
     for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
         let q = tab_u[t_member_q() + m];
         let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
-        acc += stokeslet(x - xq) * tab_f[tf_member_w() + m];
+        acc += stokeslet(x - xq) * (tab_f[tf_member_w() + m] * quad_stretch(b, q));
     }
     return acc;
 }
@@ -237,7 +256,7 @@ fn carried_block_wall(b: u32, x: vec2<f32>, j: u32, fr: vec4<f32>) -> vec4<f32> 
     for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
         let q = tab_u[t_member_q() + m];
         let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
-        let wm = tab_f[tf_member_w() + m];
+        let wm = tab_f[tf_member_w() + m] * quad_stretch(b, q);
         let d = x - xq;
         acc += stokeslet(d) * wm;
         img += wall_image(c * d.x - s * d.y, y, wall_height(xq, fr)) * wm;
@@ -252,19 +271,19 @@ fn carried_block_wall(b: u32, x: vec2<f32>, j: u32, fr: vec4<f32>) -> vec4<f32> 
 }
 
 // Body-frame position of vertex k: the start of link k, or for a chain's last vertex the end
-// of the last link.
+// of the last link (at its current length).
 fn vertex_body(b: u32, k: u32) -> vec2<f32> {
     if (P.arms > 1u && k > 0u) {
         // A star's vertex k > 0 ends link k - 1 (an arm's first link starts at the hub).
         let o = off_links(b) + 8u * (k - 1u);
-        return vec2<f32>(geo[o + 2u], geo[o + 3u]) + P.link_length * vec2<f32>(geo[o], geo[o + 1u]);
+        return vec2<f32>(geo[o + 2u], geo[o + 3u]) + P.link_length * geo[o + 7u] * vec2<f32>(geo[o], geo[o + 1u]);
     }
     if (k < P.links) {
         let o = off_links(b) + 8u * k;
         return vec2<f32>(geo[o + 2u], geo[o + 3u]);
     }
     let o = off_links(b) + 8u * (P.links - 1u);
-    return vec2<f32>(geo[o + 2u], geo[o + 3u]) + P.link_length * vec2<f32>(geo[o], geo[o + 1u]);
+    return vec2<f32>(geo[o + 2u], geo[o + 3u]) + P.link_length * geo[o + 7u] * vec2<f32>(geo[o], geo[o + 1u]);
 }
 
 // ---- The plate's image plane (P.plate_images == 1; written by plate.wgsl) ----
@@ -294,7 +313,7 @@ fn carried_block_images(b: u32, x: vec2<f32>, j: u32, fr: vec4<f32>, pl: vec4<f3
     for (var m = tab_u[t_member_start() + j]; m < tab_u[t_member_start() + j + 1u]; m++) {
         let q = tab_u[t_member_q() + m];
         let xq = vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
-        let wm = tab_f[tf_member_w() + m];
+        let wm = tab_f[tf_member_w() + m] * quad_stretch(b, q);
         let d = x - xq;
         acc += stokeslet(d) * wm;
         if (P.wall == 1u) {
@@ -341,7 +360,15 @@ fn pressure_row(d: vec2<f32>) -> vec2<f32> {
 
 // ---- Swimmer kinematics on one invocation (shape path, rates, closure) ----
 
-// Ring closure Jacobian rows: d gap / d theta_j = l sum_{k > j} (-sin phi_k, cos phi_k).
+// Current length of link k in the shape th.
+fn link_len(th: ptr<function, array<f32, MAX_HINGES>>, k: u32) -> f32 {
+    if (extensible()) { return P.link_length * (1.0 + (*th)[P.hinges + k]); }
+    return P.link_length;
+}
+
+// Ring closure Jacobian rows (gap x, gap y) over the shape: d gap / d theta_j =
+// sum_{k > j} l_k (-sin phi_k, cos phi_k) for an angle, d gap / d e_k = l_0 (cos phi_k,
+// sin phi_k) for link k's strain; the angle sum's row is 1 for an angle and 0 for a strain.
 fn ring_jacobian(th: ptr<function, array<f32, MAX_HINGES>>, j0: ptr<function, array<f32, MAX_HINGES>>, j1: ptr<function, array<f32, MAX_HINGES>>) {
     let n = P.hinges;
     var phi: array<f32, MAX_HINGES>;
@@ -352,6 +379,19 @@ fn ring_jacobian(th: ptr<function, array<f32, MAX_HINGES>>, j0: ptr<function, ar
     }
     var sx = 0.0;
     var sy = 0.0;
+    if (extensible()) {
+        for (var jj = 0u; jj < n; jj++) {
+            let j = n - 1u - jj;
+            (*j0)[j] = -sx;
+            (*j1)[j] = sy;
+            let lj = link_len(th, j);
+            sx += lj * sin(phi[j]);
+            sy += lj * cos(phi[j]);
+            (*j0)[n + j] = P.link_length * cos(phi[j]);
+            (*j1)[n + j] = P.link_length * sin(phi[j]);
+        }
+        return;
+    }
     for (var jj = 0u; jj < n; jj++) {
         let j = n - 1u - jj;
         (*j0)[j] = -P.link_length * sx;
@@ -361,18 +401,23 @@ fn ring_jacobian(th: ptr<function, array<f32, MAX_HINGES>>, j0: ptr<function, ar
     }
 }
 
+// The angle sum's row of the closure Jacobian at shape variable j.
+fn angle_row(j: u32) -> f32 { return select(0.0, 1.0, j < P.hinges); }
+
 fn det3(a: mat3x3<f32>) -> f32 { return determinant(a); }
 
-// lambda = (J J^T)^-1 r for the 3-row Jacobian (j0, j1, ones).
+// lambda = (J J^T)^-1 r for the 3-row Jacobian (j0, j1, angle_row) over the shape.
 fn normal_solve(j0: ptr<function, array<f32, MAX_HINGES>>, j1: ptr<function, array<f32, MAX_HINGES>>, r: vec3<f32>) -> vec3<f32> {
     let n = P.hinges;
     var g00 = 0.0; var g01 = 0.0; var g02 = 0.0; var g11 = 0.0; var g12 = 0.0;
-    for (var j = 0u; j < n; j++) {
+    for (var j = 0u; j < P.shape; j++) {
         g00 += (*j0)[j] * (*j0)[j];
         g01 += (*j0)[j] * (*j1)[j];
-        g02 += (*j0)[j];
         g11 += (*j1)[j] * (*j1)[j];
-        g12 += (*j1)[j];
+        if (j < n) {
+            g02 += (*j0)[j];
+            g12 += (*j1)[j];
+        }
     }
     let g = mat3x3<f32>(vec3<f32>(g00, g01, g02), vec3<f32>(g01, g11, g12), vec3<f32>(g02, g12, f32(n)));
     return inverse3(g) * r;
@@ -385,26 +430,27 @@ fn inverse3(m: mat3x3<f32>) -> mat3x3<f32> {
     return transpose(mat3x3<f32>(r0, r1, r2)) * (1.0 / d);
 }
 
-// Admissible hinge rates for the scaled action `a`: chain unchanged; ring projected onto the
-// closure-preserving rates and rescaled to max |rate| <= omega_hat.
+// Admissible shape rates for the scaled action `a`: chain and star unchanged; ring projected
+// onto the closure-preserving rates and rescaled, keeping their direction, so that none
+// exceeds its bound (omega_hat for a hinge, strain_rate for a strain).
 fn admissible_rates(th: ptr<function, array<f32, MAX_HINGES>>, a: ptr<function, array<f32, MAX_HINGES>>, out: ptr<function, array<f32, MAX_HINGES>>) {
-    let n = P.hinges;
+    let n = P.shape;
     for (var j = 0u; j < n; j++) { (*out)[j] = (*a)[j]; }
     if (P.ring == 0u) { return; }
     var j0: array<f32, MAX_HINGES>;
     var j1: array<f32, MAX_HINGES>;
     ring_jacobian(th, &j0, &j1);
     var r = vec3<f32>(0.0);
-    for (var j = 0u; j < n; j++) { r += vec3<f32>(j0[j], j1[j], 1.0) * (*a)[j]; }
+    for (var j = 0u; j < n; j++) { r += vec3<f32>(j0[j], j1[j], angle_row(j)) * (*a)[j]; }
     let lam = normal_solve(&j0, &j1, r);
-    var mx = 0.0;
+    var s = 1.0;
     for (var j = 0u; j < n; j++) {
-        let v = (*a)[j] - (j0[j] * lam.x + j1[j] * lam.y + lam.z);
+        let v = (*a)[j] - (j0[j] * lam.x + j1[j] * lam.y + angle_row(j) * lam.z);
         (*out)[j] = v;
-        mx = max(mx, abs(v));
+        let limit = select(P.strain_rate, P.omega_hat, j < P.hinges);
+        if (abs(v) > limit) { s = min(s, limit / abs(v)); }
     }
-    if (mx > P.omega_hat) {
-        let s = P.omega_hat / mx;
+    if (s < 1.0) {
         for (var j = 0u; j < n; j++) { (*out)[j] *= s; }
     }
 }
@@ -413,7 +459,7 @@ fn closure_residual(th: ptr<function, array<f32, MAX_HINGES>>) -> vec3<f32> {
     var g = vec2<f32>(0.0);
     var dir = 0.0;
     for (var k = 0u; k < P.hinges; k++) {
-        g += P.link_length * vec2<f32>(cos(dir), sin(dir));
+        g += link_len(th, k) * vec2<f32>(cos(dir), sin(dir));
         dir += (*th)[k];
     }
     return vec3<f32>(g, dir - 2.0 * PI);
@@ -429,8 +475,8 @@ fn project_closed(th: ptr<function, array<f32, MAX_HINGES>>) {
         if (length(g) < 1e-7 * P.length) { break; }
         ring_jacobian(th, &j0, &j1);
         let lam = normal_solve(&j0, &j1, g);
-        for (var j = 0u; j < P.hinges; j++) {
-            (*th)[j] -= j0[j] * lam.x + j1[j] * lam.y + lam.z;
+        for (var j = 0u; j < P.shape; j++) {
+            (*th)[j] -= j0[j] * lam.x + j1[j] * lam.y + angle_row(j) * lam.z;
         }
     }
 }
@@ -464,7 +510,7 @@ fn vertices(th: ptr<function, array<f32, MAX_HINGES>>, v: ptr<function, array<ve
         var dir = 0.0;
         for (var k = 0u; k < P.links; k++) {
             if (starts_arm(k)) { dir = arm_rest(k) + (*th)[k - 1u]; } else if (k > 0u) { dir += (*th)[k - 1u]; }
-            (*v)[k + 1u] = (*v)[link_start(k)] + P.link_length * vec2<f32>(cos(dir), sin(dir));
+            (*v)[k + 1u] = (*v)[link_start(k)] + link_len(th, k) * vec2<f32>(cos(dir), sin(dir));
         }
         return P.links + 1u;
     }
@@ -473,7 +519,7 @@ fn vertices(th: ptr<function, array<f32, MAX_HINGES>>, v: ptr<function, array<ve
     var dir = 0.0;
     (*v)[0] = p;
     for (var k = 0u; k + 1u < count; k++) {
-        p += P.link_length * vec2<f32>(cos(dir), sin(dir));
+        p += link_len(th, k) * vec2<f32>(cos(dir), sin(dir));
         (*v)[k + 1u] = p;
         if (k < P.hinges) { dir += (*th)[k]; }
     }
@@ -505,6 +551,9 @@ fn shape_admissible(th: ptr<function, array<f32, MAX_HINGES>>) -> bool {
             let d = hub_angle(th, a + 1u) - hub_angle(th, a);
             if (d < P.lower || d > P.upper) { return false; }
         }
+    }
+    for (var j = P.hinges; j < P.shape; j++) {
+        if (abs((*th)[j]) > P.strain) { return false; }
     }
     var v: array<vec2<f32>, 72>;
     let count = vertices(th, &v);
@@ -561,12 +610,13 @@ fn star_admissible(v: ptr<function, array<vec2<f32>, 72>>) -> bool {
 }
 
 fn load_theta(off: u32, th: ptr<function, array<f32, MAX_HINGES>>) {
-    for (var j = 0u; j < P.hinges; j++) { (*th)[j] = sw[off + 3u + j]; }
+    for (var j = 0u; j < P.shape; j++) { (*th)[j] = sw[off + 3u + j]; }
 }
 
-// Where swimmer b's stroke plan starts in act: after every action, 2 substeps N rates each.
-fn plan_base(b: u32) -> u32 { return P.batch * P.hinges + b * 2u * P.substeps * P.hinges; }
+// Where swimmer b's stroke plan starts in act: after every action, per substep 2 stages of
+// the shape's rates.
+fn plan_base(b: u32) -> u32 { return P.batch * P.shape + b * 2u * P.substeps * P.shape; }
 
 fn load_action(b: u32, a: ptr<function, array<f32, MAX_HINGES>>) {
-    for (var j = 0u; j < P.hinges; j++) { (*a)[j] = act[b * P.hinges + j]; }
+    for (var j = 0u; j < P.shape; j++) { (*a)[j] = act[b * P.shape + j]; }
 }

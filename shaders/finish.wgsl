@@ -13,7 +13,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         var f = vec2<f32>(0.0);
         for (var o = tab_u[t_owner_start() + q]; o < tab_u[t_owner_start() + q + 1u]; o++) {
             let j = tab_u[t_owner_j() + o];
-            f += tab_f[tf_owner_w() + o] * vec2<f32>(vecs[xo + 2u * j], vecs[xo + 2u * j + 1u]);
+            f += tab_f[tf_owner_w() + o] * quad_stretch(b, q) * vec2<f32>(vecs[xo + 2u * j], vecs[xo + 2u * j + 1u]);
         }
         geo[off_fq(b) + 2u * q] = f.x;
         geo[off_fq(b) + 2u * q + 1u] = f.y;
@@ -56,7 +56,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     dy[0] = c * body.x - s * body.y;
     dy[1] = s * body.x + c * body.y;
     dy[2] = body.z;
-    for (var j = 0u; j < P.hinges; j++) { dy[3u + j] = sw[off_rates(b) + j]; }
+    for (var j = 0u; j < P.shape; j++) { dy[3u + j] = sw[off_rates(b) + j]; }
     let len = state_len();
     if (P.stage == 0u) {
         for (var k = 0u; k < len; k++) {
@@ -68,6 +68,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         var th: array<f32, MAX_HINGES>;
         load_theta(off_y0(b), &th);
         project_closed(&th);
-        for (var j = 0u; j < P.hinges; j++) { sw[off_y0(b) + 3u + j] = th[j]; }
+        for (var j = 0u; j < P.shape; j++) { sw[off_y0(b) + 3u + j] = th[j]; }
     }
 }

@@ -1,6 +1,7 @@
-// Per swimmer (one invocation each), at the start of an RK stage: the hinge rates of the
-// stage state (zero for a null step, the host's for a planned one) and the body-frame link geometry: direction, start,
-// accumulated rate psi and deformation velocity of the start of every link.
+// Per swimmer (one invocation each), at the start of an RK stage: the shape rates of the
+// stage state (zero for a null step, the host's for a planned one) and the body-frame link
+// geometry: direction, start, accumulated rate psi, deformation velocity of the start and
+// stretch l / l_0 of every link.
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -13,15 +14,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     load_theta(y, &th);
     load_action(b, &a);
     if (swu[off_flags(b) + FLAG_NULL] == 1u || swu[off_flags(b) + FLAG_FAILED] == 1u) {
-        for (var j = 0u; j < P.hinges; j++) { r[j] = 0.0; }
+        for (var j = 0u; j < P.shape; j++) { r[j] = 0.0; }
     } else if (swu[off_flags(b) + FLAG_PLANNED] == 1u) {
         // The host's rates for this stage (the `stop` rule's held stroke).
-        let at = plan_base(b) + (2u * swu[off_flags(b) + FLAG_SUBSTEP] + P.stage) * P.hinges;
-        for (var j = 0u; j < P.hinges; j++) { r[j] = act[at + j]; }
+        let at = plan_base(b) + (2u * swu[off_flags(b) + FLAG_SUBSTEP] + P.stage) * P.shape;
+        for (var j = 0u; j < P.shape; j++) { r[j] = act[at + j]; }
     } else {
         admissible_rates(&th, &a, &r);
     }
-    for (var j = 0u; j < P.hinges; j++) { sw[off_rates(b) + j] = r[j]; }
+    for (var j = 0u; j < P.shape; j++) { sw[off_rates(b) + j] = r[j]; }
     let l = P.link_length;
     var start = vec2<f32>(0.0);
     var vstart = vec2<f32>(0.0);
@@ -44,9 +45,17 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         geo[o + 4u] = psi;
         geo[o + 5u] = vstart.x;
         geo[o + 6u] = vstart.y;
-        geo[o + 7u] = 0.0;
-        start += l * d;
-        vstart += l * psi * vec2<f32>(-d.y, d.x);
+        if (extensible()) {
+            // The link at its current length, stretching at l_0 times its strain rate.
+            let stretch = 1.0 + th[P.hinges + k];
+            geo[o + 7u] = stretch;
+            start += (l * stretch) * d;
+            vstart += (l * stretch) * psi * vec2<f32>(-d.y, d.x) + (l * r[P.hinges + k]) * d;
+        } else {
+            geo[o + 7u] = 1.0;
+            start += l * d;
+            vstart += l * psi * vec2<f32>(-d.y, d.x);
+        }
         if (k < P.hinges && !starts_arm(k + 1u)) {
             phi += th[k];
             psi += r[k];

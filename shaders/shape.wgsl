@@ -15,9 +15,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var ok = true;
     for (var s = 0u; s < P.substeps; s++) {
         admissible_rates(&th, &a, &r);
-        for (var j = 0u; j < P.hinges; j++) { mid[j] = th[j] + 0.5 * P.dt * r[j]; }
+        for (var j = 0u; j < P.shape; j++) { mid[j] = th[j] + 0.5 * P.dt * r[j]; }
         admissible_rates(&mid, &a, &r);
-        for (var j = 0u; j < P.hinges; j++) { th[j] += P.dt * r[j]; }
+        for (var j = 0u; j < P.shape; j++) { th[j] += P.dt * r[j]; }
         project_closed(&th);
         if (!shape_admissible(&th)) { ok = false; break; }
     }

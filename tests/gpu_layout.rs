@@ -237,10 +237,11 @@ fn sizes(layout: &Layout) -> HashMap<String, i64> {
 }
 
 /// Layouts with sizes distinct from one another, so that an offset reading the wrong size
-/// shows; stored and matrix-free.
-fn sample_layouts() -> [Layout; 3] {
+/// shows; stored and matrix-free, rigid and extensible (a strain per link after the angles).
+fn sample_layouts() -> [Layout; 4] {
     let chain = Layout {
         hinges: 7,
+        shape: 7,
         vertices: 9,
         links: 8,
         nf: 13,
@@ -253,6 +254,7 @@ fn sample_layouts() -> [Layout; 3] {
     };
     let ring = Layout {
         hinges: 20,
+        shape: 40,
         vertices: 20,
         links: 20,
         nf: 61,
@@ -263,7 +265,7 @@ fn sample_layouts() -> [Layout; 3] {
         members: 243,
         owners: 247,
     };
-    [chain, ring, Layout { matrix_free: true, ..chain }]
+    [chain, ring, Layout { matrix_free: true, ..chain }, Layout { shape: 15, ..chain }]
 }
 
 #[test]

@@ -17,7 +17,7 @@ fn random_batch(sw: &Swimmer, b: usize, seed: u64) -> BatchState {
     let mut state = BatchState::rest(sw, b);
     for i in 0..b {
         let th = random_shape(sw, &mut r, 0.7);
-        state.theta[i * sw.hinges()..(i + 1) * sw.hinges()].copy_from_slice(&th);
+        state.theta[i * sw.shape_len()..(i + 1) * sw.shape_len()].copy_from_slice(&th);
         let p = random_pose(&mut r);
         state.pose[3 * i..3 * i + 3].copy_from_slice(&[p.x, p.y, p.heading]);
     }
@@ -50,7 +50,7 @@ fn kernel_parity_of(sw: Swimmer, solve: GpuSolve, disc: DiscretizationConfig, me
     let cfg = BatchConfig { discretization: disc, medium, ..BatchConfig::new(sw) };
     let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
     let mut r = rng(12);
-    let actions = random_actions(&mut r, b * sw.hinges());
+    let actions = random_actions(&mut r, b * sw.shape_len());
     g.first_solve(&actions).unwrap();
     let l = g.layout();
     let mat = g.read_buffer(DebugBuffer::Matrix).unwrap();
@@ -224,7 +224,7 @@ fn end_to_end_of(sw: Swimmer, steps: usize, b: usize, solve: GpuSolve, medium: M
     let mut cpu = CpuBackend::new(cfg, 2, &state).unwrap();
     let mut g = GpuBackend::new(ctx, cfg, solve, &state).unwrap();
     let mut r = rng(22);
-    let nh = sw.hinges();
+    let nh = sw.shape_len();
     let mut flipped = vec![false; b];
     let mut iterations = 0u64;
     for step in 0..steps {
@@ -438,11 +438,12 @@ fn environment_steps_agree_on_both_backends() {
 /// state before each step, so that each step is compared from the same start. Asserts that
 /// the rule held strokes the paper's rule would have refused in at least a tenth of the
 /// swimmer-steps, at most 2 % different null decisions, one-step differences within 1e-5 rad
-/// in angles and 5e-5 in pose for at least 98 % of the swimmer-steps and within 1e-3 for all:
-/// the planner starts from the f32 state, and where two constraints of a ring are met within a
-/// round-off of each other it may hold the other one first (measured: at the 7 of 640 ring
-/// swimmer-steps beyond, the CPU's own plan from the f32-rounded start has rates 2e-3 to 2e-2
-/// away from its plan from the f64 start; the chain has none).
+/// in angles and 5e-5 in pose for at least 98 % of the swimmer-steps, not counting those where
+/// the CPU's own step from the f32-rounded start parts as far from its f64 one, and within
+/// 1e-3 for all: the planner starts from the f32 state, and where two constraints of a ring are
+/// met within a round-off of each other it may hold the other one first (measured: at the 7 of
+/// 640 ring swimmer-steps beyond, the CPU's own plan from the f32-rounded start has rates 2e-3
+/// to 2e-2 away from its plan from the f64 start; the chain has none).
 fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
     use chemoswim::sim::dynamics::{AtBound, State, StepPlan, Stepper};
     let Some(ctx) = gpu() else { return };
@@ -459,9 +460,10 @@ fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
     let mut judge =
         Stepper::new(solver, cfg.time, cfg.bounds().unwrap(), cfg.omega_hat).unwrap().with_null_rule(paper).unwrap();
     let mut r = rng(42);
-    let nh = sw.hinges();
+    let nh = sw.shape_len();
     let (mut flips, mut held) = (0usize, 0usize);
-    let (mut worst_pos, mut worst_theta, mut parted) = (0f64, 0f64, 0usize);
+    let (mut worst_pos, mut worst_theta, mut parted, mut sensitive) = (0f64, 0f64, 0usize, 0usize);
+    let mut twin = CpuBackend::new(cfg, 2, &state).unwrap();
     let mut actions = random_actions(&mut r, b * nh);
     for step in 0..steps {
         // A new direction every 8 steps, held meanwhile: the angles run into their bounds.
@@ -470,8 +472,18 @@ fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
         }
         let before = cpu.state().unwrap();
         g.load(&before).unwrap();
+        // The CPU from the start the GPU sees (rounded to f32): whether the plan is sensitive
+        // to that round-off.
+        let mut rounded = before.clone();
+        rounded.pose.iter_mut().chain(rounded.theta.iter_mut()).for_each(|v| *v = f64::from(*v as f32));
+        // (A ring closed again, by ~1e-8: the CPU takes closed rings only.)
+        rounded.theta.chunks_mut(nh).for_each(|th| {
+            sw.project_closed(th);
+        });
+        twin.load(&rounded).unwrap();
         let oc = cpu.step(&actions).unwrap();
         let og = g.step(&actions).unwrap();
+        let ot = twin.step(&actions).unwrap();
         assert!(og.failures.is_empty() && oc.failures.is_empty(), "step {step}: {:?} {:?}", og.failures, oc.failures);
         for i in 0..b {
             let p = &before.pose[3 * i..3 * i + 3];
@@ -487,15 +499,27 @@ fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
                 continue;
             }
             let largest = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f64, f64::max);
-            let d_pose = largest(&oc.pose[3 * i..3 * i + 3], &og.pose[3 * i..3 * i + 3]);
-            let d_theta = largest(&oc.theta[i * nh..(i + 1) * nh], &og.theta[i * nh..(i + 1) * nh]);
-            parted += usize::from(d_pose > 5e-5 || d_theta > 1e-5);
+            let apart = |o: &chemoswim::batch::StepOutput| {
+                let d_pose = largest(&oc.pose[3 * i..3 * i + 3], &o.pose[3 * i..3 * i + 3]);
+                let d_theta = largest(&oc.theta[i * nh..(i + 1) * nh], &o.theta[i * nh..(i + 1) * nh]);
+                (d_pose, d_theta, d_pose > 5e-5 || d_theta > 1e-5)
+            };
+            let (d_pose, d_theta, far) = apart(&og);
+            if far {
+                // Explained when the CPU itself parts as far from the rounded start.
+                if oc.null[i] == ot.null[i] && !apart(&ot).2 {
+                    parted += 1;
+                } else {
+                    sensitive += 1;
+                }
+            }
             (worst_pos, worst_theta) = (worst_pos.max(d_pose), worst_theta.max(d_theta));
         }
     }
     eprintln!(
         "stop rule, {:?} N={nh}: {steps} steps x {b} swimmers, held {held}, largest one-step |d pose| \
-         {worst_pos:.2e}, |d theta| {worst_theta:.2e}, beyond 5e-5 / 1e-5: {parted}, null-decision flips {flips}",
+         {worst_pos:.2e}, |d theta| {worst_theta:.2e}, beyond 5e-5 / 1e-5: {parted} (and {sensitive} where the \
+         CPU's plan from the f32-rounded start parts as far), null-decision flips {flips}",
         sw.topology()
     );
     assert!(held * 10 >= steps * b, "only {held} of {} swimmer-steps were held by the rule", steps * b);
@@ -527,15 +551,36 @@ fn the_gpu_refuses_the_integrator_it_does_not_implement() {
     assert!(err.contains("time.integrator") && err.contains("rk4") && err.contains("CPU"), "{err}");
 }
 
-/// Extensible links are placed on the CPU only: refused by name, not swum rigid.
+/// Links that stretch (a strain per link after the angles, strain rates bounded at half the
+/// hinges'): the stretched placement, the quadrature weights that stretch with their links,
+/// the sliding deformation velocity, the ring's closure in angles and strains together and the
+/// strain bound in the shape check, with the rigid bodies' tolerances; chain, ring and star,
+/// stored and matrix-free.
 #[test]
-fn the_gpu_refuses_extensible_links() {
-    let Some(ctx) = gpu() else { return };
+fn kernels_match_the_cpu_extensible() {
+    let extension = chemoswim::sim::swimmer::Extension { strain: 0.3, rate: 0.5 };
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap(), Swimmer::star(3, 3, 1.0).unwrap()] {
+        let sw = sw.with_extension(extension).unwrap();
+        kernel_parity(sw, false);
+        kernel_parity(sw, true);
+    }
+}
+
+/// Steps of extensible chains and rings under random actions on both backends (the strains'
+/// null decisions at their bound included), within the rigid bodies' tolerances.
+#[test]
+fn steps_agree_extensible() {
+    let extension = chemoswim::sim::swimmer::Extension { strain: 0.3, rate: 0.5 };
+    end_to_end(Swimmer::chain(9).unwrap().with_extension(extension).unwrap(), 200, 50, false);
+    end_to_end(Swimmer::ring(20).unwrap().with_extension(extension).unwrap(), 200, 30, false);
+}
+
+/// The `stop` rule holds strains at their bound as it holds angles (the host plans the held
+/// stroke; the extensible ring's skill scenarios run under it).
+#[test]
+fn stop_rule_agrees_extensible_ring() {
     let extension = chemoswim::sim::swimmer::Extension { strain: 0.3, rate: 1.0 };
-    let sw = Swimmer::ring(12).unwrap().with_extension(extension).unwrap();
-    let cfg = BatchConfig::new(sw);
-    let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &BatchState::rest(&sw, 2)).err().unwrap().to_string();
-    assert!(err.contains("extension") && err.contains("CPU"), "{err}");
+    stop_rule_agrees(Swimmer::ring(20).unwrap().with_extension(extension).unwrap(), 30, 16);
 }
 
 /// A chemotaxis evaluation of the shipped chain primitives on the GPU follows the CPU's:
@@ -590,13 +635,6 @@ fn every_shipped_scenario_runs_on_the_gpu() {
             s.batch = s.shared_fluid.and_then(|f| f.group).unwrap_or(2);
             let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
             assert!(err.contains("shared_fluid") && err.contains("CPU"), "{}: {err}", s.name);
-            shared += 1;
-            continue;
-        }
-        if s.swimmer.extension.is_some() {
-            // Extensible links are placed on the CPU only.
-            let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
-            assert!(err.contains("extension") && err.contains("CPU"), "{}: {err}", s.name);
             shared += 1;
             continue;
         }

@@ -56,7 +56,7 @@ fn bytes_for(floats: usize, batch: usize) -> u64 {
 /// 4-byte values per swimmer of the widest per-swimmer buffer (`plan`: the stroke plan's values
 /// per swimmer, after the actions).
 pub(super) fn widest_per_swimmer(layout: &Layout, plan: usize) -> usize {
-    layout.mat_stride().max(layout.vec_stride()).max(layout.geo_stride()).max(layout.hinges + plan)
+    layout.mat_stride().max(layout.vec_stride()).max(layout.geo_stride()).max(layout.shape + plan)
 }
 
 /// Bytes of one storage binding under `limits`.
@@ -165,7 +165,7 @@ impl Buffers {
             geo: storage(device, "geo", bytes(layout.geo_stride()), src),
             mat: storage(device, "mat", bytes(layout.mat_stride()), src),
             vecs: storage(device, "vecs", bytes(layout.vec_stride()), src),
-            act: storage(device, "act", bytes(layout.hinges + plan), wgpu::BufferUsages::empty()),
+            act: storage(device, "act", bytes(layout.shape + plan), wgpu::BufferUsages::empty()),
             tab_u: table("tab_u", bytemuck::cast_slice(&tab_u)),
             tab_f: table("tab_f", bytemuck::cast_slice(&tab_f)),
             read_sw: staging(device, "read_sw", bytes(layout.sw_stride())),
@@ -226,7 +226,7 @@ impl Buffers {
     /// the flags.
     pub fn upload_state(&self, queue: &wgpu::Queue, layout: &Layout, state: &BatchState) {
         let batch = state.len();
-        let n = layout.hinges;
+        let n = layout.shape;
         let mut sw = vec![0f32; layout.sw_stride() * batch];
         for b in 0..batch {
             let o = b * layout.sw_stride() + layout.y0();

@@ -78,8 +78,12 @@ wgsl_mirror! {
         pub local_matrix: u32,
         pub arms: u32,
         pub arm_links: u32,
+        pub shape: u32,
+        pub strain: f32,
+        pub strain_rate: f32,
         pub pad0: u32,
         pub pad1: u32,
+        pub pad2: u32,
     }
 }
 
@@ -147,8 +151,10 @@ pub const SHARED_CONSTANTS: [(&str, u32); 15] = [
 /// block; swimmer `b`'s block starts at `b` times the buffer's stride.
 #[derive(Debug, Clone, Copy)]
 pub struct Layout {
-    /// Hinges.
+    /// Hinges (the angles of the shape).
     pub hinges: usize,
+    /// Shape variables: the angles, then with extensible links one strain per link.
+    pub shape: usize,
     /// Vertices.
     pub vertices: usize,
     /// Links.
@@ -174,6 +180,7 @@ impl Layout {
     /// the one place they are filled.
     pub fn write_sizes(&self, params: &mut Params) {
         params.hinges = self.hinges as u32;
+        params.shape = self.shape as u32;
         params.vertices = self.vertices as u32;
         params.links = self.links as u32;
         params.nf = self.nf as u32;
@@ -185,13 +192,13 @@ impl Layout {
         params.matrix_free = u32::from(self.matrix_free);
     }
 
-    /// `3 + N`: pose `(x, y, heading)` and angles.
+    /// `3 + shape`: pose `(x, y, heading)` and the shape (angles, then any strains).
     pub fn state_len(&self) -> usize {
-        3 + self.hinges
+        3 + self.shape
     }
     /// f32 per swimmer in `sw`.
     pub fn sw_stride(&self) -> usize {
-        4 * self.state_len() + self.hinges + 4 + self.vertices + 2
+        4 * self.state_len() + self.shape + 4 + self.vertices + 2
     }
     /// State at the start of a substep.
     pub fn y0(&self) -> usize {
@@ -209,13 +216,13 @@ impl Layout {
     pub fn ystart(&self) -> usize {
         3 * self.state_len()
     }
-    /// Hinge rates of the stage.
+    /// Shape rates of the stage (hinge rates, then any strain rates).
     pub fn rates(&self) -> usize {
         4 * self.state_len()
     }
     /// Ambient flow `(kind, a, b, 0)`, `kind` one of the `FLOW_` constants.
     pub fn flow(&self) -> usize {
-        self.rates() + self.hinges
+        self.rates() + self.shape
     }
     /// Mean vertex pressures of the step.
     pub fn pressure(&self) -> usize {
@@ -233,7 +240,8 @@ impl Layout {
     pub fn geo_stride(&self) -> usize {
         8 * self.links + 4 * self.nf + 4 * self.nq + 8
     }
-    /// Links in `geo` (8 values each: direction, start, psi, deformation velocity, 0).
+    /// Links in `geo` (8 values each: direction, start, psi, deformation velocity of the start,
+    /// stretch `l / l_0`, 1 for a rigid link).
     pub fn links(&self) -> usize {
         0
     }

@@ -88,7 +88,7 @@ pub struct GpuBackend {
     /// Each shard's swimmers within the batch, in order.
     ranges: Vec<Range<usize>>,
     batch: usize,
-    hinges: usize,
+    shape: usize,
 }
 
 /// The fault hook of the fault tests: with this variable set to K, a GPU backend destroys its
@@ -112,7 +112,7 @@ fn plans_strokes(cfg: &BatchConfig) -> bool {
 /// Floats per swimmer of the stroke plan of `cfg` (two RK2 stages of N rates per substep when
 /// the host [`plans_strokes`]), else 0.
 fn plan_len(cfg: &BatchConfig) -> usize {
-    if plans_strokes(cfg) { 2 * params::substeps_of(cfg).0 * cfg.swimmer.hinges() } else { 0 }
+    if plans_strokes(cfg) { 2 * params::substeps_of(cfg).0 * cfg.swimmer.shape_len() } else { 0 }
 }
 
 /// The buffer layout of `cfg`'s swimmer under `solve` (an error for a config the kernels do
@@ -172,7 +172,7 @@ impl GpuBackend {
             ));
         }
         let most = solve.shard.map_or(fits, |s| s.min(fits));
-        let hinges = cfg.swimmer.hinges();
+        let shape = cfg.swimmer.shape_len();
         let capacity = if solve.local_matrix {
             let (need, room) = (layout.n.pow(2), local_matrix_room(&ctx.limits));
             if need > room {
@@ -202,9 +202,9 @@ impl GpuBackend {
         let ranges = shard_ranges(batch, most);
         let shards = ranges
             .iter()
-            .map(|r| Shard::new(ctx.clone(), cfg, solve, &state.part(r.clone(), hinges), &kernels))
+            .map(|r| Shard::new(ctx.clone(), cfg, solve, &state.part(r.clone(), shape), &kernels))
             .collect::<Result<Vec<_>>>()?;
-        Ok(Self { ctx, shards, ranges, batch, hinges })
+        Ok(Self { ctx, shards, ranges, batch, shape })
     }
 
     /// The same backend with every swimmer above `wall` ([`Backend::set_wall`]).
@@ -250,9 +250,9 @@ impl GpuBackend {
     /// Runs the first solve of an RL step only (shape check, prepare, assemble, GMRES, finish
     /// of stage 0), leaving the state unchanged; for the kernel parity tests.
     pub fn first_solve(&mut self, actions: &[f64]) -> Result<()> {
-        check_actions(actions, self.batch, self.hinges)?;
+        check_actions(actions, self.batch, self.shape)?;
         for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
-            shard.first_solve(&actions[self.hinges * r.start..self.hinges * r.end])?;
+            shard.first_solve(&actions[self.shape * r.start..self.shape * r.end])?;
         }
         Ok(())
     }
@@ -300,7 +300,7 @@ impl Backend for GpuBackend {
             ));
         }
         for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
-            shard.load(&state.part(r.clone(), self.hinges))?;
+            shard.load(&state.part(r.clone(), self.shape))?;
         }
         Ok(())
     }
@@ -314,10 +314,10 @@ impl Backend for GpuBackend {
     }
 
     fn step(&mut self, actions: &[f64]) -> Result<StepOutput> {
-        check_actions(actions, self.batch, self.hinges)?;
+        check_actions(actions, self.batch, self.shape)?;
         // Every shard's kernels are queued before any read-back waits for them.
         for (shard, r) in self.shards.iter_mut().zip(&self.ranges) {
-            shard.launch(&actions[self.hinges * r.start..self.hinges * r.end])?;
+            shard.launch(&actions[self.shape * r.start..self.shape * r.end])?;
         }
         let mut all: Option<StepOutput> = None;
         for shard in &mut self.shards {

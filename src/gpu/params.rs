@@ -70,13 +70,6 @@ impl Default for GpuSolve {
 /// Refuses what the kernels do not implement or cannot hold: the CPU's other null rules,
 /// too many hinges, and solve settings out of range.
 pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()> {
-    if cfg.swimmer.extension().is_some() {
-        return Err(invalid(
-            "swimmer.extension",
-            "extensible links",
-            "the GPU kernels place rigid links only; extensible bodies run on the CPU backend",
-        ));
-    }
     if let Some(k) = cfg.shared_fluid {
         return Err(invalid("shared_fluid", k, "swimmers in one fluid run on the CPU backend only"));
     }
@@ -97,6 +90,15 @@ pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()>
     let hinges = cfg.swimmer.hinges();
     if hinges > MAX_HINGES as usize {
         return Err(invalid("hinges", hinges, format!("the GPU kernels support at most {MAX_HINGES}")));
+    }
+    // The kernels hold the whole shape (angles and strains) in arrays of MAX_HINGES.
+    let shape = cfg.swimmer.shape_len();
+    if shape > MAX_HINGES as usize {
+        return Err(invalid(
+            "swimmer.extension",
+            format!("{hinges} angles and {} strains", shape - hinges),
+            format!("the GPU kernels hold at most {MAX_HINGES} shape variables"),
+        ));
     }
     if !(solve.tolerance.is_finite() && solve.tolerance > 0.0) {
         return Err(invalid("gpu.tolerance", solve.tolerance, "must be positive"));
@@ -135,6 +137,7 @@ pub(super) fn layout_of(cfg: &BatchConfig, solve: &GpuSolve, disc: &Discretizati
     }
     Ok(Layout {
         hinges: sw.hinges(),
+        shape: sw.shape_len(),
         vertices: sw.vertices_count(),
         links: sw.links(),
         nf,
@@ -188,6 +191,10 @@ impl Params {
         p.upper = bounds.upper as f32;
         p.min_dist = cfg.null_rule.min_vertex_distance.unwrap_or(0.0) as f32;
         p.length = sw.length() as f32;
+        if let Some(e) = sw.extension() {
+            p.strain = e.strain as f32;
+            p.strain_rate = (e.rate * cfg.omega_hat) as f32;
+        }
         Ok(p)
     }
 

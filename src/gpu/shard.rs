@@ -153,7 +153,13 @@ impl Shard {
     /// shape check is submitted alone first and the strokes it refused are planned on the host
     /// ([`Self::plan_held_strokes`]) before the substeps run.
     fn run(&mut self, actions: &[f64], first_solve: bool) -> Result<()> {
-        let scaled: Vec<f32> = actions.iter().map(|a| (a.clamp(-1.0, 1.0) * self.cfg.omega_hat) as f32).collect();
+        // Hinge rates and strain rates have bounds of their own (Swimmer::scale_action).
+        let sw = self.cfg.swimmer;
+        let scaled: Vec<f32> = actions
+            .chunks(self.layout.shape)
+            .flat_map(|a| sw.scale_action(a, self.cfg.omega_hat))
+            .map(|r| r as f32)
+            .collect();
         self.ctx.queue.write_buffer(&self.buffers.act, 0, bytemuck::cast_slice(&scaled));
         let solves = if first_solve { Solves::First } else { Solves::All };
         if self.cfg.null_rule.at_bound == AtBound::Stop {
@@ -200,7 +206,7 @@ impl Shard {
             return Ok(());
         }
         let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
-        let (l, n) = (self.layout, self.layout.hinges);
+        let (l, n) = (self.layout, self.layout.shape);
         let per_swimmer = 2 * self.substeps * n;
         for b in refused {
             let state = state_of(&sw[b * l.sw_stride() + l.y0()..][..l.state_len()], self.time);
@@ -224,7 +230,7 @@ impl Shard {
     /// Submits the kernels of one RL step under `actions` (the shard's own) without waiting
     /// for them; [`Self::collect`] reads the step back.
     pub fn launch(&mut self, actions: &[f64]) -> Result<()> {
-        check_actions(actions, self.batch, self.layout.hinges)?;
+        check_actions(actions, self.batch, self.layout.shape)?;
         self.steps += 1;
         if self.lose_device_at == Some(self.steps) {
             self.ctx.device.destroy();
@@ -249,7 +255,7 @@ impl Shard {
             failures: Vec::new(),
             substeps: 0,
             pose: vec![0.0; 3 * self.batch],
-            theta: vec![0.0; l.hinges * self.batch],
+            theta: vec![0.0; l.shape * self.batch],
         };
         let mut put_back = Vec::new();
         // The swimmers whose stroke was refused at a wall or the plate.
@@ -263,7 +269,7 @@ impl Shard {
             let res = out.max_residual[b];
             let contact = failed && flag(&swu, b, FLAG_CONTACT) == 1;
             let touching = if contact {
-                self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
+                self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.shape..(b + 1) * l.shape])
             } else {
                 None
             };
@@ -288,9 +294,7 @@ impl Shard {
                     ),
                 });
             } else if (self.obstacle.is_some() || self.wall.is_some())
-                && self
-                    .touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.hinges..(b + 1) * l.hinges])
-                    .is_some()
+                && self.touches_wall(&out.pose[3 * b..3 * b + 3], &out.theta[b * l.shape..(b + 1) * l.shape]).is_some()
             {
                 // With a wall or the plate the step's end is checked too, as the CPU's `advance_in_fluid`
                 // does (the end of the last substep is no stage's start, so no kernel saw it):
@@ -298,7 +302,7 @@ impl Shard {
                 let start = o + l.ystart();
                 let y = &sw[start..start + l.state_len()];
                 out.pose[3 * b..3 * b + 3].copy_from_slice(&[f64::from(y[0]), f64::from(y[1]), f64::from(y[2])]);
-                for (t, &v) in out.theta[b * l.hinges..(b + 1) * l.hinges].iter_mut().zip(&y[3..]) {
+                for (t, &v) in out.theta[b * l.shape..(b + 1) * l.shape].iter_mut().zip(&y[3..]) {
                     *t = f64::from(v);
                 }
                 (out.null[b], out.contact[b]) = (true, true);
@@ -321,7 +325,7 @@ impl Shard {
     /// Swimmer `b`'s pose, angles, GMRES iterations, largest residual and mean vertex
     /// pressures from the read-backs `sw` and `swu` into `out`.
     fn read_swimmer(&self, out: &mut StepOutput, b: usize, sw: &[f32], swu: &[u32]) {
-        let (l, n, v) = (self.layout, self.layout.hinges, self.layout.vertices);
+        let (l, n, v) = (self.layout, self.layout.shape, self.layout.vertices);
         let o = b * l.sw_stride();
         let y = &sw[o + l.y0()..][..l.state_len()];
         for (t, &x) in out.pose[3 * b..3 * b + 3].iter_mut().chain(&mut out.theta[b * n..(b + 1) * n]).zip(y) {
@@ -342,7 +346,7 @@ impl Shard {
     /// (copied aside on the device), so their step is the one already read into `out`; `sw` and
     /// `swu` are that first read-back.
     fn yield_at_walls(&mut self, out: &mut StepOutput, mut refused: Vec<usize>, sw: &[f32], swu: &[u32]) -> Result<()> {
-        let (l, n, v) = (self.layout, self.layout.hinges, self.layout.vertices);
+        let (l, n, v) = (self.layout, self.layout.shape, self.layout.vertices);
         let per_swimmer = 2 * self.substeps * n;
         let Some(warm_starts) = self.warm_starts.as_ref() else { return Ok(()) };
         let mut copy = self.ctx.device.create_command_encoder(&Default::default());
@@ -448,7 +452,7 @@ impl Shard {
     /// Runs the first solve of an RL step only (shape check, prepare, assemble, GMRES, finish
     /// of stage 0), leaving the state unchanged; for the kernel parity tests.
     pub fn first_solve(&mut self, actions: &[f64]) -> Result<()> {
-        check_actions(actions, self.batch, self.layout.hinges)?;
+        check_actions(actions, self.batch, self.layout.shape)?;
         // Stage 0 writes only the midpoint state, so y0 (the state) is unchanged.
         self.run(actions, true)
     }
@@ -490,7 +494,7 @@ impl Backend for Shard {
             return Err(invalid("swimmer", i, format!("the batch has {} swimmers", self.batch)));
         }
         crate::error::check_len("pose", pose, 3)?;
-        crate::error::check_len("theta", theta, self.layout.hinges)?;
+        crate::error::check_len("theta", theta, self.layout.shape)?;
         crate::error::check_finite("pose", pose)?;
         crate::error::check_finite("theta", theta)?;
         // Only this swimmer's state block: the others' solver state (their warm starts) stays.
@@ -531,7 +535,7 @@ impl Backend for Shard {
     fn state(&self) -> Result<BatchState> {
         let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
         let l = self.layout;
-        let n = l.hinges;
+        let n = l.shape;
         let mut out = BatchState {
             pose: Vec::with_capacity(3 * self.batch),
             theta: Vec::with_capacity(n * self.batch),

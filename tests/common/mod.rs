@@ -14,7 +14,11 @@ pub fn random_shape(sw: &Swimmer, rng: &mut StdRng, fraction: f64) -> Vec<f64> {
     let b = sw.bounds(BoundKind::default()).unwrap();
     loop {
         let half = 0.5 * (b.upper - b.lower) * fraction;
-        let delta: Vec<f64> = (0..sw.hinges()).map(|_| rng.random_range(-half..half)).collect();
+        // Angles, then (extensible links) strains within the same fraction of their bound.
+        let strain = sw.extension().map_or(0.0, |e| e.strain * fraction);
+        let delta: Vec<f64> = (0..sw.shape_len())
+            .map(|i| if i < sw.hinges() { rng.random_range(-half..half) } else { rng.random_range(-strain..strain) })
+            .collect();
         let theta = match sw.topology() {
             Topology::Chain | Topology::Star => delta,
             Topology::Ring => sw.closed_shape_near(&delta).unwrap(),
@@ -26,7 +30,8 @@ pub fn random_shape(sw: &Swimmer, rng: &mut StdRng, fraction: f64) -> Vec<f64> {
 }
 
 pub fn random_rates(sw: &Swimmer, theta: &[f64], rng: &mut StdRng) -> Vec<f64> {
-    let a: Vec<f64> = (0..sw.hinges()).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let a: Vec<f64> = (0..sw.shape_len()).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let a = sw.scale_action(&a, 1.0);
     let mut out = vec![0.0; a.len()];
     sw.admissible_rates(theta, &a, 1.0, &mut out);
     out
@@ -73,14 +78,15 @@ pub fn cpu_step_of(
     i: usize,
     rl_step: f64,
 ) -> (Pose, Vec<f64>, Vec<f64>, bool) {
-    let nh = sw.hinges();
+    let nh = sw.shape_len();
     let theta = state.theta[i * nh..(i + 1) * nh].to_vec();
     let pose = Pose { x: state.pose[3 * i], y: state.pose[3 * i + 1], heading: state.pose[3 * i + 2] };
-    let raw = &actions[i * nh..(i + 1) * nh];
+    // Strain rates have their own bound (Omega_hat = 1 here).
+    let raw = sw.scale_action(&actions[i * nh..(i + 1) * nh], 1.0);
     let mut rates = vec![0.0; nh];
-    sw.admissible_rates(&theta, raw, 1.0, &mut rates);
+    sw.admissible_rates(&theta, &raw, 1.0, &mut rates);
     let st = chemoswim::sim::dynamics::State { pose, theta: theta.clone(), time: 0.0 };
-    let law = |_t: f64, th: &[f64], out: &mut [f64]| sw.admissible_rates(th, raw, 1.0, out);
+    let law = |_t: f64, th: &[f64], out: &mut [f64]| sw.admissible_rates(th, &raw, 1.0, out);
     let null = !stepper.shape_path_admissible(&st, rl_step, &law);
     if null {
         rates.iter_mut().for_each(|r| *r = 0.0);

@@ -1,5 +1,5 @@
 //! The solve in SIMD lanes (`LaneSolver`) against the scalar f64 solve on random swimmers:
-//! chain and ring, free space, an ambient flow, a wall with its steric force, the plate's
+//! chain and ring (and extensible bodies), free space, an ambient flow, a wall with its steric force, the plate's
 //! tangent-plane images; fewer swimmers than lanes; a swimmer in contact beside healthy ones.
 
 mod common;
@@ -130,6 +130,40 @@ fn lanes_match_the_scalar_solve_for_rings() {
     for kind in kinds() {
         check(Swimmer::ring(20).unwrap(), Around::Free, QuadratureWeights::Trapezoid, kind.lanes(), kind, 4);
         check(Swimmer::ring(20).unwrap(), Around::Flow, QuadratureWeights::Uniform, 1, kind, 5);
+    }
+}
+
+/// Stretching links: each lane carries its own quadrature weights (they stretch with its
+/// links), so lane mates of different lengths solve as they would alone.
+#[test]
+fn lanes_match_the_scalar_solve_for_extensible_bodies() {
+    let extension = chemoswim::sim::swimmer::Extension { strain: 0.3, rate: 1.0 };
+    for kind in kinds() {
+        let w = kind.lanes();
+        check(
+            Swimmer::chain(9).unwrap().with_extension(extension).unwrap(),
+            Around::Free,
+            QuadratureWeights::Trapezoid,
+            w,
+            kind,
+            10,
+        );
+        check(
+            Swimmer::ring(20).unwrap().with_extension(extension).unwrap(),
+            Around::Plate,
+            QuadratureWeights::Uniform,
+            w,
+            kind,
+            11,
+        );
+        check(
+            Swimmer::star(3, 3, 1.0).unwrap().with_extension(extension).unwrap(),
+            Around::Flow,
+            QuadratureWeights::Trapezoid,
+            3,
+            kind,
+            12,
+        );
     }
 }
 

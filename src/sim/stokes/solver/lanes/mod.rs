@@ -132,6 +132,9 @@ struct LaneWork {
     system: LaneBuf,
     /// One row of kernel values: `xx, xy, yy`, `nq` lane vectors each.
     kernel: LaneBuf,
+    /// With extensible links, each lane's own quadrature weights (they stretch with the
+    /// links): the members' then the owners'.
+    weights: LaneBuf,
     /// The force points' `x` then `y` (`m` each), then the quadrature points' (`nq` each).
     points: LaneBuf,
 }
@@ -172,6 +175,14 @@ impl LaneSolver {
             work: LaneWork {
                 system: LaneBuf::new(n * (n + 1), w),
                 kernel: LaneBuf::new(3 * nq, w),
+                weights: LaneBuf::new(
+                    if solver.swimmer.extension().is_some() {
+                        solver.disc.members.len() + solver.disc.owners.len()
+                    } else {
+                        0
+                    },
+                    w,
+                ),
                 points: LaneBuf::new(2 * (m + nq), w),
             },
             source: Vec::with_capacity(w),
@@ -203,9 +214,7 @@ impl LaneSolver {
     /// Whether `solver`'s settings can be solved in lanes at all: the direct solve without hard
     /// contact.
     pub fn solves(solver: &Solver) -> bool {
-        matches!(solver.mode, SolveMode::Fast)
-            && solver.hard_contact.rule.is_none()
-            && solver.swimmer.extension().is_none()
+        matches!(solver.mode, SolveMode::Fast) && solver.hard_contact.rule.is_none()
     }
 
     /// What [`Solver::solve_motion`] gives, for up to [`Self::lanes`] swimmers at once:
@@ -342,8 +351,25 @@ fn assemble_lanes<const W: usize>(lanes: &mut LaneSolver, solvers: &[&Solver]) {
             points[2 * m + nq + q][l] = x[1];
         }
     }
+    // Stretching links: each lane's weights, as its own solver scaled them when it placed the
+    // body (the same values, so the same bits as its scalar assembly).
+    let stretched = solvers[src[0]].swimmer.extension().is_some();
+    let weights = lanes.work.weights.view::<W>();
+    if stretched {
+        let nm = disc.members.len();
+        for (l, &i) in src.iter().enumerate() {
+            let own = &solvers[i].disc;
+            for (k, &(_, w)) in own.members.iter().enumerate() {
+                weights[k][l] = w;
+            }
+            for (k, &(_, w)) in own.owners.iter().enumerate() {
+                weights[nm + k][l] = w;
+            }
+        }
+    }
+    let lane_weights = stretched.then(|| weights.split_at(disc.members.len()));
     let system = lanes.work.system.view::<W>();
-    rows::assemble::<W>(&shape, points, lanes.work.kernel.view::<W>(), system);
+    rows::assemble::<W>(&shape, lane_weights, points, lanes.work.kernel.view::<W>(), system);
     let s = n + 1;
     for (l, &i) in src.iter().enumerate() {
         let own = &solvers[i].system;

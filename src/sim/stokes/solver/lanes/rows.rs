@@ -7,13 +7,18 @@ use super::LaneShape;
 use crate::sim::stokes::kernel::INV_8PI;
 use crate::sim::stokes::medium::{Medium, brinkman_plane_velocity_block};
 
+/// Each lane's own weights of the members and of the owners (extensible links).
+pub(super) type LaneWeights<'a, const W: usize> = (&'a [[f64; W]], &'a [[f64; W]]);
+
 /// Fills the no-slip and balance rows of the augmented lane systems `system` (`n` rows of
 /// `n + 1` lane vectors; the right-hand side column is left alone) from the lanes' `points`
 /// (force points' `x`, `y`, then quadrature points' `x`, `y`), using `kernel` (`3 nq` lane
-/// vectors) for one row's kernel values.
+/// vectors) for one row's kernel values. `lane_weights` (the members' and the owners'
+/// weights per lane) replaces the shared weights of `shape` when the links stretch.
 #[inline(always)]
 pub(super) fn assemble<const W: usize>(
     shape: &LaneShape,
+    lane_weights: Option<LaneWeights<W>>,
     points: &[[f64; W]],
     kernel: &mut [[f64; W]],
     system: &mut [[f64; W]],
@@ -69,11 +74,25 @@ pub(super) fn assemble<const W: usize>(
         let row_y = &mut rest[..s];
         for j in 0..m {
             let (mut axx, mut axy, mut ayy) = ([0.0; W], [0.0; W], [0.0; W]);
-            for &(q, w) in &shape.members[shape.member_start[j]..shape.member_start[j + 1]] {
-                for l in 0..W {
-                    axx[l] += kxx[q][l] * w;
-                    axy[l] += kxy[q][l] * w;
-                    ayy[l] += kyy[q][l] * w;
+            let range = shape.member_start[j]..shape.member_start[j + 1];
+            match lane_weights {
+                None => {
+                    for &(q, w) in &shape.members[range] {
+                        for l in 0..W {
+                            axx[l] += kxx[q][l] * w;
+                            axy[l] += kxy[q][l] * w;
+                            ayy[l] += kyy[q][l] * w;
+                        }
+                    }
+                }
+                Some((member_w, _)) => {
+                    for (&(q, _), w) in shape.members[range.clone()].iter().zip(&member_w[range]) {
+                        for l in 0..W {
+                            axx[l] += kxx[q][l] * w[l];
+                            axy[l] += kxy[q][l] * w[l];
+                            ayy[l] += kyy[q][l] * w[l];
+                        }
+                    }
                 }
             }
             row_x[2 * j] = axx;
@@ -96,12 +115,15 @@ pub(super) fn assemble<const W: usize>(
     }
     for q in 0..nq {
         let (x, y) = (qx[q], qy[q]);
-        for &(j, w) in &shape.owners[shape.owner_start[q]..shape.owner_start[q + 1]] {
+        let range = shape.owner_start[q]..shape.owner_start[q + 1];
+        for (o, &(j, w)) in range.clone().zip(&shape.owners[range]) {
+            // The lane's own weight when the links stretch.
+            let w = lane_weights.map_or([w; W], |(_, owner_w)| owner_w[o]);
             for l in 0..W {
-                system[2 * m * s + 2 * j][l] += w;
-                system[(2 * m + 1) * s + 2 * j + 1][l] += w;
-                system[(2 * m + 2) * s + 2 * j][l] -= w * y[l];
-                system[(2 * m + 2) * s + 2 * j + 1][l] += w * x[l];
+                system[2 * m * s + 2 * j][l] += w[l];
+                system[(2 * m + 1) * s + 2 * j + 1][l] += w[l];
+                system[(2 * m + 2) * s + 2 * j][l] -= w[l] * y[l];
+                system[(2 * m + 2) * s + 2 * j + 1][l] += w[l] * x[l];
             }
         }
     }

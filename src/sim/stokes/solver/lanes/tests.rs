@@ -9,7 +9,7 @@ use crate::sim::swimmer::{Pose, Swimmer};
 fn shapes(sw: &Swimmer, lanes: usize) -> Vec<(Pose, Vec<f64>, Vec<f64>)> {
     (0..lanes)
         .map(|l| {
-            let n = sw.hinges();
+            let n = sw.shape_len();
             let theta: Vec<f64> = (0..n).map(|i| 0.3 * (0.7 * i as f64 + l as f64).sin()).collect();
             let theta = match sw.topology() {
                 crate::sim::swimmer::Topology::Chain | crate::sim::swimmer::Topology::Star => theta,
@@ -58,7 +58,10 @@ fn assembly_is_bitwise<const W: usize>(make: &dyn Fn() -> Solver) {
 #[test]
 fn lane_assembly_is_the_scalar_assembly_bit_for_bit() {
     let cfg = DiscretizationConfig::default();
-    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
+    let extension = crate::sim::swimmer::Extension { strain: 0.3, rate: 1.0 };
+    let stretching =
+        [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()].map(|s| s.with_extension(extension).unwrap());
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()].into_iter().chain(stretching) {
         assembly_is_bitwise::<4>(&|| Solver::new(sw, &cfg, 0.8).unwrap());
         assembly_is_bitwise::<4>(&|| {
             Solver::new(sw, &cfg, 0.8)

@@ -472,6 +472,67 @@ fn a_held_push_past_the_bounds_pays_when_asked() {
     assert!(err.contains("bound_push"), "{err}");
 }
 
+/// `reward.turn = k`: a step taken pays k times its axis's turn rate `|d phi| / (Omega_hat
+/// tau)`, the axis measured before and after the step as the progress reward takes it (chain,
+/// ring, star, under the pressure and the progress rewards); no price when the body does not
+/// turn (a mirror-symmetric stroke of a chain from the straight shape keeps its axis), and a
+/// negative price is refused by name.
+#[test]
+fn a_turning_step_pays_when_asked() {
+    use chemoswim::env::RewardMeasure;
+    for (name, measure) in [
+        ("skill-chain-forward", RewardMeasure::Pressure),
+        ("skill-ring-forward", RewardMeasure::Progress),
+        ("skill-star-forward", RewardMeasure::Progress),
+    ] {
+        let mut s = shipped(name);
+        s.batch = 1;
+        s.env.reward.measure = measure;
+        let n = s.swimmer.build().unwrap().shape_len();
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(5);
+        let mut turned = 0;
+        for _ in 0..10 {
+            let a: Vec<f64> = (0..n).map(|_| rand::RngExt::random_range(&mut rng, -0.5..0.5)).collect();
+            let step = |turn: Option<f64>| {
+                let mut s = s.clone();
+                s.env.reward.turn = turn;
+                let mut e = s.build_cpu(1).unwrap();
+                let before = e.axis(0);
+                let out = e.step(&a).unwrap();
+                let after = e.axis(0);
+                let phi =
+                    (before[0] * after[1] - before[1] * after[0]).atan2(before[0] * after[0] + before[1] * after[1]);
+                (f64::from(out.rewards[0]), out.info[0].null, phi)
+            };
+            let (plain, null, phi) = step(None);
+            let (paid, ..) = step(Some(2.0));
+            if null {
+                assert_eq!(plain, paid, "{name}: a null step pays no turn");
+                continue;
+            }
+            let want = 2.0 * phi.abs() / (s.omega_hat * s.time.rl_step);
+            assert!((plain - paid - want).abs() < 1e-4 * want.max(1.0), "{name}: {plain} - {paid} vs {want}");
+            turned += usize::from(phi.abs() > 1e-6);
+        }
+        assert!(turned >= 5, "{name}: only {turned} steps turned the axis: the test would compare nothing");
+    }
+    // A stroke symmetric about the chain's perpendicular bisector (equal end angles) from the
+    // straight shape: the axis keeps its direction.
+    let mut s = shipped("skill-chain-forward");
+    s.batch = 1;
+    s.env.reward.turn = Some(2.0);
+    let mut a = vec![0.0; 9];
+    (a[0], a[8]) = (0.5, 0.5);
+    let mut e = s.build_cpu(1).unwrap();
+    let paid = e.step(&a).unwrap().rewards[0];
+    s.env.reward.turn = None;
+    let plain = s.build_cpu(1).unwrap().step(&a).unwrap().rewards[0];
+    assert!((plain - paid).abs() < 1e-5, "a straight stroke: {plain} vs {paid}");
+    s.env.reward.turn = Some(-1.0);
+    let err = s.build_cpu(1).err().unwrap().to_string();
+    assert!(err.contains("reward.turn"), "{err}");
+}
+
 /// `reward.measure = "progress"`: a step pays lambda times the centroid's velocity along the
 /// body's rear-to-front axis at its start (in Omega_hat L), for the chain and the ring; the
 /// same stroke rewarded backward pays the opposite, a mirrored stroke the same.

@@ -73,6 +73,13 @@ pub struct RewardConfig {
     /// (no null reward tells it): this points it back inside. None: nothing.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bound_push: Option<f64>,
+    /// A step taken (not null) pays `turn` times how fast the body's axis (rear to front, as
+    /// [`RewardMeasure::Progress`] takes it) turned over the step, `|d phi| / (Omega_hat tau)`:
+    /// neither reward measure minds a skill that swims in circles (a lopsided body does), and
+    /// a primitive should swim straight. It prices the axis's wobble within a stroke too.
+    /// None: nothing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub turn: Option<f64>,
     /// What a (not null) step is rewarded for: the tip pressure difference (the paper's) or
     /// the progress along the body's axis.
     #[serde(default, skip_serializing_if = "is_pressure")]
@@ -112,6 +119,7 @@ impl Default for RewardConfig {
             null_reward: None,
             null_overshoot: None,
             bound_push: None,
+            turn: None,
             measure: RewardMeasure::Pressure,
         }
     }
@@ -261,6 +269,11 @@ impl VecEnv {
                 cfg.reward.polarity,
                 format!("must be below N = {}", swimmer.hinges()),
             ));
+        }
+        if let Some(k) = cfg.reward.turn
+            && !(k.is_finite() && k >= 0.0)
+        {
+            return Err(invalid("reward.turn", k, "must be finite and not negative"));
         }
         for (key, k) in
             [("reward.null_overshoot", cfg.reward.null_overshoot), ("reward.bound_push", cfg.reward.bound_push)]
@@ -672,11 +685,11 @@ impl VecEnv {
                 (self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n]), self.state.pose[3 * i + 2])
             })
             .collect();
-        // The body's axis at the step's start, for the progress reward only.
-        let axes: Vec<[f64; 2]> = match self.cfg.reward.measure {
-            RewardMeasure::Pressure => Vec::new(),
-            RewardMeasure::Progress => (0..b).map(|i| self.axis(i)).collect(),
-        };
+        // The body's axis at the step's start, for the progress reward and the turn's price.
+        let progress = self.cfg.reward.measure == RewardMeasure::Progress;
+        let turn = self.cfg.reward.turn;
+        let axes: Vec<[f64; 2]> =
+            if progress || turn.is_some() { (0..b).map(|i| self.axis(i)).collect() } else { Vec::new() };
         // The start's angles, for the overshoot penalty only.
         let r = &self.cfg.reward;
         let theta0 =
@@ -720,12 +733,18 @@ impl VecEnv {
                 };
                 (null_reward - over) as f32
             } else {
-                let earned = if let Some(e) = axes.get(i) {
-                    let progress = ((c[0] - c0[0]) * e[0] + (c[1] - c0[1]) * e[1]) / self.rl_step;
-                    self.cfg.reward.lambda * progress / self.cfg.omega_hat
-                } else {
-                    scale * dp
+                let mut earned = match axes.get(i) {
+                    Some(e) if progress => {
+                        let along = ((c[0] - c0[0]) * e[0] + (c[1] - c0[1]) * e[1]) / self.rl_step;
+                        self.cfg.reward.lambda * along / self.cfg.omega_hat
+                    }
+                    _ => scale * dp,
                 };
+                if let (Some(k), Some(e0)) = (turn, axes.get(i)) {
+                    let e1 = self.axis(i);
+                    let turned = (e0[0] * e1[1] - e0[1] * e1[0]).atan2(e0[0] * e1[0] + e0[1] * e1[1]);
+                    earned -= k * turned.abs() / (self.cfg.omega_hat * self.rl_step);
+                }
                 match (self.cfg.reward.bound_push, theta0.get(i * n..(i + 1) * n)) {
                     (Some(k), Some(theta)) => (earned - self.overshoot(k, theta, &a[i * n..(i + 1) * n])) as f32,
                     _ => earned as f32,

@@ -97,25 +97,40 @@ fn the_six_chain_primitives_follow_their_symmetries() {
 
 #[test]
 fn ring_primitive_k_swims_along_polarity_k() {
+    // The deterministic ring policy reaches a pinched shape (two vertices at the minimum
+    // distance) after 41 steps and stays there; measure before.
+    ring_primitives_swim_along_their_polarities("ring-forward", "skill-ring-forward", 40);
+}
+
+/// The extensible ring's primitives turn the strains with the angles (each link's strain goes
+/// with the link): primitive k is the shipped skill's motion turned by 2 pi k / N as well.
+/// Measured over 30 steps: between steps 30 and 40 the `stop` rule holds a strain or a vertex
+/// pair in one relabelling and not in another (a bound met within round-off), and primitives 5
+/// and 10 then part from 0 and 15 by 4.5 % in speed and 0.012 rad in direction.
+#[test]
+fn extensible_ring_primitive_k_swims_along_polarity_k() {
+    ring_primitives_swim_along_their_polarities("extensible-ring-forward", "skill-extensible-ring-forward", 30);
+}
+
+fn ring_primitives_swim_along_their_polarities(policy: &str, scenario: &str, steps: usize) {
     use chemoswim::hierarchy::primitives::RingPrimitives;
-    let skill = Policy::load(&root().join("policies/ring-forward")).unwrap();
+    let skill = Policy::load(&root().join("policies").join(policy)).unwrap();
     let prims = RingPrimitives::new(skill).unwrap();
     let n = prims.len();
-    let text = std::fs::read_to_string(root().join("configs/scenarios/skill-ring-forward.toml")).unwrap();
+    let text = std::fs::read_to_string(root().join(format!("configs/scenarios/{scenario}.toml"))).unwrap();
     let mut s = Scenario::from_toml(&text).unwrap();
     let ks = [0usize, 1, 5, 10, 15];
     s.batch = ks.len();
     let mut env = s.build_cpu(2).unwrap();
+    // Observations per ring (angles, and strains when the links stretch).
+    let d = env.observations().len() / ks.len();
     let start: Vec<[f64; 2]> = (0..ks.len()).map(|i| env.centroid(i)).collect();
-    // The deterministic ring policy reaches a pinched shape (two vertices at the minimum
-    // distance) after 41 steps and stays there; measure before.
-    let steps = 40;
     for _ in 0..steps {
         let obs = env.observations();
         let a: Vec<f64> = ks
             .iter()
             .enumerate()
-            .flat_map(|(i, &k)| prims.act(k, &obs[i * n..(i + 1) * n]).into_iter().map(f64::from).collect::<Vec<_>>())
+            .flat_map(|(i, &k)| prims.act(k, &obs[i * d..(i + 1) * d]).into_iter().map(f64::from).collect::<Vec<_>>())
             .collect();
         env.step(&a).unwrap();
     }
@@ -124,7 +139,7 @@ fn ring_primitive_k_swims_along_polarity_k() {
     let dir0 = disp[0][1].atan2(disp[0][0]);
     let speed0 = disp[0][0].hypot(disp[0][1]);
     eprintln!("displacements {disp:?}");
-    assert!(speed0 > 0.05, "primitive 0 swims: {speed0}");
+    assert!(speed0 > 0.05, "{policy}: primitive 0 swims: {speed0}");
     for (i, &k) in ks.iter().enumerate().skip(1) {
         // Relabelling the regular polygon's vertices by k rotates it by 2 pi k / N, so primitive
         // k's motion is primitive 0's rotated by that angle (up to RK2's reference point, as
@@ -136,6 +151,6 @@ fn ring_primitive_k_swims_along_polarity_k() {
         let speed = disp[i][0].hypot(disp[i][1]);
         eprintln!("k = {k}: direction turned {turn:.4} rad, expected {want:.4}; speed ratio {:.5}", speed / speed0);
         // Measured: direction within 2e-4 rad, speed within 3.3e-4.
-        assert!(err.abs() < 2e-3 && (speed / speed0 - 1.0).abs() < 2e-3, "k = {k}");
+        assert!(err.abs() < 2e-3 && (speed / speed0 - 1.0).abs() < 2e-3, "{policy}: k = {k}");
     }
 }

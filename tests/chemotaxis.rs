@@ -126,6 +126,7 @@ fn the_upper_level_trains_and_resumes_exactly() {
             progress: false,
             max_iterations: max,
             extend_to: None,
+            set: Vec::new(),
         };
         train(&cfg, &opts).unwrap();
         runs

@@ -246,6 +246,7 @@ fn run_options(
         progress: false,
         max_iterations: max,
         extend_to: None,
+        set: Vec::new(),
     }
 }
 

@@ -734,6 +734,7 @@ fn train_on_both(text: &str) -> Vec<Vec<chemoswim::hierarchy::train::Metrics>> {
             progress: false,
             max_iterations: None,
             extend_to: None,
+            set: Vec::new(),
         };
         let summary = train(&cfg, &opts).unwrap();
         assert_eq!(summary.iterations, 3, "{tag}");

@@ -46,6 +46,7 @@ fn opts(runs: &Path, resume: Option<PathBuf>, max: Option<usize>) -> RunOptions 
         progress: false,
         max_iterations: max,
         extend_to: None,
+        set: Vec::new(),
     }
 }
 
@@ -87,6 +88,46 @@ fn a_finished_run_trains_on_to_a_new_total() {
     let fewer = RunOptions { extend_to: Some(5), ..opts(&runs, Some(dir.clone()), None) };
     let err = train(&cfg, &fewer).unwrap_err().to_string();
     assert!(err.contains("has done 6"), "{err}");
+    std::fs::remove_dir_all(runs).unwrap();
+}
+
+/// `--set` on a resumed run: the reward's turn price switched on from iteration 5 (a key the
+/// frozen config left out), recorded in the frozen config, in `changes.log` and in the
+/// policy's config; a misspelled key, a path that is not there and a bad value are refused by
+/// name and leave the run as it was.
+#[test]
+fn a_resumed_run_takes_new_settings() {
+    let cfg = TrainConfig::from_toml(SMALL, Path::new(".")).unwrap();
+    let runs = tmp("set");
+    train(&cfg, &opts(&runs, None, None)).unwrap();
+    let dir = runs.join("small");
+    let frozen = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let with = |set: &[(&str, &str)], total: usize| RunOptions {
+        extend_to: Some(total),
+        set: set.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect(),
+        ..opts(&runs, Some(dir.clone()), None)
+    };
+    // (A value out of range is refused where the environment is built from it, by its name.)
+    for (set, why) in [
+        (("scenario.env.reward.trun", "2.0"), "--set"),
+        (("scenario.nope.turn", "2.0"), "no `nope`"),
+        (("scenario.env.reward.turn", "-1"), "reward.turn"),
+        (("name", "\"other\""), "keeps its name"),
+    ] {
+        let err = train(&cfg, &with(&[set], 6)).unwrap_err().to_string();
+        assert!(err.contains(why) && err.contains(set.0.rsplit('.').next().unwrap()), "{set:?}: {err}");
+    }
+    assert_eq!(std::fs::read_to_string(dir.join("config.toml")).unwrap(), frozen, "a refused change leaves the run");
+    assert!(!dir.join("changes.log").exists());
+    let summary = train(&cfg, &with(&[("scenario.env.reward.turn", "2.0"), ("ppo.epochs", "3")], 6)).unwrap();
+    assert_eq!(summary.iterations, 6);
+    let changed = TrainConfig::from_file(&dir.join("config.toml")).unwrap();
+    assert_eq!(changed.scenario().unwrap().env.reward.turn, Some(2.0));
+    assert_eq!(changed.ppo.epochs, 3);
+    let log = std::fs::read_to_string(dir.join("changes.log")).unwrap();
+    assert_eq!(log, "from iteration 5: scenario.env.reward.turn = 2.0\nfrom iteration 5: ppo.epochs = 3\n");
+    let policy = std::fs::read_to_string(dir.join("policy/policy.json")).unwrap();
+    assert!(policy.contains("\"turn\": 2.0"), "the policy records the setting it ended with");
     std::fs::remove_dir_all(runs).unwrap();
 }
 

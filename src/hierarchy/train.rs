@@ -157,6 +157,25 @@ pub struct RunOptions {
     /// A resumed run's new total of iterations (a finished run trains on; the learning rate's
     /// schedule stretches to the new total). None: the frozen config's.
     pub extend_to: Option<usize>,
+    /// Settings a resumed run changes from here on, as (dotted key into its frozen config,
+    /// TOML value): e.g. `scenario.env.reward.turn` = `20`. Recorded in the frozen config and,
+    /// with the iteration they start at, in the run's `changes.log`.
+    pub set: Vec<(String, String)>,
+}
+
+/// `frozen` with `set` applied (each key into the config as its file holds it; a missing last
+/// key is added, so an optional setting can be switched on), validated.
+fn with_settings(frozen: &TrainConfig, set: &[(String, String)], dir: &Path) -> Result<TrainConfig> {
+    let mut doc = toml::Value::try_from(frozen).map_err(|e| invalid("config", &frozen.name, e.to_string()))?;
+    for (key, value) in set {
+        let slot = crate::util::dotted::slot(&mut doc, key, true).map_err(|why| invalid("--set", key, why))?;
+        *slot = crate::util::dotted::parse_value(value);
+    }
+    let text = toml::to_string(&doc).map_err(|e| invalid("config", &frozen.name, e.to_string()))?;
+    TrainConfig::from_toml(&text, dir).map_err(|why| {
+        let keys: Vec<&str> = set.iter().map(|(k, _)| k.as_str()).collect();
+        invalid("--set", keys.join(", "), why)
+    })
 }
 
 /// The swimmers' environment of a training config.
@@ -208,10 +227,12 @@ impl TrainEnv {
 /// Trains (or resumes) a run: `runs/<name>/` gets the frozen config, `metrics.jsonl`,
 /// checkpoints and at the end the policy (see [`crate::rl::train`]).
 pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
-    let (dir, cfg, resume) = match &opts.resume {
+    // `resumed`: for a resumed run, whether it changes its total or settings.
+    let (dir, cfg, resumed) = match &opts.resume {
         Some(dir) => {
             let path = dir.join("config.toml");
             let mut frozen = TrainConfig::from_file(&path)?;
+            let mut changed = false;
             if let Some(total) = opts.extend_to.filter(|&t| t != frozen.iterations) {
                 let done = crate::rl::checkpoint::read_latest(dir)?.1.iteration;
                 if total < done {
@@ -221,13 +242,19 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
                         format!("the run in {} has done {done} already", dir.display()),
                     ));
                 }
-                // The frozen config records the new total, so that a later resume keeps it.
                 frozen.iterations = total;
                 frozen.validate()?;
-                let text = toml::to_string(&frozen).map_err(|e| invalid("config", &frozen.name, e.to_string()))?;
-                write_atomic(&path, text.as_bytes()).map_err(|e| io_error(&path, &e))?;
+                changed = true;
             }
-            (dir.clone(), frozen, true)
+            if !opts.set.is_empty() {
+                let name = frozen.name.clone();
+                frozen = with_settings(&frozen, &opts.set, dir)?;
+                if frozen.name != name {
+                    return Err(invalid("--set", "name", "a run keeps its name (its folder's)"));
+                }
+                changed = true;
+            }
+            (dir.clone(), frozen, Some(changed))
         }
         None => {
             cfg.validate()?;
@@ -252,10 +279,27 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
             std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| io_error(&dir, &e))?;
             let text = toml::to_string(&cfg).map_err(|e| invalid("config", &cfg.name, e.to_string()))?;
             write_atomic(&dir.join("config.toml"), text.as_bytes()).map_err(|e| io_error(&dir, &e))?;
-            (dir, cfg, false)
+            (dir, cfg, None)
         }
     };
     let mut env = TrainEnv::build(&cfg, &opts.backend)?;
+    if resumed == Some(true) {
+        // The frozen config records the new total and settings, so that a later resume keeps
+        // them: written once all of them are checked and the environment is built from them.
+        let path = dir.join("config.toml");
+        let text = toml::to_string(&cfg).map_err(|e| invalid("config", &cfg.name, e.to_string()))?;
+        write_atomic(&path, text.as_bytes()).map_err(|e| io_error(&path, &e))?;
+        if !opts.set.is_empty() {
+            let done = crate::rl::checkpoint::read_latest(&dir)?.1.iteration;
+            let log = dir.join("changes.log");
+            let mut lines = std::fs::read_to_string(&log).unwrap_or_default();
+            for (k, v) in &opts.set {
+                lines.push_str(&format!("from iteration {}: {k} = {v}\n", done + 1));
+            }
+            write_atomic(&log, lines.as_bytes()).map_err(|e| io_error(&log, &e))?;
+        }
+    }
+    let resume = resumed.is_some();
     let control = RunControl { stop: opts.stop.clone(), progress: opts.progress, max_iterations: opts.max_iterations };
     crate::rl::train::train(&dir, resume, env.rl(), &cfg.settings(), &cfg, &control)
 }

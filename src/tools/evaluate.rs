@@ -836,18 +836,8 @@ pub fn solid_outlines(scenario: &Scenario, bounds: ((f64, f64), (f64, f64))) -> 
 pub fn scenario_with(text: &str, key: &str, value: f64) -> Result<Scenario> {
     let bad = |why: String| invalid("param", key, why);
     let mut doc: toml::Value = toml::from_str(text).map_err(|e| bad(format!("the scenario does not parse: {e}")))?;
-    let mut slot = &mut doc;
-    for part in key.split('.') {
-        slot = match slot {
-            toml::Value::Table(t) => t.get_mut(part).ok_or_else(|| bad(format!("the scenario has no `{part}`")))?,
-            toml::Value::Array(a) => {
-                let k: usize = part.parse().map_err(|_| bad(format!("`{part}` must be an index into an array")))?;
-                let n = a.len();
-                a.get_mut(k).ok_or_else(|| bad(format!("index {k} is past the array's {n} entries")))?
-            }
-            _ => return Err(bad(format!("`{part}` is below a value, not a table"))),
-        };
-    }
+    let slot = crate::util::dotted::slot(&mut doc, key, false)
+        .map_err(|why| bad(why.replace("there is no", "the scenario has no")))?;
     *slot = match slot {
         toml::Value::Integer(_) if value.fract() == 0.0 && value.abs() < 9e15 => toml::Value::Integer(value as i64),
         toml::Value::Float(_) | toml::Value::Integer(_) => toml::Value::Float(value),

@@ -29,6 +29,11 @@ pub struct Args {
     /// Override the run name.
     #[arg(long)]
     name: Option<PathBuf>,
+    /// With --resume: change a setting of the run from here on, KEY=VALUE with KEY dotted into
+    /// its frozen config (e.g. `scenario.env.reward.turn=20`); repeatable. Recorded in the
+    /// run's config.toml and changes.log.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// Backend of the swimmers: cpu (f64, default) or gpu (f32).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: BackendArg,
@@ -235,6 +240,20 @@ pub fn collect(a: Args) -> Result<Option<Missing>> {
     collect_seeds(&a, &cfg, &seeds)
 }
 
+/// The `--set KEY=VALUE` pairs (resumed runs only: a new run takes its config file).
+fn settings(a: &Args) -> Result<Vec<(String, String)>> {
+    if !a.set.is_empty() && a.resume.is_none() {
+        bail!("--set changes a resumed run (--resume DIR); a new run takes its settings from --config");
+    }
+    a.set
+        .iter()
+        .map(|kv| match kv.split_once('=') {
+            Some((k, v)) if !k.trim().is_empty() => Ok((k.trim().to_string(), v.trim().to_string())),
+            _ => bail!("--set {kv}: expected KEY=VALUE (e.g. scenario.env.reward.turn=20)"),
+        })
+        .collect()
+}
+
 pub fn run(a: Args) -> Result<()> {
     // A task of a seeds job names its seed: it trains that one.
     if let (Some(seeds), None) = (&a.seeds, a.seed) {
@@ -267,6 +286,7 @@ pub fn run(a: Args) -> Result<()> {
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
         max_iterations: a.stop_after,
         extend_to: a.resume.as_ref().and(a.iterations),
+        set: settings(&a)?,
     };
     let summary = train(&cfg, &opts).with_context(|| match &resume {
         Some(dir) => format!("--resume {}", dir.display()),

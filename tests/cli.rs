@@ -359,3 +359,35 @@ fn adapters_lists_what_each_backend_takes() {
         );
     }
 }
+
+/// Without `--primitives`, `eval` takes the shipped primitives of the scenario's body: an
+/// extensible ring swims `policies/extensible-ring-forward` (the rigid ring's skill senses no
+/// strains); a rigid ring keeps `policies/ring-forward`. Read off the plan of a dry run.
+#[test]
+fn eval_takes_the_primitives_of_the_scenarios_body() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let dir = std::env::temp_dir().join(format!("chemoswim-body-prims-{}", std::process::id()));
+    for (scenario, want, not) in [
+        ("static-source-extensible-ring", "policies/extensible-ring-forward", "policies/ring-forward"),
+        ("static-source-ring", "policies/ring-forward", "extensible-ring-forward"),
+    ] {
+        let out = dir.join(scenario);
+        let (ok, _, err) = run(&[
+            "eval",
+            "--scenario",
+            &format!("{root}/configs/scenarios/{scenario}.toml"),
+            "--policy",
+            &format!("{root}/policies/ring-chemotaxis"),
+            "--samples",
+            "2",
+            "--slurm",
+            "--dry-run",
+            "--output",
+            out.to_str().unwrap(),
+        ]);
+        assert!(ok, "{scenario}: {err}");
+        let plan = std::fs::read_to_string(out.join("plan.json")).unwrap();
+        assert!(plan.contains(want) && !plan.contains(not), "{scenario}: {plan}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -5,7 +5,7 @@
 
 use chemoswim::env::{EnvBackend, EnvSnapshot, Scenario, VecEnv};
 use chemoswim::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv, HighState};
-use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+use chemoswim::hierarchy::primitives::{default_primitives_of, load_primitives};
 use chemoswim::rl::env::{ActionSpace, RlEnv};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyUntypedArrayMethods};
@@ -215,7 +215,7 @@ impl HighLevelEnvCore {
         let topology = sc.swimmer.topology;
         let dirs: Vec<PathBuf> = match primitives {
             Some(p) => p.into_iter().map(PathBuf::from).collect(),
-            None => default_primitives(topology),
+            None => default_primitives_of(topology, sc.swimmer.extension.is_some()),
         };
         let prims = load_primitives(topology, &dirs).map_err(err)?;
         let low = sc.build(&self::backend(backend, threads.max(1))?).map_err(|e| err(format!("{scenario}: {e}")))?;

@@ -418,6 +418,17 @@ pub fn default_primitives(topology: Topology) -> Vec<PathBuf> {
     names.iter().map(|n| base.join(n)).collect()
 }
 
+/// The shipped primitives of a body: [`default_primitives`], except that a ring with
+/// extensible links takes `policies/extensible-ring-forward` (the rigid ring's skill senses
+/// no strains).
+pub fn default_primitives_of(topology: Topology, extensible: bool) -> Vec<PathBuf> {
+    let mut dirs = default_primitives(topology);
+    if extensible && topology == Topology::Ring {
+        dirs = dirs.iter().map(|d| d.with_file_name("extensible-ring-forward")).collect();
+    }
+    dirs
+}
+
 /// Loads the primitives of `topology` from policy folders (chain: forward, left-forward;
 /// ring: the polarity-0 skill), each set optionally followed by a confined skill's folder.
 pub fn load_primitives(topology: Topology, dirs: &[PathBuf]) -> Result<Primitives> {

@@ -6,7 +6,7 @@
 use crate::env::{EnvBackend, Scenario, VecEnv};
 use crate::error::{Result, invalid, io_error};
 use crate::hierarchy::chemotaxis::{HighLevelConfig, HighLevelEnv};
-use crate::hierarchy::primitives::{default_primitives, load_primitives};
+use crate::hierarchy::primitives::{default_primitives_of, load_primitives};
 use crate::rl::config::{NetConfig, PpoConfig};
 use crate::rl::env::RlEnv;
 use crate::rl::train::{RunControl, TrainSettings};
@@ -209,7 +209,8 @@ impl TrainEnv {
             return Err(invalid("high.relocate", "set", "moves free-space sources only, not a channel's"));
         }
         let topology = env.swimmer().topology();
-        let dirs = high.primitives.clone().unwrap_or_else(|| default_primitives(topology));
+        let extensible = env.swimmer().extension().is_some();
+        let dirs = high.primitives.clone().unwrap_or_else(|| default_primitives_of(topology, extensible));
         let prims = load_primitives(topology, &dirs)?;
         let h = HighLevelEnv::new(env, prims, high.clone())?;
         Ok(TrainEnv::High(Box::new(h)))

@@ -5,7 +5,7 @@ use crate::args::{BackendArg, Format, choose_backend, print_json};
 use crate::slurm::{self, Missing, SlurmArgs};
 use anyhow::{Context, Result, bail};
 use chemoswim::env::Scenario;
-use chemoswim::hierarchy::primitives::{Primitives, default_primitives, load_primitives};
+use chemoswim::hierarchy::primitives::{Primitives, default_primitives_of, load_primitives};
 use chemoswim::hierarchy::train::Policy;
 use chemoswim::rl::artifact::file_crc32;
 use chemoswim::sim::swimmer::Topology;
@@ -91,7 +91,16 @@ impl EvalArgs {
     }
 
     fn primitive_dirs(&self, topology: Topology) -> Vec<PathBuf> {
-        self.primitives.clone().unwrap_or_else(|| default_primitives(topology))
+        self.primitives.clone().unwrap_or_else(|| default_primitives_of(topology, false))
+    }
+
+    /// Without `--primitives`, the shipped ones of the scenario's body (an extensible ring's
+    /// own skill), named as if given.
+    fn for_body(mut self, sc: &Scenario) -> Self {
+        if self.primitives.is_none() {
+            self.primitives = Some(default_primitives_of(sc.swimmer.topology, sc.swimmer.extension.is_some()));
+        }
+        self
     }
 
     /// How the samples are split and kept; the plan records the primitives' folders and the
@@ -158,8 +167,9 @@ pub struct EvalCmd {
     format: Format,
 }
 
-pub fn run(a: EvalCmd) -> Result<Option<Missing>> {
+pub fn run(mut a: EvalCmd) -> Result<Option<Missing>> {
     let (_, sc) = Scenario::read(&a.scenario)?;
+    a.eval = a.eval.for_body(&sc);
     let topology = sc.swimmer.topology;
     // Read the primitives once up front: a bad folder fails before any sample runs.
     a.eval.primitives(topology).context("--primitives")?;
@@ -230,8 +240,9 @@ pub struct SweepCmd {
     format: Format,
 }
 
-pub fn run_sweep(a: SweepCmd) -> Result<Option<Missing>> {
+pub fn run_sweep(mut a: SweepCmd) -> Result<Option<Missing>> {
     let (text, sc) = Scenario::read(&a.scenario)?;
+    a.eval = a.eval.for_body(&sc);
     let (controller, opts) = a.eval.resolve()?;
     // The x axis in units of the swimming speed when the swept value is a speed.
     let speed = a

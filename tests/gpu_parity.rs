@@ -576,6 +576,20 @@ fn steps_agree_extensible() {
     end_to_end(Swimmer::ring(20).unwrap().with_extension(extension).unwrap(), 30, 30, false);
 }
 
+/// A shape the kernels' per-invocation arrays cannot hold (a ring of 40 links with a strain
+/// each: 80 shape variables, 64 at most) is refused by name, not truncated.
+#[test]
+fn the_gpu_refuses_a_shape_it_cannot_hold() {
+    let Some(ctx) = gpu() else { return };
+    let extension = chemoswim::sim::swimmer::Extension { strain: 0.3, rate: 1.0 };
+    let sw = Swimmer::ring(40).unwrap().with_extension(extension).unwrap();
+    let err = GpuBackend::new(ctx, BatchConfig::new(sw), GpuSolve::default(), &BatchState::rest(&sw, 2))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("swimmer.extension") && err.contains("64 shape variables"), "{err}");
+}
+
 /// The `stop` rule holds strains at their bound as it holds angles (the host plans the held
 /// stroke; the extensible ring's skill scenarios run under it).
 #[test]

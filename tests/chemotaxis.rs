@@ -445,3 +445,32 @@ fn reached_targets_move_on_and_survive_a_checkpoint() {
     let err = HighLevelEnv::new(s.build_cpu(1).unwrap(), prims(), cfg).err().unwrap().to_string();
     assert!(err.contains("high.relocate.distance"), "{err}");
 }
+
+/// Each outcome reports the share of its low-level steps that were null: small for the shipped
+/// chain primitives, near 1 when the joint bound is so tight (theta_hat = 0.01 under the
+/// paper's `null` rule) that every stroke is refused; a stuck swimmer shows as stuck.
+#[test]
+fn an_outcome_says_how_many_of_its_steps_were_null() {
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    use chemoswim::tools::evaluate::{EvalOptions, run_baseline};
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios/static-source-chain.toml"),
+    )
+    .unwrap();
+    let mut s = Scenario::from_toml(&text).unwrap();
+    s.success.time_limit = 20.0;
+    let prims =
+        || load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
+    let opts = EvalOptions { samples: 2, seed: 1, threads: 2, gpu: None, progress: false };
+    let (free, _) = run_baseline(&s, prims(), &opts, 5).unwrap();
+    let mut tight = s.clone();
+    tight.swimmer.bound = chemoswim::sim::swimmer::BoundKind::Symmetric { theta_hat: Some(0.01) };
+    tight.null_rule.at_bound = chemoswim::sim::dynamics::AtBound::Null;
+    let (held, _) = run_baseline(&tight, prims(), &opts, 5).unwrap();
+    for (report, lo, hi) in [(&free, 0.0, 0.2), (&held, 0.9, 1.0)] {
+        for o in &report.outcomes {
+            let f = o.null_fraction.expect("a sample that ran has a null fraction");
+            assert!((lo..=hi).contains(&f), "{}: null fraction {f}", report.scenario);
+        }
+    }
+}

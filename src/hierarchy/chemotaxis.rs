@@ -237,6 +237,9 @@ pub struct HighLevelEnv {
     first_index: usize,
     /// Low-level steps each swimmer still swims its squeezed stroke (confined skill only).
     squeezing: Vec<usize>,
+    /// Null low-level steps of each swimmer since this environment was built (a diagnostic,
+    /// not checkpointed).
+    null_steps: Vec<u64>,
 }
 
 /// The high level's own state, saved in checkpoints beside the swimmers'.
@@ -307,6 +310,7 @@ impl HighLevelEnv {
             draws: vec![0; b],
             sample_seed,
             low_steps: 0,
+            null_steps: vec![0; b],
             tolerate_failures: false,
             failed: vec![None; b],
             sources,
@@ -388,6 +392,12 @@ impl HighLevelEnv {
     /// The first failure of each swimmer (with [`Self::tolerate_failures`]).
     pub fn failures(&self) -> &[Option<String>] {
         &self.failed
+    }
+
+    /// Each swimmer's null low-level steps (strokes refused or held still) since this
+    /// environment was built.
+    pub fn null_steps(&self) -> &[u64] {
+        &self.null_steps
     }
 
     /// The low-level environment.
@@ -548,6 +558,9 @@ impl RlEnv for HighLevelEnv {
                 self.failed[f.index].get_or_insert_with(|| f.reason.clone());
             }
             nulls += out.info.iter().filter(|x| x.null).count();
+            for (count, info) in self.null_steps.iter_mut().zip(&out.info) {
+                *count += u64::from(info.null);
+            }
             last = out.info;
         }
         let rewards: Vec<f32> =

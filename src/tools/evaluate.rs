@@ -42,6 +42,10 @@ pub struct Outcome {
     /// wall); the other samples run on.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub failure: Option<String>,
+    /// The share of its low-level steps that were null (refused, or held still by the `stop`
+    /// rule) until it ended: near 1, a swimmer that is stuck rather than slow.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub null_fraction: Option<f64>,
 }
 
 /// An `f64` that is finite or +infinity, written as JSON's `null` when infinite (as
@@ -264,6 +268,9 @@ pub fn run_chunk(
     let mut min_d = vec![f64::INFINITY; count];
     let mut last_d = vec![f64::INFINITY; count];
     let mut tracked = vec![(0.0f64, 0usize); count];
+    // Null and all low-level steps of each sample while it runs.
+    let mut nulls = vec![(0u64, 0u64); count];
+    let interval = (dt / h.inner().rl_step()).round() as u64;
     let mut traj: Trajectories = h.positions().iter().map(|c| vec![(0.0, c[0], c[1])]).collect();
     let steps = (limit / dt).ceil() as u64;
     let bar = crate::util::progress::bar(progress, 0, steps, "steps");
@@ -297,6 +304,7 @@ pub fn run_chunk(
                 done[i] = true;
                 continue;
             }
+            nulls[i] = (h.null_steps()[i], nulls[i].1 + interval);
             traj[i].push((t, c[0], c[1]));
             let d = (c[0] - target[0]).hypot(c[1] - target[1]);
             min_d[i] = min_d[i].min(d);
@@ -326,6 +334,7 @@ pub fn run_chunk(
             min_distance: min_d[i],
             tracking_error: (tracking && tracked[i].1 > 0).then(|| tracked[i].0 / tracked[i].1 as f64),
             failure: h.failures()[i].clone(),
+            null_fraction: (nulls[i].1 > 0).then(|| nulls[i].0 as f64 / nulls[i].1 as f64),
         })
         .collect();
     Ok(EvalChunk { first, outcomes, trajectories: traj, end_time: t, wall_seconds: t0.elapsed().as_secs_f64() })

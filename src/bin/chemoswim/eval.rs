@@ -318,12 +318,13 @@ fn print_eval(report: &EvalReport) {
             "timeout"
         };
         println!(
-            "  sample {:>2}: {:<9} time {:>7}  closest {:.3}  final {:.3}",
+            "  sample {:>2}: {:<9} time {:>7}  closest {:.3}  final {:.3}  null {}",
             o.sample,
             end,
             o.time_to_target.map_or("-".into(), |t| format!("{t:.1}")),
             o.min_distance,
-            o.final_distance
+            o.final_distance,
+            o.null_fraction.map_or("-".into(), |f| format!("{f:.2}"))
         );
     }
     for o in report.outcomes.iter().filter(|o| o.failure.is_some()) {

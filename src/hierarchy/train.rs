@@ -228,14 +228,19 @@ impl TrainEnv {
 /// Trains (or resumes) a run: `runs/<name>/` gets the frozen config, `metrics.jsonl`,
 /// checkpoints and at the end the policy (see [`crate::rl::train`]).
 pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
-    // `resumed`: for a resumed run, whether it changes its total or settings.
+    // `resumed`: for a resumed run, whether it changes its total or settings, and (when it
+    // may) the iterations its last checkpoint has done, read once.
     let (dir, cfg, resumed) = match &opts.resume {
         Some(dir) => {
             let path = dir.join("config.toml");
             let mut frozen = TrainConfig::from_file(&path)?;
             let mut changed = false;
+            let done = if opts.extend_to.is_some() || !opts.set.is_empty() {
+                crate::rl::checkpoint::read_latest(dir)?.1.iteration
+            } else {
+                0
+            };
             if let Some(total) = opts.extend_to.filter(|&t| t != frozen.iterations) {
-                let done = crate::rl::checkpoint::read_latest(dir)?.1.iteration;
                 if total < done {
                     return Err(invalid(
                         "iterations",
@@ -255,7 +260,7 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
                 }
                 changed = true;
             }
-            (dir.clone(), frozen, Some(changed))
+            (dir.clone(), frozen, Some((changed, done)))
         }
         None => {
             cfg.validate()?;
@@ -284,14 +289,13 @@ pub fn train(cfg: &TrainConfig, opts: &RunOptions) -> Result<RunSummary> {
         }
     };
     let mut env = TrainEnv::build(&cfg, &opts.backend)?;
-    if resumed == Some(true) {
+    if let Some((true, done)) = resumed {
         // The frozen config records the new total and settings, so that a later resume keeps
         // them: written once all of them are checked and the environment is built from them.
         let path = dir.join("config.toml");
         let text = toml::to_string(&cfg).map_err(|e| invalid("config", &cfg.name, e.to_string()))?;
         write_atomic(&path, text.as_bytes()).map_err(|e| io_error(&path, &e))?;
         if !opts.set.is_empty() {
-            let done = crate::rl::checkpoint::read_latest(&dir)?.1.iteration;
             let log = dir.join("changes.log");
             let mut lines = std::fs::read_to_string(&log).unwrap_or_default();
             for (k, v) in &opts.set {

@@ -40,7 +40,7 @@ if [ ! -x "$BIN_DIR/chemoswim" ] && [ -f .gpu-bin.tar.xz ]; then
   tar -xJf .gpu-bin.tar.xz
 fi
 BIN="$BIN_DIR/chemoswim"
-for f in "$BIN" "$BIN_DIR/gpu_parity" "$BIN_DIR/gpu_plate" "$BIN_DIR/gpu_wall"; do
+for f in "$BIN" "$BIN_DIR/gpu_parity" "$BIN_DIR/gpu_plate" "$BIN_DIR/gpu_wall" "$BIN_DIR/gpu_contact"; do
   [ -x "$f" ] || { stamp "missing executable $f (run scripts/gpu-bundle.sh and carry .gpu-bin.tar.xz)"; exit 1; }
 done
 
@@ -56,7 +56,7 @@ stamp "adapters: $(head -1 "$OUT/adapters.txt")"
 
 # Parity suites: CI=true makes a missing adapter a failure; full length.
 if [ "$QUICK" = 1 ]; then parity_env=""; else parity_env="CHEMOSWIM_FULL_PARITY=1"; fi
-for suite in gpu_parity gpu_plate gpu_wall; do
+for suite in gpu_parity gpu_plate gpu_wall gpu_contact; do
   env CI=true $parity_env timeout "$(within 150)" "$BIN_DIR/$suite" --test-threads 4 > "$OUT/$suite.txt" 2>&1
   stamp "$suite exit $? ($(grep -h 'test result' "$OUT/$suite.txt" | tail -1))"
 done

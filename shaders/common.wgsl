@@ -26,8 +26,11 @@ struct Params {
     // A star's arms and links per arm (arms == 1: a chain or ring, no branch at the hub).
     // shape: the shape variables, the angles then (extensible links, shape > hinges) one
     // strain per link, bounded by |strain| <= strain, each strain rate by strain_rate.
+    // hard_contact == 1: the `constrain` contact rule (contact.wgsl), vertices within
+    // contact_reach of the floor or the plate held out of it by normal forces of at most
+    // contact_force each.
     arms: u32, arm_links: u32, shape: u32, strain: f32,
-    strain_rate: f32, pad0: u32, pad1: u32, pad2: u32,
+    strain_rate: f32, hard_contact: u32, contact_reach: f32, contact_force: f32,
 };
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -38,7 +41,9 @@ struct Params {
 // Per swimmer, FLAGS_LEN u32 at off_flags(b) + FLAG_*: null, iterations, failed, contact (a
 // vertex at or below the wall, or on or inside the plate, in some solve of the step; the
 // swimmer is failed with it), planned (the host wrote the step's rates into the stroke plan:
-// the `stop` rule), and the substeps done so far in the step.
+// the `stop` rule), the substeps done so far in the step, and (hard contact) the system GMRES
+// solves now: 0 the stage's own, 1..3 the mobility's unit load j - 1, 4 and above none (the
+// contact kernel steps it on, see contact.wgsl).
 @group(0) @binding(2) var<storage, read_write> swu: array<u32>;
 // Per swimmer geometry: links (8 each: direction, start, psi, deformation velocity of the
 // start, stretch l / l_0) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf) |
@@ -48,7 +53,8 @@ struct Params {
 // Per swimmer: the n x n matrix, row-major; matrix-free, only the 3 balance rows and the
 // diagonal (4 n values), the no-slip rows being recomputed in every product.
 @group(0) @binding(4) var<storage, read_write> mat: array<f32>;
-// Per swimmer rhs (n) | x (n) | Krylov basis ((restart + 1) n).
+// Per swimmer rhs (n) | x (n) | Krylov basis ((restart + 1) n); with hard contact then the
+// mobility's unit load (n) | its three responses (3 n) | their residuals (3) and a spare.
 @group(0) @binding(5) var<storage, read_write> vecs: array<f32>;
 // Discretization, u32: force_link | quad_link | member_start | member_q | owner_start | owner_j | vertex_point.
 @group(0) @binding(6) var<storage, read> tab_u: array<u32>;
@@ -68,13 +74,14 @@ const WORKGROUP_SIZE: u32 = 64u;
 // Workgroups per row of a dispatch with one workgroup per swimmer.
 const GROUPS_PER_ROW: u32 = 65535u;
 // The per-swimmer flags in swu.
-const FLAGS_LEN: u32 = 6u;
+const FLAGS_LEN: u32 = 7u;
 const FLAG_NULL: u32 = 0u;
 const FLAG_ITERATIONS: u32 = 1u;
 const FLAG_FAILED: u32 = 2u;
 const FLAG_CONTACT: u32 = 3u;
 const FLAG_PLANNED: u32 = 4u;
 const FLAG_SUBSTEP: u32 = 5u;
+const FLAG_SOLVE: u32 = 6u;
 // Kinds of the ambient flow, the first value of a swimmer's flow block (stored as f32).
 const FLOW_NONE: u32 = 0u;
 const FLOW_UNIFORM: u32 = 1u;
@@ -118,10 +125,13 @@ fn diagonal(b: u32, i: u32) -> f32 {
     if (P.matrix_free == 1u) { return mat[off_mat(b) + 3u * P.n + i]; }
     return mat[off_mat(b) + i * P.n + i];
 }
-fn vec_stride() -> u32 { return (P.restart + 3u) * P.n; }
+fn vec_stride() -> u32 { return (P.restart + 3u) * P.n + select(0u, 4u * P.n + 4u, P.hard_contact == 1u); }
 fn off_rhs(b: u32) -> u32 { return b * vec_stride(); }
 fn off_x(b: u32) -> u32 { return off_rhs(b) + P.n; }
 fn off_v(b: u32, j: u32) -> u32 { return off_rhs(b) + (2u + j) * P.n; }
+fn off_unit_rhs(b: u32) -> u32 { return off_rhs(b) + (P.restart + 3u) * P.n; }
+fn off_unit_x(b: u32, j: u32) -> u32 { return off_unit_rhs(b) + (1u + j) * P.n; }
+fn off_unit_residual(b: u32, j: u32) -> u32 { return off_unit_rhs(b) + 4u * P.n + j; }
 
 fn t_force_link() -> u32 { return 0u; }
 fn t_quad_link() -> u32 { return P.nf; }
@@ -530,12 +540,28 @@ fn orient(a: vec2<f32>, b: vec2<f32>, c: vec2<f32>) -> f32 {
     return (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
 }
 
+// Whether c lies in the box spanned by a and b (within tol).
+fn on_segment_box(a: vec2<f32>, b: vec2<f32>, c: vec2<f32>, tol: f32) -> bool {
+    return all(c >= min(a, b) - vec2<f32>(tol)) && all(c <= max(a, b) + vec2<f32>(tol));
+}
+
+// The CPU's segments_intersect (src/sim/swimmer.rs) in f32: a proper crossing (both pairs of
+// orientations strictly of opposite signs), or an end point on the other segment. The
+// tolerances are f32's counterparts of the CPU's, scaled by the contour length: a plain sign
+// test would take the round-off orientations of collinear links (a chain passing through its
+// straight shape) for a crossing.
 fn segments_cross(p1: vec2<f32>, p2: vec2<f32>, q1: vec2<f32>, q2: vec2<f32>) -> bool {
+    let tol = 1e-6 * P.length * P.length;
+    let near = 1e-6 * P.length;
     let d1 = orient(q1, q2, p1);
     let d2 = orient(q1, q2, p2);
     let d3 = orient(p1, p2, q1);
     let d4 = orient(p1, p2, q2);
-    return (d1 * d2 <= 0.0) && (d3 * d4 <= 0.0);
+    if (((d1 > tol && d2 < -tol) || (d1 < -tol && d2 > tol)) && ((d3 > tol && d4 < -tol) || (d3 < -tol && d4 > tol))) {
+        return true;
+    }
+    return (abs(d1) <= tol && on_segment_box(q1, q2, p1, near)) || (abs(d2) <= tol && on_segment_box(q1, q2, p2, near))
+        || (abs(d3) <= tol && on_segment_box(p1, p2, q1, near)) || (abs(d4) <= tol && on_segment_box(p1, p2, q2, near));
 }
 
 // The null-action test of a shape: bounds, link crossing, optional smallest vertex distance.

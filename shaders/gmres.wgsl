@@ -2,6 +2,8 @@
 // K x = rhs, warm-started from the x already there (the previous solve's). A cycle that finds
 // the residual already below tolerance returns at once, so the host can dispatch a fixed
 // number of cycles per solve. Loop counts per invocation stay far below lavapipe's 65,535.
+// With hard contact the swimmer's FLAG_SOLVE names the system: the stage's own (0), the
+// mobility's unit load into response j - 1 (j = 1..3, contact.wgsl), or none (4 and above).
 
 var<workgroup> red: array<f32, WORKGROUP_SIZE>;
 var<workgroup> w: array<f32, MAX_SYSTEM>;
@@ -117,14 +119,15 @@ fn apply(b: u32, tid: u32, src: u32, pre: bool) {
     workgroupBarrier();
 }
 
-// Writes r = rhs - K x into basis vector 0 and returns (|r|^2, |rhs|^2) summed over the group.
-fn residual(b: u32, tid: u32) -> vec2<f32> {
+// Writes r = rhs - K x (x at xo, rhs at ro) into basis vector 0 and returns (|r|^2, |rhs|^2)
+// summed over the group.
+fn residual(b: u32, tid: u32, xo: u32, ro: u32) -> vec2<f32> {
     let n = P.n;
-    apply(b, tid, off_x(b), false);
+    apply(b, tid, xo, false);
     var pr = 0.0;
     var pb = 0.0;
     for (var i = tid; i < n; i += WORKGROUP_SIZE) {
-        let bi = vecs[off_rhs(b) + i];
+        let bi = vecs[ro + i];
         pb += bi * bi;
         let s = bi - w[i];
         vecs[off_v(b, 0u) + i] = s;
@@ -133,12 +136,23 @@ fn residual(b: u32, tid: u32) -> vec2<f32> {
     return vec2<f32>(reduce_sum(tid, pr), reduce_sum(tid, pb));
 }
 
+// The relative residual of the system `slot` (the stage's own in sw, a unit response's beside it).
+fn write_residual(b: u32, slot: u32, r: f32) {
+    if (slot == 0u) { sw[off_residual(b)] = r; } else { vecs[off_unit_residual(b, slot - 1u)] = r; }
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
     let b = swimmer_of(wid);
     if (b >= P.batch) { return; }
     let n = P.n;
     let m = P.restart;
+    if (tid == 0u) { stop_flag = select(0u, swu[off_flags(b) + FLAG_SOLVE], P.hard_contact == 1u); }
+    let slot = workgroupUniformLoad(&stop_flag);
+    if (slot >= 4u) { return; }
+    // The stage's system, or the unit load into response slot - 1.
+    let xo = select(off_x(b), off_unit_x(b, slot - 1u), slot > 0u);
+    let ro = select(off_rhs(b), off_unit_rhs(b), slot > 0u);
     for (var i = tid; i < n; i += WORKGROUP_SIZE) {
         let d = diagonal(b, i);
         dinv[i] = select(1.0, 1.0 / d, abs(d) > 1e-30);
@@ -148,18 +162,18 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         for (var e = tid; e < n * n; e += WORKGROUP_SIZE) { kmat[e] = mat[km + e]; }
     }
     workgroupBarrier();
-    let r0 = residual(b, tid);
+    let r0 = residual(b, tid, xo, ro);
     var beta = sqrt(r0.x);
     let bnorm = max(sqrt(r0.y), 1e-30);
     // A zero right-hand side (a null step without flow) has the solution zero, whatever the
     // warm start was.
     if (sqrt(r0.y) < 1e-30) {
-        for (var i = tid; i < n; i += WORKGROUP_SIZE) { vecs[off_x(b) + i] = 0.0; }
+        for (var i = tid; i < n; i += WORKGROUP_SIZE) { vecs[xo + i] = 0.0; }
         beta = 0.0;
     }
     if (tid == 0u) {
         stop_flag = select(0u, 1u, beta <= P.tol * bnorm);
-        sw[off_residual(b)] = beta / bnorm;
+        write_residual(b, slot, beta / bnorm);
     }
     if (workgroupUniformLoad(&stop_flag) == 1u) { return; }
     for (var i = tid; i < n; i += WORKGROUP_SIZE) { vecs[off_v(b, 0u) + i] /= beta; }
@@ -227,12 +241,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     for (var e = tid; e < n; e += WORKGROUP_SIZE) {
         var s = 0.0;
         for (var i = 0u; i < done; i++) { s += yv[i] * vecs[off_v(b, i) + e]; }
-        vecs[off_x(b) + e] += dinv[e] * s;
+        vecs[xo + e] += dinv[e] * s;
     }
     storageBarrier();
-    let r1 = residual(b, tid);
+    let r1 = residual(b, tid, xo, ro);
     if (tid == 0u) {
         swu[off_flags(b) + FLAG_ITERATIONS] += done;
-        sw[off_residual(b)] = sqrt(r1.x) / bnorm;
+        write_residual(b, slot, sqrt(r1.x) / bnorm);
     }
 }

@@ -72,7 +72,7 @@ fn every_wgsl_struct_matches_its_host_mirror() {
 type HostOffset = fn(&Layout, usize, usize) -> usize;
 
 /// Every offset function of the prelude with the host's offset it must equal.
-const OFFSETS: [(&str, HostOffset); 37] = [
+const OFFSETS: [(&str, HostOffset); 40] = [
     ("state_len", |l, _, _| l.state_len()),
     ("sw_stride", |l, _, _| l.sw_stride()),
     ("off_y0", |l, b, _| b * l.sw_stride() + l.y0()),
@@ -99,6 +99,9 @@ const OFFSETS: [(&str, HostOffset); 37] = [
     ("off_rhs", |l, b, _| b * l.vec_stride() + l.rhs()),
     ("off_x", |l, b, _| b * l.vec_stride() + l.x()),
     ("off_v", |l, b, j| b * l.vec_stride() + l.v(j)),
+    ("off_unit_rhs", |l, b, _| b * l.vec_stride() + l.unit_rhs()),
+    ("off_unit_x", |l, b, j| b * l.vec_stride() + l.unit_x(j)),
+    ("off_unit_residual", |l, b, j| b * l.vec_stride() + l.unit_residual(j)),
     ("t_force_link", |l, _, _| l.force_link()),
     ("t_quad_link", |l, _, _| l.quad_link()),
     ("t_member_start", |l, _, _| l.member_start()),
@@ -237,7 +240,8 @@ fn sizes(layout: &Layout) -> HashMap<String, i64> {
 }
 
 /// Layouts with sizes distinct from one another, so that an offset reading the wrong size
-/// shows; stored and matrix-free, rigid and extensible (a strain per link after the angles).
+/// shows; stored and matrix-free, rigid and extensible (a strain per link after the angles),
+/// with and without the hard contact's mobility vectors.
 fn sample_layouts() -> [Layout; 4] {
     let chain = Layout {
         hinges: 7,
@@ -251,6 +255,7 @@ fn sample_layouts() -> [Layout; 4] {
         matrix_free: false,
         members: 41,
         owners: 43,
+        hard_contact: false,
     };
     let ring = Layout {
         hinges: 20,
@@ -264,8 +269,9 @@ fn sample_layouts() -> [Layout; 4] {
         matrix_free: true,
         members: 243,
         owners: 247,
+        hard_contact: true,
     };
-    [chain, ring, Layout { matrix_free: true, ..chain }, Layout { shape: 15, ..chain }]
+    [chain, ring, Layout { matrix_free: true, ..chain }, Layout { shape: 15, hard_contact: true, ..chain }]
 }
 
 #[test]
@@ -336,8 +342,13 @@ fn every_kernel_has_its_entry_point_and_workgroup_size() {
         .filter_map(|e| {
             let path = e.unwrap().path();
             let stem = path.file_stem()?.to_str()?.to_string();
-            // The prelude and GMRES's two reductions are loaded with the kernels, not alone.
-            (path.extension()? == "wgsl" && stem != "common" && !stem.starts_with("reduce_")).then_some(stem)
+            // The prelude, GMRES's two reductions and the plate's outline are loaded with the
+            // kernels, not alone.
+            (path.extension()? == "wgsl"
+                && stem != "common"
+                && stem != "plate_geometry"
+                && !stem.starts_with("reduce_"))
+            .then_some(stem)
         })
         .collect();
     files.sort();

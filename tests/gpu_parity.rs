@@ -551,6 +551,31 @@ fn the_gpu_refuses_the_integrator_it_does_not_implement() {
     assert!(err.contains("time.integrator") && err.contains("rk4") && err.contains("CPU"), "{err}");
 }
 
+/// A stroke through the straight shape: a chain bent evenly by 0.05 at every hinge
+/// straightening at half the full rate passes through collinear links within the step. The
+/// GPU's crossing test once took their round-off orientations for a crossing and refused the
+/// stroke; now both backends admit it (and a folding stroke that crosses is refused on both).
+#[test]
+fn a_stroke_through_the_straight_shape_is_admitted_on_both_backends() {
+    let Some(ctx) = gpu() else { return };
+    let sw = Swimmer::chain(9).unwrap();
+    let mut state = BatchState::rest(&sw, 2);
+    state.theta[..9].copy_from_slice(&[0.05; 9]);
+    state.theta[9..].copy_from_slice(&[0.6; 9]);
+    let cfg = BatchConfig::new(sw);
+    let mut cpu = CpuBackend::new(cfg, 1, &state).unwrap();
+    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap();
+    // Swimmer 1 curls on from 0.6 towards its bound: its links meet (a refused stroke).
+    let actions: Vec<f64> = [[-0.5; 9], [1.0; 9]].concat();
+    let (oc, og) = (cpu.step(&actions).unwrap(), g.step(&actions).unwrap());
+    eprintln!("null decisions: CPU {:?}, GPU {:?}", oc.null, og.null);
+    assert_eq!(oc.null, vec![false, true], "CPU");
+    assert_eq!(og.null, oc.null, "GPU");
+    let (sc, sg) = (cpu.state().unwrap(), g.state().unwrap());
+    let gap = sc.theta.iter().zip(&sg.theta).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
+    assert!(sc.theta[0] < 0.0 && gap < 1e-5, "angle {} (CPU), backends apart by {gap:e}", sc.theta[0]);
+}
+
 /// Links that stretch (a strain per link after the angles, strain rates bounded at half the
 /// hinges'): the stretched placement, the quadrature weights that stretch with their links,
 /// the sliding deformation velocity, the ring's closure in angles and strains together and the

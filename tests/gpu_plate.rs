@@ -559,8 +559,8 @@ fn a_distant_plate_changes_nothing_much() {
     assert!(worst < 1e-5, "{worst}");
 }
 
-/// The channel scenarios build and step on `--backend gpu`; `null_rule.at_contact =
-/// "constrain"` (hard contact) stays CPU only, refused by name.
+/// The channel scenarios build and step on `--backend gpu`, under `yield` and under hard
+/// contact (`constrain`) too.
 #[test]
 fn channel_scenarios_run_on_the_gpu_backend() {
     let Some(ctx) = gpu() else { return };
@@ -578,6 +578,7 @@ fn channel_scenarios_run_on_the_gpu_backend() {
     s.null_rule.at_contact = chemoswim::sim::dynamics::AtContact::Yield;
     s.build(&backend).unwrap();
     s.null_rule.at_contact = chemoswim::sim::dynamics::AtContact::Constrain;
-    let err = s.build(&backend).err().unwrap().to_string();
-    assert!(err.contains("null_rule.at_contact") && err.contains("constrain"), "{err}");
+    let mut env = s.build(&backend).unwrap();
+    let out = env.step(&vec![0.0; 2 * n]).unwrap();
+    assert!(out.failures.is_empty(), "{:?}", out.failures);
 }

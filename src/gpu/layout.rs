@@ -81,14 +81,14 @@ wgsl_mirror! {
         pub shape: u32,
         pub strain: f32,
         pub strain_rate: f32,
-        pub pad0: u32,
-        pub pad1: u32,
-        pub pad2: u32,
+        pub hard_contact: u32,
+        pub contact_reach: f32,
+        pub contact_force: f32,
     }
 }
 
 /// u32 per swimmer in `swu`: the flags below.
-pub const FLAGS_LEN: u32 = 6;
+pub const FLAGS_LEN: u32 = 7;
 /// Flag: the step is null (the shape path leaves the bounds or crosses links).
 pub const FLAG_NULL: u32 = 0;
 /// Flag: GMRES iterations of the step.
@@ -104,6 +104,9 @@ pub const FLAG_CONTACT: u32 = 3;
 pub const FLAG_PLANNED: u32 = 4;
 /// Flag: substeps of the step done so far (`finish` counts them; the stroke plan's index).
 pub const FLAG_SUBSTEP: u32 = 5;
+/// Flag (hard contact): the system GMRES solves now, 0 the stage's own, 1..3 the mobility's
+/// unit load `j - 1`, 4 and above none; `contact.wgsl` steps it on.
+pub const FLAG_SOLVE: u32 = 6;
 /// Kind of the ambient flow (first value of the swimmer's flow block): none.
 pub const FLOW_NONE: u32 = 0;
 /// Kind of the ambient flow: uniform `(kind, ux, uy, 0)`.
@@ -128,7 +131,7 @@ pub const WORKGROUP_SIZE: u32 = 64;
 pub const GROUPS_PER_ROW: u32 = 65535;
 
 /// Every named constant above with its WGSL name (the same), for the layout test.
-pub const SHARED_CONSTANTS: [(&str, u32); 15] = [
+pub const SHARED_CONSTANTS: [(&str, u32); 16] = [
     ("FLAGS_LEN", FLAGS_LEN),
     ("FLAG_NULL", FLAG_NULL),
     ("FLAG_ITERATIONS", FLAG_ITERATIONS),
@@ -136,6 +139,7 @@ pub const SHARED_CONSTANTS: [(&str, u32); 15] = [
     ("FLAG_CONTACT", FLAG_CONTACT),
     ("FLAG_PLANNED", FLAG_PLANNED),
     ("FLAG_SUBSTEP", FLAG_SUBSTEP),
+    ("FLAG_SOLVE", FLAG_SOLVE),
     ("FLOW_NONE", FLOW_NONE),
     ("FLOW_UNIFORM", FLOW_UNIFORM),
     ("FLOW_VORTICES", FLOW_VORTICES),
@@ -173,6 +177,8 @@ pub struct Layout {
     pub members: usize,
     /// Force-point owners of the quadrature points (entries of `owner_j`).
     pub owners: usize,
+    /// Whether the hard contact's mobility solves have their vectors (`constrain`).
+    pub hard_contact: bool,
 }
 
 impl Layout {
@@ -190,6 +196,7 @@ impl Layout {
         params.nm = self.members as u32;
         params.no = self.owners as u32;
         params.matrix_free = u32::from(self.matrix_free);
+        params.hard_contact = u32::from(self.hard_contact);
     }
 
     /// `3 + shape`: pose `(x, y, heading)` and the shape (angles, then any strains).
@@ -279,7 +286,7 @@ impl Layout {
     }
     /// f32 per swimmer in `vecs`.
     pub fn vec_stride(&self) -> usize {
-        (self.restart + 3) * self.n
+        (self.restart + 3) * self.n + if self.hard_contact { 4 * self.n + 4 } else { 0 }
     }
     /// Right-hand side in `vecs`.
     pub fn rhs(&self) -> usize {
@@ -292,6 +299,18 @@ impl Layout {
     /// Krylov basis vector `j` in `vecs`.
     pub fn v(&self, j: usize) -> usize {
         self.rhs() + (2 + j) * self.n
+    }
+    /// With hard contact: the mobility's unit load in `vecs` (`e_j` on balance row `j`).
+    pub fn unit_rhs(&self) -> usize {
+        self.rhs() + (self.restart + 3) * self.n
+    }
+    /// With hard contact: the response to the unit load on balance row `j` in `vecs`.
+    pub fn unit_x(&self, j: usize) -> usize {
+        self.unit_rhs() + (1 + j) * self.n
+    }
+    /// With hard contact: the relative residual of response `j` in `vecs`.
+    pub fn unit_residual(&self, j: usize) -> usize {
+        self.unit_rhs() + 4 * self.n + j
     }
     /// Link of every force point in `tab_u`.
     pub fn force_link(&self) -> usize {

@@ -60,7 +60,7 @@
 pub use buffers::DebugBuffer;
 pub use context::{AdapterChoice, AdapterSummary, GpuContext, KernelLimits, Opened, searched_backends, survey};
 pub use params::{GpuSolve, Orthogonalization};
-pub use pipelines::{COMMON_WGSL, Kernel, KernelOptions, REDUCE_SUBGROUP_WGSL, REDUCE_TREE_WGSL};
+pub use pipelines::{COMMON_WGSL, Kernel, KernelOptions, PLATE_GEOMETRY_WGSL, REDUCE_SUBGROUP_WGSL, REDUCE_TREE_WGSL};
 
 mod buffers;
 mod context;

@@ -5,7 +5,7 @@
 use super::layout::{Layout, MAX_HINGES, MAX_RESTART, MAX_SYSTEM, Params};
 use crate::batch::{BatchConfig, BatchObstacle, BatchWall};
 use crate::error::{Result, invalid};
-use crate::sim::dynamics::{AtContact, Integrator};
+use crate::sim::dynamics::Integrator;
 use crate::sim::stokes::Discretization;
 use crate::sim::stokes::wall::PlateHydrodynamics;
 use crate::sim::swimmer::Topology;
@@ -72,13 +72,6 @@ impl Default for GpuSolve {
 pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()> {
     if let Some(k) = cfg.shared_fluid {
         return Err(invalid("shared_fluid", k, "swimmers in one fluid run on the CPU backend only"));
-    }
-    if cfg.null_rule.at_contact == AtContact::Constrain {
-        return Err(invalid(
-            "null_rule.at_contact",
-            "constrain",
-            "hard contact (a complementarity problem per solve) runs on the CPU backend only; the GPU takes `refuse` and `yield`",
-        ));
     }
     if cfg.time.integrator != Integrator::Rk2 {
         return Err(invalid(
@@ -147,6 +140,7 @@ pub(super) fn layout_of(cfg: &BatchConfig, solve: &GpuSolve, disc: &Discretizati
         matrix_free: solve.matrix_free,
         members: disc.members.len(),
         owners: disc.owners.len(),
+        hard_contact: cfg.null_rule.hard_contact().is_some(),
     })
 }
 
@@ -194,6 +188,10 @@ impl Params {
         if let Some(e) = sw.extension() {
             p.strain = e.strain as f32;
             p.strain_rate = (e.rate * cfg.omega_hat) as f32;
+        }
+        if let Some(h) = cfg.null_rule.hard_contact() {
+            h.validate()?;
+            (p.contact_reach, p.contact_force) = (h.reach as f32, h.max_force as f32);
         }
         Ok(p)
     }

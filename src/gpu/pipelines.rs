@@ -9,6 +9,8 @@ pub const COMMON_WGSL: &str = include_str!("../../shaders/common.wgsl");
 pub const REDUCE_TREE_WGSL: &str = include_str!("../../shaders/reduce_tree.wgsl");
 /// GMRES's workgroup sum by subgroup additions (needs the device's subgroup feature).
 pub const REDUCE_SUBGROUP_WGSL: &str = include_str!("../../shaders/reduce_subgroup.wgsl");
+/// The plate's outline (nearest point, signed distance), for the kernels that meet it.
+pub const PLATE_GEOMETRY_WGSL: &str = include_str!("../../shaders/plate_geometry.wgsl");
 
 /// What the host chooses when it compiles the kernels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,14 +42,24 @@ pub enum Kernel {
     Assemble,
     /// One GMRES restart cycle; one workgroup per swimmer.
     Gmres,
+    /// The hard contact's rounds between GMRES's solves (only with `constrain`); one
+    /// workgroup per swimmer.
+    Contact,
     /// Densities, pressures, the rigid motion and the RK2 stage; one workgroup per swimmer.
     Finish,
 }
 
 impl Kernel {
     /// Every kernel, in the order of a stage (`Shape` runs once per step before the first).
-    pub const ALL: [Kernel; 6] =
-        [Kernel::Shape, Kernel::Prepare, Kernel::Plate, Kernel::Assemble, Kernel::Gmres, Kernel::Finish];
+    pub const ALL: [Kernel; 7] = [
+        Kernel::Shape,
+        Kernel::Prepare,
+        Kernel::Plate,
+        Kernel::Assemble,
+        Kernel::Gmres,
+        Kernel::Contact,
+        Kernel::Finish,
+    ];
 
     /// The entry point of every kernel.
     pub const ENTRY_POINT: &str = "main";
@@ -60,6 +72,7 @@ impl Kernel {
             Kernel::Plate => "plate",
             Kernel::Assemble => "assemble",
             Kernel::Gmres => "gmres",
+            Kernel::Contact => "contact",
             Kernel::Finish => "finish",
         }
     }
@@ -72,6 +85,7 @@ impl Kernel {
             Kernel::Plate => include_str!("../../shaders/plate.wgsl"),
             Kernel::Assemble => include_str!("../../shaders/assemble.wgsl"),
             Kernel::Gmres => include_str!("../../shaders/gmres.wgsl"),
+            Kernel::Contact => include_str!("../../shaders/contact.wgsl"),
             Kernel::Finish => include_str!("../../shaders/finish.wgsl"),
         }
     }
@@ -84,11 +98,13 @@ impl Kernel {
     /// The WGSL the device compiles with `options`: the capacity of GMRES's copy of the system
     /// in workgroup memory (`LOCAL_MATRIX_CAPACITY`), the prelude, GMRES's reduction
     /// (`reduce_tree.wgsl` or `reduce_subgroup.wgsl`; naga 30 takes subgroup operations on
-    /// the device's feature alone, without WGSL's `enable subgroups;`) and the kernel.
+    /// the device's feature alone, without WGSL's `enable subgroups;`) or the plate's outline
+    /// (`plate_geometry.wgsl`, for the plate and contact kernels), and the kernel.
     pub fn wgsl_with(self, options: KernelOptions) -> String {
         let reduction = match (self, options.subgroup_reductions) {
             (Kernel::Gmres, true) => REDUCE_SUBGROUP_WGSL,
             (Kernel::Gmres, false) => REDUCE_TREE_WGSL,
+            (Kernel::Plate | Kernel::Contact, _) => PLATE_GEOMETRY_WGSL,
             _ => "",
         };
         format!(
@@ -105,7 +121,7 @@ impl Kernel {
         let b = batch as u32;
         match self {
             Kernel::Shape | Kernel::Prepare => (b.div_ceil(WORKGROUP_SIZE), 1),
-            Kernel::Plate | Kernel::Assemble | Kernel::Gmres | Kernel::Finish => {
+            Kernel::Plate | Kernel::Assemble | Kernel::Gmres | Kernel::Contact | Kernel::Finish => {
                 (b.min(GROUPS_PER_ROW), b.div_ceil(GROUPS_PER_ROW))
             }
         }
@@ -119,6 +135,7 @@ pub(super) struct Pipelines {
     plate: wgpu::ComputePipeline,
     assemble: wgpu::ComputePipeline,
     gmres: wgpu::ComputePipeline,
+    contact: wgpu::ComputePipeline,
     finish: wgpu::ComputePipeline,
 }
 
@@ -132,6 +149,8 @@ pub(super) struct StepPlan {
     pub cycles: usize,
     /// Whether the plate kernel runs (there is an obstacle).
     pub plate: bool,
+    /// Whether the hard contact's rounds run after each stage's solve (`constrain`).
+    pub hard_contact: bool,
     /// Whether the shape check runs first (it starts the step).
     pub shape: bool,
     /// The solves recorded after it.
@@ -178,6 +197,7 @@ impl Pipelines {
             plate: compile(Kernel::Plate),
             assemble: compile(Kernel::Assemble),
             gmres: compile(Kernel::Gmres),
+            contact: compile(Kernel::Contact),
             finish: compile(Kernel::Finish),
         }
     }
@@ -190,13 +210,16 @@ impl Pipelines {
             Kernel::Plate => &self.plate,
             Kernel::Assemble => &self.assemble,
             Kernel::Gmres => &self.gmres,
+            Kernel::Contact => &self.contact,
             Kernel::Finish => &self.finish,
         }
     }
 
     /// Records (the part `plan` names of) an RL step into `pass`: `Shape` once, then for every
     /// substep and RK stage (bound to that stage's uniform) `Prepare`, `Plate` (with an
-    /// obstacle only), `Assemble`, `cycles` of `Gmres` and `Finish`.
+    /// obstacle only), `Assemble`, `cycles` of `Gmres`, with hard contact three rounds of
+    /// `Contact` and `cycles` of `Gmres` (the mobility's unit loads) and a last `Contact`, and
+    /// `Finish`.
     pub fn record_step(&self, pass: &mut wgpu::ComputePass<'_>, bind_groups: &[wgpu::BindGroup; 2], plan: &StepPlan) {
         let dispatch = |pass: &mut wgpu::ComputePass<'_>, kernel: Kernel, times: usize| {
             let (x, y) = kernel.workgroups(plan.batch);
@@ -223,6 +246,13 @@ impl Pipelines {
                 }
                 dispatch(pass, Kernel::Assemble, 1);
                 dispatch(pass, Kernel::Gmres, plan.cycles);
+                if plan.hard_contact {
+                    for _ in 0..3 {
+                        dispatch(pass, Kernel::Contact, 1);
+                        dispatch(pass, Kernel::Gmres, plan.cycles);
+                    }
+                    dispatch(pass, Kernel::Contact, 1);
+                }
                 dispatch(pass, Kernel::Finish, 1);
             }
         }

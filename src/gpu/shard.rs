@@ -183,6 +183,7 @@ impl Shard {
                 substeps: self.substeps,
                 cycles: self.solve.cycles,
                 plate: self.obstacle.is_some(),
+                hard_contact: self.layout.hard_contact,
                 shape,
                 solves,
             };

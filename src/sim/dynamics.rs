@@ -155,14 +155,15 @@ pub enum AtContact {
     /// rates, and refused only if the slowest still reaches the wall (on the GPU the host plans
     /// the slower strokes; a stroke refused at 1/4 rests there instead of drifting).
     Yield,
-    /// A setting of ours (CPU backend only): hard contact. The stroke goes on; a vertex within
+    /// A setting of ours (both backends; on the GPU `contact.wgsl`, the mobility from three
+    /// more GMRES solves): hard contact. The stroke goes on; a vertex within
     /// `contact_reach` of a wall may not move into it, the body's rigid motion taking the
     /// normal contact forces that stop it (a complementarity problem per solve, see
     /// [`crate::sim::stokes::Solver::set_hard_contact`]), so a body can slide along a wall and push
     /// off it with its stroke. A stroke that no rigid motion keeps out of the walls with at
     /// most `contact_force` per vertex (one that wedges the body between them: in a nearly
     /// parallel gap the unbounded forces would shoot the body out like a squeezed seed), or
-    /// that still reaches one, is refused as with `refuse`.
+    /// that still reaches one, is refused as with `refuse` (on the GPU it then rests, as there).
     Constrain,
 }
 

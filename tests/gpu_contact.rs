@@ -163,7 +163,7 @@ fn contact_kernel_parity(sw: Swimmer, under_plate: bool, matrix_free: bool, max_
         }
     };
     let (mut free, mut hard) = (solver(), solver());
-    hard.set_hard_contact(Some(HardContact { reach: 0.02, max_force })).unwrap();
+    hard.set_hard_contact(Some(HardContact { reach: 0.02, max_force, compliance: None })).unwrap();
     let mut stepper = chemoswim::sim::dynamics::Stepper::new(
         Solver::new(sw, &dc, 1.0).unwrap(),
         cfg.time,
@@ -439,4 +439,16 @@ fn a_chain_pressed_on_the_floor_by_a_flow_strokes_on() {
     assert!(lowest > 0.0, "a vertex crossed the floor");
     assert!(end.iter().all(|&h| h < 0.03), "the flow did not press the chain on the floor: {end:?}");
     assert!(gap < 2e-3, "the backends' paths differ by {gap:e}");
+}
+
+/// The compliant contact (`comply`: a solve per shape rate at each contact) stays on the CPU
+/// backend, refused by name on the GPU.
+#[test]
+fn the_gpu_refuses_the_compliant_contact_by_name() {
+    let Some(ctx) = gpu() else { return };
+    let sw = Swimmer::ring(20).unwrap();
+    let mut cfg = BatchConfig::new(sw);
+    cfg.null_rule = NullRule { at_contact: AtContact::Comply, ..NullRule::default() };
+    let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &BatchState::rest(&sw, 2)).err().unwrap().to_string();
+    assert!(err.contains("null_rule.at_contact") && err.contains("comply") && err.contains("CPU"), "{err}");
 }

@@ -209,7 +209,8 @@ fn a_lane_solver_refuses_what_it_cannot_solve() {
     let mut s = solver_for(sw, Around::Wall, QuadratureWeights::Uniform);
     let lanes = LaneSolver::new(&s, LaneKind::Portable(4)).unwrap();
     assert!(lanes.accepts(&s));
-    s.set_hard_contact(Some(chemoswim::sim::stokes::HardContact { reach: 0.02, max_force: 1.0 })).unwrap();
+    s.set_hard_contact(Some(chemoswim::sim::stokes::HardContact { reach: 0.02, max_force: 1.0, compliance: None }))
+        .unwrap();
     assert!(!lanes.accepts(&s), "hard contact needs the swimmer's own factors");
     assert!(!lanes.accepts(&solver_for(Swimmer::chain(5).unwrap(), Around::Free, QuadratureWeights::Uniform)));
     assert!(LaneSolver::new(&s, LaneKind::Portable(3)).is_err());

@@ -639,9 +639,9 @@ fn hard_contact_stops_vertices_moving_into_the_wall_and_balances() {
     for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
         let mut free = wall_solver(sw, 0.0, None);
         let mut hard = wall_solver(sw, 0.0, None);
-        hard.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 1e3 })).unwrap();
+        hard.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 1e3, compliance: None })).unwrap();
         let mut weak = wall_solver(sw, 0.0, None);
-        weak.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 0.02 })).unwrap();
+        weak.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 0.02, compliance: None })).unwrap();
         let (mut pressed, mut slid, mut too_weak) = (0, 0, 0);
         for _ in 0..40 {
             let (theta, rates, pose) = near_wall_case(&sw, &mut r, 0.001, 0.015);
@@ -722,7 +722,7 @@ fn a_stroke_that_wedges_the_body_between_two_walls_is_a_contact() {
         .unwrap()
         .with_obstacle(plate, Steric::default(), PlateHydrodynamics::TangentPlane)
         .unwrap();
-    s.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 1e3 })).unwrap();
+    s.set_hard_contact(Some(HardContact { reach: 0.02, max_force: 1e3, compliance: None })).unwrap();
     let straighten = vec![-0.5; 9];
     let err = s.solve_motion(&input(pose, &theta, &straighten)).unwrap_err();
     assert!(matches!(err, chemoswim::Error::Contact(_)), "{err}");
@@ -783,11 +783,11 @@ fn hard_contact_settings_are_validated() {
     }
     assert_eq!(
         with(constrain(None)).unwrap().solver_mut().hard_contact(),
-        Some(HardContact { reach: 0.02, max_force: 0.1 })
+        Some(HardContact { reach: 0.02, max_force: 0.1, compliance: None })
     );
     let rule: NullRule =
         toml::from_str("at_contact = \"constrain\"\ncontact_reach = 0.01\ncontact_force = 0.5").unwrap();
-    assert_eq!(rule.hard_contact(), Some(HardContact { reach: 0.01, max_force: 0.5 }));
+    assert_eq!(rule.hard_contact(), Some(HardContact { reach: 0.01, max_force: 0.5, compliance: None }));
     let err = with(NullRule { contact_force: Some(0.1), ..NullRule::default() }).err().unwrap().to_string();
     assert!(err.contains("null_rule.contact_force"), "{err}");
     let err = with(NullRule { contact_force: Some(-1.0), ..constrain(None) }).err().unwrap().to_string();

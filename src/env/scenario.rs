@@ -228,10 +228,10 @@ impl Scenario {
             w.validate()?;
         }
         if let Some(sf) = &self.shared_fluid {
-            if self.null_rule.at_contact == crate::sim::dynamics::AtContact::Constrain {
+            if self.null_rule.hard_contact().is_some() {
                 return Err(invalid(
                     "null_rule.at_contact",
-                    "constrain",
+                    format!("{:?}", self.null_rule.at_contact).to_lowercase(),
                     "swimmers in one fluid meet walls by refused strokes (\"refuse\"), not by hard contact",
                 ));
             }

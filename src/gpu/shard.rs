@@ -157,7 +157,7 @@ impl Shard {
         let sw = self.cfg.swimmer;
         let scaled: Vec<f32> = actions
             .chunks(self.layout.shape)
-            .flat_map(|a| sw.scale_action(a, self.cfg.omega_hat))
+            .flat_map(|a| sw.scaled_action(a, self.cfg.omega_hat))
             .map(|r| r as f32)
             .collect();
         self.ctx.queue.write_buffer(&self.buffers.act, 0, bytemuck::cast_slice(&scaled));

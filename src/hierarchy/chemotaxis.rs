@@ -266,6 +266,11 @@ pub struct HighState {
 }
 
 impl HighLevelEnv {
+    /// Low-level steps per high-level step (`[high] interval`).
+    pub fn interval(&self) -> usize {
+        self.cfg.interval
+    }
+
     /// Over a chemotaxis environment (its swimmers must match the primitives).
     pub fn new(env: VecEnv, prims: Primitives, cfg: HighLevelConfig) -> Result<Self> {
         Self::new_at(env, prims, cfg, 0)

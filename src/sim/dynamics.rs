@@ -114,14 +114,26 @@ pub struct NullRule {
     /// A stroke that needs more is refused.
     #[serde(default)]
     pub contact_force: Option<f64>,
+    /// With `at_contact = "comply"`: how far the contact forces turn the hinges (shape rate
+    /// per unit force and length, units `Omega_hat / (mu Omega_hat L^3)`); default 1000: a
+    /// force of 0.01 at a vertex 0.1 from a hinge turns it at Omega_hat, so the walls win
+    /// over the joints' drive well below the force limit (a soft body).
+    #[serde(default)]
+    pub contact_compliance: Option<f64>,
 }
 
 impl NullRule {
-    /// The hard contact when `at_contact` is `constrain`, else `None`.
+    /// The hard contact when `at_contact` is `constrain` or `comply`, else `None`.
     pub fn hard_contact(&self) -> Option<HardContact> {
-        (self.at_contact == AtContact::Constrain).then(|| HardContact {
+        let compliance = match self.at_contact {
+            AtContact::Constrain => None,
+            AtContact::Comply => Some(self.contact_compliance.unwrap_or(1000.0)),
+            AtContact::Refuse | AtContact::Yield => return None,
+        };
+        Some(HardContact {
             reach: self.contact_reach.unwrap_or(0.02),
             max_force: self.contact_force.unwrap_or(0.1),
+            compliance,
         })
     }
 
@@ -134,11 +146,17 @@ impl NullRule {
             [("null_rule.contact_reach", self.contact_reach), ("null_rule.contact_force", self.contact_force)]
         {
             if let Some(v) = value {
-                if self.at_contact != AtContact::Constrain {
-                    return Err(invalid(key, v, "applies with at_contact = \"constrain\" only"));
+                if self.hard_contact().is_none() {
+                    return Err(invalid(key, v, "applies with at_contact = \"constrain\" or \"comply\" only"));
                 }
                 crate::error::check_positive(key, v)?;
             }
+        }
+        if let Some(v) = self.contact_compliance {
+            if self.at_contact != AtContact::Comply {
+                return Err(invalid("null_rule.contact_compliance", v, "applies with at_contact = \"comply\" only"));
+            }
+            crate::error::check_positive("null_rule.contact_compliance", v)?;
         }
         Ok(())
     }
@@ -165,6 +183,15 @@ pub enum AtContact {
     /// parallel gap the unbounded forces would shoot the body out like a squeezed seed), or
     /// that still reaches one, is refused as with `refuse` (on the GPU it then rests, as there).
     Constrain,
+    /// A setting of ours (CPU backend only): hard contact with compliant hinges. As
+    /// `constrain`, and the walls' contact forces also act on the joints: the shape rates of
+    /// the stage become `r + c P J^T lambda` (`c` = `contact_compliance`, `J` the contacts'
+    /// normal velocities by the shape rates through the fluid, `P` keeping a ring closed),
+    /// solved with the forces as one complementarity problem. A stroke that would wedge the
+    /// body gives way where the walls press instead of being refused, so a body pressed into
+    /// a gap is flattened by it. A step whose yielded shape leaves the joint bounds, crosses
+    /// links or brings vertices nearer than `min_vertex_distance` is refused as a contact.
+    Comply,
 }
 
 /// What happens when an action would push an angle past its bound.
@@ -435,10 +462,18 @@ impl Stepper {
     /// (the solves check the vertices at each stage's start only).
     fn advance_in_fluid(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) -> Result<StepReport> {
         let report = self.advance(state, duration, law)?;
-        match self.solver.contact(state.pose, &state.theta) {
-            Some(why) => Err(Error::Contact(why)),
-            None => Ok(report),
+        if let Some(why) = self.solver.contact(state.pose, &state.theta) {
+            return Err(Error::Contact(why));
         }
+        // Compliant hinges: the walls may have bent the shape off the stroke's checked path.
+        if self.null_rule.at_contact == AtContact::Comply && !self.shape_admissible(&state.theta) {
+            return Err(Error::Contact(
+                "the walls' contact forces bent the body out of its admissible shapes (bounds, crossing links or \
+                 the minimum vertex distance)"
+                    .into(),
+            ));
+        }
+        Ok(report)
     }
 
     /// The null step: the swimmer keeps its pose and shape for `duration`.
@@ -674,6 +709,10 @@ impl Stepper {
     fn end_stage(&mut self, stage: usize, motion: Option<RigidMotion>) {
         let m = motion.unwrap_or_default();
         self.k[stage][..3].copy_from_slice(&[m.velocity[0], m.velocity[1], m.rotation_rate]);
+        // Compliant contact: the shape moves at the rates the walls left the stroke.
+        if let Some(rates) = self.solver.take_complied_rates() {
+            self.k[stage][3..].copy_from_slice(&rates);
+        }
         if stage == 0 && motion.is_some() && self.record_pressure {
             self.solver.vertex_pressures(&mut self.pressure);
         }

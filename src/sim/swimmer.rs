@@ -290,12 +290,16 @@ impl Swimmer {
     /// An action in `[-1, 1]` per shape variable as rates: hinge rates up to `omega_hat`,
     /// strain rates up to `Extension::rate omega_hat`.
     pub fn scale_action(&self, action: &[f64], omega_hat: f64) -> Vec<f64> {
-        let strain_rate = self.extension.map_or(omega_hat, |e| e.rate * omega_hat);
+        self.scaled_action(action, omega_hat).collect()
+    }
+
+    /// [`Self::scale_action`] without a buffer of its own: the rates one by one.
+    pub fn scaled_action<'a>(&self, action: &'a [f64], omega_hat: f64) -> impl Iterator<Item = f64> + 'a {
+        let (hinges, strain_rate) = (self.hinges, self.extension.map_or(omega_hat, |e| e.rate * omega_hat));
         action
             .iter()
             .enumerate()
-            .map(|(i, a)| a.clamp(-1.0, 1.0) * if i < self.hinges { omega_hat } else { strain_rate })
-            .collect()
+            .map(move |(i, a)| a.clamp(-1.0, 1.0) * if i < hinges { omega_hat } else { strain_rate })
     }
 
     /// Rescales `rates` so that none exceeds its bound (hinge rates `omega_hat`, strain rates
@@ -874,6 +878,22 @@ impl Swimmer {
             *o -= jac[j] * lambda[0] + jac[n + j] * lambda[1] + jac[2 * n + j] * lambda[2];
         }
         self.cap(out, omega_hat);
+    }
+
+    /// Projects the shape-rate vector `v` onto the rates that keep a ring closed at `theta`,
+    /// `(I - J^+ J) v` (the projection of [`Self::admissible_rates`], without its rescaling);
+    /// a chain's or a star's is left as it is.
+    pub fn closure_tangent(&self, theta: &[f64], v: &mut [f64]) {
+        if self.topology != Topology::Ring {
+            return;
+        }
+        let n = self.shape_len();
+        let mut jac = vec![0.0; 3 * n];
+        self.closure_jacobian(theta, &mut jac);
+        let lambda = solve_normal(&jac, n, v);
+        for (j, o) in v.iter_mut().enumerate() {
+            *o -= jac[j] * lambda[0] + jac[n + j] * lambda[1] + jac[2 * n + j] * lambda[2];
+        }
     }
 
     /// Pulls ring angles back onto the closure manifold by minimal-norm Gauss-Newton steps

@@ -270,7 +270,7 @@ pub fn run_chunk(
     let mut tracked = vec![(0.0f64, 0usize); count];
     // Null and all low-level steps of each sample while it runs.
     let mut nulls = vec![(0u64, 0u64); count];
-    let interval = (dt / h.inner().rl_step()).round() as u64;
+    let interval = h.interval() as u64;
     let mut traj: Trajectories = h.positions().iter().map(|c| vec![(0.0, c[0], c[1])]).collect();
     let steps = (limit / dt).ceil() as u64;
     let bar = crate::util::progress::bar(progress, 0, steps, "steps");

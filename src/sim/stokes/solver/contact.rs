@@ -8,22 +8,58 @@ use crate::sim::stokes::wall::PlateObstacle;
 use crate::sim::swimmer::Pose;
 
 /// Hard contact ([`Solver::set_hard_contact`]): the distance from a wall within which a
-/// vertex may not move into it, and the largest normal force a wall exerts at one vertex
-/// (units `mu Omega_hat L^2`); a stroke that would need more is refused.
+/// vertex may not move into it, the largest normal force a wall exerts at one vertex
+/// (units `mu Omega_hat L^2`; a stroke that would need more is refused), and with
+/// `compliance` the hinges' compliance to the wall forces (the `comply` rule).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HardContact {
     /// Reach (units of length).
     pub reach: f64,
     /// Largest contact force per vertex.
     pub max_force: f64,
+    /// `None`: the stroke is kinematic (`constrain`). `Some(c)`: the contact forces also turn
+    /// the hinges (and stretch extensible links), the shape rates becoming `r + c P J^T
+    /// lambda` (`J` the contacts' normal velocities' derivatives by the shape rates, fluid
+    /// response included; `P` keeps a ring closed), units rate per force and length.
+    pub compliance: Option<f64>,
 }
 
 impl HardContact {
-    /// Checks the settings (both positive and finite).
+    /// Checks the settings (all positive and finite).
     pub fn validate(&self) -> Result<()> {
         crate::error::check_positive("null_rule.contact_reach", self.reach)?;
-        crate::error::check_positive("null_rule.contact_force", self.max_force)
+        crate::error::check_positive("null_rule.contact_force", self.max_force)?;
+        if let Some(c) = self.compliance {
+            crate::error::check_positive("null_rule.contact_compliance", c)?;
+        }
+        Ok(())
     }
+}
+
+/// The complementarity problem of [`contact_forces`] for a positive definite `A` of any
+/// rank (the compliant contact, where more than 3 contacts may carry force), by projected
+/// Gauss-Seidel to a relative accuracy of 1e-12, or `None` when a diagonal entry is not
+/// positive or the sweeps do not converge.
+fn contact_forces_gauss_seidel(a: &[f64], w0: &[f64]) -> Option<Vec<f64>> {
+    let k = w0.len();
+    if (0..k).any(|i| a[i * k + i].is_nan() || a[i * k + i] <= 0.0) {
+        return None;
+    }
+    let scale = w0.iter().fold(0.0f64, |acc, w| acc.max(w.abs()));
+    let mut lambda = vec![0.0; k];
+    for _ in 0..20_000 {
+        let mut change = 0.0f64;
+        for i in 0..k {
+            let w: f64 = w0[i] + (0..k).map(|j| a[i * k + j] * lambda[j]).sum::<f64>();
+            let next = (lambda[i] - w / a[i * k + i]).max(0.0);
+            change = change.max((next - lambda[i]).abs() * a[i * k + i]);
+            lambda[i] = next;
+        }
+        if change <= 1e-12 * scale {
+            return lambda.iter().all(|l| l.is_finite()).then_some(lambda);
+        }
+    }
+    None
 }
 
 /// The contact forces `lambda >= 0` with `w = w0 + A lambda >= 0` and `lambda_i w_i = 0`, for
@@ -93,12 +129,23 @@ pub(super) struct HardContactState {
     pub(super) free_solution: Vec<f64>,
     /// The solutions for unit body-frame loads (force x, force y, torque).
     pub(super) unit_responses: [Vec<f64>; 3],
+    /// With compliance: the solutions for unit shape rates (no flow, no load), one per rate.
+    pub(super) rate_responses: Vec<Vec<f64>>,
+    /// With compliance: the shape rates of the last solve when its contact forces changed
+    /// them (taken by the stepper, [`Solver::take_complied_rates`]).
+    pub(super) complied_rates: Option<Vec<f64>>,
 }
 
 impl HardContactState {
     /// Off, with empty buffers (they grow at the first contact).
     pub(super) fn new() -> Self {
-        Self { rule: None, free_solution: Vec::new(), unit_responses: [Vec::new(), Vec::new(), Vec::new()] }
+        Self {
+            rule: None,
+            free_solution: Vec::new(),
+            unit_responses: [Vec::new(), Vec::new(), Vec::new()],
+            rate_responses: Vec::new(),
+            complied_rates: None,
+        }
     }
 }
 
@@ -248,8 +295,21 @@ impl Solver {
         let mg: Vec<[f64; 3]> =
             active.iter().map(|(_, g, _)| [dot3(&mob[0], g), dot3(&mob[1], g), dot3(&mob[2], g)]).collect();
         let k = active.len();
-        let a: Vec<f64> = (0..k * k).map(|ij| dot3(&active[ij / k].1, &mg[ij % k])).collect();
-        let Some(lambda) = contact_forces(&a, &w0) else {
+        let mut a: Vec<f64> = (0..k * k).map(|ij| dot3(&active[ij / k].1, &mg[ij % k])).collect();
+        // With compliant hinges: each contact's normal velocity per unit shape rate (the
+        // rigid motion's response through the fluid, plus the vertex's own deformation
+        // velocity), kept tangent to a ring's closure; the hinges' yield adds c J P J^T to A.
+        let compliance = contact.compliance.map(|c| {
+            let jac = self.contact_rate_jacobian(input, &active);
+            for i in 0..k {
+                for j in 0..k {
+                    a[i * k + j] += c * jac[i].iter().zip(&jac[j]).map(|(x, y)| x * y).sum::<f64>();
+                }
+            }
+            (c, jac)
+        });
+        let forces = if compliance.is_some() { contact_forces_gauss_seidel(&a, &w0) } else { contact_forces(&a, &w0) };
+        let Some(lambda) = forces else {
             self.hard_contact.unit_responses = cols;
             let (k, w) =
                 active.iter().zip(&w0).fold((0, f64::INFINITY), |acc, (v, &w)| if w < acc.1 { (v.0, w) } else { acc });
@@ -278,7 +338,72 @@ impl Solver {
             *e += l;
         }
         self.hard_contact.unit_responses = cols;
+        if let Some((c, jac)) = compliance {
+            // The hinges yield: delta = c (J P)^T lambda (the rows are already P-projected),
+            // and the solution is linear in the rates.
+            let shape = input.rates.len();
+            let delta: Vec<f64> =
+                (0..shape).map(|j| c * lambda.iter().zip(&jac).map(|(l, row)| l * row[j]).sum::<f64>()).collect();
+            for (d, col) in delta.iter().zip(&self.hard_contact.rate_responses) {
+                for (x, v) in self.system.rhs.iter_mut().zip(col) {
+                    *x += d * v;
+                }
+            }
+            let rates: Vec<f64> = input.rates.iter().zip(&delta).map(|(r, d)| r + d).collect();
+            // The geometry's deformation velocities follow the rates taken.
+            self.place(input.theta, &rates);
+            self.hard_contact.complied_rates = Some(rates);
+        }
         Ok(())
+    }
+
+    /// For the compliant contact: the `k x shape` derivatives of the active contacts' normal
+    /// velocities by the shape rates, each row projected onto the rates that keep a ring
+    /// closed; the solutions for unit rates are left in `rate_responses`. One more
+    /// back-substitution of the factored system per shape rate. Leaves the geometry placed
+    /// for the last unit rate ([`Self::constrain_contacts`] places it again).
+    fn contact_rate_jacobian(&mut self, input: &SolveInput, active: &[(usize, [f64; 3], f64)]) -> Vec<Vec<f64>> {
+        let shape = input.rates.len();
+        let m = self.disc.force.len();
+        let n = self.system.rhs.len();
+        let mut responses = std::mem::take(&mut self.hard_contact.rate_responses);
+        responses.resize_with(shape, Vec::new);
+        let mut jac = vec![vec![0.0; shape]; active.len()];
+        let mut unit = vec![0.0; shape];
+        for j in 0..shape {
+            unit.fill(0.0);
+            unit[j] = 1.0;
+            self.place(input.theta, &unit);
+            let col = &mut responses[j];
+            col.clear();
+            col.resize(n, 0.0);
+            for i in 0..m {
+                let p = self.disc.force[i];
+                let u = self.deformation_velocity(p.link, p.s);
+                (col[2 * i], col[2 * i + 1]) = (u[0], u[1]);
+            }
+            // A singular system was refused by the first solve; keep the rows finite anyway.
+            if self.solve_factored(col, false).is_err() {
+                col.fill(0.0);
+            }
+            let motion = [col[2 * m], col[2 * m + 1], col[2 * m + 2]];
+            for (row, (k, g, _)) in jac.iter_mut().zip(active) {
+                let nb = [g[0], g[1]];
+                let vs = self.geometry.vstart[*k];
+                row[j] = g[0] * motion[0] + g[1] * motion[1] + g[2] * motion[2] + nb[0] * vs[0] + nb[1] * vs[1];
+            }
+        }
+        self.hard_contact.rate_responses = responses;
+        for row in &mut jac {
+            self.swimmer.closure_tangent(input.theta, row);
+        }
+        jac
+    }
+
+    /// The shape rates the last solve's compliant contact forces made of the stroke's, if they
+    /// changed them (cleared by taking).
+    pub fn take_complied_rates(&mut self) -> Option<Vec<f64>> {
+        self.hard_contact.complied_rates.take()
     }
 }
 
@@ -458,9 +583,13 @@ mod tests {
 
     #[test]
     fn hard_contact_settings_must_be_positive_and_finite() {
-        assert!(HardContact { reach: 0.02, max_force: 1.0 }.validate().is_ok());
+        assert!(HardContact { reach: 0.02, max_force: 1.0, compliance: None }.validate().is_ok());
+        assert!(HardContact { reach: 0.02, max_force: 1.0, compliance: Some(10.0) }.validate().is_ok());
         for (reach, max_force) in [(0.0, 1.0), (0.02, -1.0), (f64::NAN, 1.0), (0.02, f64::INFINITY)] {
-            assert!(HardContact { reach, max_force }.validate().is_err(), "{reach} {max_force}");
+            assert!(HardContact { reach, max_force, compliance: None }.validate().is_err(), "{reach} {max_force}");
+        }
+        for c in [0.0, -1.0, f64::NAN] {
+            assert!(HardContact { reach: 0.02, max_force: 1.0, compliance: Some(c) }.validate().is_err(), "{c}");
         }
     }
 }

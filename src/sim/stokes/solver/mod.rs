@@ -78,6 +78,15 @@
 //! the forces grow without bound and would shoot the body out sideways), the solve is an
 //! [`Error::Contact`], and the stepper refuses the stroke.
 //!
+//! With [`HardContact::compliance`] `c` (the `comply` rule) the forces also act on the joints:
+//! the shape rates become `r + c P J^T lambda`, `J` the contacts' normal velocities by the
+//! shape rates (each rate's solve, one more back-substitution, gives the rigid motion's part;
+//! the vertex's own deformation velocity the rest) and `P` the projection keeping a ring
+//! closed. Everything is linear in the rates, so `w = w0 + (G^T M G + c J P J^T) lambda`, a
+//! complementarity problem in which more than 3 contacts may carry force: solved by projected
+//! Gauss-Seidel. The solution takes the yield (`sum_j delta_j` times rate j's solution) and the
+//! stepper the complied rates ([`Solver::take_complied_rates`]).
+//!
 //! # Stages
 //! A solve runs, one private submodule each: `geometry` (the body-frame points and
 //! deformation velocities), `assembly` (the bordered system and its right-hand side) with

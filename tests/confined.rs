@@ -185,3 +185,41 @@ fn the_chain_level_squeezes_through_the_gap_with_the_confined_skill() {
     let free = outcomes(chain(false));
     assert!(free.iter().all(|o| o.min_distance > 2.9), "held in the mouth without it: {free:?}");
 }
+
+/// `[high] squeeze_reach`: the reflex fires by proximity too. Chains in the 0.3 L channel
+/// (every vertex within 0.15 of a wall) with a reach of 0.2 swim the confined skill from their
+/// second low-level step on (the reflex looks at a step's end), before any stroke is refused;
+/// with a reach of 1e-6 the reflex waits for a refusal as without one. `VecEnv::wall_clearance` is the smallest
+/// distance of a swimmer's vertices from the floor and the plate.
+#[test]
+fn the_reflex_fires_near_a_wall_with_a_squeeze_reach() {
+    let text = std::fs::read_to_string(root().join("configs/scenarios/skill-chain-forward-confined-0.3.toml")).unwrap();
+    let text = text.replace("half_length = 1000.0", "half_length = 3.0");
+    let text =
+        format!("{text}\n[[env.field.sources]]\nstrength = 1.0\npath = {{ kind = \"static\", x = 2.5, y = 0.15 }}\n");
+    let mut s = Scenario::from_toml(&text).unwrap();
+    s.batch = 2;
+    let env = s.build_cpu(1).unwrap();
+    let clearance = env.wall_clearance(0);
+    let n = s.swimmer.hinges;
+    let state = env.state();
+    let pose = chemoswim::sim::swimmer::Pose { x: state.pose[0], y: state.pose[1], heading: state.pose[2] };
+    let v = s.swimmer.build().unwrap().vertices(pose, &state.theta[..n]);
+    let (low, high) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[1]), b.max(p[1])));
+    assert!((clearance - low.min(0.3 - high)).abs() < 1e-9, "clearance {clearance}, vertices {low}..{high}");
+    let interval = HighLevelConfig::paper(s.swimmer.topology).interval as f64;
+    let first_squeezed = |reach: Option<f64>| {
+        let mut cfg = HighLevelConfig::paper(s.swimmer.topology);
+        cfg.squeeze_reach = reach;
+        let mut h = HighLevelEnv::new(s.build_cpu(1).unwrap(), chain(true), cfg).unwrap();
+        h.step(&[1.0; 2]).unwrap().stats.iter().find(|(n, _)| *n == "squeezed_fraction").unwrap().1
+    };
+    let (near, far, none) = (first_squeezed(Some(0.2)), first_squeezed(Some(1e-6)), first_squeezed(None));
+    eprintln!("clearance {clearance:.4}: squeezed fraction of the first interval {near} (reach 0.2), {far}, {none}");
+    assert!((near - (1.0 - 1.0 / interval)).abs() < 1e-12, "{near} of an interval of {interval}");
+    assert_eq!(far, none);
+    assert!(none < near);
+    let mut bad = HighLevelConfig::paper(s.swimmer.topology);
+    bad.squeeze_reach = Some(-1.0);
+    assert!(bad.validate().unwrap_err().to_string().contains("high.squeeze_reach"));
+}

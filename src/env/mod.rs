@@ -388,6 +388,26 @@ impl VecEnv {
         self.swimmer.centroid(self.pose(i), &self.state.theta[i * n..(i + 1) * n])
     }
 
+    /// The smallest distance of swimmer `i`'s vertices from the wall and the plate (infinite
+    /// without either; negative inside the plate).
+    pub fn wall_clearance(&self, i: usize) -> f64 {
+        let (wall, obstacle) = (self.backend.wall(), self.backend.obstacle());
+        if wall.is_none() && obstacle.is_none() {
+            return f64::INFINITY;
+        }
+        let n = self.swimmer.shape_len();
+        let vertices = self.swimmer.vertices(self.pose(i), &self.state.theta[i * n..(i + 1) * n]);
+        vertices.iter().fold(f64::INFINITY, |d, &p| {
+            let to_wall = wall.map_or(f64::INFINITY, |w| w.wall.distance(p));
+            let d = d.min(to_wall);
+            // The bounding box first: the nearest point's search only where it can matter.
+            match obstacle {
+                Some(o) if o.plate.box_distance(p) < d => d.min(o.plate.distance(p).0),
+                _ => d,
+            }
+        })
+    }
+
     /// Duration of one step.
     pub fn rl_step(&self) -> f64 {
         self.rl_step

@@ -128,6 +128,12 @@ pub struct HighLevelConfig {
     /// the upper level goes on choosing the primitive). Default 50 (about four chain strokes).
     #[serde(default = "fifty", skip_serializing_if = "is_fifty")]
     pub squeeze_hold: usize,
+    /// With a confined skill: the reflex fires also when a vertex comes within this distance
+    /// of a wall or the plate (units of the scenario's length), not only when a stroke is
+    /// refused there: under hard contact (`constrain`, `comply`) strokes are rarely refused.
+    /// None: refusals alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub squeeze_reach: Option<f64>,
 }
 
 fn fifty() -> usize {
@@ -168,6 +174,7 @@ impl HighLevelConfig {
             reward: HighReward::Concentration,
             relocate: None,
             squeeze_hold: fifty(),
+            squeeze_reach: None,
         }
     }
 
@@ -187,6 +194,9 @@ impl HighLevelConfig {
         }
         if !(1..=1_000_000).contains(&self.squeeze_hold) {
             return Err(invalid("high.squeeze_hold", self.squeeze_hold, "must lie in 1..=1000000"));
+        }
+        if let Some(r) = self.squeeze_reach {
+            crate::error::check_positive("high.squeeze_reach", r)?;
         }
         Ok(())
     }
@@ -549,10 +559,12 @@ impl RlEnv for HighLevelEnv {
             }
             let out = self.env.step(&low)?;
             if self.prims.has_confined() {
-                // The reflex: a stroke refused at a wall switches to the squeezed stroke.
-                for (s, info) in self.squeezing.iter_mut().zip(&out.info) {
-                    if info.contact {
-                        *s = self.cfg.squeeze_hold;
+                // The reflex: a stroke refused at a wall (or a vertex within squeeze_reach of
+                // one) switches to the squeezed stroke.
+                for (i, info) in out.info.iter().enumerate() {
+                    let near = self.cfg.squeeze_reach.is_some_and(|r| self.env.wall_clearance(i) < r);
+                    if info.contact || near {
+                        self.squeezing[i] = self.cfg.squeeze_hold;
                     }
                 }
             }

@@ -87,9 +87,13 @@ time_limit = 120.0
 "#;
     let s = Scenario::from_toml(text).unwrap();
     let prims = load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
-    let (report, traj) =
-        run_baseline(&s, prims, &EvalOptions { samples: 3, seed: 7, threads: 2, gpu: None, progress: false }, 1)
-            .unwrap();
+    let (report, traj) = run_baseline(
+        &s,
+        prims,
+        &EvalOptions { samples: 3, seed: 7, threads: 2, gpu: None, progress: false, squeeze_reach: None },
+        1,
+    )
+    .unwrap();
     eprintln!("{report:?}");
     assert_eq!(report.outcomes.len(), 3);
     // Measured: samples 0 and 1 captured, sample 2 circling the disturbing source at 0.35.
@@ -151,7 +155,14 @@ fn the_upper_level_trains_and_resumes_exactly() {
     let prims =
         || load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
     let dir = a.join("high/policy");
-    let opts = chemoswim::tools::evaluate::EvalOptions { samples: 2, seed: 3, threads: 1, gpu: None, progress: false };
+    let opts = chemoswim::tools::evaluate::EvalOptions {
+        samples: 2,
+        seed: 3,
+        threads: 1,
+        gpu: None,
+        progress: false,
+        squeeze_reach: None,
+    };
     let learned =
         |sampled| Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir: dir.clone(), sampled };
     let (report, traj) = chemoswim::tools::evaluate::run(&sc, prims(), &opts, &learned(false)).unwrap();
@@ -193,7 +204,7 @@ time_limit = 30.0
 "#;
     let s = Scenario::from_toml(text).unwrap();
     let prims = load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
-    let opts = EvalOptions { samples: 2, seed: 1, threads: 1, gpu: None, progress: false };
+    let opts = EvalOptions { samples: 2, seed: 1, threads: 1, gpu: None, progress: false, squeeze_reach: None };
     let (report, traj) = run(&s, prims, &opts, &Controller::Baseline { reselect_every: 20 }).unwrap();
     assert_eq!(report.success_rate, 1.0, "{report:?}");
     let u = report.source_speed.unwrap();
@@ -232,7 +243,7 @@ fn sweep_sets_a_scenario_key_and_writes_its_table_and_figure() {
     let text = text.replace("[flow]", "[success]\nradius = 0.25\ntime_limit = 4.0\n[flow]");
     let dir = std::env::temp_dir().join(format!("chemoswim-sweep-{}", std::process::id()));
     let prims = |t| load_primitives(t, &chemoswim::hierarchy::primitives::default_primitives(t));
-    let opts = EvalOptions { samples: 2, seed: 1, threads: 1, gpu: None, progress: false };
+    let opts = EvalOptions { samples: 2, seed: 1, threads: 1, gpu: None, progress: false, squeeze_reach: None };
     let base = Controller::Baseline { reselect_every: 20 };
     let rows =
         sweep(&text, "flow.speed", &[0.0, 0.1], Some(0.02), &prims, &opts, &base, &dir, &Default::default()).unwrap();
@@ -264,7 +275,7 @@ fn learned_and_baseline_distance_in(mut s: Scenario, policy: &str, time: f64) ->
     s.success.time_limit = time;
     let topology = s.swimmer.topology;
     let prims = || load_primitives(topology, &default_primitives(topology)).unwrap();
-    let opts = EvalOptions { samples: 6, seed: 1, threads: 2, gpu: None, progress: false };
+    let opts = EvalOptions { samples: 6, seed: 1, threads: 2, gpu: None, progress: false, squeeze_reach: None };
     let dir = root().join("policies").join(policy);
     let learned = Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir, sampled: true };
     let mean = |c: &Controller| {
@@ -331,7 +342,7 @@ time_limit = 5.0
 "#;
     let s = Scenario::from_toml(text).unwrap();
     let prims = load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
-    let opts = EvalOptions { samples: 8, seed: 3, threads: 1, gpu: None, progress: false };
+    let opts = EvalOptions { samples: 8, seed: 3, threads: 1, gpu: None, progress: false, squeeze_reach: None };
     let (report, traj) = run(&s, prims, &opts, &Controller::Baseline { reselect_every: 20 }).unwrap();
     let failed: Vec<_> = report.outcomes.iter().filter(|o| o.failure.is_some()).collect();
     eprintln!("{} of 8 failed: {:?}", failed.len(), failed.first().and_then(|o| o.failure.clone()));
@@ -461,7 +472,7 @@ fn an_outcome_says_how_many_of_its_steps_were_null() {
     s.success.time_limit = 20.0;
     let prims =
         || load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
-    let opts = EvalOptions { samples: 2, seed: 1, threads: 2, gpu: None, progress: false };
+    let opts = EvalOptions { samples: 2, seed: 1, threads: 2, gpu: None, progress: false, squeeze_reach: None };
     let (free, _) = run_baseline(&s, prims(), &opts, 5).unwrap();
     let mut tight = s.clone();
     tight.swimmer.bound = chemoswim::sim::swimmer::BoundKind::Symmetric { theta_hat: Some(0.01) };

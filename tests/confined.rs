@@ -178,7 +178,7 @@ fn the_chain_level_squeezes_through_the_gap_with_the_confined_skill() {
     s.success.time_limit = 500.0;
     let dir = root().join("policies/chain-chemotaxis");
     let controller = Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir, sampled: true };
-    let opts = EvalOptions { samples: 30, seed: 1, threads: 2, gpu: None, progress: false };
+    let opts = EvalOptions { samples: 30, seed: 1, threads: 2, gpu: None, progress: false, squeeze_reach: None };
     let outcomes = |prims| run_chunk(&s, prims, &opts, &controller, 3, 2).unwrap().outcomes;
     let squeezed = outcomes(chain(true));
     assert!(squeezed.iter().all(|o| o.success), "through the gap with the confined skill: {squeezed:?}");

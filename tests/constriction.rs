@@ -460,7 +460,7 @@ fn the_channel_eval_figure_draws_the_walls() {
     s.channel.as_mut().unwrap().grid = GridSettings::default().scaled(2.0); // the field is not the point here
     let prims = load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
     let t = Instant::now();
-    let opts = EvalOptions { samples: 1, seed: 1, threads: 2, gpu: None, progress: false };
+    let opts = EvalOptions { samples: 1, seed: 1, threads: 2, gpu: None, progress: false, squeeze_reach: None };
     let (report, traj) = run_baseline(&s, prims, &opts, 20).unwrap();
     assert!(traj[0].len() > 1 && report.outcomes[0].failure.is_none(), "{report:?}");
     let dir = std::env::temp_dir().join(format!("chemoswim-channel-figure-{}", std::process::id()));

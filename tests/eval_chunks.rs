@@ -33,7 +33,7 @@ fn learned(sampled: bool) -> Controller {
 }
 
 fn opts(samples: usize) -> EvalOptions {
-    EvalOptions { samples, seed: 5, threads: 2, gpu: None, progress: false }
+    EvalOptions { samples, seed: 5, threads: 2, gpu: None, progress: false, squeeze_reach: None }
 }
 
 /// The report as JSON without its wall-clock time, for exact comparison.

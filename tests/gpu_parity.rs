@@ -639,7 +639,7 @@ fn chemotaxis_evaluation_agrees_on_both_backends() {
     let prims =
         || load_primitives(chemoswim::Topology::Chain, &default_primitives(chemoswim::Topology::Chain)).unwrap();
     let base = Controller::Baseline { reselect_every: 20 };
-    let cpu = EvalOptions { samples: 2, seed: 4, threads: 2, gpu: None, progress: false };
+    let cpu = EvalOptions { samples: 2, seed: 4, threads: 2, gpu: None, progress: false, squeeze_reach: None };
     let on_gpu = EvalOptions { gpu: Some(ctx), ..cpu.clone() };
     let (_, tc) = run(&s, prims(), &cpu, &base).unwrap();
     let (_, tg) = run(&s, prims(), &on_gpu, &base).unwrap();

@@ -138,6 +138,9 @@ pub struct EvalOptions {
     pub gpu: Option<std::sync::Arc<crate::gpu::GpuContext>>,
     /// Draw a progress bar (stderr).
     pub progress: bool,
+    /// With a confined skill among the primitives: fire the squeeze reflex also within this
+    /// distance of a wall (`[high] squeeze_reach`, in place of the level's own).
+    pub squeeze_reach: Option<f64>,
 }
 
 /// Runs the coarse-step baseline (no adjustment; the coarse step every `reselect_every`
@@ -205,7 +208,7 @@ pub fn run_chunk(
     first: usize,
     count: usize,
 ) -> Result<EvalChunk> {
-    let EvalOptions { seed, threads, ref gpu, progress, .. } = *opts;
+    let EvalOptions { seed, threads, ref gpu, progress, squeeze_reach, .. } = *opts;
     if count == 0 {
         return Err(invalid("samples", 0, "must be at least 1"));
     }
@@ -249,6 +252,10 @@ pub fn run_chunk(
     cfg.seed = seed;
     // Moving targets on is a way to train; the evaluation keeps the scenario's sources.
     cfg.relocate = None;
+    if squeeze_reach.is_some() {
+        cfg.squeeze_reach = squeeze_reach;
+        cfg.validate()?;
+    }
     let mut h = HighLevelEnv::new_at(env, prims, cfg, first)?;
     h.tolerate_failures(true);
     if let Controller::Learned { policy, dir, .. } = controller

@@ -41,15 +41,19 @@ pub struct EvalArgs {
     /// CPU threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
-    /// Where the swimmers run: cpu, gpu, or auto (the GPU when there is an adapter; chains
-    /// only: the ring's `stop` bound rule and the `yield` and `constrain` contact rules are
-    /// CPU only).
+    /// Where the swimmers run: cpu, gpu, or auto (the GPU when there is a hardware adapter;
+    /// the `comply` contact rule and swimmers sharing one fluid are CPU only).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: BackendArg,
     /// Baseline: rerun the coarse step every this many high-level steps (the authors' code
     /// reruns it every 20; 1 = every step).
     #[arg(long, default_value_t = 20)]
     reselect_every: usize,
+    /// With a confined skill among --primitives: the squeeze reflex fires also when a vertex
+    /// comes within this distance of a wall or the plate (units of the scenario's length), not
+    /// only on a stroke refused there (hard contact rarely refuses).
+    #[arg(long)]
+    squeeze_reach: Option<f64>,
     /// Run the samples this many at a time, each finished chunk written to the output folder
     /// at once (default: all at once). The result does not depend on it.
     #[arg(long)]
@@ -81,7 +85,14 @@ impl EvalArgs {
             None => Controller::Baseline { reselect_every: self.reselect_every },
         };
         let gpu = choose_backend(self.backend)?;
-        let opts = EvalOptions { samples: self.samples, seed: self.seed, threads: self.threads, gpu, progress: true };
+        let opts = EvalOptions {
+            samples: self.samples,
+            seed: self.seed,
+            threads: self.threads,
+            gpu,
+            progress: true,
+            squeeze_reach: self.squeeze_reach,
+        };
         Ok((controller, opts))
     }
 

@@ -39,25 +39,6 @@ fn pressed_case(sw: &Swimmer, r: &mut rand::rngs::StdRng, lo: f64, hi: f64) -> (
     (theta, rates, pose)
 }
 
-/// Lab velocities of the vertices under `rates` and the rigid motion `m` (the deformation part
-/// by central differences, as tests/wall_solver.rs).
-fn vertex_velocities(sw: &Swimmer, pose: Pose, theta: &[f64], rates: &[f64], m: &RigidMotion) -> Vec<[f64; 2]> {
-    let h = 1e-6;
-    let shifted = |sign: f64| -> Vec<f64> { theta.iter().zip(rates).map(|(t, r)| t + sign * h * r).collect() };
-    let (ahead, behind) = (sw.vertices(pose, &shifted(1.0)), sw.vertices(pose, &shifted(-1.0)));
-    let at = sw.vertices(pose, theta);
-    at.iter()
-        .zip(ahead.iter().zip(&behind))
-        .map(|(p, (a, b))| {
-            let r = [p[0] - at[0][0], p[1] - at[0][1]];
-            [
-                m.velocity[0] - m.rotation_rate * r[1] + (a[0] - b[0]) / (2.0 * h),
-                m.velocity[1] + m.rotation_rate * r[0] + (a[1] - b[1]) / (2.0 * h),
-            ]
-        })
-        .collect()
-}
-
 fn motion_gap(a: &RigidMotion, b: &RigidMotion) -> f64 {
     let scale = a.velocity[0].hypot(a.velocity[1]).max(a.rotation_rate.abs()).max(1e-3);
     (a.velocity[0] - b.velocity[0])
@@ -153,20 +134,8 @@ fn compliant_contact_forces_leave_no_vertex_moving_into_the_wall() {
 /// that straighten less, with both tips held out of their walls.
 #[test]
 fn a_wedged_stroke_gives_way_under_compliant_hinges() {
-    let sw = Swimmer::chain(9).unwrap();
-    let theta = vec![0.05; 9];
-    let v = sw.vertices(Pose { x: 0.0, y: 0.0, heading: 0.0 }, &theta);
-    let tip = v.len() - 1;
-    let (dx, dy) = (v[tip][0] - v[0][0], v[tip][1] - v[0][1]);
-    let pose = Pose { x: 0.0, y: 0.005, heading: std::f64::consts::FRAC_PI_2 - dy.atan2(dx) };
-    let top = sw.vertices(pose, &theta).iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
-    let plate = PlateObstacle {
-        height: top + 0.005,
-        half_length: 1e3,
-        bump_amplitude: 0.0,
-        bump_half_width: 1.0,
-        thickness: 1.0,
-    };
+    let (sw, theta, pose, plate) = chain_across_a_channel();
+    let tip = sw.vertices_count() - 1;
     let channel = |rule| {
         let mut s =
             floor_solver(sw, None).with_obstacle(plate, Steric::default(), PlateHydrodynamics::TangentPlane).unwrap();

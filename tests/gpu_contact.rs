@@ -101,22 +101,6 @@ fn pressed_batch(sw: &Swimmer, b: usize, seed: u64, lo: f64, hi: f64, under_plat
     state
 }
 
-fn random_actions(r: &mut rand::rngs::StdRng, len: usize) -> Vec<f64> {
-    (0..len).map(|_| r.random_range(-1.0..1.0)).collect()
-}
-
-/// The body-frame solution's rigid motion in the lab against the CPU's, relative to its scale
-/// (as tests/gpu_wall.rs).
-fn motion_error(gx: &[f32], pose: Pose, cpu: &chemoswim::sim::stokes::solver::RigidMotion) -> f64 {
-    let n = gx.len();
-    let (cu, cw) = (cpu.velocity, cpu.rotation_rate);
-    let (c, s) = (pose.heading.cos(), pose.heading.sin());
-    let (bu, bv) = (f64::from(gx[n - 3]), f64::from(gx[n - 2]));
-    let lab = [c * bu - s * bv, s * bu + c * bv];
-    let scale = cu[0].hypot(cu[1]).max(cw.abs()).max(1e-3);
-    (lab[0] - cu[0]).abs().max((lab[1] - cu[1]).abs()).max((f64::from(gx[n - 1]) - cw).abs()) / scale
-}
-
 /// What one kernel-parity run saw.
 #[derive(Default, Debug)]
 struct Tally {
@@ -271,20 +255,7 @@ fn the_force_limit_refuses_the_same_strokes() {
 #[test]
 fn a_stroke_that_wedges_the_body_is_refused_on_both_backends() {
     let Some(ctx) = gpu() else { return };
-    let sw = Swimmer::chain(9).unwrap();
-    let theta = vec![0.05; 9];
-    let v = sw.vertices(Pose { x: 0.0, y: 0.0, heading: 0.0 }, &theta);
-    let tip = v.len() - 1;
-    let (dx, dy) = (v[tip][0] - v[0][0], v[tip][1] - v[0][1]);
-    let pose = Pose { x: 0.0, y: 0.005, heading: std::f64::consts::FRAC_PI_2 - dy.atan2(dx) };
-    let top = sw.vertices(pose, &theta).iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
-    let plate = PlateObstacle {
-        height: top + 0.005,
-        half_length: 1e3,
-        bump_amplitude: 0.0,
-        bump_half_width: 1.0,
-        thickness: 1.0,
-    };
+    let (sw, theta, pose, plate) = chain_across_a_channel();
     let ob = BatchObstacle { plate, steric: Steric::default(), hydrodynamics: PlateHydrodynamics::TangentPlane };
     let mut state = BatchState::rest(&sw, 1);
     state.pose.copy_from_slice(&[pose.x, pose.y, pose.heading]);

@@ -10,7 +10,6 @@ use chemoswim::sim::stokes::krylov::GmresConfig;
 use chemoswim::sim::stokes::{DiscretizationConfig, Medium, Solver};
 use chemoswim::sim::swimmer::Swimmer;
 use common::*;
-use rand::RngExt;
 
 fn random_batch(sw: &Swimmer, b: usize, seed: u64) -> BatchState {
     let mut r = rng(seed);
@@ -22,10 +21,6 @@ fn random_batch(sw: &Swimmer, b: usize, seed: u64) -> BatchState {
         state.pose[3 * i..3 * i + 3].copy_from_slice(&[p.x, p.y, p.heading]);
     }
     state
-}
-
-fn random_actions(r: &mut rand::rngs::StdRng, len: usize) -> Vec<f64> {
-    (0..len).map(|_| r.random_range(-1.0..1.0)).collect()
 }
 
 /// Placement, kernel sums (the assembled matrix), the iterative solve (matrix-vector products

@@ -47,10 +47,6 @@ fn near_wall_batch(sw: &Swimmer, b: usize, seed: u64, lo: f64, hi: f64) -> Batch
     state
 }
 
-fn random_actions(r: &mut rand::rngs::StdRng, len: usize) -> Vec<f64> {
-    (0..len).map(|_| r.random_range(-1.0..1.0)).collect()
-}
-
 /// Worst errors of one kernel-parity run, relative as in the assertions.
 #[derive(Default, Debug)]
 struct Worst {
@@ -59,17 +55,6 @@ struct Worst {
     motion: f64,
     /// The same swimmers' rigid motion without the wall, for comparison.
     free_motion: f64,
-}
-
-/// The body-frame solution's rigid motion in the lab against the CPU's, relative to its scale.
-fn motion_error(gx: &[f32], pose: Pose, cpu: &chemoswim::sim::stokes::solver::RigidMotion) -> f64 {
-    let n = gx.len();
-    let (cu, cw) = (cpu.velocity, cpu.rotation_rate);
-    let (c, s) = (pose.heading.cos(), pose.heading.sin());
-    let (bu, bv) = (f64::from(gx[n - 3]), f64::from(gx[n - 2]));
-    let lab = [c * bu - s * bv, s * bu + c * bv];
-    let scale = cu[0].hypot(cu[1]).max(cw.abs()).max(1e-3);
-    (lab[0] - cu[0]).abs().max((lab[1] - cu[1]).abs()).max((f64::from(gx[n - 1]) - cw).abs()) / scale
 }
 
 /// The first solve of a step with the wall and the steric force, swimmer by swimmer: the

@@ -604,26 +604,6 @@ fn no_slip_on_a_flat_plate_above() {
     assert!(worst < 1e-10 * scale, "{worst:e}");
 }
 
-/// Lab velocities of the vertices after a solve: vertex 0's velocity, the rotation about it
-/// and the deformation velocity (a central difference of the shape along the rates, in the
-/// frame of link 1).
-fn vertex_velocities(sw: &Swimmer, pose: Pose, theta: &[f64], rates: &[f64], m: &RigidMotion) -> Vec<[f64; 2]> {
-    let h = 1e-6;
-    let shifted = |sign: f64| -> Vec<f64> { theta.iter().zip(rates).map(|(t, r)| t + sign * h * r).collect() };
-    let (ahead, behind) = (sw.vertices(pose, &shifted(1.0)), sw.vertices(pose, &shifted(-1.0)));
-    let at = sw.vertices(pose, theta);
-    at.iter()
-        .zip(ahead.iter().zip(&behind))
-        .map(|(p, (a, b))| {
-            let r = [p[0] - at[0][0], p[1] - at[0][1]];
-            [
-                m.velocity[0] - m.rotation_rate * r[1] + (a[0] - b[0]) / (2.0 * h),
-                m.velocity[1] + m.rotation_rate * r[0] + (a[1] - b[1]) / (2.0 * h),
-            ]
-        })
-        .collect()
-}
-
 #[test]
 fn hard_contact_stops_vertices_moving_into_the_wall_and_balances() {
     // Random shapes and rates of a chain and a ring with the lowest vertex 0.001-0.015 above the

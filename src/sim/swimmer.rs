@@ -870,13 +870,7 @@ impl Swimmer {
         if self.topology != Topology::Ring {
             return;
         }
-        let n = self.shape_len();
-        let mut jac = vec![0.0; 3 * n];
-        self.closure_jacobian(theta, &mut jac);
-        let lambda = solve_normal(&jac, n, a);
-        for (j, o) in out.iter_mut().enumerate() {
-            *o -= jac[j] * lambda[0] + jac[n + j] * lambda[1] + jac[2 * n + j] * lambda[2];
-        }
+        self.closure_tangent(theta, out);
         self.cap(out, omega_hat);
     }
 

@@ -300,3 +300,66 @@ pub fn assert_drift_converges(coarse: f64, fine: f64, limit: f64) {
     assert!(fine < limit, "drift {coarse} then {fine}");
     assert!(coarse < 1e-13 || fine < coarse / 3.0, "drift {coarse} then {fine}");
 }
+
+/// Uniform random actions in [-1, 1).
+pub fn random_actions(r: &mut StdRng, len: usize) -> Vec<f64> {
+    (0..len).map(|_| r.random_range(-1.0..1.0)).collect()
+}
+
+/// The GPU's body-frame solution `gx` (its last 3 values the rigid motion) in the lab against
+/// the CPU's rigid motion, relative to the motion's scale (at least 1e-3).
+pub fn motion_error(gx: &[f32], pose: Pose, cpu: &chemoswim::sim::stokes::solver::RigidMotion) -> f64 {
+    let n = gx.len();
+    let (cu, cw) = (cpu.velocity, cpu.rotation_rate);
+    let (c, s) = (pose.heading.cos(), pose.heading.sin());
+    let (bu, bv) = (f64::from(gx[n - 3]), f64::from(gx[n - 2]));
+    let lab = [c * bu - s * bv, s * bu + c * bv];
+    let scale = cu[0].hypot(cu[1]).max(cw.abs()).max(1e-3);
+    (lab[0] - cu[0]).abs().max((lab[1] - cu[1]).abs()).max((f64::from(gx[n - 1]) - cw).abs()) / scale
+}
+
+/// Lab velocities of the vertices under the shape `rates` and the rigid motion `m` (the
+/// deformation part by central differences of step 1e-6).
+pub fn vertex_velocities(
+    sw: &Swimmer,
+    pose: Pose,
+    theta: &[f64],
+    rates: &[f64],
+    m: &chemoswim::sim::stokes::solver::RigidMotion,
+) -> Vec<[f64; 2]> {
+    let h = 1e-6;
+    let shifted = |sign: f64| -> Vec<f64> { theta.iter().zip(rates).map(|(t, r)| t + sign * h * r).collect() };
+    let (ahead, behind) = (sw.vertices(pose, &shifted(1.0)), sw.vertices(pose, &shifted(-1.0)));
+    let at = sw.vertices(pose, theta);
+    at.iter()
+        .zip(ahead.iter().zip(&behind))
+        .map(|(p, (a, b))| {
+            let r = [p[0] - at[0][0], p[1] - at[0][1]];
+            [
+                m.velocity[0] - m.rotation_rate * r[1] + (a[0] - b[0]) / (2.0 * h),
+                m.velocity[1] + m.rotation_rate * r[0] + (a[1] - b[1]) / (2.0 * h),
+            ]
+        })
+        .collect()
+}
+
+/// A chain of 9 hinges bent evenly by 0.05, standing across a flat channel with its tips
+/// 0.005 above the floor `y = 0` and 0.005 below the plate: its angles, pose and the plate.
+/// Straightening drives both tips into their walls (a stroke that wedges it).
+pub fn chain_across_a_channel() -> (Swimmer, Vec<f64>, Pose, chemoswim::sim::stokes::wall::PlateObstacle) {
+    let sw = Swimmer::chain(9).unwrap();
+    let theta = vec![0.05; 9];
+    let v = sw.vertices(Pose { x: 0.0, y: 0.0, heading: 0.0 }, &theta);
+    let tip = v.len() - 1;
+    let (dx, dy) = (v[tip][0] - v[0][0], v[tip][1] - v[0][1]);
+    let pose = Pose { x: 0.0, y: 0.005, heading: std::f64::consts::FRAC_PI_2 - dy.atan2(dx) };
+    let top = sw.vertices(pose, &theta).iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
+    let plate = chemoswim::sim::stokes::wall::PlateObstacle {
+        height: top + 0.005,
+        half_length: 1e3,
+        bump_amplitude: 0.0,
+        bump_half_width: 1.0,
+        thickness: 1.0,
+    };
+    (sw, theta, pose, plate)
+}

@@ -360,8 +360,8 @@ impl Solver {
     /// For the compliant contact: the `k x shape` derivatives of the active contacts' normal
     /// velocities by the shape rates, each row projected onto the rates that keep a ring
     /// closed; the solutions for unit rates are left in `rate_responses`. One more
-    /// back-substitution of the factored system per shape rate. Leaves the geometry placed
-    /// for the last unit rate ([`Self::constrain_contacts`] places it again).
+    /// back-substitution of the factored system per shape rate; the geometry is placed for
+    /// `input.rates` again afterwards.
     fn contact_rate_jacobian(&mut self, input: &SolveInput, active: &[(usize, [f64; 3], f64)]) -> Vec<Vec<f64>> {
         let shape = input.rates.len();
         let m = self.disc.force.len();
@@ -397,6 +397,8 @@ impl Solver {
         for row in &mut jac {
             self.swimmer.closure_tangent(input.theta, row);
         }
+        // Back to the stroke's own rates, so that a refused solve leaves the geometry as placed.
+        self.place(input.theta, input.rates);
         jac
     }
 

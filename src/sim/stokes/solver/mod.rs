@@ -429,6 +429,8 @@ impl Solver {
 
     /// The first step of a solve: places the body and refuses a vertex in contact.
     pub(super) fn begin_solve(&mut self, input: &SolveInput) -> Result<()> {
+        // Complied rates belong to the solve that made them: none carry over.
+        self.hard_contact.complied_rates = None;
         self.place(input.theta, input.rates);
         if self.surroundings.wall.is_some() || self.surroundings.obstacle.is_some() {
             for (k, (_, p)) in self.lab_vertices(input.pose).enumerate() {

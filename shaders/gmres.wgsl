@@ -147,8 +147,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if (b >= P.batch) { return; }
     let n = P.n;
     let m = P.restart;
-    if (tid == 0u) { stop_flag = select(0u, swu[off_flags(b) + FLAG_SOLVE], P.hard_contact == 1u); }
-    let slot = workgroupUniformLoad(&stop_flag);
+    // Without hard contact the stage's own system, with no barrier to read the flag.
+    var slot = 0u;
+    if (P.hard_contact == 1u) {
+        if (tid == 0u) { stop_flag = swu[off_flags(b) + FLAG_SOLVE]; }
+        slot = workgroupUniformLoad(&stop_flag);
+    }
     if (slot >= 4u) { return; }
     // The stage's system, or the unit load into response slot - 1.
     let xo = select(off_x(b), off_unit_x(b, slot - 1u), slot > 0u);

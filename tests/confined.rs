@@ -20,6 +20,18 @@ fn scenario(name: &str) -> Scenario {
     Scenario::read(&root().join(format!("configs/scenarios/{name}.toml"))).unwrap().1
 }
 
+/// Two chains in the confined skill's 0.3 L channel, shortened to |x| <= 3 so that its grid
+/// solves quickly, with a source at (2.5, 0.15) for the upper level.
+fn short_confined_channel() -> Scenario {
+    let text = std::fs::read_to_string(root().join("configs/scenarios/skill-chain-forward-confined-0.3.toml")).unwrap();
+    let text = text.replace("half_length = 1000.0", "half_length = 3.0");
+    let text =
+        format!("{text}\n[[env.field.sources]]\nstrength = 1.0\npath = {{ kind = \"static\", x = 2.5, y = 0.15 }}\n");
+    let mut s = Scenario::from_toml(&text).unwrap();
+    s.batch = 2;
+    s
+}
+
 fn chain(confined: bool) -> Primitives {
     let c = ChainPrimitives::new(policy("chain-forward"), policy("chain-left-forward")).unwrap();
     let c = if confined { c.with_confined(policy("chain-forward-confined-0.3")).unwrap() } else { c };
@@ -113,13 +125,7 @@ fn a_confined_skill_changes_nothing_away_from_walls() {
 /// squeeze goes on bit for bit.
 #[test]
 fn chains_squeeze_between_walls_and_a_snapshot_keeps_it() {
-    let text = std::fs::read_to_string(root().join("configs/scenarios/skill-chain-forward-confined-0.3.toml")).unwrap();
-    // A field for the upper level, in a channel short enough for its grid to solve quickly.
-    let text = text.replace("half_length = 1000.0", "half_length = 3.0");
-    let text =
-        format!("{text}\n[[env.field.sources]]\nstrength = 1.0\npath = {{ kind = \"static\", x = 2.5, y = 0.15 }}\n");
-    let mut s = Scenario::from_toml(&text).unwrap();
-    s.batch = 2;
+    let s = short_confined_channel();
     let mut cfg = HighLevelConfig::paper(s.swimmer.topology);
     cfg.reselect_every = 1_000;
     // Held for the whole run: after the first stroke refused at a wall, the chains swim the
@@ -193,12 +199,7 @@ fn the_chain_level_squeezes_through_the_gap_with_the_confined_skill() {
 /// distance of a swimmer's vertices from the floor and the plate.
 #[test]
 fn the_reflex_fires_near_a_wall_with_a_squeeze_reach() {
-    let text = std::fs::read_to_string(root().join("configs/scenarios/skill-chain-forward-confined-0.3.toml")).unwrap();
-    let text = text.replace("half_length = 1000.0", "half_length = 3.0");
-    let text =
-        format!("{text}\n[[env.field.sources]]\nstrength = 1.0\npath = {{ kind = \"static\", x = 2.5, y = 0.15 }}\n");
-    let mut s = Scenario::from_toml(&text).unwrap();
-    s.batch = 2;
+    let s = short_confined_channel();
     let env = s.build_cpu(1).unwrap();
     let clearance = env.wall_clearance(0);
     let n = s.swimmer.hinges;

@@ -49,12 +49,16 @@ fn pose_of(p: &[f64]) -> Pose {
 
 /// The lowest vertex's height above the floor and the smallest signed distance to the plate.
 fn clearance(sw: &Swimmer, plate: Option<&PlateObstacle>, pose: &[f64], theta: &[f64]) -> (f64, f64) {
-    let v = sw.vertices(pose_of(pose), theta);
-    let low = v.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
-    let d = plate.map_or(f64::INFINITY, |pl| {
-        v.iter().map(|&p| if pl.contains(p) { -1.0 } else { pl.distance(p).0 }).fold(f64::INFINITY, f64::min)
-    });
-    (low, d)
+    match plate {
+        Some(pl) => {
+            let (d, low) = plate_clearance(sw, pl, pose, theta);
+            (low, d)
+        }
+        None => {
+            let low = sw.vertices(pose_of(pose), theta).iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+            (low, f64::INFINITY)
+        }
+    }
 }
 
 /// `b` random shapes and poses with their lowest vertex `lo..hi` above the floor (log-uniform),
@@ -74,19 +78,7 @@ fn pressed_batch(sw: &Swimmer, b: usize, seed: u64, lo: f64, hi: f64, under_plat
         let pose = if under_plate {
             let side = if r.random_range(0.0..1.0) < 0.5 { -1.0 } else { 1.0 };
             let xc = if i % 2 == 0 { side * r.random_range(0.9..1.6) } else { side * r.random_range(2.0..5.0) };
-            let v0 = sw.vertices(Pose { x: 0.0, y: 0.0, heading }, &th);
-            let x = xc - v0.iter().map(|p| p[0]).sum::<f64>() / v0.len() as f64;
-            // Bisection on the height of vertex 0: the plate distance falls as the body rises.
-            let (mut ya, mut yb) = (-1.0, 2.5);
-            for _ in 0..60 {
-                let ym = 0.5 * (ya + yb);
-                if clearance(sw, Some(&plate), &[x, ym, heading], &th).1 > target { ya = ym } else { yb = ym }
-            }
-            let pose = [x, ya, heading];
-            let (low, d) = clearance(sw, Some(&plate), &pose, &th);
-            if (d - target).abs() > 1e-9 || low < 0.05 {
-                continue;
-            }
+            let Some(pose) = pose_below_plate(sw, &plate, xc, heading, &th, target) else { continue };
             pose
         } else {
             let p = random_pose(&mut r);
@@ -148,13 +140,7 @@ fn contact_kernel_parity(sw: Swimmer, under_plate: bool, matrix_free: bool, max_
     };
     let (mut free, mut hard) = (solver(), solver());
     hard.set_hard_contact(Some(HardContact { reach: 0.02, max_force, compliance: None })).unwrap();
-    let mut stepper = chemoswim::sim::dynamics::Stepper::new(
-        Solver::new(sw, &dc, 1.0).unwrap(),
-        cfg.time,
-        cfg.bounds().unwrap(),
-        1.0,
-    )
-    .unwrap();
+    let mut stepper = null_check_stepper(Solver::new(sw, &dc, 1.0).unwrap(), &cfg);
     let mut tally = Tally::default();
     for i in 0..b {
         let (pose, theta, rates, null) = cpu_step_of(&sw, &mut stepper, &state, &actions, i, cfg.time.rl_step);

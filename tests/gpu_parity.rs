@@ -54,13 +54,7 @@ fn kernel_parity_of(sw: Swimmer, solve: GpuSolve, disc: DiscretizationConfig, me
     let n = l.n;
     let flags = g.flags().unwrap();
     let mut cpu = Solver::new(sw, &disc, 1.0).unwrap().with_medium(medium).unwrap();
-    let mut stepper = chemoswim::sim::dynamics::Stepper::new(
-        Solver::new(sw, &disc, 1.0).unwrap().with_medium(medium).unwrap(),
-        cfg.time,
-        cfg.bounds().unwrap(),
-        1.0,
-    )
-    .unwrap();
+    let mut stepper = null_check_stepper(Solver::new(sw, &disc, 1.0).unwrap().with_medium(medium).unwrap(), &cfg);
     let mut nulls = 0;
     for i in 0..b {
         // The shape kernel's null-action decision against the CPU's.

@@ -39,9 +39,7 @@ fn lab_vertices(sw: &Swimmer, pose: &[f64], theta: &[f64]) -> Vec<[f64; 2]> {
 
 /// The smallest signed plate distance of the vertices and the lowest vertex's height.
 fn clearance(sw: &Swimmer, plate: &PlateObstacle, pose: &[f64], theta: &[f64]) -> (f64, f64) {
-    let v = lab_vertices(sw, pose, theta);
-    let d = v.iter().map(|&p| if plate.contains(p) { -1.0 } else { plate.distance(p).0 }).fold(f64::INFINITY, f64::min);
-    (d, v.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min))
+    plate_clearance(sw, plate, pose, theta)
 }
 
 /// `b` random shapes in the channel whose vertex nearest the plate lies `lo..hi` from it
@@ -64,22 +62,8 @@ fn channel_batch(sw: &Swimmer, b: usize, seed: u64, lo: f64, hi: f64) -> BatchSt
             let side = if r.random_range(0.0..1.0) < 0.5 { -1.0 } else { 1.0 };
             (side * r.random_range(2.0..5.0), r.random_range(-3.1..3.1))
         };
-        // The centroid at xc: vertex 0 is off it by the rotated body-frame centroid.
-        let v0 = sw.vertices(Pose { x: 0.0, y: 0.0, heading }, &th);
-        let cx = v0.iter().map(|p| p[0]).sum::<f64>() / v0.len() as f64;
-        let x = xc - cx;
         let target = r.random_range(lo.ln()..hi.ln()).exp();
-        // Bisection on the height of vertex 0: the plate distance falls as the body rises.
-        let (mut ya, mut yb) = (-1.0, 2.5);
-        for _ in 0..60 {
-            let ym = 0.5 * (ya + yb);
-            if clearance(sw, &plate, &[x, ym, heading], &th).0 > target { ya = ym } else { yb = ym }
-        }
-        let pose = [x, ya, heading];
-        let (d, low) = clearance(sw, &plate, &pose, &th);
-        if (d - target).abs() > 1e-9 * target.max(1.0) || low < 0.05 {
-            continue;
-        }
+        let Some(pose) = pose_below_plate(sw, &plate, xc, heading, &th, target) else { continue };
         state.theta[i * n..(i + 1) * n].copy_from_slice(&th);
         state.pose[3 * i..3 * i + 3].copy_from_slice(&pose);
         i += 1;
@@ -133,13 +117,7 @@ fn plate_kernel_parity(
         cpu = cpu.with_wall(w.wall, w.steric).unwrap();
     }
     let mut cpu = cpu.with_obstacle(ob.plate, ob.steric, hydrodynamics).unwrap();
-    let mut stepper = chemoswim::sim::dynamics::Stepper::new(
-        Solver::new(sw, &dc, 1.0).unwrap(),
-        cfg.time,
-        cfg.bounds().unwrap(),
-        1.0,
-    )
-    .unwrap();
+    let mut stepper = null_check_stepper(Solver::new(sw, &dc, 1.0).unwrap(), &cfg);
     let mut worst = Worst::default();
     let mut pushed = 0;
     for i in 0..b {

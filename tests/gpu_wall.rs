@@ -83,13 +83,7 @@ fn wall_kernel_parity(sw: Swimmer, matrix_free: bool, seed: u64) -> Worst {
     let dc = DiscretizationConfig::default();
     let w = wall(true);
     let mut cpu = Solver::new(sw, &dc, 1.0).unwrap().with_wall(w.wall, w.steric).unwrap();
-    let mut stepper = chemoswim::sim::dynamics::Stepper::new(
-        Solver::new(sw, &dc, 1.0).unwrap(),
-        cfg.time,
-        cfg.bounds().unwrap(),
-        1.0,
-    )
-    .unwrap();
+    let mut stepper = null_check_stepper(Solver::new(sw, &dc, 1.0).unwrap(), &cfg);
     let nh = sw.hinges();
     let mut worst = Worst::default();
     let mut pushed = 0;

@@ -363,3 +363,50 @@ pub fn chain_across_a_channel() -> (Swimmer, Vec<f64>, Pose, chemoswim::sim::sto
     };
     (sw, theta, pose, plate)
 }
+
+/// The stepper whose null-action check the kernel parity tests compare with ([`cpu_step_of`]):
+/// `solver` under `cfg`'s time stepping and bounds, `Omega_hat = 1`.
+pub fn null_check_stepper(
+    solver: chemoswim::sim::stokes::Solver,
+    cfg: &chemoswim::batch::BatchConfig,
+) -> chemoswim::sim::dynamics::Stepper {
+    chemoswim::sim::dynamics::Stepper::new(solver, cfg.time, cfg.bounds().unwrap(), 1.0).unwrap()
+}
+
+/// The smallest signed distance of the swimmer's vertices from `plate` (-1 inside it) and the
+/// lowest vertex's height.
+pub fn plate_clearance(
+    sw: &Swimmer,
+    plate: &chemoswim::sim::stokes::wall::PlateObstacle,
+    pose: &[f64],
+    theta: &[f64],
+) -> (f64, f64) {
+    let v = sw.vertices(Pose { x: pose[0], y: pose[1], heading: pose[2] }, theta);
+    let d = v.iter().map(|&p| if plate.contains(p) { -1.0 } else { plate.distance(p).0 }).fold(f64::INFINITY, f64::min);
+    (d, v.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min))
+}
+
+/// The pose with the centroid above `xc`, heading `heading`, at the height where the vertex
+/// nearest `plate` lies `target` below it (bisection on vertex 0's height: the distance falls
+/// as the body rises), or `None` when that cannot be met to 1e-9 (of `target`, at least 1) or
+/// puts a vertex less than 0.05 above the floor `y = 0`.
+pub fn pose_below_plate(
+    sw: &Swimmer,
+    plate: &chemoswim::sim::stokes::wall::PlateObstacle,
+    xc: f64,
+    heading: f64,
+    theta: &[f64],
+    target: f64,
+) -> Option<[f64; 3]> {
+    // The centroid at xc: vertex 0 is off it by the rotated body-frame centroid.
+    let v0 = sw.vertices(Pose { x: 0.0, y: 0.0, heading }, theta);
+    let x = xc - v0.iter().map(|p| p[0]).sum::<f64>() / v0.len() as f64;
+    let (mut ya, mut yb) = (-1.0, 2.5);
+    for _ in 0..60 {
+        let ym = 0.5 * (ya + yb);
+        if plate_clearance(sw, plate, &[x, ym, heading], theta).0 > target { ya = ym } else { yb = ym }
+    }
+    let pose = [x, ya, heading];
+    let (d, low) = plate_clearance(sw, plate, &pose, theta);
+    ((d - target).abs() <= 1e-9 * target.max(1.0) && low >= 0.05).then_some(pose)
+}

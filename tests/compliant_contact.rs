@@ -6,11 +6,11 @@
 
 mod common;
 use chemoswim::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend};
-use chemoswim::sim::dynamics::{AtContact, NullRule};
+use chemoswim::sim::dynamics::{AtBound, AtContact, NullRule, State, Stepper, TimeConfig};
 use chemoswim::sim::stokes::solver::{HardContact, RigidMotion};
 use chemoswim::sim::stokes::wall::{PlaneWall, PlateHydrodynamics, PlateObstacle, Steric};
 use chemoswim::sim::stokes::{DiscretizationConfig, Solver};
-use chemoswim::sim::swimmer::{Pose, Swimmer};
+use chemoswim::sim::swimmer::{BoundKind, Gap, HeldGap, Pose, ShapeHold, Swimmer, Topology};
 use common::*;
 use rand::RngExt;
 
@@ -230,6 +230,108 @@ fn rings_stroke_on_in_a_channel_narrower_than_their_strokes() {
     assert!(closest > 0.0, "a vertex left the fluid");
     assert!(refused_refuse >= 30 * b / 6, "the channel did not hold the strokes: {refused_refuse}");
     assert!(4 * refused_comply <= refused_refuse, "comply {refused_comply}, refuse {refused_refuse}");
+}
+
+/// A yield hold (`Solver::set_yield_hold`): the contact forces leave the held hinges and the
+/// held gap exactly as the stroke moves them, keep a ring closed and still hold every vertex in
+/// reach out of the wall; without the hold the same hinges yield.
+#[test]
+fn a_yield_hold_keeps_the_held_shape_as_the_stroke_moves_it() {
+    let mut r = rng(11);
+    for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
+        let is_ring = sw.topology() == Topology::Ring;
+        let gap = Gap { vertex: 6, from: 0, to: 0 };
+        let hold = ShapeHold {
+            hinges: vec![2, 5],
+            gaps: if is_ring { vec![HeldGap { gap, distance: 0.0 }] } else { Vec::new() },
+            relax_rate: 0.0,
+        };
+        let mut free = floor_solver(sw, Some(contact(Some(10.0))));
+        let mut held = floor_solver(sw, Some(contact(Some(10.0))));
+        held.set_yield_hold(Some(hold.clone()));
+        let (n, mut jac, mut grad) = (sw.shape_len(), vec![0.0; 3 * sw.shape_len()], vec![0.0; sw.shape_len()]);
+        let (mut pressed, mut free_moved_held) = (0, 0);
+        for _ in 0..30 {
+            let (theta, rates, pose) = pressed_case(&sw, &mut r, 0.001, 0.015);
+            let sol = held.solve(&input(pose, &theta, &rates)).unwrap();
+            let Some(complied) = held.take_complied_rates() else { continue };
+            pressed += 1;
+            let delta: Vec<f64> = complied.iter().zip(&rates).map(|(c, a)| c - a).collect();
+            let size = delta.iter().fold(1e-12f64, |m, d| m.max(d.abs()));
+            assert!(delta[2] == 0.0 && delta[5] == 0.0, "{:?}: held hinges yielded {delta:?}", sw.topology());
+            if is_ring {
+                sw.gap_gradient(&theta, gap, &mut grad);
+                let along: f64 = grad.iter().zip(&delta).map(|(g, d)| g * d).sum();
+                assert!(along.abs() < 1e-10 * size, "the held gap yields at {along:e}");
+                sw.closure_jacobian(&theta, &mut jac);
+                for row in 0..3 {
+                    let drift: f64 = (0..n).map(|j| jac[row * n + j] * complied[j]).sum();
+                    assert!(drift.abs() < 1e-10, "closure row {row} moves at {drift:e}");
+                }
+            }
+            let v = vertex_velocities(&sw, pose, &theta, &complied, &sol.motion);
+            let scale = v.iter().fold(1e-3f64, |a, p| a.max(p[0].abs()).max(p[1].abs()));
+            for (k, p) in sw.vertices(pose, &theta).iter().enumerate() {
+                if p[1] < REACH {
+                    assert!(v[k][1] >= -1e-7 * scale, "{:?} vertex {k} moves into the wall: {:?}", sw.topology(), v[k]);
+                }
+            }
+            free.solve(&input(pose, &theta, &rates)).unwrap();
+            if let Some(f) = free.take_complied_rates() {
+                free_moved_held += usize::from((f[2] - rates[2]).abs() + (f[5] - rates[5]).abs() > 1e-6 * size);
+            }
+        }
+        eprintln!(
+            "{:?}: {pressed} pressed, the held hinges yield without the hold in {free_moved_held}",
+            sw.topology()
+        );
+        assert!(pressed >= 8, "{pressed}");
+        assert!(free_moved_held * 10 >= pressed * 9, "{free_moved_held} of {pressed}");
+    }
+}
+
+/// Chains lying on the floor (no steric force) with some hinges at their bound and strokes
+/// that press them down: under `comply` every step the stepper admits ends in the admissible
+/// shapes, and what the walls would bend past a bound or too close is held, so few strokes
+/// are refused.
+#[test]
+fn compliant_steps_end_in_admissible_shapes() {
+    let sw = Swimmer::chain(9).unwrap();
+    let bounds = sw.bounds(BoundKind::default()).unwrap();
+    let rule = NullRule {
+        at_contact: AtContact::Comply,
+        at_bound: AtBound::Stop,
+        min_vertex_distance: Some(0.03),
+        ..NullRule::default()
+    };
+    let mut stepper =
+        Stepper::new(floor_solver(sw, None), TimeConfig::default(), bounds, 1.0).unwrap().with_null_rule(rule).unwrap();
+    let mut r = rng(17);
+    let (mut steps, mut refused) = (0, 0);
+    while steps < 80 {
+        let mut theta = random_shape(&sw, &mut r, 0.9);
+        for i in 0..sw.hinges() {
+            if r.random_range(0.0..1.0) < 0.4 {
+                theta[i] = if theta[i] > 0.0 { bounds.upper - 1e-9 } else { bounds.lower + 1e-9 };
+            }
+        }
+        if stepper.validate_state(&State { pose: Pose::default(), theta: theta.clone(), time: 0.0 }).is_err() {
+            continue;
+        }
+        let mut pose = random_pose(&mut r);
+        let low = sw.vertices(pose, &theta).iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+        pose.y += r.random_range(0.002..0.01) - low;
+        let mut state = State { pose, theta, time: 0.0 };
+        let action = random_actions(&mut r, sw.shape_len());
+        let report = stepper.rl_step(&mut state, &action).unwrap();
+        steps += 1;
+        refused += usize::from(report.null && report.contact);
+        assert!(stepper.shape_admissible(&state.theta), "step {steps} ended outside the shape rules");
+        let low = sw.vertices(state.pose, &state.theta).iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+        assert!(low > 0.0, "step {steps}: a vertex left the fluid ({low:e})");
+    }
+    eprintln!("{refused} of {steps} strokes refused at the floor");
+    assert!(refused * 20 <= steps, "{refused} of {steps} refused");
 }
 
 #[test]

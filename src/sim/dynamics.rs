@@ -422,9 +422,9 @@ impl Stepper {
     /// at a wall can outrun any finite contact force within one substep; refusing the stroke
     /// keeps every vertex in the fluid whatever the steric law. A body already in contact at
     /// the start is an error.
-    fn advance_unless_contact(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) -> Result<StepReport> {
+    fn advance_unless_contact(&mut self, state: &mut State, duration: f64, law: &HeldRates) -> Result<StepReport> {
         let start = state.clone();
-        match self.advance_in_fluid(state, duration, law) {
+        match self.advance_in_fluid(state, duration, law, law.hold.as_ref()) {
             Err(Error::Contact(why)) => {
                 if self.solver.contact(start.pose, &start.theta).is_some() {
                     return Err(Error::Contact(why));
@@ -436,7 +436,7 @@ impl Stepper {
                             law.rates(t, theta, out);
                             out.iter_mut().for_each(|r| *r *= factor);
                         };
-                        match self.advance_in_fluid(state, duration, &slower) {
+                        match self.advance_in_fluid(state, duration, &slower, law.hold.as_ref()) {
                             Ok(report) => return Ok(StepReport { contact: true, ..report }),
                             Err(Error::Contact(_)) => {}
                             Err(e) => return Err(e),
@@ -445,7 +445,7 @@ impl Stepper {
                 }
                 *state = start.clone();
                 let still = |_t: f64, _theta: &[f64], out: &mut [f64]| out.fill(0.0);
-                match self.advance_in_fluid(state, duration, &still) {
+                match self.advance_in_fluid(state, duration, &still, None) {
                     Ok(report) => Ok(StepReport { null: true, contact: true, ..report }),
                     Err(Error::Contact(_)) => {
                         *state = start;
@@ -459,21 +459,60 @@ impl Stepper {
     }
 
     /// [`Self::advance`], failing with [`Error::Contact`] also when the step ends in contact
-    /// (the solves check the vertices at each stage's start only).
-    fn advance_in_fluid(&mut self, state: &mut State, duration: f64, law: &dyn RateLaw) -> Result<StepReport> {
+    /// (the solves check the vertices at each stage's start only). `hold` is what the stroke
+    /// holds (the `stop` rule), which compliant hinges hold against the walls too.
+    fn advance_in_fluid(
+        &mut self,
+        state: &mut State,
+        duration: f64,
+        law: &dyn RateLaw,
+        hold: Option<&ShapeHold>,
+    ) -> Result<StepReport> {
+        if self.null_rule.at_contact == AtContact::Comply {
+            let advanced = self.advance_complying(state, duration, law, hold);
+            self.solver.set_yield_hold(None);
+            return advanced;
+        }
         let report = self.advance(state, duration, law)?;
         if let Some(why) = self.solver.contact(state.pose, &state.theta) {
             return Err(Error::Contact(why));
         }
-        // Compliant hinges: the walls may have bent the shape off the stroke's checked path.
-        if self.null_rule.at_contact == AtContact::Comply && !self.shape_admissible(&state.theta) {
-            return Err(Error::Contact(
-                "the walls' contact forces bent the body out of its admissible shapes (bounds, crossing links or \
-                 the minimum vertex distance)"
-                    .into(),
-            ));
-        }
         Ok(report)
+    }
+
+    /// [`Self::advance_in_fluid`] with compliant hinges. The walls' forces may bend the shape
+    /// off the stroke's checked path: when the step ends outside the shape rules, it is done
+    /// again from its start with what broke them (angles out of bound, vertex pairs too close,
+    /// a vertex passing a link) held against the walls as the `stop` rule holds it against the
+    /// stroke, up to [`YIELD_HOLD_TRIES`] times; then the step fails as a contact.
+    fn advance_complying(
+        &mut self,
+        state: &mut State,
+        duration: f64,
+        law: &dyn RateLaw,
+        hold: Option<&ShapeHold>,
+    ) -> Result<StepReport> {
+        let start = state.clone();
+        let mut yield_hold = hold.cloned().unwrap_or_default();
+        for _ in 0..YIELD_HOLD_TRIES {
+            self.solver.set_yield_hold(Some(yield_hold.clone()));
+            let report = self.advance(state, duration, law)?;
+            if let Some(why) = self.solver.contact(state.pose, &state.theta) {
+                return Err(Error::Contact(why));
+            }
+            if self.shape_admissible(&state.theta) {
+                return Ok(report);
+            }
+            let bent = std::mem::replace(state, start.clone());
+            if !self.hold_what_breaks(&mut yield_hold, &start.theta, &start.theta, &bent.theta) {
+                break;
+            }
+        }
+        Err(Error::Contact(
+            "the walls' contact forces bent the body out of its admissible shapes (bounds, crossing links or the \
+             minimum vertex distance), with what they bent past held"
+                .into(),
+        ))
     }
 
     /// The null step: the swimmer keeps its pose and shape for `duration`.
@@ -521,7 +560,6 @@ impl Stepper {
     fn shape_hold(&mut self, state: &State, duration: f64, scaled: &[f64]) -> Option<ShapeHold> {
         let swimmer = *self.swimmer();
         let (omega_hat, n) = (self.omega_hat, swimmer.shape_len());
-        let min_distance = self.null_rule.min_vertex_distance.map(|d| d * swimmer.length());
         // The drift correction acts over about one RL step.
         let mut hold = ShapeHold { relax_rate: 1.0 / duration, ..ShapeHold::default() };
         for _ in 0..4 * n {
@@ -529,46 +567,59 @@ impl Stepper {
             let Some((before, theta)) = self.first_inadmissible_shape(state, duration, &law) else {
                 return Some(hold);
             };
-            let held = |hold: &ShapeHold, gap: Gap| hold.gaps.iter().any(|g| g.gap == gap);
-            let out: Vec<usize> =
-                self.bounds.violations(&theta).into_iter().filter(|i| !hold.hinges.contains(i)).collect();
-            let mut gaps: Vec<Gap> = match min_distance {
-                Some(d) => swimmer
-                    .close_vertex_pairs(&theta, d)
-                    .into_iter()
-                    .map(|(a, b)| Gap { vertex: b, from: a, to: a })
-                    .filter(|&g| !held(&hold, g))
-                    .collect(),
-                None => Vec::new(),
-            };
-            if out.is_empty()
-                && gaps.is_empty()
-                && let Some((a, b)) = swimmer.crossing(&theta)
-            {
-                let narrowest = swimmer
-                    .crossing_gaps(a, b)
-                    .into_iter()
-                    .filter(|&g| !held(&hold, g))
-                    .map(|g| (swimmer.gap_length(&before, g), g))
-                    .min_by(|x, y| x.0.total_cmp(&y.0));
-                gaps.extend(narrowest.map(|(_, g)| g));
-            }
-            if out.is_empty() && gaps.is_empty() {
+            if !self.hold_what_breaks(&mut hold, &state.theta, &before, &theta) {
                 return None;
-            }
-            hold.hinges.extend(out);
-            for gap in gaps {
-                let at_start = swimmer.gap_length(&state.theta, gap);
-                // A vertex pair is held at least a little above the minimum, so that the
-                // relaxed length stays admissible.
-                let distance = match (gap.from == gap.to, min_distance) {
-                    (true, Some(d)) => at_start.max(d * (1.0 + 1e-6)),
-                    _ => at_start,
-                };
-                hold.gaps.push(HeldGap { gap, distance });
             }
         }
         None
+    }
+
+    /// Grows `hold` by what breaks the shape rules at `theta` (reached from `before`, in a
+    /// step that began at `start`): the angles out of bound; the vertex pairs closer than
+    /// `min_vertex_distance`; when neither, of the end-vertex-to-link gaps of two crossing
+    /// links the one narrowest at `before`. A gap keeps its length at `start` (at least a
+    /// little above the minimum for a vertex pair). `false` when nothing new would be held.
+    fn hold_what_breaks(&self, hold: &mut ShapeHold, start: &[f64], before: &[f64], theta: &[f64]) -> bool {
+        let swimmer = *self.swimmer();
+        let min_distance = self.null_rule.min_vertex_distance.map(|d| d * swimmer.length());
+        let held = |hold: &ShapeHold, gap: Gap| hold.gaps.iter().any(|g| g.gap == gap);
+        let out: Vec<usize> = self.bounds.violations(theta).into_iter().filter(|i| !hold.hinges.contains(i)).collect();
+        let mut gaps: Vec<Gap> = match min_distance {
+            Some(d) => swimmer
+                .close_vertex_pairs(theta, d)
+                .into_iter()
+                .map(|(a, b)| Gap { vertex: b, from: a, to: a })
+                .filter(|&g| !held(hold, g))
+                .collect(),
+            None => Vec::new(),
+        };
+        if out.is_empty()
+            && gaps.is_empty()
+            && let Some((a, b)) = swimmer.crossing(theta)
+        {
+            let narrowest = swimmer
+                .crossing_gaps(a, b)
+                .into_iter()
+                .filter(|&g| !held(hold, g))
+                .map(|g| (swimmer.gap_length(before, g), g))
+                .min_by(|x, y| x.0.total_cmp(&y.0));
+            gaps.extend(narrowest.map(|(_, g)| g));
+        }
+        if out.is_empty() && gaps.is_empty() {
+            return false;
+        }
+        hold.hinges.extend(out);
+        for gap in gaps {
+            let at_start = swimmer.gap_length(start, gap);
+            // A vertex pair is held at least a little above the minimum, so that the
+            // relaxed length stays admissible.
+            let distance = match (gap.from == gap.to, min_distance) {
+                (true, Some(d)) => at_start.max(d * (1.0 + 1e-6)),
+                _ => at_start,
+            };
+            hold.gaps.push(HeldGap { gap, distance });
+        }
+        true
     }
 
     /// Integrates the shape alone over `duration` and checks the null-action rule at every
@@ -773,6 +824,11 @@ impl Stepper {
         Ok(if hydro { stages } else { 0 })
     }
 }
+
+/// How many times a compliant step is done again with more of the shape held against the walls
+/// ([`Stepper::advance_in_fluid`]) before it fails as a contact: each try is a full step's
+/// solves, and one or two holds cover what a step's yield reaches.
+const YIELD_HOLD_TRIES: usize = 4;
 
 /// What an RL step does, decided from the shape alone ([`Stepper::plan_rl_step`]).
 pub enum StepPlan {

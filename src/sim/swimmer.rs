@@ -809,7 +809,6 @@ impl Swimmer {
         if hold.is_empty() {
             return self.admissible_rates(theta, a, omega_hat, out);
         }
-        let n = self.shape_len();
         if self.topology != Topology::Ring && hold.gaps.is_empty() {
             out.copy_from_slice(a);
             for &i in &hold.hinges {
@@ -817,10 +816,31 @@ impl Swimmer {
             }
             return;
         }
+        let (m, target) = self.hold_constraints(theta, hold);
+        let av = nalgebra::DVector::from_column_slice(a);
+        let gram = &m * m.transpose();
+        let lambda = match gram.pseudo_inverse(1e-12) {
+            Ok(inv) => inv * (&m * &av - target),
+            Err(_) => nalgebra::DVector::zeros(m.nrows()),
+        };
+        let omega = av - m.transpose() * lambda;
+        for (o, v) in out.iter_mut().zip(omega.iter()) {
+            *o = *v;
+        }
+        for &i in &hold.hinges {
+            out[i] = 0.0;
+        }
+        self.cap(out, omega_hat);
+    }
+
+    /// The linear conditions a [`ShapeHold`] puts on the shape rates, `M r = target`: a ring's
+    /// closure (3 rows, target 0), each held angle (target 0) and each held gap (its gradient,
+    /// the target relaxing the gap to its length at `hold.relax_rate`).
+    fn hold_constraints(&self, theta: &[f64], hold: &ShapeHold) -> (nalgebra::DMatrix<f64>, nalgebra::DVector<f64>) {
+        let n = self.shape_len();
         let closure_rows = if self.topology == Topology::Ring { 3 } else { 0 };
         let rows = closure_rows + hold.hinges.len() + hold.gaps.len();
         let mut m = nalgebra::DMatrix::<f64>::zeros(rows, n);
-        // The rows' targets: closure and held angles keep still, pairs relax to their distance.
         let mut target = nalgebra::DVector::<f64>::zeros(rows);
         if closure_rows == 3 {
             let mut jac = vec![0.0; 3 * n];
@@ -843,20 +863,27 @@ impl Swimmer {
             }
             target[r] = hold.relax_rate * (held.distance - d);
         }
-        let av = nalgebra::DVector::from_column_slice(a);
+        (m, target)
+    }
+
+    /// Projects the shape-rate vector `v` onto the rates that keep a ring closed and leave the
+    /// held angles and gaps of `hold` unchanged (the tangent of [`Self::admissible_rates_held`]'s
+    /// conditions, with no relaxation and no rescaling): how the walls may bend a body whose
+    /// stroke holds some of its shape.
+    pub fn held_tangent(&self, theta: &[f64], hold: &ShapeHold, v: &mut [f64]) {
+        if hold.is_empty() {
+            return self.closure_tangent(theta, v);
+        }
+        let (m, _) = self.hold_constraints(theta, hold);
+        let vv = nalgebra::DVector::from_column_slice(v);
         let gram = &m * m.transpose();
-        let lambda = match gram.pseudo_inverse(1e-12) {
-            Ok(inv) => inv * (&m * &av - target),
-            Err(_) => nalgebra::DVector::zeros(rows),
-        };
-        let omega = av - m.transpose() * lambda;
-        for (o, v) in out.iter_mut().zip(omega.iter()) {
-            *o = *v;
+        if let Ok(inv) = gram.pseudo_inverse(1e-12) {
+            let projected = &vv - m.transpose() * (inv * (&m * &vv));
+            v.copy_from_slice(projected.as_slice());
         }
         for &i in &hold.hinges {
-            out[i] = 0.0;
+            v[i] = 0.0;
         }
-        self.cap(out, omega_hat);
     }
 
     /// Maps a raw rate vector `a` (already scaled by `Omega_hat`) to admissible hinge rates.

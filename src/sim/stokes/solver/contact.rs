@@ -5,7 +5,7 @@
 use super::{SolveInput, Solver, WallSetup};
 use crate::error::{Error, Result};
 use crate::sim::stokes::wall::PlateObstacle;
-use crate::sim::swimmer::Pose;
+use crate::sim::swimmer::{Pose, ShapeHold};
 
 /// Hard contact ([`Solver::set_hard_contact`]): the distance from a wall within which a
 /// vertex may not move into it, the largest normal force a wall exerts at one vertex
@@ -134,6 +134,8 @@ pub(super) struct HardContactState {
     /// With compliance: the shape rates of the last solve when its contact forces changed
     /// them (taken by the stepper, [`Solver::take_complied_rates`]).
     pub(super) complied_rates: Option<Vec<f64>>,
+    /// With compliance: the angles and gaps the walls may not bend ([`Solver::set_yield_hold`]).
+    pub(super) yield_hold: Option<ShapeHold>,
 }
 
 impl HardContactState {
@@ -145,6 +147,7 @@ impl HardContactState {
             unit_responses: [Vec::new(), Vec::new(), Vec::new()],
             rate_responses: Vec::new(),
             complied_rates: None,
+            yield_hold: None,
         }
     }
 }
@@ -359,7 +362,7 @@ impl Solver {
 
     /// For the compliant contact: the `k x shape` derivatives of the active contacts' normal
     /// velocities by the shape rates, each row projected onto the rates that keep a ring
-    /// closed; the solutions for unit rates are left in `rate_responses`. One more
+    /// closed (and the yield hold's angles and gaps, if set); the solutions for unit rates are left in `rate_responses`. One more
     /// back-substitution of the factored system per shape rate; the geometry is placed for
     /// `input.rates` again afterwards.
     fn contact_rate_jacobian(&mut self, input: &SolveInput, active: &[(usize, [f64; 3], f64)]) -> Vec<Vec<f64>> {
@@ -395,11 +398,21 @@ impl Solver {
         }
         self.hard_contact.rate_responses = responses;
         for row in &mut jac {
-            self.swimmer.closure_tangent(input.theta, row);
+            match &self.hard_contact.yield_hold {
+                Some(hold) => self.swimmer.held_tangent(input.theta, hold, row),
+                None => self.swimmer.closure_tangent(input.theta, row),
+            }
         }
         // Back to the stroke's own rates, so that a refused solve leaves the geometry as placed.
         self.place(input.theta, input.rates);
         jac
+    }
+
+    /// With compliance: the angles and gaps that the contact forces may not change (`None`:
+    /// only a ring's closure), until set again. The stepper holds what the stroke holds (the
+    /// `stop` rule) and what the walls would otherwise bend past the shape rules.
+    pub fn set_yield_hold(&mut self, hold: Option<ShapeHold>) {
+        self.hard_contact.yield_hold = hold.filter(|h| !h.is_empty());
     }
 
     /// The shape rates the last solve's compliant contact forces made of the stroke's, if they

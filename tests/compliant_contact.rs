@@ -39,6 +39,17 @@ fn pressed_case(sw: &Swimmer, r: &mut rand::rngs::StdRng, lo: f64, hi: f64) -> (
     (theta, rates, pose)
 }
 
+/// No vertex within the reach of the floor moves into it (1e-7 of the vertices' velocity scale).
+fn assert_none_moves_into_the_floor(sw: &Swimmer, pose: Pose, theta: &[f64], rates: &[f64], motion: &RigidMotion) {
+    let v = vertex_velocities(sw, pose, theta, rates, motion);
+    let scale = v.iter().fold(1e-3f64, |a, p| a.max(p[0].abs()).max(p[1].abs()));
+    for (k, p) in sw.vertices(pose, theta).iter().enumerate() {
+        if p[1] < REACH {
+            assert!(v[k][1] >= -1e-7 * scale, "{:?} vertex {k} moves into the wall: {:?}", sw.topology(), v[k]);
+        }
+    }
+}
+
 fn motion_gap(a: &RigidMotion, b: &RigidMotion) -> f64 {
     let scale = a.velocity[0].hypot(a.velocity[1]).max(a.rotation_rate.abs()).max(1e-3);
     (a.velocity[0] - b.velocity[0])
@@ -100,13 +111,7 @@ fn compliant_contact_forces_leave_no_vertex_moving_into_the_wall() {
             let sol = soft.solve(&input(pose, &theta, &rates)).unwrap();
             let Some(complied) = soft.take_complied_rates() else { continue };
             pressed += 1;
-            let v = vertex_velocities(&sw, pose, &theta, &complied, &sol.motion);
-            let scale = v.iter().fold(1e-3f64, |a, p| a.max(p[0].abs()).max(p[1].abs()));
-            for (k, p) in sw.vertices(pose, &theta).iter().enumerate() {
-                if p[1] < REACH {
-                    assert!(v[k][1] >= -1e-7 * scale, "{:?} vertex {k} moves into the wall: {:?}", sw.topology(), v[k]);
-                }
-            }
+            assert_none_moves_into_the_floor(&sw, pose, &theta, &complied, &sol.motion);
             if sw.topology() == chemoswim::sim::swimmer::Topology::Ring {
                 sw.closure_jacobian(&theta, &mut jac);
                 let n = sw.shape_len();
@@ -269,13 +274,7 @@ fn a_yield_hold_keeps_the_held_shape_as_the_stroke_moves_it() {
                     assert!(drift.abs() < 1e-10, "closure row {row} moves at {drift:e}");
                 }
             }
-            let v = vertex_velocities(&sw, pose, &theta, &complied, &sol.motion);
-            let scale = v.iter().fold(1e-3f64, |a, p| a.max(p[0].abs()).max(p[1].abs()));
-            for (k, p) in sw.vertices(pose, &theta).iter().enumerate() {
-                if p[1] < REACH {
-                    assert!(v[k][1] >= -1e-7 * scale, "{:?} vertex {k} moves into the wall: {:?}", sw.topology(), v[k]);
-                }
-            }
+            assert_none_moves_into_the_floor(&sw, pose, &theta, &complied, &sol.motion);
             free.solve(&input(pose, &theta, &rates)).unwrap();
             if let Some(f) = free.take_complied_rates() {
                 free_moved_held += usize::from((f[2] - rates[2]).abs() + (f[5] - rates[5]).abs() > 1e-6 * size);

@@ -667,6 +667,12 @@ fn every_shipped_scenario_runs_on_the_gpu() {
             shared += 1;
             continue;
         }
+        if s.null_rule.at_contact == chemoswim::sim::dynamics::AtContact::Comply {
+            let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(err.contains("comply"), "{}: {err}", s.name);
+            shared += 1;
+            continue;
+        }
         let mut cpu = s.build(&EnvBackend::Cpu { threads: 2 }).unwrap();
         let mut gpu = s.build(&backend).unwrap_or_else(|e| panic!("{}: {e}", s.name));
         let mut r = rng(51);

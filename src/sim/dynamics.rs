@@ -260,6 +260,12 @@ pub struct Stepper {
 pub trait RateLaw {
     /// Writes the rates at time `t` for shape `theta` into `out`.
     fn rates(&self, t: f64, theta: &[f64], out: &mut [f64]);
+
+    /// The shape variables the law holds still (the `stop` rule's held hinges): the ring's
+    /// closure correction after each substep leaves them where they are.
+    fn held(&self) -> &[usize] {
+        &[]
+    }
 }
 
 impl<F: Fn(f64, &[f64], &mut [f64])> RateLaw for F {
@@ -611,11 +617,13 @@ impl Stepper {
         hold.hinges.extend(out);
         for gap in gaps {
             let at_start = swimmer.gap_length(start, gap);
-            // A vertex pair is held at least a little above the minimum, so that the
-            // relaxed length stays admissible.
-            let distance = match (gap.from == gap.to, min_distance) {
-                (true, Some(d)) => at_start.max(d * (1.0 + 1e-6)),
-                _ => at_start,
+            // A gap is held at least a little above the minimum vertex distance: a vertex
+            // pair so that the relaxed length stays admissible, a vertex and a link so that
+            // the vertex does not come to lie on the link (the force points would overlap
+            // and the solve blow up) but is pushed off it.
+            let distance = match min_distance {
+                Some(d) => at_start.max(d * (1.0 + 1e-6)),
+                None => at_start,
             };
             hold.gaps.push(HeldGap { gap, distance });
         }
@@ -770,8 +778,8 @@ impl Stepper {
     }
 
     /// Combines the stages into the new state (time `t + dt`) and pulls a ring back onto its
-    /// closure manifold.
-    fn finish_substep(&mut self, state: &mut State, t: f64, dt: f64) {
+    /// closure manifold, moving neither of the `held` variables.
+    fn finish_substep(&mut self, state: &mut State, t: f64, dt: f64, held: &[usize]) {
         // The stage point is no longer needed: the new state goes there.
         let (y, k, next) = (&self.y, &self.k, &mut self.tmp);
         match self.time.integrator {
@@ -788,7 +796,7 @@ impl Stepper {
         }
         state.pose = Pose { x: next[0], y: next[1], heading: next[2] };
         state.theta.copy_from_slice(&next[3..]);
-        self.solver.swimmer().project_closed(&mut state.theta);
+        self.solver.swimmer().project_closed_holding(&mut state.theta, held);
         state.time = t + dt;
     }
 
@@ -820,7 +828,7 @@ impl Stepper {
             };
             self.end_stage(stage, motion);
         }
-        self.finish_substep(state, t, dt);
+        self.finish_substep(state, t, dt, law.held());
         Ok(if hydro { stages } else { 0 })
     }
 }
@@ -848,6 +856,10 @@ pub struct HeldRates {
 }
 
 impl RateLaw for HeldRates {
+    fn held(&self) -> &[usize] {
+        self.hold.as_ref().map_or(&[], |h| h.hinges.as_slice())
+    }
+
     fn rates(&self, _t: f64, theta: &[f64], out: &mut [f64]) {
         match &self.hold {
             None => self.swimmer.admissible_rates(theta, &self.scaled, self.omega_hat, out),
@@ -931,7 +943,7 @@ pub fn advance_in_lanes(
         for &i in &alive {
             let m = &mut group[i];
             let t = m.state.time;
-            m.stepper.finish_substep(m.state, t, dt);
+            m.stepper.finish_substep(m.state, t, dt, m.law.held());
             for (acc, p) in mean_pressure[i].iter_mut().zip(&m.stepper.pressure) {
                 *acc += p / steps as f64;
             }
@@ -1001,7 +1013,7 @@ pub fn advance_in_shared_fluid(
         }
         for (m, acc) in group.iter_mut().zip(mean_pressure.iter_mut()) {
             let t = m.state.time;
-            m.stepper.finish_substep(m.state, t, dt);
+            m.stepper.finish_substep(m.state, t, dt, m.law.held());
             for (a, p) in acc.iter_mut().zip(&m.stepper.pressure) {
                 *a += p / steps as f64;
             }

@@ -921,6 +921,12 @@ impl Swimmer {
     /// (removes the integrator's drift). Returns the final residual norm. No-op for chains and
     /// stars.
     pub fn project_closed(&self, theta: &mut [f64]) -> f64 {
+        self.project_closed_holding(theta, &[])
+    }
+
+    /// [`Self::project_closed`] moving only the shape variables not in `held` (the `stop`
+    /// rule's held hinges stay exactly where they are; the others take the whole correction).
+    pub fn project_closed_holding(&self, theta: &mut [f64], held: &[usize]) -> f64 {
         if self.topology != Topology::Ring {
             return 0.0;
         }
@@ -934,6 +940,11 @@ impl Swimmer {
                 break;
             }
             self.closure_jacobian(theta, &mut jac);
+            for &i in held {
+                for r in 0..3 {
+                    jac[r * n + i] = 0.0;
+                }
+            }
             // delta = -J^T (J J^T)^-1 g
             let lambda = solve_3x3(&gram(&jac, n), g);
             for j in 0..n {

@@ -309,9 +309,9 @@ fn compliant_steps_end_in_admissible_shapes() {
     let (mut steps, mut refused) = (0, 0);
     while steps < 80 {
         let mut theta = random_shape(&sw, &mut r, 0.9);
-        for i in 0..sw.hinges() {
+        for angle in theta.iter_mut().take(sw.hinges()) {
             if r.random_range(0.0..1.0) < 0.4 {
-                theta[i] = if theta[i] > 0.0 { bounds.upper - 1e-9 } else { bounds.lower + 1e-9 };
+                *angle = if *angle > 0.0 { bounds.upper - 1e-9 } else { bounds.lower + 1e-9 };
             }
         }
         if stepper.validate_state(&State { pose: Pose::default(), theta: theta.clone(), time: 0.0 }).is_err() {

@@ -560,8 +560,8 @@ impl Stepper {
     /// the rule at the first inadmissible substep: an angle out of bound is held still; a
     /// vertex pair closer than `min_vertex_distance`, or the vertex that is about to pass
     /// through a link (of the end-vertex-to-link gaps of the two crossing links, the one that
-    /// was narrowest one substep before), keeps the length it had at the step's start (at least the minimum for a vertex
-    /// pair). The other rates are projected onto what is left, so a stroke slides along its
+    /// was narrowest one substep before), keeps the length it had at the step's start (at least the minimum vertex
+    /// distance). The other rates are projected onto what is left, so a stroke slides along its
     /// constraints instead of stopping dead. `None` when no set works.
     fn shape_hold(&mut self, state: &State, duration: f64, scaled: &[f64]) -> Option<ShapeHold> {
         let swimmer = *self.swimmer();
@@ -583,8 +583,9 @@ impl Stepper {
     /// Grows `hold` by what breaks the shape rules at `theta` (reached from `before`, in a
     /// step that began at `start`): the angles out of bound; the vertex pairs closer than
     /// `min_vertex_distance`; when neither, of the end-vertex-to-link gaps of two crossing
-    /// links the one narrowest at `before`. A gap keeps its length at `start` (at least a
-    /// little above the minimum for a vertex pair). `false` when nothing new would be held.
+    /// links the one narrowest at `before`. A gap keeps its length at `start`, at least a
+    /// little above the minimum vertex distance (a vertex pair and a vertex-to-link gap
+    /// alike). `false` when nothing new would be held.
     fn hold_what_breaks(&self, hold: &mut ShapeHold, start: &[f64], before: &[f64], theta: &[f64]) -> bool {
         let swimmer = *self.swimmer();
         let min_distance = self.null_rule.min_vertex_distance.map(|d| d * swimmer.length());

@@ -97,6 +97,17 @@ fn the_confined_chain_skill_swims_between_walls_where_the_free_one_is_refused() 
     assert!(refused.null_fraction > 0.95, "{refused:?}");
 }
 
+/// The ring's confined skill (trained under compliant hinges) swims its mean action between
+/// walls 0.5 apart. Before the `stop` rule kept a held vertex-to-link gap at the minimum vertex
+/// distance, the same run let a vertex come to lie on a link at step 119, the next solve blew
+/// up and every later step was null.
+#[test]
+fn the_confined_ring_skill_swims_its_mean_action_between_walls() {
+    use chemoswim::tools::skill::evaluate;
+    let (between, _) = evaluate(&policy("ring-forward-confined-0.5"), 0, 300, None).unwrap();
+    assert!(between.null_fraction < 0.02 && between.speed > 0.005, "{between:?}");
+}
+
 /// Away from walls no stroke is refused at one, so a confined skill changes nothing: the same
 /// chains at the static source move bit for bit alike with and without it.
 #[test]

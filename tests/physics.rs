@@ -536,3 +536,28 @@ fn held_rates_respect_every_held_row() {
     // The projection moved the action, but not by more than it had to: the rates differ.
     assert!(rates.iter().zip(&a).any(|(w, x)| (w - x).abs() > 1e-3));
 }
+
+/// The closure correction with held variables (the `stop` rule's held hinges) leaves them
+/// exactly where they were and still closes the ring to 1e-12, rigid and extensible.
+#[test]
+fn the_closure_correction_leaves_held_hinges_still() {
+    use rand::RngExt;
+    let mut r = rng(23);
+    let ring = Swimmer::ring(20).unwrap();
+    let stretching = ring.with_extension(chemoswim::sim::swimmer::Extension { strain: 0.3, rate: 0.5 }).unwrap();
+    for sw in [ring, stretching] {
+        for _ in 0..20 {
+            let mut theta = random_shape(&sw, &mut r, 0.6);
+            theta.iter_mut().for_each(|t| *t += r.random_range(-1e-3..1e-3));
+            let held = [2usize, 7, 13, 25.min(sw.shape_len() - 1)];
+            let before = theta.clone();
+            sw.project_closed_holding(&mut theta, &held);
+            for &i in &held {
+                assert_eq!(theta[i], before[i], "held variable {i} moved");
+            }
+            let g = sw.closure_residual(&theta);
+            assert!(g.iter().all(|v| v.abs() < 1e-12), "not closed: {g:?}");
+            assert!(theta.iter().zip(&before).any(|(a, b)| a != b), "nothing was corrected");
+        }
+    }
+}

@@ -361,7 +361,11 @@ impl Scenario {
             let below = v[1].is_nan() || v[1] <= 0.0;
             let inside = plate.is_some_and(|p| p.contains(*v));
             if below || inside {
-                let place = if below { "on or below the floor y = 0" } else { "inside the channel's plate" };
+                let place = if below {
+                    "on or below the floor y = 0"
+                } else {
+                    "inside the channel's plate (see `channel.geometry`)"
+                };
                 return Err(invalid(
                     what,
                     format!("({}, {}, {})", pose.x, pose.y, pose.heading),

@@ -50,6 +50,17 @@ fn assert_none_moves_into_the_floor(sw: &Swimmer, pose: Pose, theta: &[f64], rat
     }
 }
 
+/// A ring's shape rates move none of its three closure rows (1e-10).
+fn assert_rates_keep_the_ring_closed(sw: &Swimmer, theta: &[f64], rates: &[f64]) {
+    let n = sw.shape_len();
+    let mut jac = vec![0.0; 3 * n];
+    sw.closure_jacobian(theta, &mut jac);
+    for row in 0..3 {
+        let drift: f64 = (0..n).map(|j| jac[row * n + j] * rates[j]).sum();
+        assert!(drift.abs() < 1e-10, "closure row {row} moves at {drift:e}");
+    }
+}
+
 fn motion_gap(a: &RigidMotion, b: &RigidMotion) -> f64 {
     let scale = a.velocity[0].hypot(a.velocity[1]).max(a.rotation_rate.abs()).max(1e-3);
     (a.velocity[0] - b.velocity[0])
@@ -104,7 +115,6 @@ fn compliant_contact_forces_leave_no_vertex_moving_into_the_wall() {
     for sw in [Swimmer::chain(9).unwrap(), Swimmer::ring(20).unwrap()] {
         let mut soft = floor_solver(sw, Some(contact(Some(10.0))));
         let mut softer = floor_solver(sw, Some(contact(Some(100.0))));
-        let mut jac = vec![0.0; 3 * sw.shape_len()];
         let (mut pressed, mut yielded_more) = (0, 0);
         for _ in 0..30 {
             let (theta, rates, pose) = pressed_case(&sw, &mut r, 0.001, 0.015);
@@ -113,12 +123,7 @@ fn compliant_contact_forces_leave_no_vertex_moving_into_the_wall() {
             pressed += 1;
             assert_none_moves_into_the_floor(&sw, pose, &theta, &complied, &sol.motion);
             if sw.topology() == chemoswim::sim::swimmer::Topology::Ring {
-                sw.closure_jacobian(&theta, &mut jac);
-                let n = sw.shape_len();
-                for row in 0..3 {
-                    let drift: f64 = (0..n).map(|j| jac[row * n + j] * complied[j]).sum();
-                    assert!(drift.abs() < 1e-10, "closure row {row} moves at {drift:e}");
-                }
+                assert_rates_keep_the_ring_closed(&sw, &theta, &complied);
             }
             let moved = complied.iter().zip(&rates).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
             assert!(moved > 0.0);
@@ -254,7 +259,7 @@ fn a_yield_hold_keeps_the_held_shape_as_the_stroke_moves_it() {
         let mut free = floor_solver(sw, Some(contact(Some(10.0))));
         let mut held = floor_solver(sw, Some(contact(Some(10.0))));
         held.set_yield_hold(Some(hold.clone()));
-        let (n, mut jac, mut grad) = (sw.shape_len(), vec![0.0; 3 * sw.shape_len()], vec![0.0; sw.shape_len()]);
+        let mut grad = vec![0.0; sw.shape_len()];
         let (mut pressed, mut free_moved_held) = (0, 0);
         for _ in 0..30 {
             let (theta, rates, pose) = pressed_case(&sw, &mut r, 0.001, 0.015);
@@ -268,11 +273,7 @@ fn a_yield_hold_keeps_the_held_shape_as_the_stroke_moves_it() {
                 sw.gap_gradient(&theta, gap, &mut grad);
                 let along: f64 = grad.iter().zip(&delta).map(|(g, d)| g * d).sum();
                 assert!(along.abs() < 1e-10 * size, "the held gap yields at {along:e}");
-                sw.closure_jacobian(&theta, &mut jac);
-                for row in 0..3 {
-                    let drift: f64 = (0..n).map(|j| jac[row * n + j] * complied[j]).sum();
-                    assert!(drift.abs() < 1e-10, "closure row {row} moves at {drift:e}");
-                }
+                assert_rates_keep_the_ring_closed(&sw, &theta, &complied);
             }
             assert_none_moves_into_the_floor(&sw, pose, &theta, &complied, &sol.motion);
             free.solve(&input(pose, &theta, &rates)).unwrap();

@@ -416,20 +416,27 @@ fn angle_row(j: u32) -> f32 { return select(0.0, 1.0, j < P.hinges); }
 
 fn det3(a: mat3x3<f32>) -> f32 { return determinant(a); }
 
-// lambda = (J J^T)^-1 r for the 3-row Jacobian (j0, j1, angle_row) over the shape.
-fn normal_solve(j0: ptr<function, array<f32, MAX_HINGES>>, j1: ptr<function, array<f32, MAX_HINGES>>, r: vec3<f32>) -> vec3<f32> {
-    let n = P.hinges;
-    var g00 = 0.0; var g01 = 0.0; var g02 = 0.0; var g11 = 0.0; var g12 = 0.0;
+// Whether shape variable j is in the held set `held` (bit j of the pair of words).
+fn is_held(held: vec2<u32>, j: u32) -> bool {
+    return ((held[j / 32u] >> (j % 32u)) & 1u) == 1u;
+}
+
+// lambda = (J J^T)^-1 r for the 3-row Jacobian (j0, j1, angle_row) over the shape, with the
+// columns of the held variables left out.
+fn normal_solve(j0: ptr<function, array<f32, MAX_HINGES>>, j1: ptr<function, array<f32, MAX_HINGES>>, held: vec2<u32>, r: vec3<f32>) -> vec3<f32> {
+    var g00 = 0.0; var g01 = 0.0; var g02 = 0.0; var g11 = 0.0; var g12 = 0.0; var g22 = 0.0;
     for (var j = 0u; j < P.shape; j++) {
+        if (is_held(held, j)) { continue; }
         g00 += (*j0)[j] * (*j0)[j];
         g01 += (*j0)[j] * (*j1)[j];
         g11 += (*j1)[j] * (*j1)[j];
-        if (j < n) {
+        if (j < P.hinges) {
             g02 += (*j0)[j];
             g12 += (*j1)[j];
+            g22 += 1.0;
         }
     }
-    let g = mat3x3<f32>(vec3<f32>(g00, g01, g02), vec3<f32>(g01, g11, g12), vec3<f32>(g02, g12, f32(n)));
+    let g = mat3x3<f32>(vec3<f32>(g00, g01, g02), vec3<f32>(g01, g11, g12), vec3<f32>(g02, g12, g22));
     return inverse3(g) * r;
 }
 
@@ -452,7 +459,7 @@ fn admissible_rates(th: ptr<function, array<f32, MAX_HINGES>>, a: ptr<function, 
     ring_jacobian(th, &j0, &j1);
     var r = vec3<f32>(0.0);
     for (var j = 0u; j < n; j++) { r += vec3<f32>(j0[j], j1[j], angle_row(j)) * (*a)[j]; }
-    let lam = normal_solve(&j0, &j1, r);
+    let lam = normal_solve(&j0, &j1, vec2<u32>(0u), r);
     var s = 1.0;
     for (var j = 0u; j < n; j++) {
         let v = (*a)[j] - (j0[j] * lam.x + j1[j] * lam.y + angle_row(j) * lam.z);
@@ -477,6 +484,12 @@ fn closure_residual(th: ptr<function, array<f32, MAX_HINGES>>) -> vec3<f32> {
 
 // Pulls ring angles back onto the closure manifold (minimal-norm Gauss-Newton steps).
 fn project_closed(th: ptr<function, array<f32, MAX_HINGES>>) {
+    project_closed_holding(th, vec2<u32>(0u));
+}
+
+// The same, moving only the variables not in `held` (the `stop` rule's held hinges stay
+// where they are, as on the CPU).
+fn project_closed_holding(th: ptr<function, array<f32, MAX_HINGES>>, held: vec2<u32>) {
     if (P.ring == 0u) { return; }
     var j0: array<f32, MAX_HINGES>;
     var j1: array<f32, MAX_HINGES>;
@@ -484,8 +497,9 @@ fn project_closed(th: ptr<function, array<f32, MAX_HINGES>>) {
         let g = closure_residual(th);
         if (length(g) < 1e-7 * P.length) { break; }
         ring_jacobian(th, &j0, &j1);
-        let lam = normal_solve(&j0, &j1, g);
+        let lam = normal_solve(&j0, &j1, held, g);
         for (var j = 0u; j < P.shape; j++) {
+            if (is_held(held, j)) { continue; }
             (*th)[j] -= j0[j] * lam.x + j1[j] * lam.y + angle_row(j) * lam.z;
         }
     }

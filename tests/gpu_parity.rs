@@ -434,7 +434,7 @@ fn environment_steps_agree_on_both_backends() {
 /// 640 ring swimmer-steps beyond, the CPU's own plan from the f32-rounded start has rates 2e-3
 /// to 2e-2 away from its plan from the f64 start; the chain has none).
 fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
-    use chemoswim::sim::dynamics::{AtBound, State, StepPlan, Stepper};
+    use chemoswim::sim::dynamics::{AtBound, RateLaw, State, StepPlan, Stepper};
     let Some(ctx) = gpu() else { return };
     let state = random_batch(&sw, b, 41);
     let mut cfg = BatchConfig::new(sw);
@@ -451,6 +451,25 @@ fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
     let mut r = rng(42);
     let nh = sw.shape_len();
     let (mut flips, mut held) = (0usize, 0usize);
+    // Hinges the GPU's plan held, and how many of them its step moved at all.
+    let (mut held_hinges, mut held_moved) = (0usize, 0usize);
+    let mut planner = Stepper::new(
+        Solver::new(sw, &cfg.discretization, 1.0).unwrap(),
+        cfg.time,
+        cfg.bounds().unwrap(),
+        cfg.omega_hat,
+    )
+    .unwrap()
+    .with_null_rule(cfg.null_rule)
+    .unwrap();
+    let state_at = |s: &BatchState, i: usize| {
+        let p = &s.pose[3 * i..3 * i + 3];
+        State {
+            pose: chemoswim::sim::swimmer::Pose { x: p[0], y: p[1], heading: p[2] },
+            theta: s.theta[i * nh..(i + 1) * nh].to_vec(),
+            time: 0.0,
+        }
+    };
     let (mut worst_pos, mut worst_theta, mut parted, mut sensitive) = (0f64, 0f64, 0usize, 0usize);
     let mut twin = CpuBackend::new(cfg, 2, &state).unwrap();
     let mut actions = random_actions(&mut r, b * nh);
@@ -461,6 +480,14 @@ fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
         }
         let before = cpu.state().unwrap();
         g.load(&before).unwrap();
+        // The start the GPU's planner sees (f32), and the hinges its plan holds per swimmer.
+        let start32 = g.state().unwrap();
+        let held_by_plan: Vec<Vec<usize>> = (0..b)
+            .map(|i| match planner.plan_rl_step(&state_at(&start32, i), &actions[i * nh..(i + 1) * nh]).unwrap() {
+                StepPlan::Advance(law) => law.held().to_vec(),
+                StepPlan::Rest => Vec::new(),
+            })
+            .collect();
         // The CPU from the start the GPU sees (rounded to f32): whether the plan is sensitive
         // to that round-off.
         let mut rounded = before.clone();
@@ -475,14 +502,17 @@ fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
         let ot = twin.step(&actions).unwrap();
         assert!(og.failures.is_empty() && oc.failures.is_empty(), "step {step}: {:?} {:?}", og.failures, oc.failures);
         for i in 0..b {
-            let p = &before.pose[3 * i..3 * i + 3];
-            let at = State {
-                pose: chemoswim::sim::swimmer::Pose { x: p[0], y: p[1], heading: p[2] },
-                theta: before.theta[i * nh..(i + 1) * nh].to_vec(),
-                time: 0.0,
-            };
-            let refused = matches!(judge.plan_rl_step(&at, &actions[i * nh..(i + 1) * nh]).unwrap(), StepPlan::Rest);
+            let refused = matches!(
+                judge.plan_rl_step(&state_at(&before, i), &actions[i * nh..(i + 1) * nh]).unwrap(),
+                StepPlan::Rest
+            );
             held += usize::from(refused && !oc.null[i]);
+            if !og.null[i] {
+                for &j in &held_by_plan[i] {
+                    held_hinges += 1;
+                    held_moved += usize::from(og.theta[i * nh + j] != start32.theta[i * nh + j]);
+                }
+            }
             if oc.null[i] != og.null[i] {
                 flips += 1;
                 continue;
@@ -508,9 +538,13 @@ fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
     eprintln!(
         "stop rule, {:?} N={nh}: {steps} steps x {b} swimmers, held {held}, largest one-step |d pose| \
          {worst_pos:.2e}, |d theta| {worst_theta:.2e}, beyond 5e-5 / 1e-5: {parted} (and {sensitive} where the \
-         CPU's plan from the f32-rounded start parts as far), null-decision flips {flips}",
+         CPU's plan from the f32-rounded start parts as far), null-decision flips {flips}; held hinges moved \
+         {held_moved} of {held_hinges}",
         sw.topology()
     );
+    // The held hinges stay exactly still (f32), the ring's closure correction included.
+    assert!(held_hinges >= steps * b / 10, "only {held_hinges} held hinges in {} swimmer-steps", steps * b);
+    assert!(held_moved * 50 <= held_hinges, "{held_moved} of {held_hinges} held hinges moved");
     assert!(held * 10 >= steps * b, "only {held} of {} swimmer-steps were held by the rule", steps * b);
     assert!(flips * 50 <= steps * b, "{flips} of {} swimmer-steps took different null decisions", steps * b);
     assert!(parted * 50 <= steps * b, "{parted} of {} swimmer-steps differ by more than 5e-5 / 1e-5", steps * b);

@@ -215,9 +215,14 @@ impl Shard {
             let crate::sim::dynamics::StepPlan::Advance(law) = planner.plan_rl_step(&state, action)? else {
                 continue;
             };
-            let rates: Vec<f32> =
+            let mut rates: Vec<f32> =
                 planner.shape_path_rates(&state, self.cfg.time.rl_step, &law).iter().map(|&r| r as f32).collect();
             debug_assert_eq!(rates.len(), per_swimmer);
+            // A held variable's rate is exactly zero in every stage: `finish` reads the zeros
+            // as the held set its closure correction leaves still.
+            for stage in rates.chunks_mut(n) {
+                law.held().iter().for_each(|&j| stage[j] = 0.0);
+            }
             let at = self.batch * n + b * per_swimmer;
             self.ctx.queue.write_buffer(&self.buffers.act, (4 * at) as u64, bytemuck::cast_slice(&rates));
             let mut flags = [0u32; FLAGS_LEN as usize];

@@ -203,6 +203,35 @@ fn the_chain_level_squeezes_through_the_gap_with_the_confined_skill() {
     assert!(free.iter().all(|o| o.min_distance > 2.9), "held in the mouth without it: {free:?}");
 }
 
+/// The ring's pair of verdicts (Fig. 6d, e) under hard contact: with the confined ring skill as
+/// the squeeze reflex (fired within 0.05 of a wall) the shipped free-space level takes a ring
+/// through the 0.5 L/pi gap to the source (README's sample 7, at t = 1124), while the same
+/// sample in the 0.4 L/pi channel is still held in the mouth, more than 3 from the source, by
+/// then. The two run side by side on one core each.
+#[test]
+fn the_ring_squeezes_through_the_wider_gap_under_hard_contact_and_not_the_narrower() {
+    use chemoswim::tools::evaluate::{Controller, EvalOptions, run_chunk};
+    let dir = root().join("policies/ring-chemotaxis");
+    let controller = Controller::Learned { policy: Box::new(Policy::load(&dir).unwrap()), dir, sampled: true };
+    let opts = EvalOptions { samples: 30, seed: 1, threads: 1, gpu: None, progress: false, squeeze_reach: Some(0.05) };
+    let outcome = |gap: &str| {
+        let mut s = scenario(&format!("constriction-ring-{gap}-constrain"));
+        s.success.time_limit = 1400.0;
+        let prims = RingPrimitives::new(policy("ring-forward"))
+            .unwrap()
+            .with_confined(policy("ring-forward-confined-0.5"))
+            .unwrap();
+        run_chunk(&s, Primitives::Ring(Box::new(prims)), &opts, &controller, 7, 1).unwrap().outcomes.remove(0)
+    };
+    let (wide, narrow) = std::thread::scope(|scope| {
+        let wide = scope.spawn(|| outcome("0.5"));
+        let narrow = scope.spawn(|| outcome("0.4"));
+        (wide.join().unwrap(), narrow.join().unwrap())
+    });
+    assert!(wide.success, "through the 0.5 gap: {wide:?}");
+    assert!(!narrow.success && narrow.min_distance > 3.0, "held at the 0.4 gap: {narrow:?}");
+}
+
 /// `[high] squeeze_reach`: the reflex fires by proximity too. Chains in the 0.3 L channel
 /// (every vertex within 0.15 of a wall) with a reach of 0.2 swim the confined skill from their
 /// second low-level step on (the reflex looks at a step's end), before any stroke is refused;

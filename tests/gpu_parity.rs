@@ -445,23 +445,18 @@ fn stop_rule_agrees(sw: Swimmer, steps: usize, b: usize) {
     let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap();
     // The paper's rule, to count the strokes it would have refused.
     let paper = chemoswim::sim::dynamics::NullRule { at_bound: AtBound::Null, ..cfg.null_rule };
-    let solver = Solver::new(sw, &cfg.discretization, 1.0).unwrap();
-    let mut judge =
-        Stepper::new(solver, cfg.time, cfg.bounds().unwrap(), cfg.omega_hat).unwrap().with_null_rule(paper).unwrap();
+    let stepper = |rule| {
+        let solver = Solver::new(sw, &cfg.discretization, 1.0).unwrap();
+        Stepper::new(solver, cfg.time, cfg.bounds().unwrap(), cfg.omega_hat).unwrap().with_null_rule(rule).unwrap()
+    };
+    let mut judge = stepper(paper);
+    // The GPU's own planner: the same rule from the same (f32) start.
+    let mut planner = stepper(cfg.null_rule);
     let mut r = rng(42);
     let nh = sw.shape_len();
     let (mut flips, mut held) = (0usize, 0usize);
     // Hinges the GPU's plan held, and how many of them its step moved at all.
     let (mut held_hinges, mut held_moved) = (0usize, 0usize);
-    let mut planner = Stepper::new(
-        Solver::new(sw, &cfg.discretization, 1.0).unwrap(),
-        cfg.time,
-        cfg.bounds().unwrap(),
-        cfg.omega_hat,
-    )
-    .unwrap()
-    .with_null_rule(cfg.null_rule)
-    .unwrap();
     let state_at = |s: &BatchState, i: usize| {
         let p = &s.pose[3 * i..3 * i + 3];
         State {

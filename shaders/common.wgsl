@@ -60,8 +60,9 @@ struct Params {
 @group(0) @binding(6) var<storage, read> tab_u: array<u32>;
 // Discretization, f32: force_s | quad_s | member_w | owner_w.
 @group(0) @binding(7) var<storage, read> tab_f: array<f32>;
-// Per swimmer scaled action (Omega_hat a), N values; then, with the `stop` rule only, per
-// swimmer the stroke plan: the hinge rates of each RK stage of each substep (plan_base).
+// Per swimmer scaled action (Omega_hat a), N values; then, when the host plans strokes, per
+// swimmer the stroke plan: the hinge rates of each RK stage of each substep, then the held
+// mask's PLAN_HELD_WORDS words as f32 bits (plan_base, plan_held).
 @group(0) @binding(8) var<storage, read> act: array<f32>;
 
 const PI: f32 = 3.14159265358979;
@@ -82,6 +83,8 @@ const FLAG_CONTACT: u32 = 3u;
 const FLAG_PLANNED: u32 = 4u;
 const FLAG_SUBSTEP: u32 = 5u;
 const FLAG_SOLVE: u32 = 6u;
+// Words of the held mask after a swimmer's planned stage rates in the stroke plan.
+const PLAN_HELD_WORDS: u32 = 2u;
 // Kinds of the ambient flow, the first value of a swimmer's flow block (stored as f32).
 const FLOW_NONE: u32 = 0u;
 const FLOW_UNIFORM: u32 = 1u;
@@ -654,8 +657,15 @@ fn load_theta(off: u32, th: ptr<function, array<f32, MAX_HINGES>>) {
 }
 
 // Where swimmer b's stroke plan starts in act: after every action, per substep 2 stages of
-// the shape's rates.
-fn plan_base(b: u32) -> u32 { return P.batch * P.shape + b * 2u * P.substeps * P.shape; }
+// the shape's rates, then the held mask.
+fn plan_base(b: u32) -> u32 { return P.batch * P.shape + b * (2u * P.substeps * P.shape + PLAN_HELD_WORDS); }
+
+// The shape variables swimmer b's stroke plan holds still (bit j % 32 of word j / 32), which
+// the host writes as the bits of two f32 values after the rates.
+fn plan_held(b: u32) -> vec2<u32> {
+    let at = plan_base(b) + 2u * P.substeps * P.shape;
+    return vec2<u32>(bitcast<u32>(act[at]), bitcast<u32>(act[at + 1u]));
+}
 
 fn load_action(b: u32, a: ptr<function, array<f32, MAX_HINGES>>) {
     for (var j = 0u; j < P.shape; j++) { (*a)[j] = act[b * P.shape + j]; }

@@ -67,15 +67,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         for (var k = 0u; k < len; k++) { sw[off_y0(b) + k] += P.dt * dy[k]; }
         var th: array<f32, MAX_HINGES>;
         load_theta(off_y0(b), &th);
-        // A planned (held) stroke's held variables are those the host gave a zero rate in
-        // both stages of this substep: the closure correction leaves them still.
+        // A planned stroke's held variables (the host's mask): the closure correction
+        // leaves them still.
         var held = vec2<u32>(0u);
-        if (swu[off_flags(b) + FLAG_PLANNED] == 1u) {
-            let at = plan_base(b) + 2u * (swu[off_flags(b) + FLAG_SUBSTEP] - 1u) * P.shape;
-            for (var j = 0u; j < P.shape; j++) {
-                if (act[at + j] == 0.0 && act[at + P.shape + j] == 0.0) { held[j / 32u] |= 1u << (j % 32u); }
-            }
-        }
+        if (swu[off_flags(b) + FLAG_PLANNED] == 1u) { held = plan_held(b); }
         project_closed_holding(&th, held);
         for (var j = 0u; j < P.shape; j++) { sw[off_y0(b) + 3u + j] = th[j]; }
     }

@@ -107,6 +107,10 @@ pub const FLAG_SUBSTEP: u32 = 5;
 /// Flag (hard contact): the system GMRES solves now, 0 the stage's own, 1..3 the mobility's
 /// unit load `j - 1`, 4 and above none; `contact.wgsl` steps it on.
 pub const FLAG_SOLVE: u32 = 6;
+/// Words after a swimmer's planned stage rates in the stroke plan: the bit mask of the shape
+/// variables the plan holds still (bit `j % 32` of word `j / 32`; [`MAX_HINGES`] bits), which
+/// `finish`'s ring closure correction leaves where they are.
+pub const PLAN_HELD_WORDS: u32 = 2;
 /// Kind of the ambient flow (first value of the swimmer's flow block): none.
 pub const FLOW_NONE: u32 = 0;
 /// Kind of the ambient flow: uniform `(kind, ux, uy, 0)`.
@@ -131,7 +135,7 @@ pub const WORKGROUP_SIZE: u32 = 64;
 pub const GROUPS_PER_ROW: u32 = 65535;
 
 /// Every named constant above with its WGSL name (the same), for the layout test.
-pub const SHARED_CONSTANTS: [(&str, u32); 16] = [
+pub const SHARED_CONSTANTS: [(&str, u32); 17] = [
     ("FLAGS_LEN", FLAGS_LEN),
     ("FLAG_NULL", FLAG_NULL),
     ("FLAG_ITERATIONS", FLAG_ITERATIONS),
@@ -140,6 +144,7 @@ pub const SHARED_CONSTANTS: [(&str, u32); 16] = [
     ("FLAG_PLANNED", FLAG_PLANNED),
     ("FLAG_SUBSTEP", FLAG_SUBSTEP),
     ("FLAG_SOLVE", FLAG_SOLVE),
+    ("PLAN_HELD_WORDS", PLAN_HELD_WORDS),
     ("FLOW_NONE", FLOW_NONE),
     ("FLOW_UNIFORM", FLOW_UNIFORM),
     ("FLOW_VORTICES", FLOW_VORTICES),

@@ -109,10 +109,15 @@ fn plans_strokes(cfg: &BatchConfig) -> bool {
     cfg.null_rule.at_bound == AtBound::Stop || cfg.null_rule.at_contact == AtContact::Yield
 }
 
-/// Floats per swimmer of the stroke plan of `cfg` (two RK2 stages of N rates per substep when
-/// the host [`plans_strokes`]), else 0.
+/// 4-byte values per swimmer of the stroke plan of `cfg` when the host [`plans_strokes`] (two
+/// RK2 stages of N rates per substep, then the held mask's [`layout::PLAN_HELD_WORDS`]), else 0.
 fn plan_len(cfg: &BatchConfig) -> usize {
-    if plans_strokes(cfg) { 2 * params::substeps_of(cfg).0 * cfg.swimmer.shape_len() } else { 0 }
+    if plans_strokes(cfg) { stage_rates_len(cfg) + layout::PLAN_HELD_WORDS as usize } else { 0 }
+}
+
+/// The planned stage rates per swimmer: two RK2 stages of N rates per substep.
+fn stage_rates_len(cfg: &BatchConfig) -> usize {
+    2 * params::substeps_of(cfg).0 * cfg.swimmer.shape_len()
 }
 
 /// The buffer layout of `cfg`'s swimmer under `solve` (an error for a config the kernels do

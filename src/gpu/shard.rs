@@ -3,7 +3,9 @@
 
 use super::buffers::{self, Buffers};
 use super::context::GpuContext;
-use super::layout::{FLAG_CONTACT, FLAG_FAILED, FLAG_ITERATIONS, FLAG_NULL, FLAG_PLANNED, FLAGS_LEN, Layout, Params};
+use super::layout::{
+    FLAG_CONTACT, FLAG_FAILED, FLAG_ITERATIONS, FLAG_NULL, FLAG_PLANNED, FLAGS_LEN, Layout, PLAN_HELD_WORDS, Params,
+};
 use super::pipelines::{KernelOptions, Pipelines, Solves, StepPlan};
 use super::{DebugBuffer, GpuSolve, flag, lose_device_at, params, plan_len, plans_strokes};
 use crate::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, Failure, StepOutput, check_actions};
@@ -208,23 +210,15 @@ impl Shard {
         }
         let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
         let (l, n) = (self.layout, self.layout.shape);
-        let per_swimmer = 2 * self.substeps * n;
         for b in refused {
             let state = state_of(&sw[b * l.sw_stride() + l.y0()..][..l.state_len()], self.time);
             let action = &actions[b * n..(b + 1) * n];
             let crate::sim::dynamics::StepPlan::Advance(law) = planner.plan_rl_step(&state, action)? else {
                 continue;
             };
-            let mut rates: Vec<f32> =
-                planner.shape_path_rates(&state, self.cfg.time.rl_step, &law).iter().map(|&r| r as f32).collect();
-            debug_assert_eq!(rates.len(), per_swimmer);
-            // A held variable's rate is exactly zero in every stage: `finish` reads the zeros
-            // as the held set its closure correction leaves still.
-            for stage in rates.chunks_mut(n) {
-                law.held().iter().for_each(|&j| stage[j] = 0.0);
-            }
-            let at = self.batch * n + b * per_swimmer;
-            self.ctx.queue.write_buffer(&self.buffers.act, (4 * at) as u64, bytemuck::cast_slice(&rates));
+            let rates = planner.shape_path_rates(&state, self.cfg.time.rl_step, &law);
+            let at = self.batch * n + b * plan_len(&self.cfg);
+            write_plan(&self.ctx, &self.buffers.act, at, n, &rates, law.held());
             let mut flags = [0u32; FLAGS_LEN as usize];
             flags[FLAG_PLANNED as usize] = 1;
             let at = b * FLAGS_LEN as usize;
@@ -353,7 +347,6 @@ impl Shard {
     /// `swu` are that first read-back.
     fn yield_at_walls(&mut self, out: &mut StepOutput, mut refused: Vec<usize>, sw: &[f32], swu: &[u32]) -> Result<()> {
         let (l, n, v) = (self.layout, self.layout.shape, self.layout.vertices);
-        let per_swimmer = 2 * self.substeps * n;
         let Some(warm_starts) = self.warm_starts.as_ref() else { return Ok(()) };
         let mut copy = self.ctx.device.create_command_encoder(&Default::default());
         copy.copy_buffer_to_buffer(&self.buffers.vecs, 0, warm_starts, 0, self.buffers.vecs.size());
@@ -378,13 +371,9 @@ impl Shard {
                     law.rates(t, theta, out);
                     out.iter_mut().for_each(|r| *r *= factor);
                 };
-                let rates: Vec<f32> = planner
-                    .shape_path_rates(&state, self.cfg.time.rl_step, &slower)
-                    .iter()
-                    .map(|&r| r as f32)
-                    .collect();
-                let at = self.batch * n + b * per_swimmer;
-                self.ctx.queue.write_buffer(&self.buffers.act, (4 * at) as u64, bytemuck::cast_slice(&rates));
+                let rates = planner.shape_path_rates(&state, self.cfg.time.rl_step, &slower);
+                let at = self.batch * n + b * plan_len(&self.cfg);
+                write_plan(&self.ctx, &self.buffers.act, at, n, &rates, law.held());
                 let f = &mut flags[b * FLAGS_LEN as usize..(b + 1) * FLAGS_LEN as usize];
                 f.fill(0);
                 f[FLAG_PLANNED as usize] = 1;
@@ -585,4 +574,21 @@ impl Backend for Shard {
     fn obstacle(&self) -> Option<BatchObstacle> {
         self.obstacle
     }
+}
+
+/// Writes a swimmer's stroke plan at value `at` of `act`: the stage `rates` (f64, written as
+/// f32; `n` per stage) with the `held` variables' rates exactly zero, then their mask, which
+/// `finish`'s closure correction leaves still.
+fn write_plan(ctx: &GpuContext, act: &wgpu::Buffer, at: usize, n: usize, rates: &[f64], held: &[usize]) {
+    let mut plan: Vec<f32> = rates.iter().map(|&r| r as f32).collect();
+    for stage in plan.chunks_mut(n) {
+        held.iter().for_each(|&j| stage[j] = 0.0);
+    }
+    let mut mask = [0u32; PLAN_HELD_WORDS as usize];
+    for &j in held {
+        mask[j / 32] |= 1 << (j % 32);
+    }
+    // The mask's words travel as f32 bits: the kernels only bit-cast them back.
+    plan.extend(mask.map(f32::from_bits));
+    ctx.queue.write_buffer(act, (4 * at) as u64, bytemuck::cast_slice(&plan));
 }

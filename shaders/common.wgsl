@@ -43,7 +43,8 @@ struct Params {
 // swimmer is failed with it), planned (the host wrote the step's rates into the stroke plan:
 // the `stop` rule), the substeps done so far in the step, and (hard contact) the system GMRES
 // solves now: 0 the stage's own, 1..3 the mobility's unit load j - 1, 4 and above none (the
-// contact kernel steps it on, see contact.wgsl).
+// contact kernel steps it on, see contact.wgsl), and (hard contact) pushed: contacts closed in
+// on a wall in some stage.
 @group(0) @binding(2) var<storage, read_write> swu: array<u32>;
 // Per swimmer geometry: links (8 each: direction, start, psi, deformation velocity of the
 // start, stretch l / l_0) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf) |
@@ -75,7 +76,7 @@ const WORKGROUP_SIZE: u32 = 64u;
 // Workgroups per row of a dispatch with one workgroup per swimmer.
 const GROUPS_PER_ROW: u32 = 65535u;
 // The per-swimmer flags in swu.
-const FLAGS_LEN: u32 = 7u;
+const FLAGS_LEN: u32 = 8u;
 const FLAG_NULL: u32 = 0u;
 const FLAG_ITERATIONS: u32 = 1u;
 const FLAG_FAILED: u32 = 2u;
@@ -83,6 +84,7 @@ const FLAG_CONTACT: u32 = 3u;
 const FLAG_PLANNED: u32 = 4u;
 const FLAG_SUBSTEP: u32 = 5u;
 const FLAG_SOLVE: u32 = 6u;
+const FLAG_PUSHED: u32 = 7u;
 // Words of the held mask after a swimmer's planned stage rates in the stroke plan.
 const PLAN_HELD_WORDS: u32 = 2u;
 // Kinds of the ambient flow, the first value of a swimmer's flow block (stored as f32).

@@ -13,6 +13,8 @@
 //        body) or one exceeds contact_force: FLAG_CONTACT, so finish fails the swimmer and the
 //        host reports the stroke refused at a wall, as the CPU does;
 //   5, 6, 7  nothing to do: 6, 7, 0.
+// A swimmer with contacts that close in gets FLAG_PUSHED for the step (the host steps it again
+// on the CPU under `comply`).
 // GMRES solves the system FLAG_SOLVE names (0 the stage's, 1..3 a unit load, 4 and above none),
 // so a swimmer out of reach costs one flag read per extra round. The responses stay in their
 // slots as the next stage's warm starts.
@@ -236,6 +238,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             for (var i = 0u; i < k; i++) { closing = closing || cg[i].w < 0.0; }
             phase = select(5u, 1u, closing);
             swu[f + FLAG_SOLVE] = phase;
+            if (closing) { swu[f + FLAG_PUSHED] = 1u; }
         }
         if (workgroupUniformLoad(&phase) == 1u) { write_unit_load(b, tid, 0u); }
         return;

@@ -27,6 +27,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     swu[off_flags(b) + FLAG_CONTACT] = 0u;
     swu[off_flags(b) + FLAG_PLANNED] = 0u;
     swu[off_flags(b) + FLAG_SUBSTEP] = 0u;
+    swu[off_flags(b) + FLAG_PUSHED] = 0u;
     for (var v = 0u; v < P.vertices; v++) { sw[off_pressure(b) + v] = 0.0; }
     sw[off_residual(b)] = 0.0;
     sw[off_residual_max(b)] = 0.0;

@@ -1,8 +1,9 @@
-//! Hard contact (`null_rule.at_contact = "constrain"`) on the GPU backend (f32, `contact.wgsl`)
+//! Hard contact (`null_rule.at_contact = "constrain"`, and `comply` on top of it) on the GPU backend (f32, `contact.wgsl`)
 //! against the CPU's f64 `Solver::constrain_contacts`: the first solve of a step swimmer by
 //! swimmer (chains and rings pressed on the floor, and in the channel against the plate), the
 //! verdicts (held out, or refused as wedged or as needing more than the force limit), stepped
-//! runs near the walls, and a chain pressed on the floor by a flow without any steric force.
+//! runs near the walls (under `comply` too), and a chain pressed on the floor by a flow without
+//! any steric force.
 //! On a machine without any adapter these tests print a skip line; under CI=true a missing
 //! adapter is a failure (the software Vulkan driver must be installed).
 
@@ -398,14 +399,80 @@ fn a_chain_pressed_on_the_floor_by_a_flow_strokes_on() {
     assert!(gap < 2e-3, "the backends' paths differ by {gap:e}");
 }
 
-/// The compliant contact (`comply`: a solve per shape rate at each contact) stays on the CPU
-/// backend, refused by name on the GPU.
-#[test]
-fn the_gpu_refuses_the_compliant_contact_by_name() {
+/// The compliant contact (`comply`) on the GPU: the kernels step under hard contact and the
+/// swimmers a wall pushed are stepped again by the CPU's stepper in f64 (whose hinges yield to
+/// the wall), so chains pressed on the floor (no steric force) under random strokes follow the
+/// CPU backend's `comply` run: every null decision alike, poses within 5e-4 and angles within
+/// 1e-4 (the other wall tests' tolerances) after `steps` steps. A CPU run under `constrain` shows
+/// that the hinges' yield changed the trajectories compared, and the GPU's count of swimmer-steps
+/// stepped again that the CPU did take part.
+fn compliant_steps(sw: Swimmer, b: usize, steps: usize, under_plate: bool, seed: u64) {
     let Some(ctx) = gpu() else { return };
-    let sw = Swimmer::ring(20).unwrap();
+    let state = pressed_batch(&sw, b, seed, 0.003, 0.02, under_plate);
     let mut cfg = BatchConfig::new(sw);
-    cfg.null_rule = NullRule { at_contact: AtContact::Comply, ..NullRule::default() };
-    let err = GpuBackend::new(ctx, cfg, GpuSolve::default(), &BatchState::rest(&sw, 2)).err().unwrap().to_string();
-    assert!(err.contains("null_rule.at_contact") && err.contains("comply") && err.contains("CPU"), "{err}");
+    cfg.solve = SolveChoice::Direct;
+    cfg.null_rule = constrain(1e3);
+    let stiff = cfg;
+    cfg.null_rule.at_contact = AtContact::Comply;
+    let (w, ob) = (Some(floor(false)), under_plate.then(|| obstacle(&sw)));
+    let backend = |cfg| {
+        let mut c = CpuBackend::new(cfg, 2, &state).unwrap().with_wall(w).unwrap();
+        c.set_obstacle(ob).unwrap();
+        c
+    };
+    let (mut cpu, mut hard) = (backend(cfg), backend(stiff));
+    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap().with_wall(w).unwrap();
+    g.set_obstacle(ob).unwrap();
+    let mut r = rng(seed + 1);
+    let n = sw.shape_len();
+    let (mut left_out, mut nulls) = (vec![false; b], 0);
+    for step in 0..steps {
+        let actions = random_actions(&mut r, b * n);
+        let (oc, og) = (cpu.step(&actions).unwrap(), g.step(&actions).unwrap());
+        hard.step(&actions).unwrap();
+        assert!(oc.failures.is_empty(), "step {step}: CPU failures {:?}", oc.failures);
+        assert!(og.failures.is_empty(), "step {step}: GPU failures {:?}", og.failures);
+        for (i, out_i) in left_out.iter_mut().enumerate() {
+            *out_i |= oc.null[i] != og.null[i];
+            nulls += usize::from(oc.null[i]);
+        }
+    }
+    let (sc, sg, sh) = (cpu.state().unwrap(), g.state().unwrap(), hard.state().unwrap());
+    let (mut worst_pos, mut worst_theta, mut changed) = (0.0f64, 0.0f64, 0);
+    for i in (0..b).filter(|&i| !left_out[i]) {
+        let mut by_yield = 0.0f64;
+        for k in 0..3 {
+            worst_pos = worst_pos.max((sc.pose[3 * i + k] - sg.pose[3 * i + k]).abs());
+            by_yield = by_yield.max((sc.pose[3 * i + k] - sh.pose[3 * i + k]).abs());
+        }
+        for j in 0..n {
+            worst_theta = worst_theta.max((sc.theta[i * n + j] - sg.theta[i * n + j]).abs());
+            by_yield = by_yield.max((sc.theta[i * n + j] - sh.theta[i * n + j]).abs());
+        }
+        changed += usize::from(by_yield > 1e-3);
+    }
+    let compared = left_out.iter().filter(|&&o| !o).count();
+    eprintln!(
+        "{:?} N={} under_plate={under_plate}: {steps} steps x {b} swimmers under `comply`: {} swimmer-steps \
+         stepped again on the CPU, {nulls} null; worst |d pose| {worst_pos:.2e}, worst |d theta| {worst_theta:.2e} \
+         over {compared} swimmers ({changed} of them moved > 1e-3 otherwise under `constrain`)",
+        sw.topology(),
+        sw.hinges(),
+        g.refereed()
+    );
+    assert_eq!(compared, b, "null decisions differ for {} swimmers", b - compared);
+    assert!(g.refereed() > 0, "no swimmer was stepped again on the CPU");
+    assert!(changed > 0, "the hinges' yield changed none of the compared trajectories");
+    assert!(worst_pos < 5e-4, "trajectories differ by {worst_pos:e} L / rad");
+    assert!(worst_theta < 1e-4, "angles differ by {worst_theta:e} rad");
+}
+
+#[test]
+fn steps_under_compliant_contact_agree_on_the_floor() {
+    compliant_steps(Swimmer::chain(9).unwrap(), 8, 12, false, 81);
+}
+
+#[test]
+fn steps_under_compliant_contact_agree_in_the_channel() {
+    compliant_steps(Swimmer::ring(20).unwrap(), 4, 8, true, 91);
 }

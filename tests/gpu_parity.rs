@@ -673,10 +673,10 @@ fn chemotaxis_evaluation_agrees_on_both_backends() {
     assert!(worst < 1e-3, "{worst}");
 }
 
-/// Every shipped scenario runs on the GPU backend: 2 swimmers (those that share one fluid and
-/// those with extensible links are refused by name: their solves are the CPU's), 3 steps of small random actions on both
-/// backends, observations and centroids within 1e-5 (walls, the plate and the `stop` rule
-/// included; measured at most 4.2e-7 and 1.3e-6 on lavapipe).
+/// Every shipped scenario runs on the GPU backend: 2 swimmers (those that share one fluid are
+/// refused by name: their coupled solve is the CPU's), 3 steps of small random actions on both
+/// backends, observations and centroids within 1e-5 (walls, the plate, the `stop` rule and
+/// the compliant contact included; measured at most 4.2e-7 and 1.3e-6 on lavapipe).
 #[test]
 fn every_shipped_scenario_runs_on_the_gpu() {
     use chemoswim::env::{EnvBackend, Scenario};
@@ -693,12 +693,6 @@ fn every_shipped_scenario_runs_on_the_gpu() {
             s.batch = s.shared_fluid.and_then(|f| f.group).unwrap_or(2);
             let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
             assert!(err.contains("shared_fluid") && err.contains("CPU"), "{}: {err}", s.name);
-            shared += 1;
-            continue;
-        }
-        if s.null_rule.at_contact == chemoswim::sim::dynamics::AtContact::Comply {
-            let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
-            assert!(err.contains("comply"), "{}: {err}", s.name);
             shared += 1;
             continue;
         }

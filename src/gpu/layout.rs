@@ -88,7 +88,7 @@ wgsl_mirror! {
 }
 
 /// u32 per swimmer in `swu`: the flags below.
-pub const FLAGS_LEN: u32 = 7;
+pub const FLAGS_LEN: u32 = 8;
 /// Flag: the step is null (the shape path leaves the bounds or crosses links).
 pub const FLAG_NULL: u32 = 0;
 /// Flag: GMRES iterations of the step.
@@ -107,6 +107,10 @@ pub const FLAG_SUBSTEP: u32 = 5;
 /// Flag (hard contact): the system GMRES solves now, 0 the stage's own, 1..3 the mobility's
 /// unit load `j - 1`, 4 and above none; `contact.wgsl` steps it on.
 pub const FLAG_SOLVE: u32 = 6;
+/// Flag (hard contact): in some stage of the step a vertex within reach closed in on a wall, so
+/// the contact kernel computed forces (`constrain`); under `comply` the host steps such a
+/// swimmer again on the CPU, whose hinges may yield.
+pub const FLAG_PUSHED: u32 = 7;
 /// Words after a swimmer's planned stage rates in the stroke plan: the bit mask of the shape
 /// variables the plan holds still (bit `j % 32` of word `j / 32`; [`MAX_HINGES`] bits), which
 /// `finish`'s ring closure correction leaves where they are.
@@ -135,7 +139,7 @@ pub const WORKGROUP_SIZE: u32 = 64;
 pub const GROUPS_PER_ROW: u32 = 65535;
 
 /// Every named constant above with its WGSL name (the same), for the layout test.
-pub const SHARED_CONSTANTS: [(&str, u32); 17] = [
+pub const SHARED_CONSTANTS: [(&str, u32); 18] = [
     ("FLAGS_LEN", FLAGS_LEN),
     ("FLAG_NULL", FLAG_NULL),
     ("FLAG_ITERATIONS", FLAG_ITERATIONS),
@@ -144,6 +148,7 @@ pub const SHARED_CONSTANTS: [(&str, u32); 17] = [
     ("FLAG_PLANNED", FLAG_PLANNED),
     ("FLAG_SUBSTEP", FLAG_SUBSTEP),
     ("FLAG_SOLVE", FLAG_SOLVE),
+    ("FLAG_PUSHED", FLAG_PUSHED),
     ("PLAN_HELD_WORDS", PLAN_HELD_WORDS),
     ("FLOW_NONE", FLOW_NONE),
     ("FLOW_UNIFORM", FLOW_UNIFORM),

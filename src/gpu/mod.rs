@@ -56,6 +56,14 @@
 //! swimmer is put back to the step's start, kept in `sw`). An obstacle without a wall is
 //! supported (the plate's images alone). Without an obstacle every
 //! kernel runs the code it ran before the plate existed.
+//!
+//! # Contact rules
+//! `constrain` (hard contact) runs in `contact.wgsl` after each stage's solve. `comply` runs the
+//! same kernels and is completed on the host: a swimmer whose contacts closed in on a wall in
+//! some stage ([`layout::FLAG_PUSHED`]) or whose stroke was refused at a wall is stepped again by
+//! the CPU's stepper from the step's start, its hinges yielding to the walls (a solve per shape
+//! rate at each contact), and that outcome replaces the GPU's (`shard.rs`,
+//! `comply_on_the_cpu`); for every other swimmer the two rules are the same step.
 
 pub use buffers::DebugBuffer;
 pub use context::{AdapterChoice, AdapterSummary, GpuContext, KernelLimits, Opened, searched_backends, survey};
@@ -240,9 +248,15 @@ impl GpuBackend {
         self.concat(|s| s.read_buffer(which))
     }
 
+    /// Swimmer-steps that the CPU's stepper took again under the `comply` contact rule (those
+    /// a wall pushed; the kernels run every step under hard contact first).
+    pub fn refereed(&self) -> u64 {
+        self.shards.iter().map(Shard::refereed).sum()
+    }
+
     /// Per swimmer the [`layout::FLAGS_LEN`] flags of the current step, at the `FLAG_`
-    /// offsets of [`layout`]: null, iterations, failed, contact, planned, substeps done
-    /// (diagnostics).
+    /// offsets of [`layout`]: null, iterations, failed, contact, planned, substeps done, the
+    /// system being solved and pushed (diagnostics).
     pub fn flags(&self) -> Result<Vec<u32>> {
         self.concat(Shard::flags)
     }

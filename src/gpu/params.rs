@@ -5,7 +5,7 @@
 use super::layout::{Layout, MAX_HINGES, MAX_RESTART, MAX_SYSTEM, Params};
 use crate::batch::{BatchConfig, BatchObstacle, BatchWall};
 use crate::error::{Result, invalid};
-use crate::sim::dynamics::{AtContact, Integrator};
+use crate::sim::dynamics::Integrator;
 use crate::sim::stokes::Discretization;
 use crate::sim::stokes::wall::PlateHydrodynamics;
 use crate::sim::swimmer::Topology;
@@ -72,13 +72,6 @@ impl Default for GpuSolve {
 pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()> {
     if let Some(k) = cfg.shared_fluid {
         return Err(invalid("shared_fluid", k, "swimmers in one fluid run on the CPU backend only"));
-    }
-    if cfg.null_rule.at_contact == AtContact::Comply {
-        return Err(invalid(
-            "null_rule.at_contact",
-            "comply",
-            "compliant hinges at the walls (a solve per shape rate at each contact) run on the CPU backend only; the GPU takes `refuse`, `yield` and `constrain`",
-        ));
     }
     if cfg.time.integrator != Integrator::Rk2 {
         return Err(invalid(

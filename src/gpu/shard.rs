@@ -4,7 +4,8 @@
 use super::buffers::{self, Buffers};
 use super::context::GpuContext;
 use super::layout::{
-    FLAG_CONTACT, FLAG_FAILED, FLAG_ITERATIONS, FLAG_NULL, FLAG_PLANNED, FLAGS_LEN, Layout, PLAN_HELD_WORDS, Params,
+    FLAG_CONTACT, FLAG_FAILED, FLAG_ITERATIONS, FLAG_NULL, FLAG_PLANNED, FLAG_PUSHED, FLAGS_LEN, Layout,
+    PLAN_HELD_WORDS, Params,
 };
 use super::pipelines::{KernelOptions, Pipelines, Solves, StepPlan};
 use super::{DebugBuffer, GpuSolve, flag, lose_device_at, params, plan_len, plans_strokes};
@@ -43,6 +44,12 @@ pub(super) struct Shard {
     actions: Vec<f64>,
     /// With `yield`: where the solver's warm starts wait while strokes are retried.
     warm_starts: Option<wgpu::Buffer>,
+    /// With `comply`: the CPU stepper (f64, this shard's wall and plate) that steps again the
+    /// swimmers a wall pushed ([`Self::comply_on_the_cpu`]); built when first needed, dropped
+    /// when the wall or the plate changes.
+    referee: Option<crate::sim::dynamics::Stepper>,
+    /// Swimmer-steps the referee took.
+    refereed: u64,
 }
 
 /// The f64 stepper state of a swimmer's f32 state block `y` (pose, then angles) at `time`.
@@ -124,6 +131,8 @@ impl Shard {
             planner,
             actions: Vec::new(),
             warm_starts,
+            referee: None,
+            refereed: 0,
         };
         shard.load(state)?;
         Ok(shard)
@@ -318,8 +327,74 @@ impl Shard {
         if self.cfg.null_rule.at_contact == AtContact::Yield && !refused.is_empty() {
             self.yield_at_walls(&mut out, refused, &sw, &swu)?;
         }
+        if self.cfg.null_rule.at_contact == AtContact::Comply {
+            self.comply_on_the_cpu(&mut out, &sw, &swu)?;
+        }
         self.time += self.cfg.time.rl_step;
         Ok(out)
+    }
+
+    /// The `comply` contact rule: the kernels run the step under hard contact (`constrain`),
+    /// which is `comply` for every swimmer no wall pushes; a swimmer whose contacts closed in
+    /// on a wall in some stage ([`FLAG_PUSHED`]) or whose stroke was refused at a wall is
+    /// stepped again by the CPU's stepper in f64 from where the step began (the f32 state),
+    /// under `comply`, whose hinges may yield to the walls, and its outcome replaces the
+    /// GPU's (on the device too). Swimmers failed for a body already at a wall, or for a solve,
+    /// keep the GPU's verdict.
+    fn comply_on_the_cpu(&mut self, out: &mut StepOutput, sw: &[f32], swu: &[u32]) -> Result<()> {
+        let (l, n, v) = (self.layout, self.layout.shape, self.layout.vertices);
+        let failed: Vec<usize> = out.failures.iter().map(|f| f.index).collect();
+        let pushed: Vec<usize> = (0..self.batch)
+            .filter(|&b| (flag(swu, b, FLAG_PUSHED) == 1 || out.contact[b]) && !failed.contains(&b))
+            .collect();
+        if pushed.is_empty() {
+            return Ok(());
+        }
+        if self.referee.is_none() {
+            self.referee = Some(crate::batch::CpuBackend::lane(&self.cfg, self.wall, self.obstacle, None)?);
+        }
+        let Some(referee) = self.referee.as_mut() else { return Ok(()) };
+        for b in pushed {
+            let start = b * l.sw_stride() + l.ystart();
+            let begun = &sw[start..start + l.state_len()];
+            let mut state = state_of(begun, self.time);
+            let flow = self.flows.get(b).cloned().flatten();
+            referee.set_flow(flow.map(|f| Box::new(f) as Box<dyn crate::sim::stokes::flow::AmbientFlow>));
+            // The GPU counted the substeps of a step it did not refuse.
+            if !out.contact[b] {
+                out.substeps -= self.substeps;
+            }
+            match referee.rl_step(&mut state, &self.actions[b * n..(b + 1) * n]) {
+                Ok(rep) => {
+                    out.null[b] = rep.null;
+                    out.contact[b] = rep.contact;
+                    out.iterations[b] = rep.iterations as u32;
+                    out.max_residual[b] = rep.max_residual;
+                    out.mean_pressure[b * v..(b + 1) * v].copy_from_slice(&rep.mean_pressure);
+                    if !rep.null {
+                        out.substeps += self.substeps;
+                    }
+                }
+                Err(e) => {
+                    // As the CPU: the swimmer stays where the step began.
+                    state = state_of(begun, self.time);
+                    out.failures.push(Failure { index: b, residual: f64::NAN, reason: e.to_string() });
+                }
+            }
+            out.pose[3 * b..3 * b + 3].copy_from_slice(&[state.pose.x, state.pose.y, state.pose.heading]);
+            out.theta[b * n..(b + 1) * n].copy_from_slice(&state.theta);
+            let y: Vec<f32> = out.pose[3 * b..3 * b + 3].iter().chain(&state.theta).map(|&x| x as f32).collect();
+            let y0 = b * l.sw_stride() + l.y0();
+            self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(&y));
+            self.refereed += 1;
+        }
+        out.failures.sort_by_key(|f| f.index);
+        Ok(())
+    }
+
+    /// Swimmer-steps that the CPU stepped again under `comply` (see [`Self::comply_on_the_cpu`]).
+    pub fn refereed(&self) -> u64 {
+        self.refereed
     }
 
     /// Swimmer `b`'s pose, angles, GMRES iterations, largest residual and mean vertex
@@ -554,6 +629,7 @@ impl Backend for Shard {
         self.params.set_wall(wall.as_ref())?;
         self.buffers.write_params(&self.ctx.queue, &self.params);
         self.wall = wall;
+        self.referee = None;
         Ok(())
     }
 
@@ -568,6 +644,7 @@ impl Backend for Shard {
         self.params.set_obstacle(obstacle.as_ref())?;
         self.buffers.write_params(&self.ctx.queue, &self.params);
         self.obstacle = obstacle;
+        self.referee = None;
         Ok(())
     }
 

@@ -317,6 +317,11 @@ impl Stepper {
         self
     }
 
+    /// Sets or clears the ambient flow (a stepper reused for swimmers in different flows).
+    pub fn set_flow(&mut self, flow: Option<Box<dyn AmbientFlow>>) {
+        self.flow = flow;
+    }
+
     /// Whether RL steps average the vertex pressures (costs one pressure evaluation per substep).
     pub fn record_pressure(mut self, on: bool) -> Self {
         self.record_pressure = on;

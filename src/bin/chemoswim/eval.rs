@@ -42,7 +42,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 2)]
     threads: usize,
     /// Where the swimmers run: cpu, gpu, or auto (the GPU when there is a hardware adapter;
-    /// the `comply` contact rule and swimmers sharing one fluid are CPU only).
+    /// swimmers sharing one fluid are CPU only).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: BackendArg,
     /// Baseline: rerun the coarse step every this many high-level steps (the authors' code

@@ -274,27 +274,74 @@ fn a_stroke_that_wedges_the_body_is_refused_on_both_backends() {
     }
 }
 
+/// The batch of `b` swimmers pressed on the floor (or under the plate, no steric force) of
+/// `pressed_batch`, and three backends holding it with the floor (and the plate): the CPU
+/// under `rule`, the CPU under `reference` (what the rule is compared against) and the GPU
+/// under `rule`.
+fn pressed_backends(
+    sw: Swimmer,
+    b: usize,
+    seed: u64,
+    under_plate: bool,
+    rule: NullRule,
+    reference: NullRule,
+) -> Option<(CpuBackend, CpuBackend, GpuBackend)> {
+    let ctx = gpu()?;
+    let state = pressed_batch(&sw, b, seed, 0.003, 0.02, under_plate);
+    let mut cfg = BatchConfig::new(sw);
+    cfg.solve = SolveChoice::Direct;
+    let (w, ob) = (Some(floor(false)), under_plate.then(|| obstacle(&sw)));
+    let backend = |null_rule| {
+        let mut c = CpuBackend::new(BatchConfig { null_rule, ..cfg }, 2, &state).unwrap().with_wall(w).unwrap();
+        c.set_obstacle(ob).unwrap();
+        c
+    };
+    let (cpu, other) = (backend(rule), backend(reference));
+    let mut g = GpuBackend::new(ctx, BatchConfig { null_rule: rule, ..cfg }, GpuSolve::default(), &state)
+        .unwrap()
+        .with_wall(w)
+        .unwrap();
+    g.set_obstacle(ob).unwrap();
+    Some((cpu, other, g))
+}
+
+/// Over the swimmers not `left_out`: the largest pose and angle differences between the CPU's
+/// and the GPU's states `sc`, `sg`, and how many end more than 1e-3 from the reference state
+/// `sr` (what the rule under test changed).
+fn state_differences(
+    sc: &BatchState,
+    sg: &BatchState,
+    sr: &BatchState,
+    n: usize,
+    left_out: &[bool],
+) -> (f64, f64, usize) {
+    let (mut worst_pos, mut worst_theta, mut changed) = (0.0f64, 0.0f64, 0);
+    for i in (0..left_out.len()).filter(|&i| !left_out[i]) {
+        let mut by_rule = 0.0f64;
+        for k in 0..3 {
+            worst_pos = worst_pos.max((sc.pose[3 * i + k] - sg.pose[3 * i + k]).abs());
+            by_rule = by_rule.max((sc.pose[3 * i + k] - sr.pose[3 * i + k]).abs());
+        }
+        for j in 0..n {
+            worst_theta = worst_theta.max((sc.theta[i * n + j] - sg.theta[i * n + j]).abs());
+            by_rule = by_rule.max((sc.theta[i * n + j] - sr.theta[i * n + j]).abs());
+        }
+        changed += usize::from(by_rule > 1e-3);
+    }
+    (worst_pos, worst_theta, changed)
+}
+
 /// `steps` RL steps under hard contact of `b` swimmers pressed on the floor (or in the channel
 /// against the plate; no steric force) under random actions, on both backends. Refused strokes rest on the GPU
 /// and drift on the CPU, so swimmers refused on either backend, or with different null
 /// decisions, are left out of the comparison (counted). A CPU run under `refuse` shows that the
 /// hard contact changed the trajectories being compared.
 fn contact_steps(sw: Swimmer, b: usize, steps: usize, under_plate: bool, seed: u64) {
-    let Some(ctx) = gpu() else { return };
-    let state = pressed_batch(&sw, b, seed, 0.003, 0.02, under_plate);
-    let mut cfg = BatchConfig::new(sw);
-    cfg.solve = SolveChoice::Direct;
-    let refuse = cfg;
-    cfg.null_rule = constrain(1e3);
-    let (w, ob) = (Some(floor(false)), under_plate.then(|| obstacle(&sw)));
-    let backend = |cfg| {
-        let mut c = CpuBackend::new(cfg, 2, &state).unwrap().with_wall(w).unwrap();
-        c.set_obstacle(ob).unwrap();
-        c
+    let Some((mut cpu, mut plain, mut g)) =
+        pressed_backends(sw, b, seed, under_plate, constrain(1e3), NullRule::default())
+    else {
+        return;
     };
-    let (mut cpu, mut plain) = (backend(cfg), backend(refuse));
-    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap().with_wall(w).unwrap();
-    g.set_obstacle(ob).unwrap();
     let plate = plate_of(&sw);
     let plate = under_plate.then_some(&plate);
     let mut r = rng(seed + 1);
@@ -317,19 +364,7 @@ fn contact_steps(sw: Swimmer, b: usize, steps: usize, under_plate: bool, seed: u
         }
     }
     let (sc, sg, sp) = (cpu.state().unwrap(), g.state().unwrap(), plain.state().unwrap());
-    let (mut worst_pos, mut worst_theta, mut changed) = (0.0f64, 0.0f64, 0);
-    for i in (0..b).filter(|&i| !left_out[i]) {
-        let mut by_contact = 0.0f64;
-        for k in 0..3 {
-            worst_pos = worst_pos.max((sc.pose[3 * i + k] - sg.pose[3 * i + k]).abs());
-            by_contact = by_contact.max((sc.pose[3 * i + k] - sp.pose[3 * i + k]).abs());
-        }
-        for j in 0..n {
-            worst_theta = worst_theta.max((sc.theta[i * n + j] - sg.theta[i * n + j]).abs());
-            by_contact = by_contact.max((sc.theta[i * n + j] - sp.theta[i * n + j]).abs());
-        }
-        changed += usize::from(by_contact > 1e-3);
-    }
+    let (worst_pos, worst_theta, changed) = state_differences(&sc, &sg, &sp, n, &left_out);
     let compared = left_out.iter().filter(|&&o| !o).count();
     eprintln!(
         "{:?} N={} under_plate={under_plate}: {steps} steps x {b} swimmers under hard contact, closest to a wall \
@@ -407,22 +442,10 @@ fn a_chain_pressed_on_the_floor_by_a_flow_strokes_on() {
 /// that the hinges' yield changed the trajectories compared, and the GPU's count of swimmer-steps
 /// stepped again that the CPU did take part.
 fn compliant_steps(sw: Swimmer, b: usize, steps: usize, under_plate: bool, seed: u64) {
-    let Some(ctx) = gpu() else { return };
-    let state = pressed_batch(&sw, b, seed, 0.003, 0.02, under_plate);
-    let mut cfg = BatchConfig::new(sw);
-    cfg.solve = SolveChoice::Direct;
-    cfg.null_rule = constrain(1e3);
-    let stiff = cfg;
-    cfg.null_rule.at_contact = AtContact::Comply;
-    let (w, ob) = (Some(floor(false)), under_plate.then(|| obstacle(&sw)));
-    let backend = |cfg| {
-        let mut c = CpuBackend::new(cfg, 2, &state).unwrap().with_wall(w).unwrap();
-        c.set_obstacle(ob).unwrap();
-        c
+    let comply = NullRule { at_contact: AtContact::Comply, ..constrain(1e3) };
+    let Some((mut cpu, mut hard, mut g)) = pressed_backends(sw, b, seed, under_plate, comply, constrain(1e3)) else {
+        return;
     };
-    let (mut cpu, mut hard) = (backend(cfg), backend(stiff));
-    let mut g = GpuBackend::new(ctx, cfg, GpuSolve::default(), &state).unwrap().with_wall(w).unwrap();
-    g.set_obstacle(ob).unwrap();
     let mut r = rng(seed + 1);
     let n = sw.shape_len();
     let (mut left_out, mut nulls) = (vec![false; b], 0);
@@ -438,19 +461,7 @@ fn compliant_steps(sw: Swimmer, b: usize, steps: usize, under_plate: bool, seed:
         }
     }
     let (sc, sg, sh) = (cpu.state().unwrap(), g.state().unwrap(), hard.state().unwrap());
-    let (mut worst_pos, mut worst_theta, mut changed) = (0.0f64, 0.0f64, 0);
-    for i in (0..b).filter(|&i| !left_out[i]) {
-        let mut by_yield = 0.0f64;
-        for k in 0..3 {
-            worst_pos = worst_pos.max((sc.pose[3 * i + k] - sg.pose[3 * i + k]).abs());
-            by_yield = by_yield.max((sc.pose[3 * i + k] - sh.pose[3 * i + k]).abs());
-        }
-        for j in 0..n {
-            worst_theta = worst_theta.max((sc.theta[i * n + j] - sg.theta[i * n + j]).abs());
-            by_yield = by_yield.max((sc.theta[i * n + j] - sh.theta[i * n + j]).abs());
-        }
-        changed += usize::from(by_yield > 1e-3);
-    }
+    let (worst_pos, worst_theta, changed) = state_differences(&sc, &sg, &sh, n, &left_out);
     let compared = left_out.iter().filter(|&&o| !o).count();
     eprintln!(
         "{:?} N={} under_plate={under_plate}: {steps} steps x {b} swimmers under `comply`: {} swimmer-steps \

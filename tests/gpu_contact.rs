@@ -8,7 +8,9 @@
 //! adapter is a failure (the software Vulkan driver must be installed).
 
 mod common;
-use chemoswim::batch::{Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend, SolveChoice};
+use chemoswim::batch::{
+    Backend, BatchConfig, BatchObstacle, BatchState, BatchWall, CpuBackend, SolveChoice, StepOutput,
+};
 use chemoswim::gpu::layout::{FLAG_CONTACT, FLAG_NULL, FLAGS_LEN};
 use chemoswim::gpu::{DebugBuffer, GpuBackend, GpuSolve};
 use chemoswim::sim::channel::ChannelGeometry;
@@ -305,6 +307,22 @@ fn pressed_backends(
     Some((cpu, other, g))
 }
 
+/// One step of `actions` on the three backends of [`pressed_backends`], asserting that neither
+/// the CPU under test nor the GPU failed a swimmer; their outputs.
+fn step_without_failures(
+    cpu: &mut CpuBackend,
+    reference: &mut CpuBackend,
+    g: &mut GpuBackend,
+    actions: &[f64],
+    step: usize,
+) -> (StepOutput, StepOutput) {
+    let (oc, og) = (cpu.step(actions).unwrap(), g.step(actions).unwrap());
+    reference.step(actions).unwrap();
+    assert!(oc.failures.is_empty(), "step {step}: CPU failures {:?}", oc.failures);
+    assert!(og.failures.is_empty(), "step {step}: GPU failures {:?}", og.failures);
+    (oc, og)
+}
+
 /// Over the swimmers not `left_out`: the largest pose and angle differences between the CPU's
 /// and the GPU's states `sc`, `sg`, and how many end more than 1e-3 from the reference state
 /// `sr` (what the rule under test changed).
@@ -349,11 +367,7 @@ fn contact_steps(sw: Swimmer, b: usize, steps: usize, under_plate: bool, seed: u
     let mut left_out = vec![false; b];
     let (mut closest, mut refused) = (f64::INFINITY, 0);
     for step in 0..steps {
-        let actions = random_actions(&mut r, b * n);
-        let (oc, og) = (cpu.step(&actions).unwrap(), g.step(&actions).unwrap());
-        plain.step(&actions).unwrap();
-        assert!(oc.failures.is_empty(), "step {step}: CPU failures {:?}", oc.failures);
-        assert!(og.failures.is_empty(), "step {step}: GPU failures {:?}", og.failures);
+        let (oc, og) = step_without_failures(&mut cpu, &mut plain, &mut g, &random_actions(&mut r, b * n), step);
         for (i, out_i) in left_out.iter_mut().enumerate() {
             *out_i |= oc.null[i] != og.null[i] || oc.contact[i] || og.contact[i];
             refused += usize::from(oc.contact[i] || og.contact[i]);
@@ -450,11 +464,7 @@ fn compliant_steps(sw: Swimmer, b: usize, steps: usize, under_plate: bool, seed:
     let n = sw.shape_len();
     let (mut left_out, mut nulls) = (vec![false; b], 0);
     for step in 0..steps {
-        let actions = random_actions(&mut r, b * n);
-        let (oc, og) = (cpu.step(&actions).unwrap(), g.step(&actions).unwrap());
-        hard.step(&actions).unwrap();
-        assert!(oc.failures.is_empty(), "step {step}: CPU failures {:?}", oc.failures);
-        assert!(og.failures.is_empty(), "step {step}: GPU failures {:?}", og.failures);
+        let (oc, og) = step_without_failures(&mut cpu, &mut hard, &mut g, &random_actions(&mut r, b * n), step);
         for (i, out_i) in left_out.iter_mut().enumerate() {
             *out_i |= oc.null[i] != og.null[i];
             nulls += usize::from(oc.null[i]);

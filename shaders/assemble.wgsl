@@ -9,6 +9,8 @@
 // With the plate (P.plate == 1) its steric force and torque and its contact, which plate.wgsl
 // wrote to geo, join the wall's, and with its image plane (P.plate_images == 1) the no-slip
 // blocks gain that plane's images too (carried_block_images).
+// In one fluid (P.group > 1) the no-slip rows' right-hand side also takes off the flow the
+// group's other members drove there in the last coupling sweep (couple.wgsl).
 
 // The body point at rest arc length s along `link`: a point keeps its fraction of its link,
 // so its arc stretches with the link.
@@ -147,7 +149,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let lab = pos + vec2<f32>(c * xi.x - sn * xi.y, sn * xi.x + c * xi.y);
         let f = ambient(b, lab);
         let fb = vec2<f32>(c * f.x + sn * f.y, -sn * f.x + c * f.y);
-        let v = vec2<f32>(geo[off_vdef(b) + 2u * i], geo[off_vdef(b) + 2u * i + 1u]) - fb;
+        var v = vec2<f32>(geo[off_vdef(b) + 2u * i], geo[off_vdef(b) + 2u * i + 1u]) - fb;
+        // In one fluid the other members' flow of the last sweep, the next sweep's start
+        // (couple.wgsl updates it).
+        if (P.group > 1u) { v -= vec2<f32>(geo[off_cross(b) + 2u * i], geo[off_cross(b) + 2u * i + 1u]); }
         vecs[off_rhs(b) + 2u * i] = v.x;
         vecs[off_rhs(b) + 2u * i + 1u] = v.y;
     }

@@ -31,6 +31,10 @@ struct Params {
     // contact_force each.
     arms: u32, arm_links: u32, shape: u32, strain: f32,
     strain_rate: f32, hard_contact: u32, contact_reach: f32, contact_force: f32,
+    // Swimmers in one fluid: consecutive groups of `group` swimmers (1: each alone) move in
+    // each other's flow (couple.wgsl); force points of two members closer than
+    // sqrt(touch_reach2) count as touching.
+    group: u32, touch_reach2: f32, spare0: u32, spare1: u32,
 };
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -49,7 +53,10 @@ struct Params {
 // Per swimmer geometry: links (8 each: direction, start, psi, deformation velocity of the
 // start, stretch l / l_0) | xf (2 nf) | xq (2 nq) | fq (2 nq) | vdef (2 nf) |
 // plate (8: the image plane as (height of vertex 0 above it, body-frame normal), 1 when there
-// is one, the plate's steric force and torque (body frame), 1 for a vertex on or inside it).
+// is one, the plate's steric force and torque (body frame), 1 for a vertex on or inside it) |
+// with P.group > 1: cross (2 nf: the flow the group's other members drive at the force points,
+// body frame, as the right-hand side holds it) and the coupling's relative change in the last
+// sweep, and a spare.
 @group(0) @binding(3) var<storage, read_write> geo: array<f32>;
 // Per swimmer: the n x n matrix, row-major; matrix-free, only the 3 balance rows and the
 // diagonal (4 n values), the no-slip rows being recomputed in every product.
@@ -114,13 +121,15 @@ fn swimmer_of(wid: vec3<u32>) -> u32 { return wid.x + wid.y * GROUPS_PER_ROW; }
 
 fn off_flags(b: u32) -> u32 { return b * FLAGS_LEN; }
 
-fn geo_stride() -> u32 { return 8u * P.links + 4u * P.nf + 4u * P.nq + 8u; }
+fn geo_stride() -> u32 { return 8u * P.links + 4u * P.nf + 4u * P.nq + 8u + select(2u * P.nf + 2u, 0u, P.group == 1u); }
 fn off_links(b: u32) -> u32 { return b * geo_stride(); }
 fn off_xf(b: u32) -> u32 { return off_links(b) + 8u * P.links; }
 fn off_xq(b: u32) -> u32 { return off_xf(b) + 2u * P.nf; }
 fn off_fq(b: u32) -> u32 { return off_xq(b) + 2u * P.nq; }
 fn off_vdef(b: u32) -> u32 { return off_fq(b) + 2u * P.nq; }
 fn off_plate(b: u32) -> u32 { return off_vdef(b) + 2u * P.nf; }
+fn off_cross(b: u32) -> u32 { return off_plate(b) + 8u; }
+fn off_coupling(b: u32) -> u32 { return off_cross(b) + 2u * P.nf; }
 
 fn mat_stride() -> u32 { return select(P.n * P.n, 4u * P.n, P.matrix_free == 1u); }
 fn off_mat(b: u32) -> u32 { return b * mat_stride(); }
@@ -671,4 +680,80 @@ fn plan_held(b: u32) -> vec2<u32> {
 
 fn load_action(b: u32, a: ptr<function, array<f32, MAX_HINGES>>) {
     for (var j = 0u; j < P.shape; j++) { (*a)[j] = act[b * P.shape + j]; }
+}
+
+// ---- Swimmers in one fluid (P.group > 1; couple.wgsl) ----
+
+// Spreads swimmer b's solved densities (x in vecs) onto its quadrature points: the force
+// each carries, body frame (finish.wgsl, and spread.wgsl before each coupling sweep).
+fn spread_forces(b: u32, tid: u32) {
+    let xo = off_x(b);
+    for (var q = tid; q < P.nq; q += WORKGROUP_SIZE) {
+        var f = vec2<f32>(0.0);
+        for (var o = tab_u[t_owner_start() + q]; o < tab_u[t_owner_start() + q + 1u]; o++) {
+            let j = tab_u[t_owner_j() + o];
+            f += tab_f[tf_owner_w() + o] * quad_stretch(b, q) * vec2<f32>(vecs[xo + 2u * j], vecs[xo + 2u * j + 1u]);
+        }
+        geo[off_fq(b) + 2u * q] = f.x;
+        geo[off_fq(b) + 2u * q + 1u] = f.y;
+    }
+}
+
+// Swimmer b's stage state in sw: y0 at stage 0, the midpoint ytmp at stage 1.
+fn stage_y(b: u32) -> u32 { return select(off_ytmp(b), off_y0(b), P.stage == 0u); }
+
+// The stage pose of swimmer b as (x, y, cos, sin of the heading).
+fn stage_pose(b: u32) -> vec4<f32> {
+    let y = stage_y(b);
+    return vec4<f32>(sw[y], sw[y + 1u], cos(sw[y + 2u]), sin(sw[y + 2u]));
+}
+
+// The lab position of the body-frame point p of a swimmer at pose `fr`.
+fn to_lab(fr: vec4<f32>, p: vec2<f32>) -> vec2<f32> {
+    return fr.xy + vec2<f32>(fr.z * p.x - fr.w * p.y, fr.w * p.x + fr.z * p.y);
+}
+
+// A body-frame vector of a swimmer at pose `fr` turned into the lab frame, and back.
+fn turn_to_lab(fr: vec4<f32>, v: vec2<f32>) -> vec2<f32> {
+    return vec2<f32>(fr.z * v.x - fr.w * v.y, fr.w * v.x + fr.z * v.y);
+}
+fn turn_to_body(fr: vec4<f32>, v: vec2<f32>) -> vec2<f32> {
+    return vec2<f32>(fr.z * v.x + fr.w * v.y, -fr.w * v.x + fr.z * v.y);
+}
+
+// The first member of swimmer b's group and the one past its last.
+fn group_members(b: u32) -> vec2<u32> {
+    let first = (b / P.group) * P.group;
+    return vec2<u32>(first, min(first + P.group, P.batch));
+}
+
+// The flow (lab frame, times mu) that swimmer m's quadrature forces drive at the lab point
+// x: the medium's Stokeslet and m's images in its planes (the floor, and with
+// P.plate_images == 1 the plate's tangent plane nearest m, its normal n and tangent
+// t = (n.y, -n.x) in the lab: Q B Q^T with Q = [t n]), as the CPU's coupled blocks carry the
+// source swimmer's images.
+fn member_flow(m: u32, x: vec2<f32>) -> vec2<f32> {
+    let fr = stage_pose(m);
+    let pl = plate_plane(m);
+    let n = turn_to_lab(fr, pl.yz);
+    let t = vec2<f32>(n.y, -n.x);
+    let yp = pl.x + dot(n, x - fr.xy);
+    var u = vec2<f32>(0.0);
+    for (var q = 0u; q < P.nq; q++) {
+        let xq = to_lab(fr, vec2<f32>(geo[off_xq(m) + 2u * q], geo[off_xq(m) + 2u * q + 1u]));
+        let f = turn_to_lab(fr, vec2<f32>(geo[off_fq(m) + 2u * q], geo[off_fq(m) + 2u * q + 1u]));
+        let s = stokeslet(x - xq);
+        u += vec2<f32>(s.x * f.x + s.y * f.y, s.y * f.x + s.z * f.y);
+        if (P.wall == 1u) {
+            let i = wall_image(x.x - xq.x, x.y - P.wall_y, xq.y - P.wall_y);
+            u += vec2<f32>(i.x * f.x + i.y * f.y, i.z * f.x + i.w * f.y);
+        }
+        if (P.plate_images == 1u) {
+            let i = wall_image(dot(t, x - xq), yp, pl.x + dot(n, xq - fr.xy));
+            let fw = vec2<f32>(dot(t, f), dot(n, f));
+            let uw = vec2<f32>(i.x * fw.x + i.y * fw.y, i.z * fw.x + i.w * fw.y);
+            u += t * uw.x + n * uw.y;
+        }
+    }
+    return u;
 }

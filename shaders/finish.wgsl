@@ -9,15 +9,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let b = swimmer_of(wid);
     if (b >= P.batch) { return; }
     let xo = off_x(b);
-    for (var q = tid; q < P.nq; q += WORKGROUP_SIZE) {
-        var f = vec2<f32>(0.0);
-        for (var o = tab_u[t_owner_start() + q]; o < tab_u[t_owner_start() + q + 1u]; o++) {
-            let j = tab_u[t_owner_j() + o];
-            f += tab_f[tf_owner_w() + o] * quad_stretch(b, q) * vec2<f32>(vecs[xo + 2u * j], vecs[xo + 2u * j + 1u]);
-        }
-        geo[off_fq(b) + 2u * q] = f.x;
-        geo[off_fq(b) + 2u * q + 1u] = f.y;
-    }
+    // In one fluid spread.wgsl has spread every member's forces already (the neighbours'
+    // pressures below read them).
+    if (P.group == 1u) { spread_forces(b, tid); }
     storageBarrier();
     if (P.stage == 0u) {
         for (var v = tid; v < P.vertices; v += WORKGROUP_SIZE) {
@@ -27,6 +21,21 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             for (var q = 0u; q < P.nq; q++) {
                 let d = xi - vec2<f32>(geo[off_xq(b) + 2u * q], geo[off_xq(b) + 2u * q + 1u]);
                 p += dot(pressure_row(d), vec2<f32>(geo[off_fq(b) + 2u * q], geo[off_fq(b) + 2u * q + 1u]));
+            }
+            if (P.group > 1u) {
+                // The other members' forces press on it too (lab frame: the pressure is a scalar).
+                let fa = stage_pose(b);
+                let x = to_lab(fa, xi);
+                let g = group_members(b);
+                for (var m = g.x; m < g.y; m++) {
+                    if (m == b) { continue; }
+                    let fm = stage_pose(m);
+                    for (var q = 0u; q < P.nq; q++) {
+                        let xq = to_lab(fm, vec2<f32>(geo[off_xq(m) + 2u * q], geo[off_xq(m) + 2u * q + 1u]));
+                        let f = turn_to_lab(fm, vec2<f32>(geo[off_fq(m) + 2u * q], geo[off_fq(m) + 2u * q + 1u]));
+                        p += dot(pressure_row(x - xq), f);
+                    }
+                }
             }
             sw[off_pressure(b) + v] += p / f32(P.substeps);
         }
@@ -38,7 +47,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let body = vec3<f32>(vecs[xo + 2u * nf], vecs[xo + 2u * nf + 1u], vecs[xo + 2u * nf + 2u]);
     let c = cos(sw[ys + 2u]);
     let s = sin(sw[ys + 2u]);
-    let res = sw[off_residual(b)];
+    // In one fluid the last sweep's change of the coupling adds to GMRES's own residual.
+    let res = sw[off_residual(b)] + select(0.0, geo[off_coupling(b)], P.group > 1u);
     sw[off_residual_max(b)] = max(sw[off_residual_max(b)], res);
     // Failed: a non-finite motion, a missed tolerance, or a vertex at or below the wall.
     let bad = !(abs(body.x) < 1e30 && abs(body.y) < 1e30 && abs(body.z) < 1e30) || !(res <= 10.0 * P.tol)
@@ -63,7 +73,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             sw[off_k1(b) + k] = dy[k];
             sw[off_ytmp(b) + k] = sw[off_y0(b) + k] + 0.5 * P.dt * dy[k];
         }
-    } else if (swu[off_flags(b) + FLAG_NULL] == 0u) {
+    } else if (swu[off_flags(b) + FLAG_NULL] == 0u || P.group > 1u) {
+        // (In one fluid a null swimmer holds its shape but drifts in the others' flow.)
         for (var k = 0u; k < len; k++) { sw[off_y0(b) + k] += P.dt * dy[k]; }
         var th: array<f32, MAX_HINGES>;
         load_theta(off_y0(b), &th);

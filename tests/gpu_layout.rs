@@ -72,7 +72,7 @@ fn every_wgsl_struct_matches_its_host_mirror() {
 type HostOffset = fn(&Layout, usize, usize) -> usize;
 
 /// Every offset function of the prelude with the host's offset it must equal.
-const OFFSETS: [(&str, HostOffset); 40] = [
+const OFFSETS: [(&str, HostOffset); 42] = [
     ("state_len", |l, _, _| l.state_len()),
     ("sw_stride", |l, _, _| l.sw_stride()),
     ("off_y0", |l, b, _| b * l.sw_stride() + l.y0()),
@@ -92,6 +92,8 @@ const OFFSETS: [(&str, HostOffset); 40] = [
     ("off_fq", |l, b, _| b * l.geo_stride() + l.fq()),
     ("off_vdef", |l, b, _| b * l.geo_stride() + l.vdef()),
     ("off_plate", |l, b, _| b * l.geo_stride() + l.plate()),
+    ("off_cross", |l, b, _| b * l.geo_stride() + l.cross()),
+    ("off_coupling", |l, b, _| b * l.geo_stride() + l.coupling()),
     ("mat_stride", |l, _, _| l.mat_stride()),
     ("off_mat", |l, b, _| b * l.mat_stride()),
     ("off_balance", |l, b, _| b * l.mat_stride() + l.balance()),
@@ -241,7 +243,7 @@ fn sizes(layout: &Layout) -> HashMap<String, i64> {
 
 /// Layouts with sizes distinct from one another, so that an offset reading the wrong size
 /// shows; stored and matrix-free, rigid and extensible (a strain per link after the angles),
-/// with and without the hard contact's mobility vectors.
+/// with and without the hard contact's mobility vectors, alone and in one fluid (the coupling's block).
 fn sample_layouts() -> [Layout; 4] {
     let chain = Layout {
         hinges: 7,
@@ -256,6 +258,7 @@ fn sample_layouts() -> [Layout; 4] {
         members: 41,
         owners: 43,
         hard_contact: false,
+        group: 1,
     };
     let ring = Layout {
         hinges: 20,
@@ -270,8 +273,14 @@ fn sample_layouts() -> [Layout; 4] {
         members: 243,
         owners: 247,
         hard_contact: true,
+        group: 1,
     };
-    [chain, ring, Layout { matrix_free: true, ..chain }, Layout { shape: 15, hard_contact: true, ..chain }]
+    [
+        chain,
+        ring,
+        Layout { matrix_free: true, group: 4, ..chain },
+        Layout { shape: 15, hard_contact: true, group: 3, ..chain },
+    ]
 }
 
 #[test]

@@ -673,8 +673,8 @@ fn chemotaxis_evaluation_agrees_on_both_backends() {
     assert!(worst < 1e-3, "{worst}");
 }
 
-/// Every shipped scenario runs on the GPU backend: 2 swimmers (those that share one fluid are
-/// refused by name: their coupled solve is the CPU's), 3 steps of small random actions on both
+/// Every shipped scenario runs on the GPU backend: 2 swimmers (those that share one fluid: one
+/// fluid of their group), 3 steps of small random actions on both
 /// backends, observations and centroids within 1e-5 (walls, the plate, the `stop` rule and
 /// the compliant contact included; measured at most 4.2e-7 and 1.3e-6 on lavapipe).
 #[test]
@@ -690,18 +690,17 @@ fn every_shipped_scenario_runs_on_the_gpu() {
         s.batch = 2;
         let backend = EnvBackend::Gpu(ctx.clone(), GpuSolve::default());
         if s.shared_fluid.is_some() {
+            // One fluid of the scenario's group (coupled on the device).
             s.batch = s.shared_fluid.and_then(|f| f.group).unwrap_or(2);
-            let err = s.build(&backend).err().map(|e| e.to_string()).unwrap_or_default();
-            assert!(err.contains("shared_fluid") && err.contains("CPU"), "{}: {err}", s.name);
             shared += 1;
-            continue;
         }
         let mut cpu = s.build(&EnvBackend::Cpu { threads: 2 }).unwrap();
         let mut gpu = s.build(&backend).unwrap_or_else(|e| panic!("{}: {e}", s.name));
         let mut r = rng(51);
         let (mut worst_obs, mut worst_c) = (0f32, 0f64);
         for _ in 0..3 {
-            let a: Vec<f64> = random_actions(&mut r, 2 * cpu.swimmer().shape_len()).iter().map(|x| 0.3 * x).collect();
+            let a: Vec<f64> =
+                random_actions(&mut r, s.batch * cpu.swimmer().shape_len()).iter().map(|x| 0.3 * x).collect();
             let (oc, og) = (cpu.step(&a).unwrap(), gpu.step(&a).unwrap());
             assert_eq!(og.frozen_count, 0, "{}", s.name);
             for (x, y) in oc.observations.iter().zip(&og.observations) {
@@ -715,7 +714,7 @@ fn every_shipped_scenario_runs_on_the_gpu() {
         assert!(worst_obs < 1e-5 && worst_c < 1e-5, "{}: {worst_obs} {worst_c}", s.name);
         ran += 1;
     }
-    assert!(ran >= 25 && shared >= 1, "ran {ran}, refused {shared}");
+    assert!(ran >= 25 && shared >= 3, "ran {ran}, of them {shared} in one fluid");
 }
 
 /// A batch split into shards (here of at most 3 swimmers: 8 in shards of 2, 3 and 3) steps

@@ -84,6 +84,10 @@ wgsl_mirror! {
         pub hard_contact: u32,
         pub contact_reach: f32,
         pub contact_force: f32,
+        pub group: u32,
+        pub touch_reach2: f32,
+        pub spare0: u32,
+        pub spare1: u32,
     }
 }
 
@@ -189,6 +193,8 @@ pub struct Layout {
     pub owners: usize,
     /// Whether the hard contact's mobility solves have their vectors (`constrain`).
     pub hard_contact: bool,
+    /// Swimmers per fluid (1: each alone); above 1 `geo` holds the coupling's block.
+    pub group: usize,
 }
 
 impl Layout {
@@ -207,6 +213,7 @@ impl Layout {
         params.no = self.owners as u32;
         params.matrix_free = u32::from(self.matrix_free);
         params.hard_contact = u32::from(self.hard_contact);
+        params.group = self.group as u32;
     }
 
     /// `3 + shape`: pose `(x, y, heading)` and the shape (angles, then any strains).
@@ -255,7 +262,7 @@ impl Layout {
     }
     /// f32 per swimmer in `geo`.
     pub fn geo_stride(&self) -> usize {
-        8 * self.links + 4 * self.nf + 4 * self.nq + 8
+        8 * self.links + 4 * self.nf + 4 * self.nq + 8 + if self.group > 1 { 2 * self.nf + 2 } else { 0 }
     }
     /// Links in `geo` (8 values each: direction, start, psi, deformation velocity of the start,
     /// stretch `l / l_0`, 1 for a rigid link).
@@ -284,6 +291,16 @@ impl Layout {
     /// about vertex 0, and whether a vertex is on or inside the plate.
     pub fn plate(&self) -> usize {
         self.vdef() + 2 * self.nf
+    }
+    /// In one fluid: the flow the group's other members drive at the force points (body frame,
+    /// `2 nf` values) as the no-slip rows' right-hand side holds it after the last coupling
+    /// sweep (`couple.wgsl`).
+    pub fn cross(&self) -> usize {
+        self.plate() + 8
+    }
+    /// In one fluid: the coupling's relative change in the last sweep (then a spare value).
+    pub fn coupling(&self) -> usize {
+        self.cross() + 2 * self.nf
     }
     /// f32 per swimmer in `mat`: the whole system, or (matrix-free) the balance rows and the
     /// diagonal.

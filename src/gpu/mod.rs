@@ -160,10 +160,13 @@ fn flag(swu: &[u32], b: usize, flag: u32) -> u32 {
 }
 
 /// `batch` swimmers split into the fewest shards of at most `most` swimmers, of nearly equal
-/// sizes.
-fn shard_ranges(batch: usize, most: usize) -> Vec<Range<usize>> {
-    let count = batch.div_ceil(most.max(1)).max(1);
-    (0..count).map(|k| k * batch / count..(k + 1) * batch / count).collect()
+/// sizes, each a whole number of fluids of `group` swimmers (a fluid's members are coupled on
+/// the device, so they share a shard's buffers).
+fn shard_ranges(batch: usize, most: usize, group: usize) -> Vec<Range<usize>> {
+    let group = group.max(1);
+    let fluids = batch / group;
+    let count = fluids.div_ceil((most / group).max(1)).max(1);
+    (0..count).map(|k| group * (k * fluids / count)..group * ((k + 1) * fluids / count)).collect()
 }
 
 impl GpuBackend {
@@ -212,7 +215,23 @@ impl GpuBackend {
         }
         let options = KernelOptions { local_matrix_capacity: capacity, subgroup_reductions: solve.subgroup_reductions };
         let kernels = Kernels::new(&ctx, options)?;
-        let ranges = shard_ranges(batch, most);
+        if let Some(k) = cfg.shared_fluid
+            && !batch.is_multiple_of(k)
+        {
+            return Err(invalid(
+                "shared_fluid.group",
+                k,
+                format!("must divide the batch of {batch} swimmers (groups of swimmers share a fluid)"),
+            ));
+        }
+        if layout.group > most {
+            return Err(invalid(
+                "shared_fluid.group",
+                layout.group,
+                format!("one fluid's swimmers must fit one shard of at most {most} swimmers on {}", ctx.adapter),
+            ));
+        }
+        let ranges = shard_ranges(batch, most, layout.group);
         let shards = ranges
             .iter()
             .map(|r| Shard::new(ctx.clone(), cfg, solve, &state.part(r.clone(), shape), &kernels))

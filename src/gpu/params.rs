@@ -37,6 +37,10 @@ pub struct GpuSolve {
     /// GMRES's workgroup sums by subgroup additions (2 barriers each instead of a tree's 7);
     /// an error where the device offers no subgroups.
     pub subgroup_reductions: bool,
+    /// Swimmers in one fluid: block-Jacobi sweeps of the group's coupled system per RK stage
+    /// (each swimmer's own solve again in the others' new flow, `couple.wgsl`), after the first
+    /// solve; the coupling left after the last counts in the solve's residual.
+    pub sweeps: usize,
 }
 
 /// How the GPU's GMRES orthogonalizes a new Krylov vector against the basis so far.
@@ -63,15 +67,35 @@ impl Default for GpuSolve {
             orthogonalization: Orthogonalization::Mgs,
             local_matrix: false,
             subgroup_reductions: false,
+            sweeps: 6,
         }
     }
 }
 
-/// Refuses what the kernels do not implement or cannot hold: the CPU's other null rules,
-/// too many hinges, and solve settings out of range.
+/// Refuses what the kernels do not implement or cannot hold: the CPU's other integrators,
+/// too many hinges, what the CPU refuses in one fluid, and solve settings out of range.
 pub(super) fn check_supported(cfg: &BatchConfig, solve: &GpuSolve) -> Result<()> {
     if let Some(k) = cfg.shared_fluid {
-        return Err(invalid("shared_fluid", k, "swimmers in one fluid run on the CPU backend only"));
+        if k == 0 {
+            return Err(invalid("shared_fluid.group", k, "a fluid holds at least one swimmer"));
+        }
+        if cfg.swimmer.extension().is_some() {
+            return Err(invalid(
+                "shared_fluid",
+                k,
+                "swimmers with extensible links swim alone (their coupled solve is not built)",
+            ));
+        }
+        if cfg.null_rule.hard_contact().is_some() {
+            return Err(invalid(
+                "shared_fluid",
+                k,
+                "swimmers in one fluid meet walls by refused strokes (\"refuse\"), not by hard contact",
+            ));
+        }
+        if !(1..=64).contains(&solve.sweeps) {
+            return Err(invalid("gpu.sweeps", solve.sweeps, "must lie in 1..=64"));
+        }
     }
     if cfg.time.integrator != Integrator::Rk2 {
         return Err(invalid(
@@ -141,6 +165,7 @@ pub(super) fn layout_of(cfg: &BatchConfig, solve: &GpuSolve, disc: &Discretizati
         members: disc.members.len(),
         owners: disc.owners.len(),
         hard_contact: cfg.null_rule.hard_contact().is_some(),
+        group: cfg.shared_fluid.unwrap_or(1),
     })
 }
 
@@ -193,6 +218,9 @@ impl Params {
             h.validate()?;
             (p.contact_reach, p.contact_force) = (h.reach as f32, h.max_force as f32);
         }
+        // Bodies in one fluid touch within two force-point spacings (the CPU's SharedFluid).
+        let spacing = sw.link_length() / disc.force_per_link as f64;
+        p.touch_reach2 = (4.0 * spacing * spacing) as f32;
         Ok(p)
     }
 

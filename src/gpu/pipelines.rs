@@ -45,19 +45,27 @@ pub enum Kernel {
     /// The hard contact's rounds between GMRES's solves (only with `constrain`); one
     /// workgroup per swimmer.
     Contact,
+    /// Swimmers in one fluid: the solved densities onto the quadrature points before a
+    /// coupling sweep; one workgroup per swimmer.
+    Spread,
+    /// Swimmers in one fluid: a block-Jacobi sweep, the group's other members' flow into the
+    /// no-slip rows' right-hand side; one workgroup per swimmer.
+    Couple,
     /// Densities, pressures, the rigid motion and the RK2 stage; one workgroup per swimmer.
     Finish,
 }
 
 impl Kernel {
     /// Every kernel, in the order of a stage (`Shape` runs once per step before the first).
-    pub const ALL: [Kernel; 7] = [
+    pub const ALL: [Kernel; 9] = [
         Kernel::Shape,
         Kernel::Prepare,
         Kernel::Plate,
         Kernel::Assemble,
         Kernel::Gmres,
         Kernel::Contact,
+        Kernel::Spread,
+        Kernel::Couple,
         Kernel::Finish,
     ];
 
@@ -73,6 +81,8 @@ impl Kernel {
             Kernel::Assemble => "assemble",
             Kernel::Gmres => "gmres",
             Kernel::Contact => "contact",
+            Kernel::Spread => "spread",
+            Kernel::Couple => "couple",
             Kernel::Finish => "finish",
         }
     }
@@ -86,6 +96,8 @@ impl Kernel {
             Kernel::Assemble => include_str!("../../shaders/assemble.wgsl"),
             Kernel::Gmres => include_str!("../../shaders/gmres.wgsl"),
             Kernel::Contact => include_str!("../../shaders/contact.wgsl"),
+            Kernel::Spread => include_str!("../../shaders/spread.wgsl"),
+            Kernel::Couple => include_str!("../../shaders/couple.wgsl"),
             Kernel::Finish => include_str!("../../shaders/finish.wgsl"),
         }
     }
@@ -121,9 +133,13 @@ impl Kernel {
         let b = batch as u32;
         match self {
             Kernel::Shape | Kernel::Prepare => (b.div_ceil(WORKGROUP_SIZE), 1),
-            Kernel::Plate | Kernel::Assemble | Kernel::Gmres | Kernel::Contact | Kernel::Finish => {
-                (b.min(GROUPS_PER_ROW), b.div_ceil(GROUPS_PER_ROW))
-            }
+            Kernel::Plate
+            | Kernel::Assemble
+            | Kernel::Gmres
+            | Kernel::Contact
+            | Kernel::Spread
+            | Kernel::Couple
+            | Kernel::Finish => (b.min(GROUPS_PER_ROW), b.div_ceil(GROUPS_PER_ROW)),
         }
     }
 }
@@ -136,6 +152,8 @@ pub(super) struct Pipelines {
     assemble: wgpu::ComputePipeline,
     gmres: wgpu::ComputePipeline,
     contact: wgpu::ComputePipeline,
+    spread: wgpu::ComputePipeline,
+    couple: wgpu::ComputePipeline,
     finish: wgpu::ComputePipeline,
 }
 
@@ -151,6 +169,8 @@ pub(super) struct StepPlan {
     pub plate: bool,
     /// Whether the hard contact's rounds run after each stage's solve (`constrain`).
     pub hard_contact: bool,
+    /// Swimmers in one fluid: coupling sweeps after each stage's first solve (0: alone).
+    pub sweeps: usize,
     /// Whether the shape check runs first (it starts the step).
     pub shape: bool,
     /// The solves recorded after it.
@@ -198,6 +218,8 @@ impl Pipelines {
             assemble: compile(Kernel::Assemble),
             gmres: compile(Kernel::Gmres),
             contact: compile(Kernel::Contact),
+            spread: compile(Kernel::Spread),
+            couple: compile(Kernel::Couple),
             finish: compile(Kernel::Finish),
         }
     }
@@ -211,6 +233,8 @@ impl Pipelines {
             Kernel::Assemble => &self.assemble,
             Kernel::Gmres => &self.gmres,
             Kernel::Contact => &self.contact,
+            Kernel::Spread => &self.spread,
+            Kernel::Couple => &self.couple,
             Kernel::Finish => &self.finish,
         }
     }
@@ -218,8 +242,9 @@ impl Pipelines {
     /// Records (the part `plan` names of) an RL step into `pass`: `Shape` once, then for every
     /// substep and RK stage (bound to that stage's uniform) `Prepare`, `Plate` (with an
     /// obstacle only), `Assemble`, `cycles` of `Gmres`, with hard contact three rounds of
-    /// `Contact` and `cycles` of `Gmres` (the mobility's unit loads) and a last `Contact`, and
-    /// `Finish`.
+    /// `Contact` and `cycles` of `Gmres` (the mobility's unit loads) and a last `Contact`, in
+    /// one fluid `sweeps` rounds of `Spread`, `Couple` and `cycles` of `Gmres` and a last
+    /// `Spread` and `Couple`, and `Finish`.
     pub fn record_step(&self, pass: &mut wgpu::ComputePass<'_>, bind_groups: &[wgpu::BindGroup; 2], plan: &StepPlan) {
         let dispatch = |pass: &mut wgpu::ComputePass<'_>, kernel: Kernel, times: usize| {
             let (x, y) = kernel.workgroups(plan.batch);
@@ -252,6 +277,17 @@ impl Pipelines {
                         dispatch(pass, Kernel::Gmres, plan.cycles);
                     }
                     dispatch(pass, Kernel::Contact, 1);
+                }
+                if plan.sweeps > 0 {
+                    // Block-Jacobi sweeps of the coupled system, and a last coupling that
+                    // measures what is left (and spreads the forces finish's pressures read).
+                    for _ in 0..plan.sweeps {
+                        dispatch(pass, Kernel::Spread, 1);
+                        dispatch(pass, Kernel::Couple, 1);
+                        dispatch(pass, Kernel::Gmres, plan.cycles);
+                    }
+                    dispatch(pass, Kernel::Spread, 1);
+                    dispatch(pass, Kernel::Couple, 1);
                 }
                 dispatch(pass, Kernel::Finish, 1);
             }

@@ -50,6 +50,10 @@ pub(super) struct Shard {
     referee: Option<crate::sim::dynamics::Stepper>,
     /// Swimmer-steps the referee took.
     refereed: u64,
+    /// In one fluid: the CPU backend (f64, one fluid's swimmers, this shard's wall and plate)
+    /// that steps a fluid again whose bodies met ([`Self::step_fluid_on_the_cpu`]); built when
+    /// first needed, dropped when the wall or the plate changes.
+    fluid_referee: Option<crate::batch::CpuBackend>,
 }
 
 /// The f64 stepper state of a swimmer's f32 state block `y` (pose, then angles) at `time`.
@@ -133,6 +137,7 @@ impl Shard {
             warm_starts,
             referee: None,
             refereed: 0,
+            fluid_referee: None,
         };
         shard.load(state)?;
         Ok(shard)
@@ -195,6 +200,7 @@ impl Shard {
                 cycles: self.solve.cycles,
                 plate: self.obstacle.is_some(),
                 hard_contact: self.layout.hard_contact,
+                sweeps: if self.layout.group > 1 { self.solve.sweeps } else { 0 },
                 shape,
                 solves,
             };
@@ -253,19 +259,11 @@ impl Shard {
     pub fn collect(&mut self) -> Result<StepOutput> {
         let sw = self.buffers.read_sw(&self.ctx, &self.layout, self.batch)?;
         let swu = self.buffers.read_swu(&self.ctx, self.batch)?;
+        if self.layout.group > 1 {
+            return self.collect_in_fluids(&sw, &swu);
+        }
         let l = self.layout;
-        let v = l.vertices;
-        let mut out = StepOutput {
-            null: vec![false; self.batch],
-            contact: vec![false; self.batch],
-            mean_pressure: vec![0.0; self.batch * v],
-            iterations: vec![0; self.batch],
-            max_residual: vec![0.0; self.batch],
-            failures: Vec::new(),
-            substeps: 0,
-            pose: vec![0.0; 3 * self.batch],
-            theta: vec![0.0; l.shape * self.batch],
-        };
+        let mut out = self.empty_output();
         let mut put_back = Vec::new();
         // The swimmers whose stroke was refused at a wall or the plate.
         let mut refused = Vec::new();
@@ -392,9 +390,132 @@ impl Shard {
         Ok(())
     }
 
-    /// Swimmer-steps that the CPU stepped again under `comply` (see [`Self::comply_on_the_cpu`]).
+    /// Swimmer-steps that the CPU stepped again: under `comply` (see
+    /// [`Self::comply_on_the_cpu`]) and in fluids whose bodies met
+    /// ([`Self::step_fluid_on_the_cpu`]).
     pub fn refereed(&self) -> u64 {
         self.refereed
+    }
+
+    /// A step's output for this shard before anything is read into it.
+    fn empty_output(&self) -> StepOutput {
+        let (l, b) = (self.layout, self.batch);
+        StepOutput {
+            null: vec![false; b],
+            contact: vec![false; b],
+            mean_pressure: vec![0.0; b * l.vertices],
+            iterations: vec![0; b],
+            max_residual: vec![0.0; b],
+            failures: Vec::new(),
+            substeps: 0,
+            pose: vec![0.0; 3 * b],
+            theta: vec![0.0; l.shape * b],
+        }
+    }
+
+    /// [`Self::collect`] for swimmers in fluids of `layout.group`: the kernels stepped every
+    /// fluid with its members coupled (`couple.wgsl`); a fluid in which some member failed
+    /// (its bodies came within reach, one met the wall or the plate, or the coupled solve
+    /// missed its tolerance), or whose step ends with bodies that may be within reach or at a
+    /// wall, is stepped again by the CPU ([`Self::step_fluid_on_the_cpu`]), whose rule for
+    /// meeting bodies (hold those two, then the whole fluid) and direct coupled solve decide.
+    fn collect_in_fluids(&mut self, sw: &[f32], swu: &[u32]) -> Result<StepOutput> {
+        let k = self.layout.group;
+        let mut out = self.empty_output();
+        for b in 0..self.batch {
+            self.read_swimmer(&mut out, b, sw, swu);
+            out.null[b] = flag(swu, b, FLAG_NULL) == 1;
+        }
+        let mut again = Vec::new();
+        for g in 0..self.batch / k {
+            let members = g * k..(g + 1) * k;
+            let failed = members.clone().any(|b| flag(swu, b, FLAG_FAILED) == 1);
+            if failed || self.may_meet(&out, members) {
+                again.push(g);
+            } else {
+                out.substeps += k * self.substeps;
+            }
+        }
+        for g in again {
+            self.step_fluid_on_the_cpu(&mut out, g, sw)?;
+        }
+        self.time += self.cfg.time.rl_step;
+        Ok(out)
+    }
+
+    /// Whether the members' states in `out` may have two bodies within the CPU's reach (two
+    /// force-point spacings) or one at the wall or in the plate. The bodies are compared link
+    /// by link: force points lie on the links, so two links farther apart than the reach keep
+    /// their force points apart, and a pair that is not is left to the CPU's exact check.
+    fn may_meet(&self, out: &StepOutput, members: std::ops::Range<usize>) -> bool {
+        let n = self.layout.shape;
+        let sw = self.cfg.swimmer;
+        let reach2 = f64::from(self.params.touch_reach2);
+        let mut bodies = Vec::with_capacity(members.len());
+        for b in members {
+            let (pose, theta) = (&out.pose[3 * b..3 * b + 3], &out.theta[b * n..(b + 1) * n]);
+            if self.touches_wall(pose, theta).is_some() {
+                return true;
+            }
+            let pose = crate::sim::swimmer::Pose { x: pose[0], y: pose[1], heading: pose[2] };
+            let v = sw.vertices(pose, theta);
+            bodies.push((0..sw.links()).map(|k| (v[sw.link_start(k)], v[sw.link_end(k)])).collect::<Vec<_>>());
+        }
+        bodies.iter().enumerate().any(|(a, la)| {
+            bodies[a + 1..]
+                .iter()
+                .any(|lb| la.iter().any(|&(p, q)| lb.iter().any(|&(r, t)| segment_distance2(p, q, r, t) < reach2)))
+        })
+    }
+
+    /// Steps fluid `g` of this shard again on the CPU from where the step began (the f32
+    /// states at its start, in f64) and writes the outcome over the GPU's: states (on the
+    /// device too), null and contact flags, pressures, iterations and failures.
+    fn step_fluid_on_the_cpu(&mut self, out: &mut StepOutput, g: usize, sw: &[f32]) -> Result<()> {
+        let (l, n, v, k) = (self.layout, self.layout.shape, self.layout.vertices, self.layout.group);
+        let members = g * k..(g + 1) * k;
+        let mut start = BatchState::empty();
+        start.time = self.time;
+        for b in members.clone() {
+            let at = b * l.sw_stride() + l.ystart();
+            let y: Vec<f64> = sw[at..at + l.state_len()].iter().map(|&x| f64::from(x)).collect();
+            start.pose.extend_from_slice(&y[..3]);
+            start.theta.extend_from_slice(&y[3..]);
+            start.flow.push(self.flows.get(b).cloned().flatten());
+        }
+        let referee = match self.fluid_referee.as_mut() {
+            Some(r) => {
+                r.load(&start)?;
+                r
+            }
+            None => {
+                let mut r = crate::batch::CpuBackend::new(self.cfg, 1, &start)?.with_wall(self.wall)?;
+                r.set_obstacle(self.obstacle)?;
+                self.fluid_referee.insert(r)
+            }
+        };
+        let step = referee.step(&self.actions[g * k * n..(g + 1) * k * n])?;
+        out.substeps += step.substeps;
+        out.failures.retain(|f| !members.contains(&f.index));
+        for (i, b) in members.enumerate() {
+            out.null[b] = step.null[i];
+            out.contact[b] = step.contact[i];
+            out.iterations[b] = step.iterations[i];
+            out.max_residual[b] = step.max_residual[i];
+            out.mean_pressure[b * v..(b + 1) * v].copy_from_slice(&step.mean_pressure[i * v..(i + 1) * v]);
+            out.pose[3 * b..3 * b + 3].copy_from_slice(&step.pose[3 * i..3 * i + 3]);
+            out.theta[b * n..(b + 1) * n].copy_from_slice(&step.theta[i * n..(i + 1) * n]);
+            let y: Vec<f32> =
+                step.pose[3 * i..3 * i + 3].iter().chain(&step.theta[i * n..(i + 1) * n]).map(|&x| x as f32).collect();
+            let y0 = b * l.sw_stride() + l.y0();
+            self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(&y));
+            self.refereed += 1;
+        }
+        for f in step.failures {
+            out.failures.push(Failure { index: g * k + f.index, ..f });
+        }
+        out.failures.sort_by_key(|f| f.index);
+        Ok(())
     }
 
     /// Swimmer `b`'s pose, angles, GMRES iterations, largest residual and mean vertex
@@ -630,6 +751,7 @@ impl Backend for Shard {
         self.buffers.write_params(&self.ctx.queue, &self.params);
         self.wall = wall;
         self.referee = None;
+        self.fluid_referee = None;
         Ok(())
     }
 
@@ -645,6 +767,7 @@ impl Backend for Shard {
         self.buffers.write_params(&self.ctx.queue, &self.params);
         self.obstacle = obstacle;
         self.referee = None;
+        self.fluid_referee = None;
         Ok(())
     }
 
@@ -668,4 +791,21 @@ fn write_plan(ctx: &GpuContext, act: &wgpu::Buffer, at: usize, n: usize, rates: 
     // The mask's words travel as f32 bits: the kernels only bit-cast them back.
     plan.extend(mask.map(f32::from_bits));
     ctx.queue.write_buffer(act, (4 * at) as u64, bytemuck::cast_slice(&plan));
+}
+
+/// The squared distance between the segments `p q` and `r t`: zero where they cross,
+/// otherwise the nearest of their end points to the other segment.
+fn segment_distance2(p: [f64; 2], q: [f64; 2], r: [f64; 2], t: [f64; 2]) -> f64 {
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let (d1, d2, d3, d4) = (cross(r, t, p), cross(r, t, q), cross(p, q, r), cross(p, q, t));
+    if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+        return 0.0;
+    }
+    let to_segment = |x: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        let (ab, ax) = ([b[0] - a[0], b[1] - a[1]], [x[0] - a[0], x[1] - a[1]]);
+        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+        let s = if len2 > 0.0 { ((ax[0] * ab[0] + ax[1] * ab[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        (ax[0] - s * ab[0]).powi(2) + (ax[1] - s * ab[1]).powi(2)
+    };
+    to_segment(p, r, t).min(to_segment(q, r, t)).min(to_segment(r, p, q)).min(to_segment(t, p, q))
 }

@@ -9,13 +9,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
 cargo build --release
-cargo test --release --no-run --test gpu_parity --test gpu_plate --test gpu_wall --test gpu_contact 2>&1 | tail -4
+cargo test --release --no-run --test gpu_parity --test gpu_plate --test gpu_wall --test gpu_contact --test gpu_fluid 2>&1 | tail -4
 # Its own target folder, so that the main build is not redone.
 CARGO_TARGET_DIR="$target-burn-gpu" cargo build --release --features burn-gpu
 rm -rf .gpu-bin && mkdir -p .gpu-bin
 cp "$target/release/chemoswim" .gpu-bin/
 cp "$target-burn-gpu/release/chemoswim" .gpu-bin/chemoswim-burn-gpu
-for suite in gpu_parity gpu_plate gpu_wall gpu_contact; do
+for suite in gpu_parity gpu_plate gpu_wall gpu_contact gpu_fluid; do
   # The newest build of each suite (cargo keeps older hashes beside it).
   cp "$(ls -t "$target"/release/deps/"$suite"-* | grep -v '\.d$' | head -1)" ".gpu-bin/$suite"
 done

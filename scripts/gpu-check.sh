@@ -40,7 +40,7 @@ if [ ! -x "$BIN_DIR/chemoswim" ] && [ -f .gpu-bin.tar.xz ]; then
   tar -xJf .gpu-bin.tar.xz
 fi
 BIN="$BIN_DIR/chemoswim"
-for f in "$BIN" "$BIN_DIR/gpu_parity" "$BIN_DIR/gpu_plate" "$BIN_DIR/gpu_wall" "$BIN_DIR/gpu_contact"; do
+for f in "$BIN" "$BIN_DIR/gpu_parity" "$BIN_DIR/gpu_plate" "$BIN_DIR/gpu_wall" "$BIN_DIR/gpu_contact" "$BIN_DIR/gpu_fluid"; do
   [ -x "$f" ] || { stamp "missing executable $f (run scripts/gpu-bundle.sh and carry .gpu-bin.tar.xz)"; exit 1; }
 done
 
@@ -56,7 +56,7 @@ stamp "adapters: $(head -1 "$OUT/adapters.txt")"
 
 # Parity suites: CI=true makes a missing adapter a failure; full length.
 if [ "$QUICK" = 1 ]; then parity_env=""; else parity_env="CHEMOSWIM_FULL_PARITY=1"; fi
-for suite in gpu_parity gpu_plate gpu_wall gpu_contact; do
+for suite in gpu_parity gpu_plate gpu_wall gpu_contact gpu_fluid; do
   env CI=true $parity_env timeout "$(within 150)" "$BIN_DIR/$suite" --test-threads 4 > "$OUT/$suite.txt" 2>&1
   stamp "$suite exit $? ($(grep -h 'test result' "$OUT/$suite.txt" | tail -1))"
 done
@@ -98,7 +98,7 @@ for swimmer in "chain --hinges 9" "ring --hinges 20"; do
   done
 done
 stamp "gpu bench sweep done"
-for sc in skill-chain-forward vortex-chain skill-ring-forward; do
+for sc in skill-chain-forward vortex-chain skill-ring-forward static-source-chain-group-8 static-source-chain-group-8-apart; do
   bench "env $sc" 60 --backend gpu --scenario "configs/scenarios/$sc.toml" --batch "$env_batch" --steps "$steps" --repeats "$repeats"
 done
 bench "cpu baseline" 60 --backend cpu --swimmer chain --hinges 9 --batch 64 --threads "$(nproc)" --steps "$steps" --repeats "$repeats"

@@ -53,10 +53,10 @@ pub struct BatchConfig {
     /// The fluid.
     pub medium: Medium,
     /// Swimmers per shared fluid: consecutive groups of this many swim in one fluid, each in
-    /// the others' flow ([`crate::sim::stokes::SharedFluid`]; CPU only); `None`: every swimmer
-    /// in a fluid of its own (the default).
+    /// the others' flow ([`crate::sim::stokes::SharedFluid`]; on the GPU by block-Jacobi
+    /// sweeps, `GpuSolve::sweeps`); `None`: every swimmer in a fluid of its own (the default).
     pub shared_fluid: Option<usize>,
-    /// How a shared fluid's coupled system is solved.
+    /// How the CPU solves a shared fluid's coupled system (the GPU sweeps it).
     pub shared_solve: SharedSolve,
     /// The solver.
     pub solve: SolveChoice,

@@ -99,7 +99,7 @@ pub struct Scenario {
     /// `alpha` (the gel's resistance, 1 / L), free space only (no wall, no channel).
     #[serde(default, skip_serializing_if = "Medium::is_newtonian")]
     pub medium: Medium,
-    /// Swimmers in one fluid (`[shared_fluid]`, CPU backend, free space): consecutive groups of
+    /// Swimmers in one fluid (`[shared_fluid]`; both backends, no hard contact): consecutive groups of
     /// `group` swimmers (default: the whole batch) each move in one fluid, in each other's flow.
     /// Without it every swimmer has a fluid of its own.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -64,6 +64,24 @@
 //! the CPU's stepper from the step's start, its hinges yielding to the walls (a solve per shape
 //! rate at each contact), and that outcome replaces the GPU's (`shard.rs`,
 //! `comply_on_the_cpu`); for every other swimmer the two rules are the same step.
+//!
+//! # Swimmers in one fluid
+//! With [`BatchConfig::shared_fluid`] = K, consecutive groups of K swimmers move in one fluid
+//! (the CPU's [`SharedFluid`](crate::sim::stokes::SharedFluid) solves their coupled system by
+//! one LU). The kernels keep each swimmer's own system and solve the coupled one by
+//! block-Jacobi sweeps: after a stage's first solve, [`GpuSolve::sweeps`] times `spread` (the
+//! solved forces onto the quadrature points), `couple` (the flow of the group's other members at
+//! each force point, with the source's images in the floor and the plate's tangent plane, into
+//! the no-slip rows' right-hand side as an ambient flow, the last sweep's flow taken off) and
+//! GMRES again; a last `spread` and `couple` measure the coupling left, which `finish` adds to
+//! the residual it checks, and `finish` adds the neighbours' forces to the vertex pressures. A
+//! null swimmer in a fluid holds its shape and drifts in the others' flow, as on the CPU.
+//! `couple` flags two members' force points within two spacings as contact. The host
+//! (`shard.rs`, `collect_in_fluids`) steps again on the CPU backend, from the step's start, every
+//! fluid in which a member failed (bodies within reach, one at a wall, sweeps that missed the
+//! tolerance) or whose step ends with two bodies' links within reach or one at a wall: the
+//! CPU's rule for meeting bodies (hold the two, then the fluid) decides there. Shards hold whole
+//! fluids.
 
 pub use buffers::DebugBuffer;
 pub use context::{AdapterChoice, AdapterSummary, GpuContext, KernelLimits, Opened, searched_backends, survey};
@@ -89,7 +107,8 @@ use std::sync::Arc;
 /// The batched simulator on the GPU: the batch in shards of at most one storage binding's
 /// worth of swimmers each ([`GpuSolve::shard`]), sharing the device and the compiled kernels.
 /// A step submits every shard's kernels before it reads any back, so the device works through
-/// them in one go; swimmers never interact, so the results do not depend on the split.
+/// them in one go; swimmers interact only within a fluid, which a shard never splits, so the
+/// results do not depend on the split.
 pub struct GpuBackend {
     ctx: Arc<GpuContext>,
     shards: Vec<Shard>,

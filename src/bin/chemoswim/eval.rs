@@ -41,8 +41,7 @@ pub struct EvalArgs {
     /// CPU threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
-    /// Where the swimmers run: cpu, gpu, or auto (the GPU when there is a hardware adapter;
-    /// swimmers sharing one fluid are CPU only).
+    /// Where the swimmers run: cpu, gpu, or auto (the GPU when there is a hardware adapter).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: BackendArg,
     /// Baseline: rerun the coarse step every this many high-level steps (the authors' code

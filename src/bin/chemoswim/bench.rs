@@ -59,6 +59,10 @@ pub struct Args {
     /// GPU backend: GMRES's orthogonalization, modified Gram-Schmidt or classical twice.
     #[arg(long, value_enum, default_value = "mgs")]
     orthogonalization: OrthogonalizationArg,
+    /// GPU backend, swimmers in one fluid (a `[shared_fluid]` scenario): block-Jacobi sweeps
+    /// of the coupled system per RK stage.
+    #[arg(long, default_value_t = GpuSolve::default().sweeps)]
+    sweeps: usize,
     /// Time environment steps of this scenario (sensors, rewards, info on top of the
     /// simulator) instead of the bare simulator; its swimmer replaces --swimmer/--hinges.
     #[arg(long)]
@@ -140,6 +144,7 @@ pub fn run(a: Args) -> Result<()> {
                     matrix_free: a.matrix_free,
                     local_matrix: a.local_matrix,
                     subgroup_reductions: a.subgroup_reductions,
+                    sweeps: a.sweeps,
                     orthogonalization: match a.orthogonalization {
                         OrthogonalizationArg::Mgs => Orthogonalization::Mgs,
                         OrthogonalizationArg::Cgs2 => Orthogonalization::Cgs2,

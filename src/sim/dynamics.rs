@@ -183,7 +183,8 @@ pub enum AtContact {
     /// parallel gap the unbounded forces would shoot the body out like a squeezed seed), or
     /// that still reaches one, is refused as with `refuse` (on the GPU it then rests, as there).
     Constrain,
-    /// A setting of ours (CPU backend only): hard contact with compliant hinges. As
+    /// A setting of ours: hard contact with compliant hinges (on the GPU the kernels step under
+    /// `constrain` and the CPU steps again the swimmers a wall pushed). As
     /// `constrain`, and the walls' contact forces also act on the joints: the shape rates of
     /// the stage become `r + c P J^T lambda` (`c` = `contact_compliance`, `J` the contacts'
     /// normal velocities by the shape rates through the fluid, `P` keeping a ring closed),

@@ -134,7 +134,7 @@ pub struct EvalOptions {
     pub seed: u64,
     /// CPU threads (the CPU backend).
     pub threads: usize,
-    /// Run the swimmers on this GPU instead (chains; the ring's `stop` bound rule is CPU only).
+    /// Run the swimmers on this GPU instead (every shipped scenario runs there).
     pub gpu: Option<std::sync::Arc<crate::gpu::GpuContext>>,
     /// Draw a progress bar (stderr).
     pub progress: bool,

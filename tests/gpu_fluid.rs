@@ -97,16 +97,24 @@ fn run(
     Some((gaps, g.refereed()))
 }
 
+/// The verdict of a [`run`] in which no bodies meet: the kernels stepped every fluid, the GPU
+/// followed the CPU (poses and angles to 2e-5, pressures to 3e-4 of their scale) and, where
+/// `coupled`, the coupling moved the swimmers by far more than that.
+fn assert_follows_the_cpu(outcome: (Gaps, u64), coupled: bool) {
+    let (gaps, refereed) = outcome;
+    assert_eq!(refereed, 0, "the kernels stepped every fluid");
+    assert!(gaps.pose < 2e-5 && gaps.theta < 2e-5 && gaps.pressure < 3e-4, "{gaps:?}");
+    assert!(!coupled || gaps.coupling > 50.0 * gaps.pose.max(1e-6), "{gaps:?}");
+}
+
 #[test]
 fn chains_in_one_fluid_step_as_on_the_cpu() {
     // Two fluids of four chains 0.4 L apart, 8 steps.
     let sw = Swimmer::chain(9).unwrap();
     let state = side_by_side(&sw, 2, 4, 0.4, 71);
-    let Some((gaps, refereed)) = run(in_fluids(sw, 4), &state, (None, None), 8, 72) else { return };
-    assert_eq!(refereed, 0, "the kernels stepped every fluid");
-    assert!(gaps.pose < 2e-5 && gaps.theta < 2e-5 && gaps.pressure < 3e-4, "{gaps:?}");
     // The coupling is what both backends computed: alone the chains end elsewhere.
-    assert!(gaps.coupling > 50.0 * gaps.pose.max(1e-6), "{gaps:?}");
+    let Some(outcome) = run(in_fluids(sw, 4), &state, (None, None), 8, 72) else { return };
+    assert_follows_the_cpu(outcome, true);
 }
 
 #[test]
@@ -115,10 +123,8 @@ fn a_pair_above_the_floor_steps_as_on_the_cpu() {
     let sw = Swimmer::chain(9).unwrap();
     let state = side_by_side(&sw, 2, 2, 0.3, 73);
     let wall = BatchWall { wall: PlaneWall { y: -0.3 }, steric: None };
-    let Some((gaps, refereed)) = run(in_fluids(sw, 2), &state, (Some(wall), None), 6, 74) else { return };
-    assert_eq!(refereed, 0, "the kernels stepped every fluid");
-    assert!(gaps.pose < 2e-5 && gaps.theta < 2e-5 && gaps.pressure < 3e-4, "{gaps:?}");
-    assert!(gaps.coupling > 50.0 * gaps.pose.max(1e-6), "{gaps:?}");
+    let Some(outcome) = run(in_fluids(sw, 2), &state, (Some(wall), None), 6, 74) else { return };
+    assert_follows_the_cpu(outcome, true);
 }
 
 #[test]
@@ -131,10 +137,8 @@ fn a_pair_between_the_floor_and_the_plate_steps_as_on_the_cpu() {
     let plate =
         PlateObstacle { height: 0.6, half_length: 1e3, bump_amplitude: 0.0, bump_half_width: 1.0, thickness: 1.0 };
     let obstacle = BatchObstacle { plate, steric: Steric::default(), hydrodynamics: PlateHydrodynamics::TangentPlane };
-    let Some((gaps, refereed)) = run(in_fluids(sw, 2), &state, (Some(wall), Some(obstacle)), 6, 82) else { return };
-    assert_eq!(refereed, 0, "the kernels stepped every fluid");
-    assert!(gaps.pose < 2e-5 && gaps.theta < 2e-5 && gaps.pressure < 3e-4, "{gaps:?}");
-    assert!(gaps.coupling > 50.0 * gaps.pose.max(1e-6), "{gaps:?}");
+    let Some(outcome) = run(in_fluids(sw, 2), &state, (Some(wall), Some(obstacle)), 6, 82) else { return };
+    assert_follows_the_cpu(outcome, true);
 }
 
 #[test]
@@ -142,9 +146,8 @@ fn a_pair_in_a_brinkman_medium_steps_as_on_the_cpu() {
     let sw = Swimmer::chain(9).unwrap();
     let state = side_by_side(&sw, 1, 2, 0.3, 75);
     let cfg = BatchConfig { medium: Medium::Brinkman { alpha: 2.0 }, ..in_fluids(sw, 2) };
-    let Some((gaps, refereed)) = run(cfg, &state, (None, None), 6, 76) else { return };
-    assert_eq!(refereed, 0);
-    assert!(gaps.pose < 2e-5 && gaps.theta < 2e-5 && gaps.pressure < 3e-4, "{gaps:?}");
+    let Some(outcome) = run(cfg, &state, (None, None), 6, 76) else { return };
+    assert_follows_the_cpu(outcome, true);
 }
 
 #[test]

@@ -151,6 +151,19 @@ fn a_pair_in_a_brinkman_medium_steps_as_on_the_cpu() {
 }
 
 #[test]
+fn rings_in_one_fluid_under_the_stop_rule_step_as_on_the_cpu() {
+    // The ring's bound rule: the host plans the held strokes, the kernels couple the fluid.
+    use chemoswim::sim::dynamics::AtBound;
+    let sw = Swimmer::ring(20).unwrap();
+    let mut state = side_by_side(&sw, 2, 2, 0.5, 83);
+    state.theta = BatchState::rest(&sw, 4).theta;
+    let mut cfg = in_fluids(sw, 2);
+    cfg.null_rule.at_bound = AtBound::Stop;
+    let Some(outcome) = run(cfg, &state, (None, None), 6, 84) else { return };
+    assert_follows_the_cpu(outcome, true);
+}
+
+#[test]
 fn bodies_that_meet_are_stepped_again_on_the_cpu() {
     // In each of two fluids a chain lies 0.26 L below another and curls (one fluid's the one
     // way, the other's the other): bodies come within reach, and such a fluid is stepped on

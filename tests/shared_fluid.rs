@@ -652,3 +652,30 @@ fn still_bodies_in_one_fluid_are_carried_by_a_uniform_flow_exactly() {
         }
     }
 }
+
+#[test]
+fn rings_in_one_fluid_stay_closed_and_feel_each_other() {
+    // Two N = 20 rings side by side under the ring's bound rule (`stop`), 10 RL steps of
+    // persistent strokes: every stage's midpoint is closed only to O(dt^2) and must still be
+    // solved, every step ends closed (1e-8), and together they move otherwise than alone.
+    use chemoswim::batch::{Backend, BatchConfig, BatchState, CpuBackend, SolveChoice};
+    use chemoswim::sim::dynamics::AtBound;
+    let sw = Swimmer::ring(20).unwrap();
+    let mut state = BatchState::rest(&sw, 2);
+    state.pose[4] = 0.5;
+    let mut cfg = BatchConfig::new(sw);
+    (cfg.solve, cfg.null_rule.at_bound) = (SolveChoice::Direct, AtBound::Stop);
+    let mut together = CpuBackend::new(BatchConfig { shared_fluid: Some(2), ..cfg }, 2, &state).unwrap();
+    let mut alone = CpuBackend::new(cfg, 2, &state).unwrap();
+    let a: Vec<f64> = (0..40).map(|i| (0.7 * i as f64).sin()).collect();
+    let mut moved = 0.0f64;
+    for step in 0..10 {
+        let (ot, oa) = (together.step(&a).unwrap(), alone.step(&a).unwrap());
+        assert!(ot.failures.is_empty(), "step {step}: {:?}", ot.failures);
+        for i in 0..2 {
+            sw.check_shape(&ot.theta[20 * i..20 * (i + 1)]).unwrap();
+        }
+        moved = ot.pose.iter().zip(&oa.pose).map(|(x, y)| (x - y).abs()).fold(moved, f64::max);
+    }
+    assert!(moved > 1e-4, "the rings moved as alone ({moved:e})");
+}

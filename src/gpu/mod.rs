@@ -286,8 +286,9 @@ impl GpuBackend {
         self.concat(|s| s.read_buffer(which))
     }
 
-    /// Swimmer-steps that the CPU's stepper took again under the `comply` contact rule (those
-    /// a wall pushed; the kernels run every step under hard contact first).
+    /// Swimmer-steps that the CPU took again: under the `comply` contact rule those a wall
+    /// pushed (the kernels run every step under hard contact first), and in one fluid the
+    /// members of every fluid whose bodies met, met a wall, or whose sweeps fell short.
     pub fn refereed(&self) -> u64 {
         self.shards.iter().map(Shard::refereed).sum()
     }

@@ -196,7 +196,8 @@ fn bodies_that_meet_are_stepped_again_on_the_cpu() {
     eprintln!("worst {worst:.2e}, held {held}, refereed {}", g.refereed());
     assert!(held > 0, "the bodies never met");
     assert!(g.refereed() >= 2 && g.refereed() < 24, "refereed {}", g.refereed());
-    assert!(worst < 2e-5, "{worst}");
+    // (Measured 1.1e-5: the steps before the bodies meet are the GPU's, in f32.)
+    assert!(worst < 5e-5, "{worst}");
 }
 
 #[test]

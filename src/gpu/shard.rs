@@ -348,10 +348,11 @@ impl Shard {
         if pushed.is_empty() {
             return Ok(());
         }
-        if self.referee.is_none() {
-            self.referee = Some(crate::batch::CpuBackend::lane(&self.cfg, self.wall, self.obstacle, None)?);
-        }
-        let Some(referee) = self.referee.as_mut() else { return Ok(()) };
+        // Taken out while the loop writes its outcomes into the shard, put back after.
+        let mut referee = match self.referee.take() {
+            Some(r) => r,
+            None => crate::batch::CpuBackend::lane(&self.cfg, self.wall, self.obstacle, None)?,
+        };
         for b in pushed {
             let start = b * l.sw_stride() + l.ystart();
             let begun = &sw[start..start + l.state_len()];
@@ -379,13 +380,9 @@ impl Shard {
                     out.failures.push(Failure { index: b, residual: f64::NAN, reason: e.to_string() });
                 }
             }
-            out.pose[3 * b..3 * b + 3].copy_from_slice(&[state.pose.x, state.pose.y, state.pose.heading]);
-            out.theta[b * n..(b + 1) * n].copy_from_slice(&state.theta);
-            let y: Vec<f32> = out.pose[3 * b..3 * b + 3].iter().chain(&state.theta).map(|&x| x as f32).collect();
-            let y0 = b * l.sw_stride() + l.y0();
-            self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(&y));
-            self.refereed += 1;
+            self.put_cpu_state(out, b, &[state.pose.x, state.pose.y, state.pose.heading], &state.theta);
         }
+        self.referee = Some(referee);
         out.failures.sort_by_key(|f| f.index);
         Ok(())
     }
@@ -395,6 +392,18 @@ impl Shard {
     /// ([`Self::step_fluid_on_the_cpu`]).
     pub fn refereed(&self) -> u64 {
         self.refereed
+    }
+
+    /// Puts swimmer `b`'s state from a step the CPU took again (`pose`, shape `theta`, f64)
+    /// into `out` and, as f32, onto the device, and counts the swimmer-step as refereed.
+    fn put_cpu_state(&mut self, out: &mut StepOutput, b: usize, pose: &[f64], theta: &[f64]) {
+        let (l, n) = (self.layout, self.layout.shape);
+        out.pose[3 * b..3 * b + 3].copy_from_slice(pose);
+        out.theta[b * n..(b + 1) * n].copy_from_slice(theta);
+        let y: Vec<f32> = pose.iter().chain(theta).map(|&x| x as f32).collect();
+        let y0 = b * l.sw_stride() + l.y0();
+        self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(&y));
+        self.refereed += 1;
     }
 
     /// A step's output for this shard before anything is read into it.
@@ -478,9 +487,9 @@ impl Shard {
         start.time = self.time;
         for b in members.clone() {
             let at = b * l.sw_stride() + l.ystart();
-            let y: Vec<f64> = sw[at..at + l.state_len()].iter().map(|&x| f64::from(x)).collect();
-            start.pose.extend_from_slice(&y[..3]);
-            start.theta.extend_from_slice(&y[3..]);
+            let begun = state_of(&sw[at..at + l.state_len()], self.time);
+            start.pose.extend([begun.pose.x, begun.pose.y, begun.pose.heading]);
+            start.theta.extend(begun.theta);
             start.flow.push(self.flows.get(b).cloned().flatten());
         }
         let referee = match self.fluid_referee.as_mut() {
@@ -503,13 +512,7 @@ impl Shard {
             out.iterations[b] = step.iterations[i];
             out.max_residual[b] = step.max_residual[i];
             out.mean_pressure[b * v..(b + 1) * v].copy_from_slice(&step.mean_pressure[i * v..(i + 1) * v]);
-            out.pose[3 * b..3 * b + 3].copy_from_slice(&step.pose[3 * i..3 * i + 3]);
-            out.theta[b * n..(b + 1) * n].copy_from_slice(&step.theta[i * n..(i + 1) * n]);
-            let y: Vec<f32> =
-                step.pose[3 * i..3 * i + 3].iter().chain(&step.theta[i * n..(i + 1) * n]).map(|&x| x as f32).collect();
-            let y0 = b * l.sw_stride() + l.y0();
-            self.ctx.queue.write_buffer(&self.buffers.sw, (4 * y0) as u64, bytemuck::cast_slice(&y));
-            self.refereed += 1;
+            self.put_cpu_state(out, b, &step.pose[3 * i..3 * i + 3], &step.theta[i * n..(i + 1) * n]);
         }
         for f in step.failures {
             out.failures.push(Failure { index: g * k + f.index, ..f });

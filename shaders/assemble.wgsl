@@ -86,7 +86,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         geo[off_xq(b) + 2u * q + 1u] = x.y;
     }
     storageBarrier();
-    let y = select(off_ytmp(b), off_y0(b), P.stage == 0u);
+    let y = stage_y(b);
     let pos = vec2<f32>(sw[y], sw[y + 1u]);
     let c = cos(sw[y + 2u]);
     let sn = sin(sw[y + 2u]);

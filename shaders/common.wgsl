@@ -115,6 +115,8 @@ fn off_flow(b: u32) -> u32 { return off_rates(b) + P.shape; }
 fn off_pressure(b: u32) -> u32 { return off_flow(b) + 4u; }
 fn off_residual(b: u32) -> u32 { return off_pressure(b) + P.vertices; }
 fn off_residual_max(b: u32) -> u32 { return off_residual(b) + 1u; }
+// Swimmer b's stage state in sw: y0 at stage 0, the midpoint ytmp at stage 1.
+fn stage_y(b: u32) -> u32 { return select(off_ytmp(b), off_y0(b), P.stage == 0u); }
 
 // Swimmer index of a workgroup: larger batches are dispatched in rows of GROUPS_PER_ROW.
 fn swimmer_of(wid: vec3<u32>) -> u32 { return wid.x + wid.y * GROUPS_PER_ROW; }
@@ -232,9 +234,8 @@ fn carried_block(b: u32, x: vec2<f32>, j: u32) -> vec3<f32> {
 
 // The frame of the stage state: (x, height of vertex 0 above the wall, cos, sin of the heading).
 fn wall_frame(b: u32) -> vec4<f32> {
-    let y = select(off_ytmp(b), off_y0(b), P.stage == 0u);
-    let h = sw[y + 2u];
-    return vec4<f32>(sw[y], sw[y + 1u] - P.wall_y, cos(h), sin(h));
+    let fr = stage_pose(b);
+    return vec4<f32>(fr.x, fr.y - P.wall_y, fr.z, fr.w);
 }
 
 // Height above the wall of the body-frame point x.
@@ -698,9 +699,6 @@ fn spread_forces(b: u32, tid: u32) {
         geo[off_fq(b) + 2u * q + 1u] = f.y;
     }
 }
-
-// Swimmer b's stage state in sw: y0 at stage 0, the midpoint ytmp at stage 1.
-fn stage_y(b: u32) -> u32 { return select(off_ytmp(b), off_y0(b), P.stage == 0u); }
 
 // The stage pose of swimmer b as (x, y, cos, sin of the heading).
 fn stage_pose(b: u32) -> vec4<f32> {

@@ -68,7 +68,7 @@ fn plate_box_distance(p: vec2<f32>) -> f32 {
 
 // The stage state's lab position of body-frame point v.
 fn lab_point(b: u32, v: vec2<f32>) -> vec2<f32> {
-    let y = select(off_ytmp(b), off_y0(b), P.stage == 0u);
+    let y = stage_y(b);
     let c = cos(sw[y + 2u]);
     let s = sin(sw[y + 2u]);
     return vec2<f32>(sw[y], sw[y + 1u]) + vec2<f32>(c * v.x - s * v.y, s * v.x + c * v.y);
@@ -91,7 +91,7 @@ fn gather(b: u32, tid: u32) -> u32 {
     }
     workgroupBarrier();
     if (tid != 0u) { return 0u; }
-    let y = select(off_ytmp(b), off_y0(b), P.stage == 0u);
+    let y = stage_y(b);
     let c = cos(sw[y + 2u]);
     let s = sin(sw[y + 2u]);
     let xo = off_x(b) + 2u * P.nf;

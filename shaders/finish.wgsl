@@ -43,7 +43,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if (tid != 0u) { return; }
     if (P.stage == 1u) { swu[off_flags(b) + FLAG_SUBSTEP] += 1u; }
     let nf = P.nf;
-    let ys = select(off_ytmp(b), off_y0(b), P.stage == 0u);
+    let ys = stage_y(b);
     let body = vec3<f32>(vecs[xo + 2u * nf], vecs[xo + 2u * nf + 1u], vecs[xo + 2u * nf + 2u]);
     let c = cos(sw[ys + 2u]);
     let s = sin(sw[ys + 2u]);

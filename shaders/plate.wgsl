@@ -18,7 +18,7 @@ var<workgroup> vinside: array<u32, 72>;
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
     let b = swimmer_of(wid);
     if (b >= P.batch) { return; }
-    let y = select(off_ytmp(b), off_y0(b), P.stage == 0u);
+    let y = stage_y(b);
     let pos = vec2<f32>(sw[y], sw[y + 1u]);
     let c = cos(sw[y + 2u]);
     let s = sin(sw[y + 2u]);

@@ -7,7 +7,7 @@
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = gid.x;
     if (b >= P.batch) { return; }
-    let y = select(off_ytmp(b), off_y0(b), P.stage == 0u);
+    let y = stage_y(b);
     var th: array<f32, MAX_HINGES>;
     var a: array<f32, MAX_HINGES>;
     var r: array<f32, MAX_HINGES>;

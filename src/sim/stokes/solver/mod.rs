@@ -365,14 +365,23 @@ impl Solver {
         2 * self.disc.force.len() + 3
     }
 
-    /// Checks the input's lengths and values (not bounds: the solve is defined for any shape).
+    /// Checks the input's lengths and values (not bounds: the solve is defined for any shape),
+    /// a ring's closure included.
     pub fn check_input(&self, input: &SolveInput) -> Result<()> {
+        self.check_numbers(input)?;
+        self.swimmer.check_shape(input.theta)
+    }
+
+    /// The input's lengths and finite values only: what a stepper's stage input must meet (a
+    /// ring's RK midpoint is closed only to O(dt^2), short of [`Self::check_input`]'s test;
+    /// every substep's end is projected back onto closure).
+    pub fn check_numbers(&self, input: &SolveInput) -> Result<()> {
         let n = self.swimmer.shape_len();
         check_len("rates", input.rates, n)?;
         check_finite("rates", input.rates)?;
-        self.swimmer.check_shape(input.theta)?;
-        check_finite("pose", &[input.pose.x, input.pose.y, input.pose.heading])?;
-        Ok(())
+        check_len("theta", input.theta, n)?;
+        check_finite("theta", input.theta)?;
+        check_finite("pose", &[input.pose.x, input.pose.y, input.pose.heading])
     }
 
     /// Full solve with everything [`Solution`] holds.

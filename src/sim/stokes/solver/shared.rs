@@ -35,7 +35,7 @@
 use super::images::add_image_row;
 use super::linear::LuScratch;
 use super::{RigidMotion, SolveInput, SolveMode, Solver};
-use crate::error::{Error, Result, check_finite, check_len, invalid};
+use crate::error::{Error, Result, invalid};
 use crate::sim::stokes::kernel::plane_velocity_block;
 use crate::sim::stokes::krylov::{GmresConfig, GmresReport, gmres_with, matvec};
 use crate::sim::stokes::medium::Medium;
@@ -208,15 +208,8 @@ impl SharedFluid {
         }
         self.walled = None;
         for (a, (s, input)) in solvers.iter_mut().zip(inputs).enumerate() {
-            // Sizes and numbers only, as a lone swimmer's hot path takes its stage inputs: a
-            // ring's RK midpoint is closed only to O(dt^2), short of the closure test of
-            // `check_input` (the stepper projects every substep's end back onto closure).
-            let n = s.swimmer.shape_len();
-            check_len("theta", input.theta, n)?;
-            check_len("rates", input.rates, n)?;
-            check_finite("theta", input.theta)?;
-            check_finite("rates", input.rates)?;
-            check_finite("pose", &[input.pose.x, input.pose.y, input.pose.heading])?;
+            // Stage inputs, as a lone swimmer's hot path takes them (no closure test).
+            s.check_numbers(input)?;
             if let Err(e) = s.begin_solve(input) {
                 if let Error::Contact(why) = e {
                     self.walled = Some(a);

@@ -117,28 +117,32 @@ fn chains_in_one_fluid_step_as_on_the_cpu() {
     assert_follows_the_cpu(outcome, true);
 }
 
-#[test]
-fn a_pair_above_the_floor_steps_as_on_the_cpu() {
-    // The source's images in the floor enter the cross flow (the wall 0.3 L below).
+/// Two pairs of chains 0.3 L apart, the floor 0.3 L below the lower chain and, given, the
+/// `obstacle` above them: 6 steps against the CPU.
+fn pairs_by_walls(obstacle: Option<BatchObstacle>, seed: u64) {
     let sw = Swimmer::chain(9).unwrap();
-    let state = side_by_side(&sw, 2, 2, 0.3, 73);
+    let state = side_by_side(&sw, 2, 2, 0.3, seed);
     let wall = BatchWall { wall: PlaneWall { y: -0.3 }, steric: None };
-    let Some(outcome) = run(in_fluids(sw, 2), &state, (Some(wall), None), 6, 74) else { return };
+    let Some(outcome) = run(in_fluids(sw, 2), &state, (Some(wall), obstacle), 6, seed + 1) else { return };
     assert_follows_the_cpu(outcome, true);
 }
 
 #[test]
+fn a_pair_above_the_floor_steps_as_on_the_cpu() {
+    // The source's images in the floor enter the cross flow.
+    pairs_by_walls(None, 73);
+}
+
+#[test]
 fn a_pair_between_the_floor_and_the_plate_steps_as_on_the_cpu() {
-    // The floor 0.3 L below the lower chain, the plate (with its tangent plane's images) 0.3 L
-    // above the upper: each source's images in both of its planes enter the cross flow.
-    let sw = Swimmer::chain(9).unwrap();
-    let state = side_by_side(&sw, 2, 2, 0.3, 81);
-    let wall = BatchWall { wall: PlaneWall { y: -0.3 }, steric: None };
+    // The plate (with its tangent plane's images) 0.3 L above the upper chain: each source's
+    // images in both of its planes enter the cross flow.
     let plate =
         PlateObstacle { height: 0.6, half_length: 1e3, bump_amplitude: 0.0, bump_half_width: 1.0, thickness: 1.0 };
-    let obstacle = BatchObstacle { plate, steric: Steric::default(), hydrodynamics: PlateHydrodynamics::TangentPlane };
-    let Some(outcome) = run(in_fluids(sw, 2), &state, (Some(wall), Some(obstacle)), 6, 82) else { return };
-    assert_follows_the_cpu(outcome, true);
+    pairs_by_walls(
+        Some(BatchObstacle { plate, steric: Steric::default(), hydrodynamics: PlateHydrodynamics::TangentPlane }),
+        81,
+    );
 }
 
 #[test]

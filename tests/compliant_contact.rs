@@ -189,6 +189,7 @@ fn rings_stroke_on_in_a_channel_narrower_than_their_strokes() {
         bump_amplitude: 0.0,
         bump_half_width: 1.0,
         thickness: 1.0,
+        bump_period: 0.0,
     };
     let ob = BatchObstacle {
         plate,

@@ -137,8 +137,14 @@ fn a_pair_above_the_floor_steps_as_on_the_cpu() {
 fn a_pair_between_the_floor_and_the_plate_steps_as_on_the_cpu() {
     // The plate (with its tangent plane's images) 0.3 L above the upper chain: each source's
     // images in both of its planes enter the cross flow.
-    let plate =
-        PlateObstacle { height: 0.6, half_length: 1e3, bump_amplitude: 0.0, bump_half_width: 1.0, thickness: 1.0 };
+    let plate = PlateObstacle {
+        height: 0.6,
+        half_length: 1e3,
+        bump_amplitude: 0.0,
+        bump_half_width: 1.0,
+        thickness: 1.0,
+        bump_period: 0.0,
+    };
     pairs_by_walls(
         Some(BatchObstacle { plate, steric: Steric::default(), hydrodynamics: PlateHydrodynamics::TangentPlane }),
         81,

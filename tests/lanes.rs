@@ -42,6 +42,7 @@ fn solver_for(sw: Swimmer, around: Around, weights: QuadratureWeights) -> Solver
                 bump_amplitude: 0.3,
                 bump_half_width: 1.0,
                 thickness: 1.0,
+                bump_period: 0.0,
             };
             s.with_wall(PlaneWall { y: -4.0 }, Some(Steric::default()))
                 .unwrap()

@@ -337,8 +337,14 @@ fn a_tilted_wall_is_the_rotated_wall() {
 /// normal `-e_y`; near the bump every vertex lies at least half the nearest distance above it.
 #[test]
 fn the_plate_image_plane_keeps_the_body_on_its_fluid_side() {
-    let plate =
-        PlateObstacle { height: 2.0, half_length: 7.0, bump_amplitude: 0.85, bump_half_width: 1.0, thickness: 0.1 };
+    let plate = PlateObstacle {
+        height: 2.0,
+        half_length: 7.0,
+        bump_amplitude: 0.85,
+        bump_half_width: 1.0,
+        thickness: 0.1,
+        bump_period: 0.0,
+    };
     let flat: Vec<[f64; 2]> = (0..10).map(|k| [-5.0 + 0.1 * k as f64, 1.2 + 0.02 * k as f64]).collect();
     let p = plate.image_plane(flat.iter().copied()).unwrap();
     assert!(p.normal == [0.0, -1.0] && p.origin[1] == 2.0, "{p:?}");

@@ -282,6 +282,13 @@ impl Params {
                     self.refuse_images_in_a_medium("obstacle (plate_hydrodynamics = \"tangent-plane\")")?;
                 }
                 let pl = &o.plate;
+                if pl.bump_period > 0.0 {
+                    return Err(invalid(
+                        "channel.geometry.bump_period",
+                        pl.bump_period,
+                        "the GPU backend has one bump only (a corrugated channel runs on --backend cpu)",
+                    ));
+                }
                 self.plate = 1;
                 self.plate_images = u32::from(o.hydrodynamics == PlateHydrodynamics::TangentPlane);
                 (

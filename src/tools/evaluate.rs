@@ -827,6 +827,19 @@ pub fn solid_outlines(scenario: &Scenario, bounds: ((f64, f64), (f64, f64))) -> 
         out.push(vec![(x0, y0), (x1, y0), (x1, top), (x0, top)]);
     }
     if let Some(g) = scenario.channel.as_ref().map(|ch| &ch.geometry).filter(|g| g.plate) {
+        if g.bump_period > 0.0 {
+            // Endless bumps: the lower surface sampled across the picture (200 points per bump).
+            let n = ((x1 - x0) / g.bump_period * 200.0).ceil().clamp(200.0, 20_000.0) as usize;
+            let mut plate: Vec<(f64, f64)> = (0..=n)
+                .map(|k| {
+                    let x = x0 + (x1 - x0) * k as f64 / n as f64;
+                    (x, g.lower_surface(x))
+                })
+                .collect();
+            plate.extend([(x1, g.top()), (x0, g.top())]);
+            out.push(plate);
+            return out;
+        }
         let (hl, bw) = (g.half_length, g.bump_half_width);
         let mut plate = Vec::with_capacity(205);
         if bw < hl {

@@ -360,6 +360,7 @@ pub fn chain_across_a_channel() -> (Swimmer, Vec<f64>, Pose, chemoswim::sim::sto
         bump_amplitude: 0.0,
         bump_half_width: 1.0,
         thickness: 1.0,
+        bump_period: 0.0,
     };
     (sw, theta, pose, plate)
 }

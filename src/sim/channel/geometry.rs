@@ -24,12 +24,24 @@ pub struct ChannelGeometry {
     pub bump_half_width: f64,
     /// `t`: the plate is solid from its lower surface up to `y = H + t` (0.1).
     pub thickness: f64,
+    /// `P`: the bump repeats every `P` along an endless plate (bumps centred on the multiples
+    /// of `P`, at least `2 w`), a corrugated channel in which a swimmer meets a constriction
+    /// again every period, for training a squeezing skill without resets; 0 (the default): the
+    /// one bump at `x = 0` of the plate `|x| <= X`. The flow and the contact see it on the CPU
+    /// backend; it has no solved field (a skill's scenario without sources) and the GPU
+    /// backend refuses it.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub bump_period: f64,
     /// Whether the plane wall `y = 0` is there (true); without it the domain is all of space
     /// around the plate (a test of the grid solver).
     pub floor: bool,
     /// Whether the plate is there (true); without it the field is the method of images for the
     /// floor alone.
     pub plate: bool,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl Default for ChannelGeometry {
@@ -51,6 +63,7 @@ impl ChannelGeometry {
             gap: 0.3,
             bump_half_width: 1.0,
             thickness: 0.1,
+            bump_period: 0.0,
             floor: true,
             plate: true,
         }
@@ -68,6 +81,7 @@ impl ChannelGeometry {
 
     /// `y` of the plate's lower surface above `x` (`H` beyond the bump, also beyond the plate).
     pub fn lower_surface(&self, x: f64) -> f64 {
+        let x = self.from_bump(x);
         if x.abs() < self.bump_half_width {
             let a = self.bump_amplitude();
             self.height - a * (1.0 + (PI * x / self.bump_half_width).cos())
@@ -78,12 +92,19 @@ impl ChannelGeometry {
 
     /// `dl/dx` of [`Self::lower_surface`].
     pub fn lower_slope(&self, x: f64) -> f64 {
+        let x = self.from_bump(x);
         if x.abs() < self.bump_half_width {
             let a = self.bump_amplitude();
             a * PI / self.bump_half_width * (PI * x / self.bump_half_width).sin()
         } else {
             0.0
         }
+    }
+
+    /// `x` relative to the centre of the nearest bump (`x` itself for one bump).
+    pub fn from_bump(&self, x: f64) -> f64 {
+        let p = self.bump_period;
+        if p > 0.0 { x - p * (x / p).round() } else { x }
     }
 
     /// The plate as a steric obstacle for the swimmers' solver (`None` without a plate).
@@ -94,6 +115,7 @@ impl ChannelGeometry {
             bump_amplitude: self.bump_amplitude(),
             bump_half_width: self.bump_half_width,
             thickness: self.thickness,
+            bump_period: self.bump_period,
         })
     }
 
@@ -104,7 +126,10 @@ impl ChannelGeometry {
 
     /// Whether `(x, y)` (at `|z| <= Zp`) lies in the plate, surface included.
     pub fn in_plate(&self, x: f64, y: f64) -> bool {
-        self.plate && x.abs() <= self.half_length && y >= self.lower_surface(x) && y <= self.top()
+        self.plate
+            && (self.bump_period > 0.0 || x.abs() <= self.half_length)
+            && y >= self.lower_surface(x)
+            && y <= self.top()
     }
 
     /// Whether the point `(x, y, 0)` lies in the fluid (above the floor, outside the plate).
@@ -140,6 +165,17 @@ impl ChannelGeometry {
                 "channel.geometry.bump_half_width",
                 self.bump_half_width,
                 format!("must not exceed half_length = {}", self.half_length),
+            ));
+        }
+        let p = self.bump_period;
+        if !(p.is_finite() && (p == 0.0 || (p >= 2.0 * self.bump_half_width && p <= MAX_EXTENT))) {
+            return Err(invalid(
+                "channel.geometry.bump_period",
+                p,
+                format!(
+                    "must be 0 (one bump) or in [2 bump_half_width = {}, {MAX_EXTENT}]",
+                    2.0 * self.bump_half_width
+                ),
             ));
         }
         Ok(())

@@ -137,6 +137,13 @@ impl ChannelField {
         settings.validate()?;
         sources.validate()?;
         let g = &settings.geometry;
+        if g.bump_period > 0.0 {
+            return Err(invalid(
+                "channel.geometry.bump_period",
+                g.bump_period,
+                "a corrugated channel has no solved field (for a skill's scenario, without sources)",
+            ));
+        }
         let gs = &settings.grid;
         let mut list = Vec::with_capacity(sources.sources.len());
         for s in &sources.sources {

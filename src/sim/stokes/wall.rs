@@ -328,7 +328,9 @@ pub type VertexNear = ([f64; 2], (f64, [f64; 2]));
 /// the swimmers' plane the plate's cross-section `{|x| <= half_length, l(x) <= y <= height +
 /// thickness}` with the lower surface `l(x) = height - bump_amplitude (1 + cos(pi x /
 /// bump_half_width))` for `|x| < bump_half_width` and `height` elsewhere (the bump is filled,
-/// the top flat), [`crate::sim::channel::ChannelGeometry`]'s plate.
+/// the top flat), [`crate::sim::channel::ChannelGeometry`]'s plate. With a `bump_period` the
+/// bump repeats every period along the whole plate, which then has no ends (a corrugated
+/// channel without resets: a swimmer meets a constriction again every period).
 ///
 /// It acts on a swimmer through the steric force ([`Steric`], along the normal at the nearest
 /// point of the plate's outline) and, with [`PlateHydrodynamics::TangentPlane`], in the flow
@@ -348,6 +350,14 @@ pub struct PlateObstacle {
     pub bump_half_width: f64,
     /// `t`: the plate is solid up to `H + t`.
     pub thickness: f64,
+    /// `P`: the bumps' period along `x` (centred on the multiples of `P`, `P >= 2 w`), the
+    /// plate endless; 0: one bump at `x = 0`, the plate spanning `|x| <= X`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub bump_period: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl PlateObstacle {
@@ -364,11 +374,21 @@ impl PlateObstacle {
         if self.bump_half_width > self.half_length {
             return Err(invalid("obstacle.bump_half_width", self.bump_half_width, "must not exceed half_length"));
         }
+        let p = self.bump_period;
+        if !(p.is_finite() && (p == 0.0 || p >= 2.0 * self.bump_half_width)) {
+            return Err(invalid("obstacle.bump_period", p, "must be 0 (one bump) or at least 2 bump_half_width"));
+        }
         Ok(())
+    }
+
+    /// `x` relative to the centre of the nearest bump (`x` itself for one bump).
+    pub fn from_bump(&self, x: f64) -> f64 {
+        if self.bump_period > 0.0 { x - self.bump_period * (x / self.bump_period).round() } else { x }
     }
 
     /// `y` of the lower surface above `x` (`height` beyond the bump).
     pub fn lower_surface(&self, x: f64) -> f64 {
+        let x = self.from_bump(x);
         if x.abs() < self.bump_half_width {
             self.height - self.bump_amplitude * (1.0 + (std::f64::consts::PI * x / self.bump_half_width).cos())
         } else {
@@ -378,7 +398,8 @@ impl PlateObstacle {
 
     /// Whether `p` lies in the plate (outline included).
     pub fn contains(&self, p: [f64; 2]) -> bool {
-        p[0].abs() <= self.half_length && p[1] >= self.lower_surface(p[0]) && p[1] <= self.height + self.thickness
+        let within = self.bump_period > 0.0 || p[0].abs() <= self.half_length;
+        within && p[1] >= self.lower_surface(p[0]) && p[1] <= self.height + self.thickness
     }
 
     /// Whether a body point at `p` has reached the plate: on or inside it, or not a number
@@ -390,7 +411,7 @@ impl PlateObstacle {
     /// Distance from `p` to the plate's bounding box (`|x| <= X`, from the bump's tip to the
     /// top): a lower bound of [`Self::distance`] outside the plate, for cheap rejections.
     pub fn box_distance(&self, p: [f64; 2]) -> f64 {
-        let bx = (p[0].abs() - self.half_length).max(0.0);
+        let bx = if self.bump_period > 0.0 { 0.0 } else { (p[0].abs() - self.half_length).max(0.0) };
         let lo = self.height - 2.0 * self.bump_amplitude;
         let by = (lo - p[1]).max(p[1] - self.height - self.thickness).max(0.0);
         bx.hypot(by)
@@ -398,6 +419,29 @@ impl PlateObstacle {
 
     /// The nearest point of the plate's outline to `p`.
     pub fn nearest(&self, p: [f64; 2]) -> [f64; 2] {
+        let period = self.bump_period;
+        if period <= 0.0 {
+            return self.nearest_of_one(p);
+        }
+        // Endless bumps: the nearest of the outlines of the bump's period around `p` and its
+        // two neighbours (each a plate of one period whose ends, at the lower surface's height
+        // H between two bumps, are points of the endless outline too).
+        let cell = Self { half_length: 0.5 * period, bump_period: 0.0, ..*self };
+        let centre = period * (p[0] / period).round();
+        let mut best = [f64::NAN; 2];
+        let mut best_d2 = f64::INFINITY;
+        for c in [centre - period, centre, centre + period] {
+            let q = cell.nearest_of_one([p[0] - c, p[1]]);
+            let d2 = (q[0] + c - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+            if d2 < best_d2 {
+                (best, best_d2) = ([q[0] + c, q[1]], d2);
+            }
+        }
+        best
+    }
+
+    /// [`Self::nearest`] for one bump and the plate's ends.
+    fn nearest_of_one(&self, p: [f64; 2]) -> [f64; 2] {
         let (xl, w, top) = (self.half_length, self.bump_half_width, self.height + self.thickness);
         let d2 = |q: [f64; 2]| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
         let mut best = [p[0].clamp(-xl, xl), top];

@@ -76,6 +76,7 @@ fn lane_assembly_is_the_scalar_assembly_bit_for_bit() {
                 bump_amplitude: 0.2,
                 bump_half_width: 1.0,
                 thickness: 1.0,
+                bump_period: 0.0,
             };
             Solver::new(sw, &cfg, 1.0)
                 .unwrap()

@@ -673,7 +673,8 @@ fn chemotaxis_evaluation_agrees_on_both_backends() {
     assert!(worst < 1e-3, "{worst}");
 }
 
-/// Every shipped scenario runs on the GPU backend: 2 swimmers (those that share one fluid: one
+/// Every shipped scenario runs on the GPU backend (the corrugated channel, a skill's training
+/// scenario, is refused by name): 2 swimmers (those that share one fluid: one
 /// fluid of their group), 3 steps of small random actions on both
 /// backends, observations and centroids within 1e-5 (walls, the plate, the `stop` rule and
 /// the compliant contact included; measured at most 4.2e-7 and 1.3e-6 on lavapipe).
@@ -695,6 +696,12 @@ fn every_shipped_scenario_runs_on_the_gpu() {
             shared += 1;
         }
         let mut cpu = s.build(&EnvBackend::Cpu { threads: 2 }).unwrap();
+        if s.channel.as_ref().is_some_and(|c| c.geometry.bump_period > 0.0) {
+            // The corrugated channel (a skill's training scenario) is the CPU's only.
+            let e = s.build(&backend).map(|_| ()).expect_err(&s.name).to_string();
+            assert!(e.contains("bump_period"), "{}: {e}", s.name);
+            continue;
+        }
         let mut gpu = s.build(&backend).unwrap_or_else(|e| panic!("{}: {e}", s.name));
         let mut r = rng(51);
         let (mut worst_obs, mut worst_c) = (0f32, 0f64);

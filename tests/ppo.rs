@@ -193,8 +193,14 @@ fn the_training_loop_runs_any_environment_in_its_folder() {
         normalize_observations: false,
         ..PpoConfig::default()
     };
-    let settings =
-        TrainSettings { iterations: 30, seed: 5, checkpoint_every: 10, ppo, net: NetConfig { hidden: vec![32] } };
+    let settings = TrainSettings {
+        iterations: 30,
+        seed: 5,
+        checkpoint_every: 10,
+        ppo,
+        net: NetConfig { hidden: vec![32] },
+        init_from: None,
+    };
     let cfg = ToyConfig { task: "copy".into(), dim: 2 };
     let mut env = CopyTask::new(16, 2, 3);
     let summary = train(&dir, false, &mut env, &settings, &cfg, &RunControl::default()).unwrap();

@@ -397,3 +397,63 @@ fn a_corrupted_latest_checkpoint_falls_back_to_the_previous_one() {
     let e = train(&cfg, &opts(&c, Some(run), None)).unwrap_err().to_string();
     assert!(e.contains("no checkpoint to resume from"), "{e}");
 }
+
+/// `init_from`: a run starts from a trained policy's networks and observation statistics (at a
+/// vanishing learning rate its policy after one iteration acts as the one it started from, a
+/// fresh run's does not), the path is read relative to the config's folder, and a policy that
+/// observes, acts or is shaped otherwise is refused by name.
+#[test]
+fn a_run_starts_from_a_trained_policy() {
+    let runs = tmp("init");
+    let cfg = TrainConfig::from_toml(SMALL, Path::new(".")).unwrap();
+    train(&cfg, &opts(&runs, None, None)).unwrap();
+    let from = runs.join("small/policy");
+    // Written beside the runs, pointing back into them relatively.
+    let cfg_dir = runs.join("cfg");
+    std::fs::create_dir_all(&cfg_dir).unwrap();
+    let tuned = |name: &str, init: Option<&str>, hidden: &str| {
+        let mut text = SMALL
+            .replace("name = \"small\"", &format!("name = \"{name}\""))
+            .replace("iterations = 4", "iterations = 1")
+            .replace("[ppo]", "[ppo]\nlr = 1e-12")
+            .replace("hidden = [16, 16]", hidden);
+        if let Some(init) = init {
+            text = text.replace("threads = 1", &format!("threads = 1\ninit_from = \"{init}\""));
+        }
+        let path = cfg_dir.join(format!("{name}.toml"));
+        std::fs::write(&path, text).unwrap();
+        TrainConfig::from_file(&path)
+    };
+    let fine = tuned("fine", Some("../small/policy"), "hidden = [16, 16]").unwrap();
+    assert_eq!(fine.init_from.as_deref(), Some(from.as_path()), "resolved from the config's folder");
+    train(&fine, &opts(&runs, None, None)).unwrap();
+    let fresh = tuned("fresh", None, "hidden = [16, 16]").unwrap();
+    train(&fresh, &opts(&runs, None, None)).unwrap();
+    // The networks, seen through the observation statistics each policy ended with (the new
+    // run's go on from the old ones with its own rollout's observations).
+    let obs: Vec<f32> = (0..10).map(|k| 0.1 * k as f32 - 0.4).collect();
+    let load = |dir: &str| Policy::load(&runs.join(dir)).unwrap();
+    let (a, b, c) = (load("small/policy"), load("fine/policy"), load("fresh/policy"));
+    let norm = |p: &Policy| {
+        let mut o = obs.clone();
+        p.meta.norm.apply(&mut o);
+        o
+    };
+    let (na, nb) = (norm(&a), norm(&b));
+    let raw = |p: &Policy, o: &[f32]| p.model.act_values(o, 2, &Default::default()).0;
+    let gap = |x: &[f32], y: &[f32]| x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0f32, f32::max);
+    let (ya, yb, yc) = (raw(&a, &na), raw(&b, &na), raw(&c, &na));
+    assert!(gap(&ya, &yb) < 1e-6, "started from the networks: {ya:?} against {yb:?}");
+    assert!(gap(&ya, &yc) > 1e-3, "a fresh run's networks act otherwise: {ya:?} against {yc:?}");
+    let steps = 2.0 * 6.0;
+    assert!((b.meta.norm.count - a.meta.norm.count - steps).abs() < 1e-6, "the statistics go on from the old ones");
+    assert!(gap(&na, &nb) < 0.5, "and stay near them: {na:?} against {nb:?}");
+    // Shaped otherwise, or not there.
+    let other = tuned("other", Some("../small/policy"), "hidden = [8]").unwrap();
+    let err = train(&other, &opts(&runs, None, None)).unwrap_err().to_string();
+    assert!(err.contains("init_from") && err.contains("hidden widths"), "{err}");
+    let missing = tuned("missing", Some("../nowhere/policy"), "hidden = [16, 16]").unwrap();
+    let err = train(&missing, &opts(&runs, None, None)).unwrap_err().to_string();
+    assert!(err.contains("nowhere"), "{err}");
+    std::fs::remove_dir_all(runs).unwrap();
+}

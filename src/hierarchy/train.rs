@@ -56,9 +56,31 @@ pub struct TrainConfig {
     /// Networks.
     #[serde(default)]
     pub net: NetConfig,
+    /// Start the networks (and observation statistics) from this trained policy folder,
+    /// relative to this config's folder (e.g. a free-space skill fine-tuned under
+    /// confinement); it must observe and act as this run does. None: fresh networks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
     /// Train the upper level (chemotaxis over the primitives) instead of a skill.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub high: Option<HighLevelConfig>,
+}
+
+/// `path` with its `x/..` pairs and `.` parts taken out, without the file system
+/// (`configs/skills/../../policies/a` is `policies/a`).
+fn lexically_normal(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out: Vec<Component> = Vec::new();
+    for c in path.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir if matches!(out.last(), Some(Component::Normal(_))) => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    if out.is_empty() { PathBuf::from(".") } else { out.iter().collect() }
 }
 
 fn two() -> usize {
@@ -73,7 +95,11 @@ impl TrainConfig {
     /// Reads, resolves the scenario file and validates.
     pub fn from_file(path: &Path) -> Result<Self> {
         let base = path.parent().unwrap_or(Path::new("."));
-        Ok(crate::util::fs::read_config(path, |text| Self::from_toml(text, base))?.1)
+        let mut c = crate::util::fs::read_config(path, |text| Self::from_toml(text, base))?.1;
+        // Resolved here, once: a run's frozen config (read back on resume) keeps the result.
+        c.init_from =
+            c.init_from.map(|from| if from.is_absolute() { from } else { lexically_normal(&base.join(from)) });
+        Ok(c)
     }
 
     /// Parses `text`, reading a `scenario_file` relative to `base`, and validates.
@@ -87,6 +113,7 @@ impl TrainConfig {
             let s = std::fs::read_to_string(&path).map_err(|e| format!("scenario_file {}: {e}", path.display()))?;
             c.scenario = Some(Scenario::from_toml(&s).map_err(|e| format!("scenario_file {}: {e}", path.display()))?);
         }
+
         c.validate().map_err(|e| e.to_string())?;
         Ok(c)
     }
@@ -135,6 +162,7 @@ impl TrainConfig {
             checkpoint_every: self.checkpoint_every,
             ppo: self.ppo.clone(),
             net: self.net.clone(),
+            init_from: self.init_from.clone(),
         }
     }
 }

@@ -32,6 +32,10 @@ pub struct TrainSettings {
     pub ppo: PpoConfig,
     /// Networks.
     pub net: NetConfig,
+    /// Start a new run's networks and observation statistics from this trained policy folder
+    /// (fine-tuning a skill in a new environment); it must have the run's observation length,
+    /// action space and hidden widths. A resumed run reads its checkpoint instead.
+    pub init_from: Option<PathBuf>,
 }
 
 impl TrainSettings {
@@ -132,6 +136,37 @@ pub fn read_metrics(dir: &Path) -> Result<Vec<Metrics>> {
     Ok(text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect())
 }
 
+/// Loads the networks and observation statistics of the policy folder `from` into `learner`,
+/// refusing (naming the folder and what differs) a policy of another observation length,
+/// action space or hidden widths.
+fn init_from_policy(
+    learner: &mut Learner,
+    from: &Path,
+    obs_len: usize,
+    space: super::env::ActionSpace,
+    hidden: &[usize],
+) -> Result<()> {
+    let meta: super::artifact::PolicyMeta<serde_json::Value> =
+        super::artifact::read_versioned(&from.join("policy.json"), "init_from")?;
+    meta.validate(&from.join("policy.json"))?;
+    let refuse = |why: String| Err(invalid("init_from", from.display(), why));
+    if meta.observation_len != obs_len {
+        return refuse(format!("observes {} values, this run's environment {obs_len}", meta.observation_len));
+    }
+    if meta.action_space != space {
+        return refuse(format!("acts in {:?}, this run in {space:?}", meta.action_space));
+    }
+    if meta.hidden != hidden {
+        return refuse(format!("has hidden widths {:?}, this run's net.hidden is {hidden:?}", meta.hidden));
+    }
+    if let Some(crc) = meta.model_crc32 {
+        super::artifact::check_crc32(&from.join("model.bpk"), crc, "policy.json")?;
+    }
+    learner.load(from, false).map_err(|e| invalid("init_from", from.display(), e.to_string()))?;
+    learner.norm = meta.norm;
+    Ok(())
+}
+
 /// Trains `env` in the run folder `dir` (which exists), from scratch or, when `resume`, from
 /// the folder's last checkpoint; at the last iteration the policy is written to `dir/policy`
 /// with `config` as its training config.
@@ -162,6 +197,8 @@ pub fn train<C: Serialize>(
         start = state.iteration;
         env_steps = state.env_steps;
         trim_metrics(&metrics_path, start)?;
+    } else if let Some(from) = &settings.init_from {
+        init_from_policy(&mut learner, from, obs_len, space, &settings.net.hidden)?;
     }
     let mut metrics_file = std::fs::OpenOptions::new()
         .create(true)

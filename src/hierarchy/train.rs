@@ -113,7 +113,6 @@ impl TrainConfig {
             let s = std::fs::read_to_string(&path).map_err(|e| format!("scenario_file {}: {e}", path.display()))?;
             c.scenario = Some(Scenario::from_toml(&s).map_err(|e| format!("scenario_file {}: {e}", path.display()))?);
         }
-
         c.validate().map_err(|e| e.to_string())?;
         Ok(c)
     }

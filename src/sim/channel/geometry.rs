@@ -30,7 +30,7 @@ pub struct ChannelGeometry {
     /// one bump at `x = 0` of the plate `|x| <= X`. The flow and the contact see it on the CPU
     /// backend; it has no solved field (a skill's scenario without sources) and the GPU
     /// backend refuses it.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::sim::stokes::wall::is_zero")]
     pub bump_period: f64,
     /// Whether the plane wall `y = 0` is there (true); without it the domain is all of space
     /// around the plate (a test of the grid solver).
@@ -38,10 +38,6 @@ pub struct ChannelGeometry {
     /// Whether the plate is there (true); without it the field is the method of images for the
     /// floor alone.
     pub plate: bool,
-}
-
-fn is_zero(x: &f64) -> bool {
-    *x == 0.0
 }
 
 impl Default for ChannelGeometry {
@@ -103,8 +99,7 @@ impl ChannelGeometry {
 
     /// `x` relative to the centre of the nearest bump (`x` itself for one bump).
     pub fn from_bump(&self, x: f64) -> f64 {
-        let p = self.bump_period;
-        if p > 0.0 { x - p * (x / p).round() } else { x }
+        crate::sim::stokes::wall::from_bump(self.bump_period, x)
     }
 
     /// The plate as a steric obstacle for the swimmers' solver (`None` without a plate).

@@ -356,7 +356,14 @@ pub struct PlateObstacle {
     pub bump_period: f64,
 }
 
-fn is_zero(x: &f64) -> bool {
+/// `x` relative to the centre of the nearest of the bumps every `period` (`x` itself for
+/// `period` 0, one bump at 0).
+pub(crate) fn from_bump(period: f64, x: f64) -> f64 {
+    if period > 0.0 { x - period * (x / period).round() } else { x }
+}
+
+/// Whether a setting is 0 (left out of a written config).
+pub(crate) fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 
@@ -383,7 +390,7 @@ impl PlateObstacle {
 
     /// `x` relative to the centre of the nearest bump (`x` itself for one bump).
     pub fn from_bump(&self, x: f64) -> f64 {
-        if self.bump_period > 0.0 { x - self.bump_period * (x / self.bump_period).round() } else { x }
+        from_bump(self.bump_period, x)
     }
 
     /// `y` of the lower surface above `x` (`height` beyond the bump).

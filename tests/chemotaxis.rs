@@ -485,3 +485,42 @@ fn an_outcome_says_how_many_of_its_steps_were_null() {
         }
     }
 }
+
+/// `[high] trend`: one more observation per swimmer, 100 x the change of the log hinge-summed
+/// concentration over the last interval (0 before the first; positive for a ring that climbed,
+/// as the reward says), the other entries as without it, carried through a checkpoint.
+#[test]
+fn the_trend_is_the_last_intervals_change_of_log_concentration() {
+    use chemoswim::hierarchy::chemotaxis::{HighReward, ObservationMode};
+    use chemoswim::hierarchy::primitives::{default_primitives, load_primitives};
+    let ring = chemoswim::Topology::Ring;
+    let mut s = scenario("static-source-ring");
+    s.batch = 2;
+    let mut cfg = HighLevelConfig::paper(ring);
+    cfg.observation = ObservationMode::Aligned;
+    cfg.reward = HighReward::LogConcentration;
+    let prims = || load_primitives(ring, &default_primitives(ring)).unwrap();
+    let mut plain = HighLevelEnv::new(s.build_cpu(1).unwrap(), prims(), cfg.clone()).unwrap();
+    cfg.trend = true;
+    let mut h = HighLevelEnv::new(s.build_cpu(1).unwrap(), prims(), cfg.clone()).unwrap();
+    assert_eq!((RlEnv::observation_len(&h), RlEnv::observation_len(&plain)), (21, 20));
+    let o0 = h.observe();
+    assert_eq!((o0[20], o0[41]), (0.0, 0.0), "no trend before the first interval");
+    let log_sum = |h: &HighLevelEnv, i: usize| h.inner().hinge_concentrations(i).iter().sum::<f64>().ln();
+    let before: Vec<f64> = (0..2).map(|i| log_sum(&h, i)).collect();
+    let (t, tp) = (h.step(&[1.0, 0.0]).unwrap(), plain.step(&[1.0, 0.0]).unwrap());
+    assert_eq!(t.rewards, tp.rewards, "the trend changes what is seen, not what happens");
+    for i in 0..2 {
+        let want = 100.0 * (log_sum(&h, i) - before[i]);
+        let seen = t.observations[21 * i + 20];
+        assert!((f64::from(seen) - want).abs() < 1e-4 * want.abs().max(1.0), "ring {i}: {seen} against {want}");
+        assert!((f64::from(t.rewards[i]) - want).abs() < 1e-3 * want.abs().max(1.0), "as the reward: {}", t.rewards[i]);
+        assert_eq!(t.observations[21 * i..21 * i + 20], tp.observations[20 * i..20 * i + 20]);
+    }
+    assert!(t.observations[20] != 0.0 && t.observations[41] != 0.0);
+    let snap = RlEnv::snapshot(&h).unwrap();
+    let json = serde_json::to_string(&snap).unwrap();
+    let mut fresh = HighLevelEnv::new(s.build_cpu(1).unwrap(), prims(), cfg).unwrap();
+    fresh.restore(&serde_json::from_str(&json).unwrap()).unwrap();
+    assert_eq!(fresh.observe(), h.observe(), "the trend survives a checkpoint");
+}

@@ -134,6 +134,13 @@ pub struct HighLevelConfig {
     /// None: refusals alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub squeeze_reach: Option<f64>,
+    /// Append the trend to the observation: how the log of the hinge-summed concentration
+    /// changed over the last interval, times 100 (a temporal comparison, as a bacterium makes,
+    /// where the other observations are a snapshot). A level that sees only the pattern at the
+    /// body cannot tell whether its last choice took it up the gradient; in a flow that turns
+    /// it (a vortex core) the same pattern may come with a fall.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub trend: bool,
 }
 
 fn fifty() -> usize {
@@ -175,6 +182,7 @@ impl HighLevelConfig {
             relocate: None,
             squeeze_hold: fifty(),
             squeeze_reach: None,
+            trend: false,
         }
     }
 
@@ -250,6 +258,9 @@ pub struct HighLevelEnv {
     /// Null low-level steps of each swimmer since this environment was built (a diagnostic,
     /// not checkpointed).
     null_steps: Vec<u64>,
+    /// The change of each swimmer's log hinge-summed concentration over the last interval
+    /// (`[high] trend`; 0 before the first).
+    trend: Vec<f64>,
 }
 
 /// The high level's own state, saved in checkpoints beside the swimmers'.
@@ -273,6 +284,10 @@ pub struct HighState {
     /// confined skill only).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub squeezing: Vec<usize>,
+    /// The last interval's change of each swimmer's log hinge-summed concentration (`[high]
+    /// trend` only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trend: Vec<f64>,
 }
 
 impl HighLevelEnv {
@@ -332,6 +347,7 @@ impl HighLevelEnv {
             reached: vec![0; b],
             first_index,
             squeezing: vec![0; b],
+            trend: vec![0.0; b],
         };
         for i in 0..b {
             h.coarse(i);
@@ -356,6 +372,7 @@ impl HighLevelEnv {
             reached: if self.cfg.relocate.is_some() { self.reached.clone() } else { Vec::new() },
             // Empty without a confined skill: such checkpoints stay as they were.
             squeezing: if self.prims.has_confined() { self.squeezing.clone() } else { Vec::new() },
+            trend: if self.cfg.trend { self.trend.clone() } else { Vec::new() },
         }
     }
 
@@ -380,8 +397,16 @@ impl HighLevelEnv {
                 return Err(invalid("checkpoint.high.squeezing", n, format!("the environment has {b} swimmers")));
             }
         };
+        let trend = match (self.cfg.trend, high.trend.len()) {
+            (false, _) => vec![0.0; b],
+            (true, n) if n == b => high.trend.clone(),
+            (true, n) => {
+                return Err(invalid("checkpoint.high.trend", n, format!("[high] trend needs one per swimmer ({b})")));
+            }
+        };
         self.env.restore(env)?;
         self.squeezing = squeezing;
+        self.trend = trend;
         if relocating {
             for (i, t) in high.targets.iter().enumerate() {
                 if let Some(p) = *t {
@@ -437,11 +462,15 @@ impl HighLevelEnv {
 
     /// What the reward measures the change of.
     fn reward_measure(&self, i: usize) -> f64 {
-        let sum: f64 = self.env.hinge_concentrations(i).iter().sum();
         match self.cfg.reward {
-            HighReward::Concentration => sum,
-            HighReward::LogConcentration => sum.max(f64::MIN_POSITIVE).ln(),
+            HighReward::Concentration => self.env.hinge_concentrations(i).iter().sum(),
+            HighReward::LogConcentration => self.log_concentration(i),
         }
+    }
+
+    /// The log of swimmer `i`'s hinge-summed concentration.
+    fn log_concentration(&self, i: usize) -> f64 {
+        self.env.hinge_concentrations(i).iter().sum::<f64>().max(f64::MIN_POSITIVE).ln()
     }
 
     /// Swimmer `i`'s target now (its own field's: a mixed batch's swimmers differ).
@@ -486,12 +515,13 @@ impl RlEnv for HighLevelEnv {
     }
 
     fn observation_len(&self) -> usize {
-        match self.cfg.observation {
+        let own = match self.cfg.observation {
             ObservationMode::Paper => self.prims.len(),
             // The relative concentrations at the sensor points.
             ObservationMode::Sensors => self.env.swimmer().sensor_vertices().len() + self.prims.len(),
             ObservationMode::Aligned => self.env.swimmer().sensor_vertices().len(),
-        }
+        };
+        own + usize::from(self.cfg.trend)
     }
 
     fn action_space(&self) -> ActionSpace {
@@ -518,10 +548,14 @@ impl RlEnv for HighLevelEnv {
                     let max = c.iter().fold(0.0f32, |m, x| m.max(x.abs()));
                     let scale = if max > 0.0 { 1.0 / max } else { 0.0 };
                     out.extend((0..n).map(|j| c[(j + k) % n] * scale));
-                    continue;
                 }
             }
-            out.extend((0..p).map(|k| f32::from(u8::from(k == self.current[i]))));
+            if self.cfg.observation != ObservationMode::Aligned {
+                out.extend((0..p).map(|k| f32::from(u8::from(k == self.current[i]))));
+            }
+            if self.cfg.trend {
+                out.push((100.0 * self.trend[i]) as f32);
+            }
         }
         out
     }
@@ -537,6 +571,8 @@ impl RlEnv for HighLevelEnv {
             self.current[i] = (self.current[i] + adj) % p;
         }
         let before: Vec<f64> = (0..b).map(|i| self.reward_measure(i)).collect();
+        let log_before: Vec<f64> =
+            if self.cfg.trend { (0..b).map(|i| self.log_concentration(i)).collect() } else { Vec::new() };
         let (mut nulls, mut squeezed) = (0usize, 0usize);
         let mut last = Vec::new();
         for _ in 0..self.cfg.interval {
@@ -582,6 +618,10 @@ impl RlEnv for HighLevelEnv {
         }
         let rewards: Vec<f32> =
             (0..b).map(|i| (self.cfg.reward_scale * (self.reward_measure(i) - before[i])) as f32).collect();
+        for (i, l0) in log_before.iter().enumerate() {
+            // Measured against the interval's own target, before any relocation below.
+            self.trend[i] = self.log_concentration(i) - l0;
+        }
         for i in 0..b {
             self.since_coarse[i] += 1;
             if self.since_coarse[i] >= self.cfg.reselect_every {

@@ -306,6 +306,19 @@ fn the_shipped_ring_vortex_level_beats_the_coarse_baseline_in_the_cells() {
     assert!(l < 2.0 && l < b - 1.0, "learned {l}, baseline {b}");
 }
 
+/// In faster cells (U_v = 4 U, where the level that saw only the pattern at its body was caught
+/// in the vortex cores on the way and never arrived) the shipped vortex level, which sees the
+/// last interval's trend too, still brings the rings near the corner sooner than the coarse
+/// step alone: mean distance after 700 time units, 6 rings.
+#[test]
+fn the_shipped_ring_vortex_level_beats_the_coarse_baseline_in_fast_cells() {
+    let mut s = scenario("vortex-ring");
+    s.flow = Some(chemoswim::sim::stokes::flow::FlowConfig::Vortices { speed: 0.0444, cell: 1.0 });
+    let (l, b) = learned_and_baseline_distance_in(s, "ring-chemotaxis-vortex", 700.0);
+    eprintln!("mean distance after 700 at 4 U: learned {l:.3}, baseline {b:.3} (start 5.66)");
+    assert!(l < b - 1.0, "learned {l}, baseline {b}");
+}
+
 /// The shipped ring upper level (policies/ring-chemotaxis) climbs the static source's gradient
 /// faster than the coarse step alone: mean distance after 200 time units, 6 rings.
 #[test]

@@ -97,6 +97,8 @@ fn the_channel_is_the_same_after_one_period() {
 fn rings_stroking_at_random_stay_in_the_fluid() {
     let mut s = shipped();
     s.batch = 2;
+    // Off the floor, so that the turned stadium starts in the fluid.
+    s.start = Pose { y: 0.5, ..s.start };
     s.jitter.heading = 0.5;
     let plate = s.obstacle().unwrap().plate;
     let mut env = s.build_cpu(2).unwrap();
@@ -154,4 +156,32 @@ fn what_a_corrugated_channel_lacks_is_refused_by_name() {
     s.batch = 2;
     let msg = s.build(&backend).map(|_| ()).expect_err("GPU").to_string();
     assert!(msg.contains("bump_period"), "{msg}");
+}
+
+/// The shipped squeezing skill (policies/extensible-ring-forward-corrugated-0.4, trained in the
+/// corrugated channel) takes a flat extensible ring through the constriction's single 0.4 gap:
+/// from the bump's foot (vertex 0 at x = -1), its deterministic stroke brings vertex 0 past the
+/// bump's far end (x > 1) within 2000 steps, with few strokes refused. The confined skill
+/// trained between two flat walls does not (its vertex 0 stays behind x = -0.7).
+#[test]
+fn the_shipped_squeezing_skill_takes_a_flat_ring_through_the_gap() {
+    use chemoswim::hierarchy::train::Policy;
+    use chemoswim::tools::skill::evaluate;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let through = |name: &str| {
+        let mut p = Policy::load(&root.join("policies").join(name)).unwrap();
+        let mut s = shipped();
+        s.batch = 1;
+        let g = &mut s.channel.as_mut().unwrap().geometry;
+        (g.bump_period, g.half_length) = (0.0, 7.0);
+        p.meta.config.scenario = Some(s);
+        let (report, rec) = evaluate(&p, 0, 2000, None).unwrap();
+        let x = rec.poses.last().unwrap().x;
+        eprintln!("{name}: vertex 0 at x = {x:.3} after 2000 steps, null {:.3}", report.null_fraction);
+        (x, report.null_fraction)
+    };
+    let (x, null) = through("extensible-ring-forward-corrugated-0.4");
+    assert!(x > 1.0 && null < 0.1, "x {x}, null {null}");
+    let (x, _) = through("extensible-ring-forward-confined-0.4");
+    assert!(x < 0.0, "the flat walls' skill should stay in the mouth: x {x}");
 }

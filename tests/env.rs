@@ -193,8 +193,8 @@ fn every_shipped_scenario_parses_builds_and_steps() {
         count += 1;
     }
     assert_eq!(
-        count, 45,
-        "the paper's skills (Fig. 2), scenarios of Figs. 3-6 (and the ring's constrictions under compliant hinges and under hard contact), the ring-in-the-mouth diagnostic, the gel's four skills and static source, the groups of four and eight with their comparisons, the skill in pairs, the chain's and the ring's skills between walls, the star's skill and static source, and the extensible ring's skills (free, between walls and in the corrugated channel), static source and constrictions (under hard contact too)"
+        count, 47,
+        "the paper's skills (Fig. 2), scenarios of Figs. 3-6 (and the ring's constrictions under compliant hinges and under hard contact), the ring-in-the-mouth diagnostic, the gel's four skills and static source, the groups of four and eight with their comparisons, the skill in pairs, the chain's and the ring's skills between walls, the star's skill and static source, and the extensible ring's skills (free, between walls and in the corrugated channel), static source and constrictions (under hard contact too, and started flat)"
     );
 }
 

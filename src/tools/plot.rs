@@ -195,6 +195,8 @@ pub struct Frame {
     pub arrows: Vec<([f64; 2], [f64; 2])>,
     /// Horizontal walls the body swims between, drawn as lines across the plot (`y` values).
     pub walls: Vec<f64>,
+    /// Curved walls as polylines (a channel's plate with its bump), drawn where in view.
+    pub surfaces: Vec<Vec<(f64, f64)>>,
 }
 
 fn frame_bounds(frames: &[Frame], pad: f64) -> ((f64, f64), (f64, f64)) {
@@ -206,10 +208,17 @@ fn frame_bounds(frames: &[Frame], pad: f64) -> ((f64, f64), (f64, f64)) {
         y0 = y0.min(p[1]);
         y1 = y1.max(p[1]);
     }
-    // The walls in view.
+    // The walls in view, and the curved ones above or below the body.
     for &y in frames.iter().flat_map(|f| f.walls.iter()) {
         y0 = y0.min(y);
         y1 = y1.max(y);
+    }
+    let (bx0, bx1) = (x0, x1);
+    for &(x, y) in frames.iter().flat_map(|f| f.surfaces.iter().flatten()) {
+        if x >= bx0 && x <= bx1 {
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
     }
     // Equal scales on both axes.
     let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
@@ -259,6 +268,10 @@ where
         }
         for &y in &f.walls {
             chart.draw_series(LineSeries::new([(x0, y), (x1, y)], SOLID_EDGE.stroke_width(3))).map_err(err)?;
+        }
+        for curve in &f.surfaces {
+            let seen = curve.iter().copied().filter(|&(x, y)| x >= x0 && x <= x1 && y >= y0 && y <= y1);
+            chart.draw_series(LineSeries::new(seen, SOLID_EDGE.stroke_width(3))).map_err(err)?;
         }
     }
     Ok(())

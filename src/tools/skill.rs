@@ -200,14 +200,29 @@ pub fn evaluate(
     ))
 }
 
-/// The horizontal walls of a skill's scenario: its wall and, with a channel, the plate's flat
-/// lower surface.
-fn scenario_walls(sc: &crate::env::Scenario) -> Vec<f64> {
+/// The walls of a skill's scenario: its wall and, with a channel, the plate's lower surface
+/// (a horizontal line where it is flat; with a bump, the surface sampled every 0.01 over the
+/// plate, at most 60 either way of the bump).
+fn scenario_walls(sc: &crate::env::Scenario) -> (Vec<f64>, Vec<Vec<(f64, f64)>>) {
     let mut walls: Vec<f64> = sc.effective_wall().map(|w| w.wall.y).into_iter().collect();
-    if let Some(ch) = sc.channel.as_ref().filter(|c| c.geometry.plate) {
-        walls.push(ch.geometry.height);
+    let mut surfaces = Vec::new();
+    if let Some(g) = sc.channel.as_ref().map(|c| &c.geometry).filter(|g| g.plate) {
+        if g.bump_amplitude() > 0.0 {
+            let reach = if g.bump_period > 0.0 { 60.0 } else { g.half_length.min(60.0) };
+            let n = (200.0 * reach) as usize;
+            surfaces.push(
+                (0..=n)
+                    .map(|k| {
+                        let x = -reach + 2.0 * reach * k as f64 / n as f64;
+                        (x, g.lower_surface(x))
+                    })
+                    .collect(),
+            );
+        } else {
+            walls.push(g.height);
+        }
     }
-    walls
+    (walls, surfaces)
 }
 
 /// Snapshots of one stroke from step `from` (`count` of them), the flow of each as arrows on a
@@ -217,7 +232,7 @@ pub fn stroke_frames(policy: &Policy, rec: &Recording, from: usize, period: usiz
     let cfg = &policy.meta.config;
     let sc = cfg.scenario()?;
     let sw = sc.swimmer.build()?;
-    let walls = scenario_walls(sc);
+    let (walls, surfaces) = scenario_walls(sc);
     let mut solver = Solver::new(sw, &sc.discretization, sc.mu)?.with_medium(sc.medium)?;
     let mut frames = Vec::new();
     for k in 0..count.max(1) {
@@ -235,13 +250,14 @@ pub fn stroke_frames(policy: &Policy, rec: &Recording, from: usize, period: usiz
             for j in -4i32..=4 {
                 let p = [cen[0] + h * f64::from(i), cen[1] + h * f64::from(j)];
                 let near = verts.iter().any(|v| (v[0] - p[0]).hypot(v[1] - p[1]) < 0.04 * sw.length());
-                if !near && walls.is_empty() {
+                if !near && walls.is_empty() && surfaces.is_empty() {
                     let u = sol.velocity_at([p[0], p[1], 0.0]);
                     arrows.push((p, [u[0], u[1]]));
                 }
             }
         }
-        frames.push(Frame { vertices: verts, outline: sw.outline(), front: sw.front(), arrows, walls: walls.clone() });
+        let (walls, surfaces) = (walls.clone(), surfaces.clone());
+        frames.push(Frame { vertices: verts, outline: sw.outline(), front: sw.front(), arrows, walls, surfaces });
     }
     Ok(frames)
 }
@@ -291,6 +307,7 @@ impl PairReport {
                     front: *front,
                     arrows: vec![],
                     walls: vec![],
+                    surfaces: vec![],
                 })
             })
             .collect()

@@ -523,8 +523,8 @@ fn the_trend_is_the_last_intervals_change_of_log_concentration() {
     let before: Vec<f64> = (0..2).map(|i| log_sum(&h, i)).collect();
     let (t, tp) = (h.step(&[1.0, 0.0]).unwrap(), plain.step(&[1.0, 0.0]).unwrap());
     assert_eq!(t.rewards, tp.rewards, "the trend changes what is seen, not what happens");
-    for i in 0..2 {
-        let want = 100.0 * (log_sum(&h, i) - before[i]);
+    for (i, start) in before.iter().enumerate() {
+        let want = 100.0 * (log_sum(&h, i) - start);
         let seen = t.observations[21 * i + 20];
         assert!((f64::from(seen) - want).abs() < 1e-4 * want.abs().max(1.0), "ring {i}: {seen} against {want}");
         assert!((f64::from(t.rewards[i]) - want).abs() < 1e-3 * want.abs().max(1.0), "as the reward: {}", t.rewards[i]);

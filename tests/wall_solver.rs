@@ -512,16 +512,21 @@ fn cost_of_a_solve_with_and_without_the_wall() {
     }
 }
 
-/// A flat plate far wider than the body, with its tangent-plane images.
-fn plate_solver(sw: Swimmer, height: f64, wall: Option<f64>, flow: PlateHydrodynamics) -> Solver {
-    let plate = PlateObstacle {
+/// A flat plate at `height`, far wider than the body.
+fn flat_plate(height: f64) -> PlateObstacle {
+    PlateObstacle {
         height,
         half_length: 1e3,
         bump_amplitude: 0.0,
         bump_half_width: 1.0,
         thickness: 1.0,
         bump_period: 0.0,
-    };
+    }
+}
+
+/// A flat plate far wider than the body, with its tangent-plane images.
+fn plate_solver(sw: Swimmer, height: f64, wall: Option<f64>, flow: PlateHydrodynamics) -> Solver {
+    let plate = flat_plate(height);
     let s = solver(sw).with_obstacle(plate, Steric::default(), flow).unwrap();
     match wall {
         Some(y) => s.with_wall(PlaneWall { y }, None).unwrap(),
@@ -703,14 +708,7 @@ fn a_stroke_that_wedges_the_body_between_two_walls_is_a_contact() {
     let low = tips.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
     assert!((low - 0.005).abs() < 1e-9 && (top - tips[tip][1]).abs() < 1e-12, "{low} {top}");
     let height = top + 0.005;
-    let plate = PlateObstacle {
-        height,
-        half_length: 1e3,
-        bump_amplitude: 0.0,
-        bump_half_width: 1.0,
-        thickness: 1.0,
-        bump_period: 0.0,
-    };
+    let plate = flat_plate(height);
     let mut s = solver(sw)
         .with_wall(PlaneWall { y: 0.0 }, Some(Steric::default()))
         .unwrap()

@@ -830,12 +830,7 @@ pub fn solid_outlines(scenario: &Scenario, bounds: ((f64, f64), (f64, f64))) -> 
         if g.bump_period > 0.0 {
             // Endless bumps: the lower surface sampled across the picture (200 points per bump).
             let n = ((x1 - x0) / g.bump_period * 200.0).ceil().clamp(200.0, 20_000.0) as usize;
-            let mut plate: Vec<(f64, f64)> = (0..=n)
-                .map(|k| {
-                    let x = x0 + (x1 - x0) * k as f64 / n as f64;
-                    (x, g.lower_surface(x))
-                })
-                .collect();
+            let mut plate = g.lower_surface_points(x0, x1, n);
             plate.extend([(x1, g.top()), (x0, g.top())]);
             out.push(plate);
             return out;
@@ -846,10 +841,7 @@ pub fn solid_outlines(scenario: &Scenario, bounds: ((f64, f64), (f64, f64))) -> 
             plate.push((-hl, g.lower_surface(-hl)));
         }
         let n = 200;
-        plate.extend((0..=n).map(|k| {
-            let x = bw * (2.0 * k as f64 / n as f64 - 1.0);
-            (x, g.lower_surface(x))
-        }));
+        plate.extend(g.lower_surface_points(-bw, bw, n));
         if bw < hl {
             plate.push((hl, g.lower_surface(hl)));
         }

@@ -210,14 +210,7 @@ fn scenario_walls(sc: &crate::env::Scenario) -> (Vec<f64>, Vec<Vec<(f64, f64)>>)
         if g.bump_amplitude() > 0.0 {
             let reach = if g.bump_period > 0.0 { 60.0 } else { g.half_length.min(60.0) };
             let n = (200.0 * reach) as usize;
-            surfaces.push(
-                (0..=n)
-                    .map(|k| {
-                        let x = -reach + 2.0 * reach * k as f64 / n as f64;
-                        (x, g.lower_surface(x))
-                    })
-                    .collect(),
-            );
+            surfaces.push(g.lower_surface_points(-reach, reach, n));
         } else {
             walls.push(g.height);
         }

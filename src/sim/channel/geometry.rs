@@ -97,6 +97,17 @@ impl ChannelGeometry {
         }
     }
 
+    /// The lower surface sampled at `n + 1` evenly spaced points over `[x0, x1]` (pictures).
+    pub fn lower_surface_points(&self, x0: f64, x1: f64, n: usize) -> Vec<(f64, f64)> {
+        let n = n.max(1);
+        (0..=n)
+            .map(|k| {
+                let x = x0 + (x1 - x0) * k as f64 / n as f64;
+                (x, self.lower_surface(x))
+            })
+            .collect()
+    }
+
     /// `x` relative to the centre of the nearest bump (`x` itself for one bump).
     pub fn from_bump(&self, x: f64) -> f64 {
         crate::sim::stokes::wall::from_bump(self.bump_period, x)
